@@ -1,0 +1,198 @@
+"""`ppc-gym`: run, compare and sweep controllers on the tasks of envs/."""
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+
+CSV_FIELDS = ("task", "controller", "payload_kg", "seed", "joint", "w1", "rmste", "max_abs_error",
+              "max_error_ratio", "time_outside_bounds_s", "saturation_fraction", "collision",
+              "min_clearance_m", "halted", "completed", "run_dir")
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _names(text: str) -> list[str]:
+    names = [v.strip() for v in text.split(",") if v.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("expected at least one name")
+    return names
+
+
+def table(results: dict) -> str:
+    """The per-joint table printed after a run."""
+    head = f"{'joint':>6} {'w1':>7} {'RMSTE':>8} {'max|e|':>8} {'max|e|/w1':>10} {'t out(s)':>8} {'sat':>6}"
+    lines = [f"{results['task']} / {results['controller']} / payload {results['payload_kg']:g} kg / "
+             f"t_u {results['t_u']} s / seed {results['seed']}", head]
+    for j, name in enumerate(results["joints"]):
+        lines.append(f"{name:>6} {results['w1'][j]:7.4f} {results['rmste'][j]:8.4f} {results['max_abs_error'][j]:8.4f} "
+                     f"{results['max_error_ratio'][j]:10.3f} {results['time_outside_bounds_s'][j]:8.3f} "
+                     f"{results['saturation_fraction'][j]:6.3f}")
+    status = "completed" if results["completed"] else ("HALTED (safety)" if results["halted"] else "incomplete")
+    clearance = results["min_clearance_m"]
+    lines.append(f"{status}; collision: {results['collision']}; "
+                 f"min clearance: {'n/a' if clearance is None else f'{clearance:.4f} m'}; "
+                 f"inside bounds: {max(results['max_error_ratio']) < 1}")
+    return "\n".join(lines)
+
+
+def _run_one(task, controller, gains, payload, seed, out, figures=True, progress=True):
+    from ppc_gym import plots
+    from ppc_gym.experiment import resolve_gains, run_and_write
+
+    gain_set = resolve_gains(task, controller, gains)
+    results, trace = run_and_write(task, gain_set, out, payload_kg=payload, seed=seed, progress=progress)
+    if figures:
+        arrays = trace.arrays()
+        plots.errors_with_bounds([(results, arrays)], Path(out) / "errors.png")
+        plots.reference_vs_actual(results, arrays, Path(out) / "tracking.png")
+    return results
+
+
+def cmd_run(args) -> int:
+    from ppc_gym.tasks import load_task
+
+    task = load_task(args.task)
+    payload = task.payload_kg if args.payload is None else args.payload
+    controller = args.controller or ("ppc" if args.gains is None else None)
+    name = controller or Path(args.gains).stem
+    out = Path(args.out or Path("runs") / task.name / f"{name}_{payload:g}kg_seed{args.seed}")
+    results = _run_one(task, controller, args.gains, payload, args.seed, out)
+    print(table(results))
+    print(f"wrote {out}/results.json, trace.npz, errors.png, tracking.png")
+    return 0
+
+
+def write_summary(rows: list[tuple[dict, Path]], path: Path) -> Path:
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        for results, run_dir in rows:
+            for j, joint in enumerate(results["joints"]):
+                writer.writerow({
+                    "task": results["task"], "controller": results["controller"], "payload_kg": results["payload_kg"],
+                    "seed": results["seed"], "joint": joint, "w1": results["w1"][j], "rmste": results["rmste"][j],
+                    "max_abs_error": results["max_abs_error"][j], "max_error_ratio": results["max_error_ratio"][j],
+                    "time_outside_bounds_s": results["time_outside_bounds_s"][j],
+                    "saturation_fraction": results["saturation_fraction"][j], "collision": results["collision"],
+                    "min_clearance_m": results["min_clearance_m"], "halted": results["halted"],
+                    "completed": results["completed"], "run_dir": str(run_dir)})
+    return path
+
+
+def compare_table(rows: list[dict]) -> str:
+    joints = rows[0]["joints"]
+    head = f"{'controller':>22} {'kg':>4} " + " ".join(f"{j:>7}" for j in joints) + "  worst|e|/w1  sat  coll  status"
+    lines = ["RMSTE (rad) per joint", head]
+    for r in rows:
+        status = "halted" if r["halted"] else ("ok" if r["completed"] else "incomplete")
+        lines.append(f"{r['controller']:>22} {r['payload_kg']:4g} " + " ".join(f"{v:7.4f}" for v in r["rmste"])
+                     + f"  {max(r['max_error_ratio']):11.3f} {max(r['saturation_fraction']):4.2f}"
+                     + f"  {'yes' if r['collision'] else 'no':>4}  {status}")
+    return "\n".join(lines)
+
+
+def compare(task_name: str, controllers: list[str], payloads: list[float] | None, out: Path, seed: int = 0,
+            figures: bool = True) -> list[dict]:
+    """One run folder per controller x payload, summary.csv and overlay figures; returns the results."""
+    from tqdm import tqdm
+
+    from ppc_gym import plots
+    from ppc_gym.experiment import resolve_gains
+    from ppc_gym.results import read_run
+    from ppc_gym.tasks import load_task
+
+    task = load_task(task_name)
+    payloads = [task.payload_kg] if not payloads else payloads
+    for name in controllers:  # fail before any run when a name is wrong
+        resolve_gains(task, name)
+    rows = []
+    jobs = [(c, p) for p in payloads for c in controllers]
+    for name, payload in tqdm(jobs, desc=f"compare {task.name}", unit="run"):
+        run_dir = out / f"{name}_{payload:g}kg"
+        results = _run_one(task, name, None, payload, seed, run_dir, figures=False, progress=False)
+        rows.append((results, run_dir))
+    write_summary(rows, out / "summary.csv")
+    if figures:
+        for payload in payloads:
+            runs = [read_run(d) for r, d in rows if r["payload_kg"] == payload]
+            plots.errors_with_bounds(runs, out / f"errors_{payload:g}kg.png",
+                                     title=f"{task.name}, payload {payload:g} kg: errors inside ±w1")
+        if len(payloads) > 2:
+            plots.sweep_figure([r for r, _ in rows], out / "payload_sweep.png", task.labels)
+    return [r for r, _ in rows]
+
+
+def cmd_compare(args) -> int:
+    from ppc_gym.tasks import load_task
+
+    task = load_task(args.task)
+    out = Path(args.out or Path("runs") / f"compare_{task.name}")
+    rows = compare(args.task, args.controllers, args.payload, out, seed=args.seed)
+    print(compare_table(rows))
+    print(f"wrote {len(rows)} run folders, summary.csv and figures under {out}")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    payloads = list(np.round(np.linspace(args.min, args.max, args.points), 4))
+    out = Path(args.out or Path("runs") / f"sweep_{args.task}")
+    rows = compare(args.task, args.controllers, payloads, out, seed=args.seed)
+    print(compare_table(rows))
+    print(f"wrote {out}/payload_sweep.png and summary.csv")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ppc-gym", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run one controller on a task and write its run folder")
+    p.add_argument("task", help="case1, case2, case3, an env id, or a task YAML file")
+    p.add_argument("--controller", help="ppc, pid, funnel, or a gain set's name (default: ppc)")
+    p.add_argument("--gains", help="a gain-set YAML file or a shipped set's name")
+    p.add_argument("--payload", type=float, help="payload at the hand, kg (default: the task's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="run folder (default: runs/TASK/CONTROLLER_PAYLOADkg_seedN)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("compare", help="several controllers x payloads on one task, with summary.csv")
+    p.add_argument("task")
+    p.add_argument("--controllers", type=_names, default=["ppc", "pid", "funnel"])
+    p.add_argument("--payload", type=_floats, help="comma-separated payloads in kg (default: the task's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="output folder (default: runs/compare_TASK)")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("sweep", help="payload sweep: max |e|/w1 against payload per controller")
+    p.add_argument("task")
+    p.add_argument("--controllers", type=_names, default=["ppc", "pid", "funnel"])
+    p.add_argument("--min", type=float, default=0.0)
+    p.add_argument("--max", type=float, default=2.2)
+    p.add_argument("--points", type=int, default=12)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out")
+    p.set_defaults(func=cmd_sweep)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        print(f"ppc-gym: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

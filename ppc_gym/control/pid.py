@@ -1,0 +1,43 @@
+"""Joint-space PID in torque (SPEC 4): tau = P e_c + I int(e_c) dt + D de_c, e_c = q_d - q."""
+from __future__ import annotations
+
+import numpy as np
+
+from ppc_gym.control.base import Controller, per_joint
+
+
+class PID(Controller):
+    """PID per joint. `dt` is the integration step; with `anti_windup` the integral term is
+    clamped to +-tau_limit (off by default: the paper's PID has none)."""
+
+    name = "pid"
+
+    def __init__(self, P, I, D, dt: float = 1e-3, anti_windup: bool = False, tau_limit=None, n: int | None = None):
+        n = n if n is not None else int(np.size(P))
+        super().__init__(n)
+        self.P, self.I, self.D = (per_joint(v, n, k) for v, k in ((P, "P"), (I, "I"), (D, "D")))
+        if dt <= 0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        self.dt = float(dt)
+        self.anti_windup = bool(anti_windup)
+        if self.anti_windup and tau_limit is None:
+            raise ValueError("anti_windup needs tau_limit (the effort limit of each joint)")
+        self.tau_limit = None if tau_limit is None else per_joint(tau_limit, n, "tau_limit")
+        self.integral = np.zeros(n)
+
+    def reset(self) -> None:
+        super().reset()
+        self.integral[:] = 0.0
+
+    def __call__(self, t, q, dq, q_d, dq_d) -> np.ndarray:
+        e_c = q_d - q
+        self.integral += e_c * self.dt
+        if self.anti_windup:
+            limit = self.tau_limit / np.maximum(np.abs(self.I), 1e-12)
+            np.clip(self.integral, -limit, limit, out=self.integral)
+        return self.P * e_c + self.I * self.integral + self.D * (dq_d - dq)
+
+    def params(self) -> dict:
+        return {"controller": self.name, "P": self.P.tolist(), "I": self.I.tolist(), "D": self.D.tolist(),
+                "dt": self.dt, "anti_windup": self.anti_windup,
+                "tau_limit": None if self.tau_limit is None else self.tau_limit.tolist()}

@@ -1,0 +1,1 @@
+"""Gymnasium environments: the PPC law is the inner loop, its gains are the action."""

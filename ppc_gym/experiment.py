@@ -1,0 +1,88 @@
+"""Run a controller on a task and write the run folder: the one path behind `ppc-gym run`,
+`ppc-gym compare` and every tuner's final evaluation."""
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from ppc_gym.plant import Plant
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.results import trace_metrics, write_run
+from ppc_gym.rollout import Trace, rollout
+from ppc_gym.tasks import Task
+from ppc_gym.tuning.gains import GainSet, build_controller, load_gain_set
+
+
+def resolve_gains(task: Task, controller: str | None = None, gains: str | Path | None = None) -> GainSet:
+    """A gain set from a file/name, or the task's default set for controller (ppc, pid, funnel)."""
+    if gains is not None:
+        gain_set = load_gain_set(gains)
+        if controller is not None and controller != gain_set.controller and controller not in task.gains.values():
+            raise ValueError(f"gain set {gain_set.name} is for controller {gain_set.controller!r}, not {controller!r}")
+        return gain_set
+    controller = controller or "ppc"
+    if controller in task.gains:
+        return load_gain_set(task.gains[controller])
+    try:
+        return load_gain_set(controller)  # a gain set's name used as controller name
+    except FileNotFoundError:
+        raise ValueError(f"task {task.name} has no default gains for {controller!r}; "
+                         f"choose one of {sorted(task.gains)} or give --gains FILE") from None
+
+
+def make_plant(task: Task, options: PlantOptions | None = None, seed: int | None = None) -> Plant:
+    return Plant(task.model, joints=task.joints, options=options, seed=seed)
+
+
+def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int = 0,
+        plant_options: PlantOptions | None = None, progress: bool = False,
+        clearance_every: int = 10) -> tuple[dict, Trace]:
+    """Simulate one run; returns (results dict of SPEC 8, trace)."""
+    payload = task.payload_kg if payload_kg is None else float(payload_kg)
+    plant = make_plant(task, plant_options, seed)
+    reference = task.reference(plant.dt)
+    w1 = task.w1(plant.dt)
+    controller = build_controller(gains, plant.n, w1, plant.dt, effort_limit=plant.effort_limit)
+    trace = rollout(plant, controller, reference, payload_kg=payload, seed=seed, progress=progress)
+    trace.clearance = _clearance(task, trace, clearance_every)
+    results = {
+        "task": task.name,
+        "env_id": task.id,
+        "controller": controller.name if gains.name == controller.name else gains.name,
+        "controller_kind": controller.name,
+        "gain_set": gains.name,
+        "payload_kg": payload,
+        "seed": int(seed),
+        "dt": plant.dt,
+        "duration_requested_s": task.duration_s,
+        "t_u": controller.t_u,
+        "joints": task.labels,
+        "w1": np.asarray(w1).tolist(),
+        **trace_metrics(trace, w1, controller.t_u, task.duration_s),
+        "domain_violation": trace.domain_violation.any(axis=0).tolist(),
+        "params": {"controller": controller.params(), "plant": {**asdict(plant.options), "dt": plant.dt,
+                   "model": task.model, "effort_limit": plant.effort_limit.tolist(),
+                   "armature": plant.model.dof_armature[plant.dof_adr].tolist()}},
+    }
+    return results, trace
+
+
+def _clearance(task: Task, trace: Trace, every: int) -> np.ndarray | None:
+    """Arm-obstacle distance along the run (every `every` steps, NaN between), for scenes with obstacles."""
+    if not task.extra.get("scene"):
+        return None
+    from ppc_gym.planning.collision import CollisionWorld
+
+    world = CollisionWorld.from_task(task)
+    clearance = np.full(trace.t.shape, np.nan)
+    idx = np.arange(0, trace.t.size, every)
+    clearance[idx] = world.min_distances(trace.q[idx])
+    return clearance
+
+
+def run_and_write(task: Task, gains: GainSet, out_dir: str | Path, **kwargs) -> tuple[dict, Trace]:
+    results, trace = run(task, gains, **kwargs)
+    write_run(out_dir, results, trace.arrays())
+    return results, trace

@@ -1,0 +1,131 @@
+"""Tasks: the declarative definitions in envs/ (one YAML file per env id) turned into objects.
+
+Data flows one way: scene -> plan -> bounds -> controller -> results. A task knows its model,
+joints, reference, error bounds w1 and default gain sets; `ppc_gym.experiment` runs it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ppc_gym.data import data_dir
+from ppc_gym.planning.trajectory import Reference, from_arrays, sinusoid
+
+CASES = {"case1": ("BaxterFreeSinePPC-v0", 0.0), "case2": ("BaxterShelfPPC-v0", 0.0),
+         "case3": ("BaxterShelfPPC-v0", 1.8)}
+
+
+@dataclass(frozen=True)
+class Task:
+    id: str
+    model: str
+    joints: list
+    labels: list
+    duration_s: float
+    reference_spec: dict
+    w1_spec: object  # list of floats, or "search" (Monte Carlo bounds from the scene)
+    payload_kg: float = 0.0
+    gains: dict = field(default_factory=dict)
+    speed_limit: list | None = None
+    description: str = ""
+    case: str | None = None
+    extra: dict = field(default_factory=dict)  # planner / bounds settings, start / goal
+
+    @property
+    def name(self) -> str:
+        return self.case or self.id
+
+    @property
+    def n(self) -> int:
+        return len(self.joints)
+
+    def reference(self, dt: float) -> Reference:
+        return self._plan(dt)["reference"]
+
+    def w1(self, dt: float = 1e-3) -> np.ndarray:
+        if isinstance(self.w1_spec, str):
+            return self._plan(dt)["w1"]
+        return np.asarray(self.w1_spec, dtype=float)
+
+    def planning_report(self, dt: float = 1e-3) -> dict | None:
+        return self._plan(dt).get("report")
+
+    def _plan(self, dt: float) -> dict:
+        cache = self.__dict__.setdefault("_plans", {})
+        if dt not in cache:
+            cache[dt] = self._build(dt)
+        return cache[dt]
+
+    def _build(self, dt: float) -> dict:
+        spec = self.reference_spec
+        kind = spec.get("kind")
+        if kind == "sinusoid":
+            ref = sinusoid(spec["amplitude"], spec["period_s"], spec["offset"], self.duration_s, dt)
+            return {"reference": ref}
+        if kind == "arrays":
+            return {"reference": from_arrays(spec["t"], spec["q_d"], dt)}
+        if kind == "planned":
+            from ppc_gym.planning.pipeline import plan_task
+
+            return plan_task(self, dt)
+        raise ValueError(f"task {self.id}: reference kind must be sinusoid, arrays or planned, got {kind!r}")
+
+    def with_payload(self, payload_kg: float) -> "Task":
+        return replace(self, payload_kg=float(payload_kg))
+
+
+REQUIRED = ("id", "model", "joints", "duration_s", "reference", "w1")
+KNOWN = set(REQUIRED) | {"labels", "payload_kg", "gains", "speed_limit", "description", "case",
+                         "start", "goal", "planner", "bounds", "scene"}
+
+
+def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
+    missing = [k for k in REQUIRED if k not in raw]
+    if missing:
+        raise ValueError(f"{source}: missing key(s) {missing}")
+    unknown = sorted(set(raw) - KNOWN)
+    if unknown:
+        raise ValueError(f"{source}: unknown key(s) {unknown}; known: {sorted(KNOWN)}")
+    joints = list(raw["joints"])
+    labels = list(raw.get("labels", joints))
+    if len(labels) != len(joints):
+        raise ValueError(f"{source}: 'labels' has {len(labels)} entries, 'joints' {len(joints)}")
+    w1 = raw["w1"]
+    if not isinstance(w1, str):
+        w1 = [float(v) for v in w1]
+        if len(w1) != len(joints) or min(w1) <= 0:
+            raise ValueError(f"{source}: 'w1' needs {len(joints)} positive entries, got {w1}")
+    elif w1 != "search":
+        raise ValueError(f"{source}: 'w1' must be a list or 'search', got {w1!r}")
+    extra = {k: raw[k] for k in ("start", "goal", "planner", "bounds", "scene") if k in raw}
+    return Task(id=raw["id"], model=raw["model"], joints=joints, labels=labels,
+                duration_s=float(raw["duration_s"]), reference_spec=dict(raw["reference"]), w1_spec=w1,
+                payload_kg=float(raw.get("payload_kg", 0.0)), gains=dict(raw.get("gains", {})),
+                speed_limit=raw.get("speed_limit"), description=raw.get("description", ""),
+                case=raw.get("case"), extra=extra)
+
+
+def task_files() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(data_dir("envs").glob("*.yaml"))}
+
+
+def load_task(name: str) -> Task:
+    """A task by case name (case1..case3), env id, or path to a YAML file."""
+    payload = None
+    if name in CASES:
+        name, payload = CASES[name]
+        case = [k for k, v in CASES.items() if v == (name, payload)][0]
+    files = task_files()
+    path = Path(name) if Path(name).suffix in (".yaml", ".yml") else files.get(name)
+    if path is None or not path.exists():
+        raise ValueError(f"unknown task {name!r}; expected one of {sorted(CASES)} or {sorted(files)}")
+    raw = yaml.safe_load(path.read_text())
+    if not isinstance(raw, dict):
+        raise ValueError(f"{path}: a task file is a mapping")
+    task = task_from_dict(raw, str(path))
+    if payload is not None:
+        task = replace(task, payload_kg=payload, case=case)
+    return task
