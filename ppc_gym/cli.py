@@ -49,7 +49,9 @@ def _run_one(task, controller, gains, payload, seed, out, figures=True, progress
     from ppc_gym.experiment import resolve_gains, run_and_write
 
     gain_set = resolve_gains(task, controller, gains)
-    results, trace = run_and_write(task, gain_set, out, payload_kg=payload, seed=seed, progress=progress)
+    label = controller if gains is None and controller in task.gains else gain_set.name
+    results, trace = run_and_write(task, gain_set, out, payload_kg=payload, seed=seed, progress=progress,
+                                   label=label)
     if figures:
         arrays = trace.arrays()
         plots.errors_with_bounds([(results, arrays)], Path(out) / "errors.png")

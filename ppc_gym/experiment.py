@@ -38,8 +38,9 @@ def make_plant(task: Task, options: PlantOptions | None = None, seed: int | None
 
 def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int = 0,
         plant_options: PlantOptions | None = None, progress: bool = False,
-        clearance_every: int = 10) -> tuple[dict, Trace]:
-    """Simulate one run; returns (results dict of SPEC 8, trace)."""
+        clearance_every: int = 10, label: str | None = None) -> tuple[dict, Trace]:
+    """Simulate one run; returns (results dict of SPEC 8, trace). `label` names the controller in
+    the results (default: the gain set's name)."""
     payload = task.payload_kg if payload_kg is None else float(payload_kg)
     plant = make_plant(task, plant_options, seed)
     reference = task.reference(plant.dt)
@@ -50,7 +51,7 @@ def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int =
     results = {
         "task": task.name,
         "env_id": task.id,
-        "controller": controller.name if gains.name == controller.name else gains.name,
+        "controller": label or gains.name,
         "controller_kind": controller.name,
         "gain_set": gains.name,
         "payload_kg": payload,

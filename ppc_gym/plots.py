@@ -32,6 +32,11 @@ def errors_with_bounds(runs: list[tuple[dict, dict]], path: str | Path, joints: 
         ax.axhspan(-w1, w1, color="0.9", zorder=0)
         ax.axhline(w1, color="k", lw=0.8, ls="--")
         ax.axhline(-w1, color="k", lw=0.8, ls="--")
+        t_u = max((r["t_u"] or 0.0) for r, _ in runs)
+        if t_u > 0:  # before t_u the law bounds alpha*e, so the raw error may reach w1/alpha
+            t = np.linspace(1e-3, t_u, 100)
+            loose = np.minimum(w1 / (0.5 - 0.5 * np.cos(np.pi * t / t_u)), 10 * w1)
+            ax.fill_between(t, -loose, loose, color="0.95", zorder=0, label="±w1/α (t < t_u)" if j == joints[0] else None)
         for results, a in runs:
             kind = results.get("controller_kind", results["controller"])
             label = f"{results['controller']}" + (f" {results['payload_kg']:g} kg" if len(runs) > 1 else "")

@@ -1,0 +1,76 @@
+"""`ppc-gym run` and `ppc-gym compare` as a user calls them; summary.csv recomputed from traces."""
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ppc_gym.cli import main
+from ppc_gym.results import read_run, recompute
+
+
+def test_run_writes_the_folder_figures_and_table(tmp_path, capsys):
+    assert main(["run", "case1", "--controller", "pid", "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert "RMSTE" in out and "S0" in out and "W2" in out
+    for name in ("results.json", "trace.npz", "errors.png", "tracking.png"):
+        assert (tmp_path / "r" / name).stat().st_size > 0
+
+
+@pytest.fixture(scope="module")
+def comparison(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cmp")
+    code = main(["compare", "case1", "--controllers", "ppc,pid,funnel", "--payload", "0,1.8", "--out", str(out)])
+    assert code == 0
+    return out
+
+
+def test_compare_writes_one_folder_per_controller_and_payload(comparison):
+    runs = sorted(p.name for p in comparison.iterdir() if p.is_dir())
+    assert runs == sorted(f"{c}_{p}kg" for c in ("ppc", "pid", "funnel") for p in ("0", "1.8"))
+    assert (comparison / "errors_0kg.png").exists() and (comparison / "errors_1.8kg.png").exists()
+
+
+def test_every_summary_number_equals_the_one_recomputed_from_its_trace(comparison):
+    with open(comparison / "summary.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 6 * 7
+    recomputed = {}
+    for row in rows:
+        run_dir = row["run_dir"]
+        if run_dir not in recomputed:
+            recomputed[run_dir] = (recompute(run_dir), read_run(run_dir)[0])
+        fresh, saved = recomputed[run_dir]
+        j = saved["joints"].index(row["joint"])
+        for key in ("rmste", "max_abs_error", "max_error_ratio", "time_outside_bounds_s", "saturation_fraction"):
+            assert float(row[key]) == fresh[key][j], (run_dir, key)
+        assert row["halted"] == str(fresh["halted"]) and row["collision"] == str(fresh["collision"])
+        assert float(row["payload_kg"]) == saved["payload_kg"]
+
+
+def test_compare_tells_the_story_of_case1(comparison):
+    # Simulated Case 1: the proposed law stays inside its bounds without payload.
+    ppc = read_run(comparison / "ppc_0kg")[0]
+    assert max(ppc["max_error_ratio"]) < 1 and not ppc["halted"]
+    halted = read_run(comparison / "funnel_0kg")[0]
+    _, arrays = read_run(comparison / "funnel_0kg")
+    assert halted["halted"] == bool(np.abs(arrays["e"]).max() > 0.9)  # the halt is the 0.9 rad limit
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "case9"], "unknown task"),
+    (["run", "case1", "--controller", "lqr"], "no default gains"),
+    (["run", "case1", "--payload", "3"], "payload mass"),
+    (["run", "case1", "--gains", "missing.yaml"], "gain set"),
+    (["compare", "case1", "--controllers", "ppc,nope"], "nope"),
+])
+def test_bad_input_exits_non_zero_with_a_one_line_reason(tmp_path, capsys, argv, message):
+    assert main(argv + (["--out", str(tmp_path / "x")] if argv[0] == "run" else [])) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_console_script_help():
+    result = subprocess.run([sys.executable, "-m", "ppc_gym.cli", "compare", "--help"], capture_output=True, text=True)
+    assert result.returncode == 0 and "--controllers" in result.stdout
