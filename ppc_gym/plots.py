@@ -41,7 +41,9 @@ def errors_with_bounds(runs: list[tuple[dict, dict]], path: str | Path, joints: 
             kind = results.get("controller_kind", results["controller"])
             label = f"{results['controller']}" + (f" {results['payload_kg']:g} kg" if len(runs) > 1 else "")
             ax.plot(a["t"], a["e"][:, j], lw=1.0, color=COLORS.get(kind) if len(runs) <= 3 else None, label=label)
-        ylim = max(2.5 * w1, 1.2 * max(np.abs(a["e"][a["t"] >= (r["t_u"] or 0), j]).max(initial=0) for r, a in runs))
+        # Zoom on the band: a run far outside it leaves the axes rather than squashing the others.
+        worst = max(np.abs(a["e"][a["t"] >= (r["t_u"] or 0), j]).max(initial=0) for r, a in runs)
+        ylim = min(max(2.5 * w1, 1.2 * worst), 5 * w1)
         ax.set_ylim(-ylim, ylim)
         ax.set_ylabel(f"e {results0['joints'][j]} (rad)")
     axes[0].legend(loc="upper right", fontsize=7, ncol=3)
