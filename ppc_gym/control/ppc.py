@@ -15,13 +15,20 @@ import math
 
 import numpy as np
 
-from ppc_gym.control.base import Controller, guard, positive
+from ppc_gym.control.base import RATIO_MAX, Controller, positive
 
 
 def alpha(t, t_u: float):
     """Error tuning function: 0 at t = 0, rising smoothly to 1 at t = t_u and 1 after."""
     t = np.asarray(t, dtype=float)
     return np.where(t < t_u, 0.5 - 0.5 * np.cos(np.pi * np.minimum(t, t_u) / t_u), 1.0)
+
+
+HALF_PI = 0.5 * math.pi
+
+
+def _floats(x) -> list:
+    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
 
 
 class ProposedPPC(Controller):
@@ -42,9 +49,32 @@ class ProposedPPC(Controller):
         if not (math.isfinite(t_u) and t_u > 0):
             raise ValueError(f"t_u must be > 0, got {t_u}")
         self._t_u = float(t_u)
-        self.lambda1 = np.zeros(n)
-        self.lambda2 = np.zeros(n)
-        self._flags2 = np.zeros(n, dtype=bool)
+        self._reset_state()
+
+    # The hot path keeps lambda1, lambda2 and the domain flags as Python lists (a per-joint loop
+    # over floats costs ~6 us for 7 joints where ~20 numpy calls on 7-vectors cost ~40 us); the
+    # attributes hand them out as arrays.
+    @property
+    def lambda1(self) -> np.ndarray:
+        return np.array(self._lambda1)
+
+    @property
+    def lambda2(self) -> np.ndarray:
+        return np.array(self._lambda2)
+
+    @property
+    def domain_violation(self) -> np.ndarray:
+        return np.array(self._violation, dtype=bool)
+
+    @domain_violation.setter
+    def domain_violation(self, value) -> None:
+        self._violation = np.broadcast_to(np.asarray(value, dtype=bool), (self.n,)).tolist()
+
+    def _reset_state(self) -> None:
+        self._lambda1 = [0.0] * self.n
+        self._lambda2 = [0.0] * self.n
+        self._violation = [False] * self.n
+        self.violated = False  # any joint outside the domain on the last call
 
     @property
     def t_u(self) -> float:
@@ -61,8 +91,7 @@ class ProposedPPC(Controller):
 
     def reset(self) -> None:
         super().reset()
-        self.lambda1[:] = 0.0
-        self.lambda2[:] = 0.0
+        self._reset_state()
 
     def alpha(self, t: float) -> float:
         return 0.5 - 0.5 * math.cos(math.pi * t / self._t_u) if t < self._t_u else 1.0
@@ -76,17 +105,31 @@ class ProposedPPC(Controller):
 
     def __call__(self, t, q, dq, q_d, dq_d=None) -> np.ndarray:
         al = self.alpha(t)
-        self.lambda1 = al * (q - q_d)
-        r1 = guard(self.lambda1 / self.w1, self.domain_violation)
-        chi = np.tan((0.5 * np.pi) * r1)
-        self.lambda2 = al * dq + self.a * chi
-        r2 = guard(self.lambda2 / self.w2, self._flags2)
-        self.domain_violation |= self._flags2
-        half_angle = (0.5 * np.pi) * r2
-        cos = np.cos(half_angle)
-        beta = 1.0 / (self.w2 * cos * cos)
-        delta = np.tan(half_angle)
-        return -self.c * beta * delta
+        lambda1, lambda2, violation, tau = [], [], [], []
+        for qj, q_dj, dqj, w1j, w2j, aj, cj in zip(_floats(q), _floats(q_d), _floats(dq), self.w1.tolist(),
+                                                     self.w2.tolist(), self.a.tolist(), self.c.tolist()):
+            l1 = al * (qj - q_dj)
+            r1 = l1 / w1j
+            out1 = abs(r1) >= RATIO_MAX  # the guard of base.guard, inlined: this loop is the hot path
+            if out1:
+                r1 = RATIO_MAX if r1 > 0 else -RATIO_MAX
+            chi = math.tan(HALF_PI * r1)
+            l2 = al * dqj + aj * chi
+            r2 = l2 / w2j
+            out2 = abs(r2) >= RATIO_MAX
+            if out2:
+                r2 = RATIO_MAX if r2 > 0 else -RATIO_MAX
+            half_angle = HALF_PI * r2
+            cos = math.cos(half_angle)
+            beta = 1.0 / (w2j * cos * cos)
+            delta = math.tan(half_angle)
+            tau.append(-cj * beta * delta)
+            lambda1.append(l1)
+            lambda2.append(l2)
+            violation.append(out1 or out2)
+        self._lambda1, self._lambda2, self._violation = lambda1, lambda2, violation
+        self.violated = True in violation
+        return np.array(tau)
 
     def params(self) -> dict:
         return {"controller": self.name, "t_u": self._t_u, "w1": self.w1.tolist(), "w2": self.w2.tolist(),

@@ -2,12 +2,24 @@
 saturation at the effort limits, encoder measurements (optional noise and one-step delay)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from ppc_gym.plant.model import PAYLOAD_BODY, load_model, set_payload
+
+
+# np.clip's Python wrapper costs more than the clipping of a 7-vector; the ufunc gives the same values.
+_clip = np._core.umath.clip if hasattr(np, "_core") else np.core.umath.clip
+
+
+def _as_slice(index: np.ndarray):
+    """slice(a, b) when index is a run of consecutive integers, else the index array itself."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
 
 
 @dataclass(frozen=True)
@@ -41,6 +53,11 @@ class Plant:
         self.qpos_adr = self.model.jnt_qposadr[self.joint_ids].copy()
         self.dof_adr = self.model.jnt_dofadr[self.joint_ids].copy()
         self.effort_limit = np.abs(self.model.actuator_ctrlrange[self.actuators]).min(axis=1)
+        self._neg_effort_limit = -self.effort_limit
+        # Slices instead of index arrays where the addresses are consecutive (the usual case):
+        # basic indexing is the cheaper numpy path at every step.
+        self._qpos_idx, self._dof_idx, self._ctrl_idx = (_as_slice(a) for a in
+                                                         (self.qpos_adr, self.dof_adr, self.actuators))
         self.q_lower, self.q_upper = self.model.jnt_range[self.joint_ids].T.copy()
         self._robot_geom = self._robot_geom_mask()
         self._apply_options()
@@ -113,25 +130,26 @@ class Plant:
         self._tau_prev[:] = 0.0
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
-        """Encoder readings (q, dq), with noise when the options ask for it."""
-        q = self.data.qpos[self.qpos_adr]
-        dq = self.data.qvel[self.dof_adr]
+        """Encoder readings (q, dq), with noise when the options ask for it (fresh arrays)."""
+        q = self.data.qpos[self._qpos_idx].copy()
+        dq = self.data.qvel[self._dof_idx].copy()
         o = self.options
         if o.q_noise_std > 0:
-            q = q + self.rng.normal(0.0, o.q_noise_std, self.n)
+            q += self.rng.normal(0.0, o.q_noise_std, self.n)
         if o.dq_noise_std > 0:
-            dq = dq + self.rng.normal(0.0, o.dq_noise_std, self.n)
-        return q.copy(), dq.copy()
+            dq += self.rng.normal(0.0, o.dq_noise_std, self.n)
+        return q, dq
 
     def step(self, tau_cmd) -> np.ndarray:
         """Apply a torque command for one physics step; returns the torque actually applied."""
-        if not np.all(np.isfinite(tau_cmd)):
+        tau_cmd = np.asarray(tau_cmd, dtype=float)
+        if not all(map(math.isfinite, tau_cmd.tolist())):  # a Python loop beats isfinite().all() at n ~ 7
             raise ValueError(f"torque command must be finite, got {tau_cmd}")
-        tau = np.clip(tau_cmd, -self.effort_limit, self.effort_limit)
+        tau = _clip(tau_cmd, self._neg_effort_limit, self.effort_limit)
         np.not_equal(tau, tau_cmd, out=self.saturated)
         if self.options.command_delay:
             tau, self._tau_prev = self._tau_prev, tau
-        self.data.ctrl[self.actuators] = tau
+        self.data.ctrl[self._ctrl_idx] = tau
         mujoco.mj_step(self.model, self.data)
         self.contact = self._in_contact()
         return tau
