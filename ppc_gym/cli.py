@@ -119,7 +119,7 @@ def compare(task_name: str, controllers: list[str], payloads: list[float] | None
     rows = []
     jobs = [(c, p) for p in payloads for c in controllers]
     for name, payload in tqdm(jobs, desc=f"compare {task.name}", unit="run"):
-        run_dir = out / f"{name}_{payload:g}kg"
+        run_dir = out / f"{Path(name).stem}_{payload:g}kg"
         results = _run_one(task, name, None, payload, seed, run_dir, figures=False, progress=False)
         rows.append((results, run_dir))
     write_summary(rows, out / "summary.csv")
@@ -153,6 +153,27 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    from ppc_gym.tasks import load_task
+    from ppc_gym.tuning.optuna_tuner import load_search_space, save_gain_set, tune, tuning_curve
+
+    task = load_task(args.task)
+    space = load_search_space(args.space)
+    out = Path(args.out or Path("runs") / f"tune_{task.name}")
+    out.mkdir(parents=True, exist_ok=True)
+    storage = args.storage or f"sqlite:///{(out / 'optuna.db').resolve()}"
+    study, best = tune(task, space, args.trials, storage, args.study or f"{task.name}_{Path(args.space).stem}",
+                       seed=args.seed)
+    best_path = save_gain_set(best, out / "best_gains.yaml")
+    tuning_curve(study, out / "tuning_curve.png")
+    print(f"best score {study.best_value:.4f} after {len(study.trials)} trials (paper's gains: "
+          f"{study.trials[0].value:.4f}); gains in {best_path}")
+    rows = compare(args.task, ["ppc", str(best_path)], space["payloads"], out / "evaluation", seed=args.seed)
+    print(compare_table(rows))
+    print(f"wrote {out}/best_gains.yaml, tuning_curve.png, optuna.db and evaluation/")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ppc-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -183,6 +204,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("tune", help="Optuna search of the PPC gains (SQLite study, resumable)")
+    p.add_argument("task")
+    p.add_argument("--space", default="ppc_default", help="search-space YAML or a name in tuning/search/")
+    p.add_argument("--trials", type=int, default=30)
+    p.add_argument("--storage", help="Optuna storage URL (default: sqlite:///OUT/optuna.db)")
+    p.add_argument("--study", help="study name (default: TASK_SPACE); an existing study is resumed")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="output folder (default: runs/tune_TASK)")
+    p.set_defaults(func=cmd_tune)
     return parser
 
 
