@@ -1,0 +1,260 @@
+"""The collision world of the planner and the bounds: FCL objects built from the scene's MJCF.
+
+One source of truth: the obstacles are the scene's geoms whose body is not moved by the arm
+joints, the arm's links are its capsules, posed by MuJoCo forward kinematics (mj_kinematics on a
+private MjData). Obstacles may instead come from a point cloud (see `ppc_gym.planning.pointcloud`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import fcl
+import mujoco
+import numpy as np
+
+from ppc_gym.plant.model import load_model
+
+_GEOM = mujoco.mjtGeom
+PLANE_THICKNESS = 0.1  # m: a plane becomes a slab this thick below its surface (FCL planes lack distances)
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The closest (or penetrating) pair of a configuration: arm link, obstacle, signed distance."""
+
+    link: str
+    obstacle: str
+    distance: float
+
+
+def robot_bodies(model: mujoco.MjModel, joint_ids) -> np.ndarray:
+    """Bodies moved by the given joints (their bodies and every descendant)."""
+    moving = np.zeros(model.nbody, dtype=bool)
+    moving[model.jnt_bodyid[np.asarray(joint_ids, dtype=int)]] = True
+    for b in range(1, model.nbody):  # MuJoCo orders parents before children
+        moving[b] |= moving[model.body_parentid[b]]
+    return moving
+
+
+def fcl_geometry(gtype: int, size: np.ndarray):
+    """The FCL shape of a MuJoCo geom (MuJoCo sizes are half-lengths; FCL takes full lengths)."""
+    if gtype == _GEOM.mjGEOM_BOX:
+        return fcl.Box(*(2.0 * size[:3]))
+    if gtype == _GEOM.mjGEOM_CAPSULE:
+        return fcl.Capsule(size[0], 2.0 * size[1])
+    if gtype == _GEOM.mjGEOM_CYLINDER:
+        return fcl.Cylinder(size[0], 2.0 * size[1])
+    if gtype == _GEOM.mjGEOM_SPHERE:
+        return fcl.Sphere(size[0])
+    if gtype == _GEOM.mjGEOM_ELLIPSOID:
+        return fcl.Ellipsoid(*size[:3])
+    if gtype == _GEOM.mjGEOM_PLANE:
+        # MuJoCo planes are infinite; a zero size means "infinite" there too. A finite slab keeps
+        # distance queries (which FCL does not support for half-spaces with every shape) exact above it.
+        half = [s if s > 0 else 10.0 for s in size[:2]]
+        return fcl.Box(2 * half[0], 2 * half[1], PLANE_THICKNESS)
+    raise ValueError(f"geom type {mujoco.mjtGeom(gtype).name} is not supported by the collision world")
+
+
+def geom_transform(gtype: int, pos: np.ndarray, mat: np.ndarray) -> fcl.Transform:
+    R = np.asarray(mat, dtype=float).reshape(3, 3)
+    p = np.asarray(pos, dtype=float)
+    if gtype == _GEOM.mjGEOM_PLANE:
+        p = p - R[:, 2] * (PLANE_THICKNESS / 2)  # the slab's top face is the plane
+    return fcl.Transform(R, p)
+
+
+def _collides_with(model, g1: int, g2: int) -> bool:
+    """MuJoCo's contype/conaffinity rule, so FCL checks the pairs that MuJoCo checks."""
+    return bool((model.geom_contype[g1] & model.geom_conaffinity[g2])
+                or (model.geom_contype[g2] & model.geom_conaffinity[g1]))
+
+
+def _excluded_body_pairs(model) -> set[tuple[int, int]]:
+    """Body pairs in <contact><exclude> (e.g. torso and upper shoulder, which touch at the mount)."""
+    pairs = set()
+    for sig in model.exclude_signature:
+        b1, b2 = int(sig) >> 16, int(sig) & 0xFFFF
+        pairs |= {(b1, b2), (b2, b1)}
+    return pairs
+
+
+class CollisionWorld:
+    """Arm capsules against obstacles, in the joint coordinates of a task (`joints`)."""
+
+    def __init__(self, model, joints: list[str], obstacles: list[tuple[str, object, fcl.Transform]] | None = None,
+                 margin: float = 0.0):
+        self.model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
+        self.data = mujoco.MjData(self.model)
+        self.joints = list(joints)
+        self.joint_ids = np.array([self._joint_id(j) for j in self.joints])
+        self.qpos_adr = self.model.jnt_qposadr[self.joint_ids]
+        self.lower, self.upper = self.model.jnt_range[self.joint_ids].T.copy()
+        self.margin = float(margin)
+        moving = robot_bodies(self.model, self.joint_ids)
+        self._link_geoms = self._collidable(np.flatnonzero(moving[self.model.geom_bodyid]))
+        self.links = [self._geom_name(g) for g in self._link_geoms]
+        self._link_shapes = [self._fcl_shape(g) for g in self._link_geoms]
+        self._links = [fcl.CollisionObject(shape, fcl.Transform()) for shape in self._link_shapes]
+        if obstacles is None:
+            obstacles = self._mjcf_obstacles(np.flatnonzero(~moving[self.model.geom_bodyid]))
+        if not obstacles:
+            raise ValueError("collision world has no obstacles")
+        self.obstacle_names = [name for name, _, _ in obstacles]
+        # FCL results name the geometries, not the objects: keep geometry -> name
+        self._obstacle_of = {id(shape): name for name, shape, _ in obstacles}
+        self._obstacle_shapes = [shape for _, shape, _ in obstacles]
+        self._obstacle_objects = [fcl.CollisionObject(shape, tf) for _, shape, tf in obstacles]
+        self._skip = self._skipped_pairs()
+        self.manager = fcl.DynamicAABBTreeCollisionManager()
+        self.manager.registerObjects(self._obstacle_objects)
+        self.manager.setup()
+        self._link_manager, self._pairwise_links = self._split_links()
+        self.queries = 0  # configurations evaluated (for benchmarks)
+
+    @classmethod
+    def from_task(cls, task, margin: float = 0.0) -> "CollisionWorld":
+        """The world of a task's scene (task.extra["scene"], else its model) in its joints."""
+        scene = task.extra.get("scene") or task.model
+        return cls(scene, task.joints, margin=margin)
+
+    # --- building -------------------------------------------------------------------------------
+    def _joint_id(self, name: str) -> int:
+        j = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if j < 0:
+            raise ValueError(f"joint {name!r} is not in the model")
+        return j
+
+    def _geom_name(self, g: int) -> str:
+        return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+
+    def _collidable(self, geoms) -> np.ndarray:
+        m = self.model
+        return np.array([g for g in geoms if m.geom_contype[g] or m.geom_conaffinity[g]], dtype=int)
+
+    def _fcl_shape(self, g: int):
+        return fcl_geometry(int(self.model.geom_type[g]), self.model.geom_size[g])
+
+    def _mjcf_obstacles(self, geoms) -> list[tuple[str, object, fcl.Transform]]:
+        mujoco.mj_kinematics(self.model, self.data)  # obstacles are static: pose them once
+        obstacles = []
+        for g in self._collidable(geoms):
+            if not any(_collides_with(self.model, g, link) for link in self._link_geoms):
+                continue  # MuJoCo never checks this geom against the arm: neither do we
+            tf = geom_transform(int(self.model.geom_type[g]), self.data.geom_xpos[g], self.data.geom_xmat[g])
+            obstacles.append((self._geom_name(g), self._fcl_shape(g), tf))
+        return obstacles
+
+    def _skipped_pairs(self) -> set[tuple[str, str]]:
+        """(link, obstacle) pairs MuJoCo excludes; only MJCF obstacles can be excluded by name."""
+        m, skip = self.model, set()
+        excluded = _excluded_body_pairs(m)
+        for link_g, link in zip(self._link_geoms, self.links):
+            for name in self.obstacle_names:
+                g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+                if g >= 0 and (m.geom_bodyid[link_g], m.geom_bodyid[g]) in excluded:
+                    skip.add((link, name))
+        return skip
+
+    def _split_links(self):
+        """Links with an excluded pair are checked pair by pair; the rest go into one manager."""
+        pairwise = sorted({self.links.index(link) for link, _ in self._skip})
+        managed = [obj for i, obj in enumerate(self._links) if i not in pairwise]
+        manager = fcl.DynamicAABBTreeCollisionManager()
+        manager.registerObjects(managed)
+        manager.setup()
+        return manager, pairwise
+
+    # --- posing ---------------------------------------------------------------------------------
+    def check_limits(self, q) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (len(self.joints),):
+            raise ValueError(f"configuration needs {len(self.joints)} entries ({self.joints}), got shape {q.shape}")
+        return q
+
+    def out_of_limits(self, q, tol: float = 1e-9) -> list[str]:
+        """Names of the joints of q outside their range."""
+        q = self.check_limits(q)
+        bad = (q < self.lower - tol) | (q > self.upper + tol)
+        return [f"{self.joints[j]}={q[j]:.4f} not in [{self.lower[j]:.4f}, {self.upper[j]:.4f}]"
+                for j in np.flatnonzero(bad)]
+
+    def pose(self, q) -> None:
+        """Move the arm capsules to configuration q (forward kinematics only)."""
+        self.data.qpos[self.qpos_adr] = self.check_limits(q)
+        mujoco.mj_kinematics(self.model, self.data)
+        for obj, g in zip(self._links, self._link_geoms):
+            obj.setTransform(fcl.Transform(self.data.geom_xmat[g].reshape(3, 3), self.data.geom_xpos[g]))
+        self.queries += 1
+
+    # --- queries --------------------------------------------------------------------------------
+    def _link_distance(self, i: int) -> tuple[float, str]:
+        """Signed distance of link i to the nearest obstacle (negative: penetration depth)."""
+        link = self.links[i]
+        if not any((link, o) in self._skip for o in self.obstacle_names):
+            data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
+            self.manager.distance(self._links[i], data, fcl.defaultDistanceCallback)
+            res = data.result
+            other = res.o2 if res.o1 is self._link_shapes[i] else res.o1
+            return float(res.min_distance), self._obstacle_of.get(id(other), "?")
+        best = (np.inf, "?")
+        for name, obj in zip(self.obstacle_names, self._obstacle_objects):
+            if (link, name) in self._skip:
+                continue
+            res = fcl.DistanceResult()
+            d = fcl.distance(self._links[i], obj, fcl.DistanceRequest(enable_signed_distance=True), res)
+            best = min(best, (float(d), name))
+        return best
+
+    def link_distances(self, q) -> dict[str, float]:
+        """Signed distance of every arm link to the nearest obstacle, m."""
+        self.pose(q)
+        return {link: self._link_distance(i)[0] for i, link in enumerate(self.links)}
+
+    def closest(self, q) -> Contact:
+        """The link and obstacle that come closest at q, and their signed distance."""
+        self.pose(q)
+        d, i, name = self._closest_pair()
+        return Contact(self.links[i], name, d)
+
+    def _closest_pair(self):
+        best = (np.inf, -1, "?")
+        for i in range(len(self.links)):
+            d, name = self._link_distance(i)
+            if d < best[0]:
+                best = (d, i, name)
+        return best
+
+    def min_distance(self, q) -> float:
+        """Smallest signed arm-obstacle distance at q, m.
+
+        Exact (to FCL's GJK tolerance) where the arm is free; a negative value means contact, and
+        its size is only a lower bound of the penetration (FCL stops at the first overlap).
+        Each link is queried on its own: a manager-against-manager query was up to 1 mm off.
+        """
+        self.pose(q)
+        return float(min(self._link_distance(i)[0] for i in range(len(self.links))))
+
+    def min_distances(self, Q) -> np.ndarray:
+        """min_distance for every row of Q, shape (N, n) -> (N,)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        return np.array([self.min_distance(q) for q in Q])
+
+    def in_collision(self, q, margin: float | None = None) -> bool:
+        """True where the arm comes closer than the clearance margin (default: the world's)."""
+        margin = self.margin if margin is None else margin
+        if margin > 0:
+            return self.min_distance(q) < margin
+        return self._touching(q)  # a boolean test is about twice as fast as a distance
+
+    def _touching(self, q) -> bool:
+        self.pose(q)
+        self._link_manager.update()
+        data = fcl.CollisionData()
+        self._link_manager.collide(self.manager, data, fcl.defaultCollisionCallback)
+        if data.result.is_collision:
+            return True
+        return any(self._link_distance(i)[0] <= 0 for i in self._pairwise_links)
+
+    def is_free(self, q, margin: float | None = None) -> bool:
+        return not self.in_collision(q, margin)
