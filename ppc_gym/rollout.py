@@ -111,14 +111,18 @@ class ClosedLoop:
         while self.k < stop and not self.controller.halted:
             self.step()
 
-    def arrays(self, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
+    def last(self, key: str):
+        """The record of the last step for key (one of KEYS)."""
+        return self._rec[key][-1]
+
+    def arrays(self, start: int = 0, stop: int | None = None, keys=KEYS) -> dict[str, np.ndarray]:
         """Records of steps start..stop-1 as arrays (N, n), or (N,) for contact."""
         stop = self.k if stop is None else stop
         out = {}
-        for key in self.KEYS:
-            rows = self._rec[key][start:stop]
+        for key in keys:
             if key in ("lambda1", "lambda2") and not self.has_lambda:
                 continue
+            rows = self._rec[key][start:stop]
             dtype = bool if key in ("saturated", "domain_violation", "contact") else float
             out[key] = np.array(rows, dtype=dtype) if rows else np.zeros((0,) if key == "contact" else
                                                                           (0, self.plant.n), dtype=dtype)

@@ -1,14 +1,29 @@
-"""Registration of the env ids defined in envs/ (one YAML file per id)."""
+"""Registration of the env ids defined in envs/ (one YAML file per id).
+
+A task file (model, joints, reference, bounds) registers an env on that task. A file with
+`generic: true` registers the generic env, its `kwargs` being the defaults of gym.make.
+"""
 from __future__ import annotations
 
 import gymnasium as gym
+import yaml
+
+ENTRY_POINT = "ppc_gym.envs.tracking:PPCTrackingEnv"
+
+
+def env_kwargs(path) -> dict:
+    """The gym.make defaults of the id defined by the file at path."""
+    raw = yaml.safe_load(path.read_text()) or {}
+    if raw.get("generic"):
+        return dict(raw.get("kwargs") or {})
+    return {"task": path.stem}
 
 
 def register_envs() -> None:
     """Register every id found in envs/; safe to call more than once."""
     from ppc_gym.tasks import task_files
 
-    for env_id in task_files():
+    for env_id, path in task_files().items():
         if env_id in gym.registry:
             continue
-        gym.register(id=env_id, entry_point="ppc_gym.envs.tracking:PPCTrackingEnv", kwargs={"task": env_id})
+        gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs=env_kwargs(path))

@@ -1,0 +1,82 @@
+"""A Task for any MJCF arm, from the keyword arguments of PPCTracking-v0 (nothing about Baxter)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ppc_gym.planning.trajectory import Reference
+from ppc_gym.plant import Plant
+from ppc_gym.tasks import Task, task_from_dict
+
+
+def actuated_hinges(model_xml: str | Path) -> list[str]:
+    """Names of every hinge joint driven by an actuator, in actuator order (Plant's default)."""
+    plant = Plant(_model_path(model_xml))
+    return list(plant.joint_names)
+
+
+def _model_path(model_xml) -> str:
+    if model_xml is None:
+        raise ValueError("PPCTracking-v0 needs model_xml=PATH (an MJCF arm with hinge joints driven by "
+                         "torque actuators)")
+    path = Path(model_xml)
+    if not path.exists():
+        raise ValueError(f"model_xml {str(path)!r} does not exist")
+    try:
+        mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as exc:
+        raise ValueError(f"model_xml {str(path)!r} is not a loadable MJCF model: {exc}") from None
+    return str(path.resolve())
+
+
+def _reference_spec(reference, n: int) -> tuple[dict, float, dict]:
+    """(task reference spec, duration, planning extras) from the reference kwarg."""
+    if isinstance(reference, Reference):
+        reference = {"t": reference.t, "q_d": reference.q}
+    if not isinstance(reference, dict):
+        raise ValueError("reference must be a dict with arrays 't' and 'q_d', or with 'start' and 'goal' "
+                         f"to plan, got {type(reference).__name__}")
+    if "t" in reference and "q_d" in reference:
+        t = np.asarray(reference["t"], dtype=float)
+        q_d = np.asarray(reference["q_d"], dtype=float)
+        if q_d.ndim != 2 or q_d.shape[1] != n:
+            raise ValueError(f"reference q_d must have shape (N, {n}) (one column per joint), got {q_d.shape}")
+        if t.ndim != 1 or t.size < 2:
+            raise ValueError(f"reference t must have shape (N,) with N >= 2, got {t.shape}")
+        spec = {"kind": "arrays", "t": t.tolist(), "q_d": q_d.tolist()}
+        return spec, float(t[-1] - t[0]), {}
+    if "start" in reference and "goal" in reference:
+        extra = {k: v for k, v in reference.items() if k not in ("duration_s",)}
+        for key in ("start", "goal"):
+            if np.shape(extra[key]) != (n,):
+                raise ValueError(f"reference {key} needs {n} joint values, got {np.shape(extra[key])}")
+        return {"kind": "planned"}, float(reference.get("duration_s", 0.0)), extra
+    raise ValueError(f"reference needs keys ('t', 'q_d') or ('start', 'goal'), got {sorted(reference)}")
+
+
+def _w1(w1, n: int, planned: bool):
+    if w1 is None or w1 == "search":
+        if not planned:
+            raise ValueError("w1 is needed with a reference given as arrays: give w1=[...] (rad, one per joint), "
+                             "or give reference start/goal so that the bounds are searched from the scene")
+        return "search"
+    arr = np.broadcast_to(np.asarray(w1, dtype=float), (n,))
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"w1 must be > 0 for every joint, got {arr.tolist()}")
+    return arr.tolist()
+
+
+def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCTracking-v0",
+                 speed_limit=None) -> Task:
+    """The Task of PPCTracking-v0: model, controlled joints, reference and bounds."""
+    path = _model_path(model_xml)
+    joints = list(joints) if joints is not None else actuated_hinges(path)
+    Plant(path, joints=joints)  # names every joint that is not an actuated hinge
+    spec, duration, extra = _reference_spec(reference, len(joints))
+    raw = {"id": env_id, "model": path, "joints": joints, "duration_s": duration, "reference": spec,
+           "w1": _w1(w1, len(joints), spec["kind"] == "planned"), **extra}
+    if speed_limit is not None:
+        raw["speed_limit"] = np.broadcast_to(np.asarray(speed_limit, dtype=float), (len(joints),)).tolist()
+    return task_from_dict(raw, f"{env_id} kwargs")

@@ -1,0 +1,76 @@
+"""What the env needs from the scene besides the plant: arm-to-scene clearance and a renderer."""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from ppc_gym.plant import Plant
+
+CLEARANCE_MAX_M = 1.0  # distances are searched up to this far; a farther scene reads as 1 m
+
+
+class Clearance:
+    """Smallest distance between the arm's geoms and the scene's, from MuJoCo's own geometry.
+
+    The pairs are those MuJoCo could put in contact: compatible contype/conaffinity, not excluded
+    in the MJCF, not a parent and child body (MuJoCo's parent filter). No pairs: None.
+    """
+
+    def __init__(self, plant: Plant):
+        self.model, self.data = plant.model, plant.data
+        self.pairs = _candidate_pairs(plant.model, plant._robot_geom)
+        self._fromto = np.zeros(6)
+
+    def min_distance(self) -> float | None:
+        if not self.pairs:
+            return None
+        m, d = self.model, self.data
+        return float(min(mujoco.mj_geomDistance(m, d, g1, g2, CLEARANCE_MAX_M, self._fromto)
+                         for g1, g2 in self.pairs))
+
+
+def _candidate_pairs(m: mujoco.MjModel, robot_geom: np.ndarray) -> list[tuple[int, int]]:
+    excluded = {int(s) for s in m.exclude_signature}
+    weld, parent_weld = m.body_weldid, m.body_weldid[m.body_parentid]
+    robot = [g for g in np.flatnonzero(robot_geom) if m.geom_contype[g] or m.geom_conaffinity[g]]
+    scene = [g for g in np.flatnonzero(~robot_geom) if m.geom_contype[g] or m.geom_conaffinity[g]]
+    pairs = []
+    for g1 in robot:
+        for g2 in scene:
+            if not (m.geom_contype[g1] & m.geom_conaffinity[g2] or m.geom_contype[g2] & m.geom_conaffinity[g1]):
+                continue
+            b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
+            if (b1 << 16) + b2 in excluded or (b2 << 16) + b1 in excluded:
+                continue
+            w1, w2 = weld[b1], weld[b2]
+            if w1 and w2 and (w1 == parent_weld[w2] or w2 == parent_weld[w1]):
+                continue
+            pairs.append((int(g1), int(g2)))
+    return pairs
+
+
+class _Renderer:
+    """Gymnasium's MuJoCo renderer with a camera framing the arm (any model, no named camera needed)."""
+
+    def __init__(self, model, data, plant: Plant, width: int, height: int):
+        from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+
+        bodies = np.flatnonzero(plant._robot_bodies())
+        mujoco.mj_kinematics(model, data)
+        base = data.xpos[bodies[0]].copy()
+        reach = float(np.linalg.norm(data.xpos[bodies] - base, axis=1).max()) + 0.1
+        camera = {"lookat": base + np.array([0.0, 0.0, 0.25 * reach]), "distance": 3.0 * reach,
+                  "azimuth": 150.0, "elevation": -20.0}
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        self._renderer = MujocoRenderer(model, data, default_cam_config=camera, width=width, height=height)
+
+    def render(self, mode: str):
+        return self._renderer.render(mode)
+
+    def close(self):
+        self._renderer.close()
+
+
+def make_renderer(model, data, plant: Plant, width: int, height: int) -> _Renderer:
+    return _Renderer(model, data, plant, width, height)

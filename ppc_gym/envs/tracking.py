@@ -1,0 +1,400 @@
+"""PPCTrackingEnv: safe trajectory tracking in which the proposed PPC law is the inner loop."""
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ppc_gym.control import ProposedPPC
+from ppc_gym.envs.gains import GAINS, GainSpace, chi_at
+from ppc_gym.envs.scene import Clearance
+from ppc_gym.plant import Plant
+from ppc_gym.plant.model import MAX_PAYLOAD_KG
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.planning.trajectory import Reference
+from ppc_gym.rollout import ClosedLoop
+from ppc_gym.tasks import Task, load_task
+
+DEFAULT_T_U = 0.1  # s: the default of the shipped gain sets, chosen from the t_u sweep in the README
+OBS_CLIP = 10.0  # observations are clipped to +-OBS_CLIP so that the space is bounded
+MIN_SPEED_SCALE = 0.1  # rad/s: floor of the default speed scale (a joint the reference keeps still)
+
+
+class PPCTrackingEnv(gym.Env):
+    """Track a joint reference with the proposed PPC law; the agent sets the law's gains.
+
+    The law (SPEC 3) runs at every physics step; every `decision_interval` physics steps the
+    agent chooses a_j, c_j and w2_j for every joint. w1_j is the safety bound from the geometry
+    and is not an action. With `decision="episode"` an episode is a single step: one gain set
+    for the whole run (black-box tuners such as Optuna).
+
+    ## Action space
+
+    `Box(-1, 1, (3n,), float32)`, mapped on log scales to the ranges `a_range`, `c_range`,
+    `w2_range` (a (low, high) pair or one per joint): x = -1 is low, x = 1 is high.
+
+    | index | gain | default range | meaning |
+    |---|---|---|---|
+    | 0 .. n-1 | a_j | 1 .. 100 | gain of the virtual control theta = -a chi |
+    | n .. 2n-1 | c_j | 1 .. 300 | torque gain, tau = -c beta delta |
+    | 2n .. 3n-1 | w2_j | 0.5 .. 20 rad/s | bound of lambda2 = alpha dq + a chi |
+
+    Action policy: finite values outside [-1, 1] are clipped (`info["action_clipped"]`); NaN or
+    inf is a `ValueError` naming the entries, raised before anything changes. Gains that would
+    put |lambda2_j| past `domain_margin` * w2_j at once (raising a_j or lowering w2_j can) are
+    projected to the nearest admissible action (`info["projected"]`, per joint).
+
+    ## Observation space
+
+    `Box(-10, 10, (7n + 2,), float32)`, every entry clipped to +-10; it reads the true state.
+
+    | index | observation | scale |
+    |---|---|---|
+    | 0 .. n-1 | e_j = q_j - q_dj | / w1_j |
+    | n .. 2n-1 | lambda2_j with the current gains | / w2_j |
+    | 2n .. 3n-1 | dq_j | / speed limit v_j |
+    | 3n .. 4n-1 | dq_dj | / v_j |
+    | 4n .. 5n-1 | a_j | action coordinate in [-1, 1] |
+    | 5n .. 6n-1 | c_j | action coordinate |
+    | 6n .. 7n-1 | w2_j | action coordinate |
+    | 7n | phase t / T of the reference | 0 .. 1 |
+    | 7n + 1 | alpha(t) | 0 .. 1 |
+
+    ## Reward
+
+    Per physics step k the cost rate is mean_j (e_j/w1_j)^2 + `effort_weight` mean_j
+    (tau_j/tau_max_j)^2; a step's reward is minus the sum of the rates over its physics steps
+    divided by `decision_interval`, so the return is the same with either decision mode. A
+    termination subtracts `violation_penalty` (default 100).
+
+    ## Termination, truncation, cost
+
+    Terminated when, for t >= t_u, some |e_j| >= w1_j (the bound is broken); when the arm touches
+    the scene (`Plant.contact`); on a safety halt (the law's, or |e_j| > `halt_limit` when given);
+    when the law leaves its domain (`terminate_on_domain_violation`, default True, SPEC 3); or if
+    the simulation stops being finite. Truncated at the end of the reference. `info["cost"]` is
+    1.0 for a step with a broken bound, a contact, a halt or a domain violation, else 0.0.
+    `info["terminated_by"]` names the cause.
+
+    ## Info
+
+    `t`, `gains` (physical a, c, w2), `action_clipped`, `projected`, `cost`, `rmste` (per joint,
+    so far), `max_error_ratio` (max |e_j|/w1_j for t >= t_u, so far), `min_clearance_m` (arm to
+    scene, MuJoCo distance at each decision; None without obstacles), `saturation_fraction` (so
+    far), `saturated` (any joint this step), `payload_kg`, `terminated_by`.
+
+    ## Arguments
+
+    `task` (env id, case name or Task) or, for any arm, `model_xml`, `joints`, `reference`, `w1`
+    (see `ppc_gym.envs.generic`); `gravity_compensation`, `plant_options`; `decision_interval`
+    (physics steps, default 50), `decision` ("step" or "episode"); `a_range`, `c_range`,
+    `w2_range`; `t_u`; `initial_gains`; `payload_kg` or `payload_range` (sampled per episode from
+    the env's RNG; `reset(options={"payload": kg})` overrides); `duration_s` (cut the reference);
+    `speed_limit`; reward and termination settings above; `record_trace` (keep the full trace,
+    `trace()`); `render_mode` ("rgb_array", "human"), `width`, `height`.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
+
+    def __init__(self, task: str | Task | None = None, *, model_xml=None, joints=None, reference=None, w1=None,
+                 gravity_compensation: bool = True, plant_options: PlantOptions | None = None,
+                 decision_interval: int = 50, decision: str = "step", a_range=None, c_range=None, w2_range=None,
+                 t_u: float | None = None, initial_gains: dict | None = None, payload_kg: float | None = None,
+                 payload_range=None, duration_s: float | None = None, speed_limit=None,
+                 effort_weight: float = 0.01, violation_penalty: float = 100.0, domain_margin: float = 0.9,
+                 terminate_on_domain_violation: bool = True, halt_limit=None, record_trace: bool = False,
+                 render_mode: str | None = None, width: int = 640, height: int = 480):
+        self.task = _resolve_task(task, model_xml, joints, reference, w1, speed_limit)
+        options = plant_options or PlantOptions()
+        if gravity_compensation != options.gravity_compensation:
+            options = PlantOptions(**{**options.__dict__, "gravity_compensation": bool(gravity_compensation)})
+        self.plant = Plant(self.task.model, joints=self.task.joints, options=options)
+        self.reference = _cut(self.task.reference(self.plant.dt), duration_s)
+        self.w1 = np.asarray(self.task.w1(self.plant.dt), dtype=float)
+        n = self.n = self.plant.n
+        self._check_settings(decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode)
+        self.decision_interval, self.decision = int(decision_interval), decision
+        self.gain_space = GainSpace(n, a_range, c_range, w2_range)
+        defaults = _task_gains(self.task)
+        self.t_u = float(t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U))
+        self.initial_gains = self._initial_gains(initial_gains or defaults)
+        self.law = ProposedPPC(w1=self.w1, t_u=self.t_u, **self.initial_gains)
+        self.loop = ClosedLoop(self.plant, self.law, self.reference, record_lambda=record_trace)
+        self.payload_kg, self.payload_range = _payload_settings(self.task, payload_kg, payload_range)
+        self.speed_scale = _speed_scale(self.task, self.reference, speed_limit)
+        self.effort_weight, self.violation_penalty = float(effort_weight), float(violation_penalty)
+        self.domain_margin = float(domain_margin)
+        self.terminate_on_domain_violation = bool(terminate_on_domain_violation)
+        self.halt_limit = None if halt_limit is None else np.broadcast_to(np.asarray(halt_limit, float), (n,)).copy()
+        self.record_trace = bool(record_trace)
+        self.clearance = Clearance(self.plant)
+        self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
+        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (7 * n + 2,), np.float32)
+        self.render_mode, self._width, self._height, self._renderer = render_mode, int(width), int(height), None
+        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / (self.decision_interval * self.plant.dt)))}
+        self._stats = None
+
+    # ----- settings -------------------------------------------------------------------------------
+    @staticmethod
+    def _check_settings(decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode):
+        if int(decision_interval) != decision_interval or decision_interval < 1:
+            raise ValueError(f"decision_interval must be a positive whole number of physics steps, got {decision_interval}")
+        if decision not in ("step", "episode"):
+            raise ValueError(f"decision must be 'step' or 'episode', got {decision!r}")
+        if not 0.0 < domain_margin < 1.0:
+            raise ValueError(f"domain_margin must lie in (0, 1), got {domain_margin}")
+        if effort_weight < 0 or violation_penalty < 0:
+            raise ValueError(f"effort_weight and violation_penalty must be >= 0, got {effort_weight}, {violation_penalty}")
+        if render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+
+    def _initial_gains(self, gains: dict) -> dict[str, np.ndarray]:
+        """Gains in effect before the first action (shown in the first observation), within range."""
+        missing = [g for g in GAINS if g not in gains]
+        if missing:
+            raise ValueError(f"initial_gains needs {list(GAINS)}, missing {missing}")
+        space = self.gain_space
+        return {g: np.clip(np.broadcast_to(np.asarray(gains[g], dtype=float), (self.n,)),
+                           space.ranges[g][:, 0], space.ranges[g][:, 1]) for g in GAINS}
+
+    # ----- gymnasium API --------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        payload = options.pop("payload", None)
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; known: ['payload']")
+        payload = self._episode_payload(payload)
+        self.loop.reset(payload_kg=payload, seed=int(self.np_random.integers(2**31)))
+        self._gains = {g: v.copy() for g, v in self.initial_gains.items()}
+        self.law.set_gains(**self._gains)
+        self._stats = _EpisodeStats(self.n, payload, self.clearance.min_distance())
+        return self._observation(), self._info(clipped=False, projected=np.zeros(self.n, bool), cost=0.0, cause=None)
+
+    def step(self, action):
+        if self._stats is None:
+            raise RuntimeError("call reset() before step()")
+        if self.loop.k >= self.loop.steps or self._stats.over:
+            raise RuntimeError("the episode is over: call reset()")
+        x, clipped = self._validated(action)
+        x, projected = self._admissible(x)
+        self._gains = self.gain_space.to_gains(x)
+        self.law.set_gains(**self._gains)
+        k0 = self.loop.k
+        steps = self.loop.steps - k0 if self.decision == "episode" else self.decision_interval
+        cause = self._run(steps)
+        reward, cost = self._account(k0, cause)
+        obs = self._observation()
+        if cause is None and not np.all(np.isfinite(obs)):
+            cause, cost = "unstable", 1.0
+            reward -= self.violation_penalty
+        terminated = cause is not None
+        truncated = not terminated and self.loop.k >= self.loop.steps
+        self._stats.over = terminated or truncated
+        return np.nan_to_num(obs, nan=0.0), reward, terminated, truncated, self._info(clipped, projected, cost, cause)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; make the env with render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            from ppc_gym.envs.scene import make_renderer
+
+            self._renderer = make_renderer(self.plant.model, self.plant.data, self.plant, self._width, self._height)
+        return self._renderer.render(self.render_mode)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ----- the closed loop ------------------------------------------------------------------------
+    def _validated(self, action) -> tuple[np.ndarray, bool]:
+        x = np.asarray(action, dtype=float)
+        if x.shape != (3 * self.n,):
+            raise ValueError(f"action must have shape ({3 * self.n},) (a, c, w2 per joint), got {x.shape}")
+        bad = np.flatnonzero(~np.isfinite(x))
+        if bad.size:
+            raise ValueError(f"action entries {bad.tolist()} are not finite ({x[bad].tolist()}); "
+                             "actions must be finite numbers (values outside [-1, 1] are clipped)")
+        clipped = bool(np.any(np.abs(x) > 1.0))
+        return np.clip(x, -1.0, 1.0), clipped
+
+    def _admissible(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Project the action so that the new gains keep |lambda2| within the margin at once."""
+        k = min(self.loop.k, self.loop.steps - 1)
+        q, dq = self._state()
+        al = self.law.alpha(float(self.reference.t[k]))
+        chi = chi_at(al * (q - self.reference.q[k]), self.w1)
+        return self.gain_space.project(x, al * dq, chi, self.domain_margin)
+
+    def _run(self, steps: int) -> str | None:
+        """Physics steps until the decision ends or a termination cause; returns the cause."""
+        loop, law, stop = self.loop, self.law, min(self.loop.steps, self.loop.k + steps)
+        check_halt = self.halt_limit is not None
+        t, qd = self.reference.t, self.reference.q
+        while loop.k < stop:
+            k = loop.k
+            loop.step()
+            if law.violated:  # |lambda1| or |lambda2| reached its bound: judge the position bound exactly
+                if t[k] >= self.t_u and np.any(np.abs(loop.last("q") - qd[k]) >= self.w1):
+                    return "bound"
+                if self.terminate_on_domain_violation:
+                    return "domain"
+            if self.plant.contact:
+                return "contact"
+            if law.halted or (check_halt and np.any(np.abs(loop.last("q") - qd[k]) > self.halt_limit)):
+                return "halt"
+        return None
+
+    def _account(self, k0: int, cause: str | None) -> tuple[float, float]:
+        """Reward and cost of the physics steps k0..k, and the running episode figures."""
+        k1 = self.loop.k
+        rec = self.loop.arrays(k0, k1, keys=("q", "tau", "saturated"))
+        ratio = (rec["q"] - self.reference.q[k0:k1]) / self.w1
+        judged = self.reference.t[k0:k1] >= self.t_u
+        effort = rec["tau"] / self.plant.effort_limit
+        rate = np.mean(ratio * ratio, axis=1) + self.effort_weight * np.mean(effort * effort, axis=1)
+        reward = -float(rate.sum()) / self.decision_interval
+        self._stats.add(ratio * self.w1, ratio[judged], rec["saturated"], self.clearance.min_distance())
+        cost = 1.0 if cause is not None else 0.0
+        if cause is not None:
+            reward -= self.violation_penalty
+        return reward, cost
+
+    # ----- observation and info ---------------------------------------------------------------------
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The true joint state (not the encoders: the observation must not draw the plant's noise)."""
+        p = self.plant
+        return p.data.qpos[p.qpos_adr].copy(), p.data.qvel[p.dof_adr].copy()
+
+    def _observation(self) -> np.ndarray:
+        k = min(self.loop.k, self.loop.steps - 1)
+        t = float(self.reference.t[k])
+        q, dq = self._state()
+        lambda1, lambda2 = self.law.transformed_errors(t, q, dq, self.reference.q[k])
+        gain_coords = self.gain_space.to_action(self._gains)
+        obs = np.concatenate([(q - self.reference.q[k]) / self.w1, lambda2 / self.law.w2, dq / self.speed_scale,
+                              self.reference.dq[k] / self.speed_scale, gain_coords,
+                              [t / max(self.reference.duration, 1e-12), self.law.alpha(t)]])
+        return np.clip(obs, -OBS_CLIP, OBS_CLIP).astype(np.float32)
+
+    def _info(self, clipped: bool, projected: np.ndarray, cost: float, cause: str | None) -> dict:
+        s = self._stats
+        k = min(self.loop.k, self.loop.steps - 1)
+        return {"t": float(self.reference.t[k]), "gains": {g: v.tolist() for g, v in self._gains.items()},
+                "action_clipped": clipped, "projected": projected, "cost": cost, "terminated_by": cause,
+                "rmste": s.rmste(), "max_error_ratio": s.max_ratio.tolist(), "min_clearance_m": s.min_clearance,
+                "saturation_fraction": s.saturation_fraction(), "saturated": s.saturated_last,
+                "payload_kg": s.payload_kg}
+
+    # ----- helpers for users ----------------------------------------------------------------------------
+    def gains_to_action(self, a, c, w2) -> np.ndarray:
+        """The action that sets these gains (clipped into the ranges), as float32."""
+        return self.gain_space.to_action({"a": a, "c": c, "w2": w2}).astype(np.float32)
+
+    def trace(self):
+        """The episode's full trace (needs record_trace=True): the format of ppc_gym.rollout.Trace."""
+        if not self.record_trace:
+            raise RuntimeError("make the env with record_trace=True to keep the trace")
+        return self.loop.trace()
+
+    def _episode_payload(self, payload) -> float:
+        if payload is None:
+            if self.payload_range is None:
+                return self.payload_kg
+            low, high = self.payload_range
+            return float(self.np_random.uniform(low, high))
+        payload = float(payload)
+        if not (math.isfinite(payload) and 0.0 <= payload <= MAX_PAYLOAD_KG):
+            raise ValueError(f"payload must lie in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+        return payload
+
+
+class _EpisodeStats:
+    """Running figures of an episode for info: RMSTE, max |e|/w1, saturation, clearance."""
+
+    def __init__(self, n: int, payload_kg: float, clearance: float | None):
+        self.sum_sq, self.count = np.zeros(n), 0
+        self.max_ratio = np.zeros(n)
+        self.saturated_steps = np.zeros(n)
+        self.saturated_last = False
+        self.min_clearance = clearance
+        self.payload_kg = payload_kg
+        self.over = False
+
+    def add(self, e: np.ndarray, judged_ratio: np.ndarray, saturated: np.ndarray, clearance: float | None):
+        self.sum_sq += np.sum(e * e, axis=0)
+        self.count += e.shape[0]
+        if judged_ratio.size:
+            self.max_ratio = np.maximum(self.max_ratio, np.abs(judged_ratio).max(axis=0))
+        self.saturated_steps += saturated.sum(axis=0)
+        self.saturated_last = bool(saturated.any())
+        if clearance is not None:
+            self.min_clearance = clearance if self.min_clearance is None else min(self.min_clearance, clearance)
+
+    def rmste(self) -> list[float]:
+        return (np.sqrt(self.sum_sq / self.count) if self.count else np.zeros_like(self.sum_sq)).tolist()
+
+    def saturation_fraction(self) -> list[float]:
+        return (self.saturated_steps / self.count if self.count else self.saturated_steps).tolist()
+
+
+def _resolve_task(task, model_xml, joints, reference, w1, speed_limit) -> Task:
+    if model_xml is not None:
+        if task is not None:
+            raise ValueError("give either task (an env id or Task) or model_xml for a generic arm, not both")
+        from ppc_gym.envs.generic import generic_task
+
+        return generic_task(model_xml, reference, joints=joints, w1=w1, speed_limit=speed_limit)
+    if task is None:
+        raise ValueError("PPCTracking-v0 needs model_xml=PATH and reference=..., or task=ENV_ID")
+    if any(v is not None for v in (joints, reference, w1)):
+        raise ValueError("joints, reference and w1 go with model_xml; a task defines its own")
+    return task if isinstance(task, Task) else load_task(task)
+
+
+def _task_gains(task: Task) -> dict:
+    """The task's default PPC gains (a, c, w2, t_u) when it names a gain set, else the middle of the ranges."""
+    if "ppc" not in task.gains:
+        return {"a": 10.0, "c": 30.0, "w2": 3.0}
+    from ppc_gym.tuning.gains import load_gain_set
+
+    values = load_gain_set(task.gains["ppc"]).values
+    return {k: values[k] for k in ("a", "c", "w2", "t_u") if k in values}
+
+
+def _cut(reference: Reference, duration_s: float | None) -> Reference:
+    if duration_s is None:
+        return reference
+    if not duration_s > 0:
+        raise ValueError(f"duration_s must be > 0, got {duration_s}")
+    keep = reference.t <= duration_s + 0.5 * reference.dt
+    return Reference(t=reference.t[keep], q=reference.q[keep], dq=reference.dq[keep])
+
+
+def _payload_settings(task: Task, payload_kg, payload_range):
+    if payload_kg is not None and payload_range is not None:
+        raise ValueError("give payload_kg or payload_range, not both")
+    if payload_range is not None:
+        low, high = (float(v) for v in payload_range)
+        if not 0.0 <= low <= high <= MAX_PAYLOAD_KG:
+            raise ValueError(f"payload_range must satisfy 0 <= low <= high <= {MAX_PAYLOAD_KG} kg, got {payload_range}")
+        return task.payload_kg, (low, high)
+    payload = task.payload_kg if payload_kg is None else float(payload_kg)
+    if not 0.0 <= payload <= MAX_PAYLOAD_KG:
+        raise ValueError(f"payload_kg must lie in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+    return payload, None
+
+
+def _speed_scale(task: Task, reference: Reference, speed_limit) -> np.ndarray:
+    """Speed used to scale dq and dq_d: given, the task's limit, or the reference's peak speed."""
+    value = speed_limit if speed_limit is not None else task.speed_limit
+    if value is None:
+        return np.maximum(np.abs(reference.dq).max(axis=0), MIN_SPEED_SCALE)
+    scale = np.broadcast_to(np.asarray(value, dtype=float), (reference.q.shape[1],)).copy()
+    if np.any(scale <= 0):
+        raise ValueError(f"speed_limit must be > 0 for every joint, got {scale.tolist()}")
+    return scale
