@@ -5,6 +5,7 @@ joints, reference, error bounds w1 and default gain sets; `ppc_gym.experiment` r
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -24,7 +25,7 @@ class Task:
     model: str
     joints: list
     labels: list
-    duration_s: float
+    duration_s: float | None  # None: "auto", the planned reference's duration (set once planned)
     reference_spec: dict
     w1_spec: object  # list of floats, or "search" (Monte Carlo bounds from the scene)
     payload_kg: float = 0.0
@@ -32,7 +33,8 @@ class Task:
     speed_limit: list | None = None
     description: str = ""
     case: str | None = None
-    extra: dict = field(default_factory=dict)  # planner / bounds settings, start / goal
+    extra: dict = field(default_factory=dict)  # planner / bounds / trajectory settings, start / goal
+    case_gains: dict = field(default_factory=dict)  # case -> {controller: gain set}, over `gains`
 
     @property
     def name(self) -> str:
@@ -57,12 +59,16 @@ class Task:
         cache = self.__dict__.setdefault("_plans", {})
         if dt not in cache:
             cache[dt] = self._build(dt)
+            if self.duration_s is None:  # "auto": the task lasts as long as its reference
+                object.__setattr__(self, "duration_s", cache[dt]["reference"].duration)
         return cache[dt]
 
     def _build(self, dt: float) -> dict:
         spec = self.reference_spec
         kind = spec.get("kind")
         if kind == "sinusoid":
+            if self.duration_s is None:
+                raise ValueError(f"task {self.id}: duration_s 'auto' needs a planned reference")
             ref = sinusoid(spec["amplitude"], spec["period_s"], spec["offset"], self.duration_s, dt)
             return {"reference": ref}
         if kind == "arrays":
@@ -79,14 +85,15 @@ class Task:
 
 REQUIRED = ("id", "model", "joints", "duration_s", "reference", "w1")
 KNOWN = set(REQUIRED) | {"labels", "payload_kg", "gains", "speed_limit", "description", "case",
-                         "start", "goal", "planner", "bounds", "scene"}
+                         "start", "goal", "planner", "bounds", "scene", "trajectory"}
+CASE_GAINS = re.compile(r"gains_(case\d+)$")  # e.g. gains_case3: per-case gain sets over `gains`
 
 
 def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
     missing = [k for k in REQUIRED if k not in raw]
     if missing:
         raise ValueError(f"{source}: missing key(s) {missing}")
-    unknown = sorted(set(raw) - KNOWN)
+    unknown = sorted(k for k in set(raw) - KNOWN if not CASE_GAINS.match(k))
     if unknown:
         raise ValueError(f"{source}: unknown key(s) {unknown}; known: {sorted(KNOWN)}")
     joints = list(raw["joints"])
@@ -100,12 +107,22 @@ def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
             raise ValueError(f"{source}: 'w1' needs {len(joints)} positive entries, got {w1}")
     elif w1 != "search":
         raise ValueError(f"{source}: 'w1' must be a list or 'search', got {w1!r}")
-    extra = {k: raw[k] for k in ("start", "goal", "planner", "bounds", "scene") if k in raw}
+    extra = {k: raw[k] for k in ("start", "goal", "planner", "bounds", "scene", "trajectory") if k in raw}
+    case_gains = {CASE_GAINS.match(k).group(1): dict(v) for k, v in raw.items() if CASE_GAINS.match(k)}
+    duration = raw["duration_s"]
+    if duration == "auto":
+        if raw["reference"].get("kind") != "planned":
+            raise ValueError(f"{source}: duration_s 'auto' needs reference kind 'planned'")
+        duration = None
+    else:
+        duration = float(duration)
+        if not duration > 0:
+            raise ValueError(f"{source}: duration_s must be > 0 or 'auto', got {duration}")
     return Task(id=raw["id"], model=raw["model"], joints=joints, labels=labels,
-                duration_s=float(raw["duration_s"]), reference_spec=dict(raw["reference"]), w1_spec=w1,
+                duration_s=duration, reference_spec=dict(raw["reference"]), w1_spec=w1,
                 payload_kg=float(raw.get("payload_kg", 0.0)), gains=dict(raw.get("gains", {})),
                 speed_limit=raw.get("speed_limit"), description=raw.get("description", ""),
-                case=raw.get("case"), extra=extra)
+                case=raw.get("case"), extra=extra, case_gains=case_gains)
 
 
 def task_files() -> dict[str, Path]:
@@ -128,4 +145,6 @@ def load_task(name: str) -> Task:
     task = task_from_dict(raw, str(path))
     if payload is not None:
         task = replace(task, payload_kg=payload, case=case)
+    if task.case in task.case_gains:
+        task = replace(task, gains={**task.gains, **task.case_gains[task.case]})
     return task

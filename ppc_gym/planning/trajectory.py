@@ -61,3 +61,60 @@ def from_arrays(t, q_d, dt: float) -> Reference:
     spline = CubicSpline(t - t[0], q_d, bc_type="clamped")
     grid = time_grid(t[-1] - t[0], dt)
     return Reference(t=grid, q=spline(grid), dq=spline(grid, 1))
+
+
+def time_parameterise(path, speed_limit, accel_limit, dt: float, hold_s: float = 0.0,
+                      gridpoints: int | None = None) -> Reference:
+    """A C1 reference along a joint path, time-optimal within |dq_j| <= speed_limit_j and
+    |ddq_j| <= accel_limit_j (toppra), starting and ending at rest, sampled at dt.
+
+    The geometric curve is the clamped cubic spline through the waypoints, parameterised by
+    chord length; toppra's constant-acceleration parametrisation makes q_d C1 with bounded
+    q_d, dq_d. `hold_s` appends a rest at the goal (the controller settles there).
+    """
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    path = np.asarray(path, dtype=float)
+    n = path.shape[1] if path.ndim == 2 else 0
+    if path.ndim != 2 or path.shape[0] < 2:
+        raise ValueError(f"path needs at least two waypoints of shape (K, n), got {path.shape}")
+    vmax = _limit(speed_limit, n, "speed_limit")
+    amax = _limit(accel_limit, n, "accel_limit")
+    s = path_parameter(path)
+    curve = ta.SplineInterpolator(s, path, bc_type="clamped")
+    ta.setup_logging("WARNING")
+    instance = algo.TOPPRA([constraint.JointVelocityConstraint(np.c_[-vmax, vmax]),
+                            constraint.JointAccelerationConstraint(np.c_[-amax, amax])],
+                           curve, gridpoints=np.linspace(0.0, s[-1], gridpoints or _gridpoints(path)), parametrizer="ParametrizeConstAccel")
+    traj = instance.compute_trajectory(0.0, 0.0)
+    if traj is None:
+        raise RuntimeError("toppra found no time parameterisation of the path (limits too tight?)")
+    t = time_grid(traj.duration + max(hold_s, 0.0), dt)
+    inside = np.minimum(t, traj.duration)  # past the end: rest at the goal
+    q = traj(inside)
+    dq = np.where((t <= traj.duration)[:, None], traj(inside, 1), 0.0)
+    dq[0] = 0.0
+    q[0] = path[0]
+    return Reference(t=t, q=q, dq=dq)
+
+
+def path_parameter(path: np.ndarray) -> np.ndarray:
+    """Cumulative chord length of the waypoints (max-norm, rad), strictly increasing."""
+    steps = np.abs(np.diff(path, axis=0)).max(axis=1)
+    if np.any(steps <= 0):
+        raise ValueError("path has repeated waypoints")
+    return np.r_[0.0, np.cumsum(steps)]
+
+
+def _gridpoints(path: np.ndarray) -> int:
+    # toppra's grid must resolve the spline between waypoints: a few hundred points is ample
+    return int(np.clip(50 * path.shape[0], 200, 2000))
+
+
+def _limit(value, n: int, name: str) -> np.ndarray:
+    v = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+    if not np.all(np.isfinite(v)) or np.any(v <= 0):
+        raise ValueError(f"{name} must be {n} positive finite values, got {value}")
+    return v

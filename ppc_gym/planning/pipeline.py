@@ -1,0 +1,184 @@
+"""Scene -> plan -> trajectory -> bounds for a task with `reference: {kind: planned}` (SPEC 1).
+
+`plan_task(task, dt)` returns {"reference": Reference, "w1": array, "report": dict} and caches
+it on disk (npz + json) under ~/.cache/ppc_gym or $PPC_GYM_CACHE, keyed by a hash of everything
+that decides the result: scene files, joints, start/goal, planner/bounds/trajectory settings,
+speed limits, dt. The same inputs give the same result (OMPL and numpy are seeded).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ppc_gym.data import data_file
+from ppc_gym.planning.trajectory import Reference, time_parameterise
+
+CACHE_VERSION = 1  # bump when the pipeline's algorithm changes what it returns
+
+
+@dataclass(frozen=True)
+class TrajectorySettings:
+    accel_limit: float = 2.0  # rad/s^2, every joint (the paper gives none)
+    speed_scale: float = 1.0  # fraction of the task's speed_limit the trajectory may use
+    hold_s: float = 1.0  # rest at the goal after the motion
+    check_margin: float | None = None  # m: q_d must keep this clearance (default: planner margin / 2)
+    max_refinements: int = 6
+
+    @classmethod
+    def from_dict(cls, raw: dict | None) -> "TrajectorySettings":
+        raw = dict(raw or {})
+        unknown = sorted(set(raw) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"unknown trajectory setting(s) {unknown}; known: {sorted(cls.__dataclass_fields__)}")
+        s = cls(**raw)
+        if s.accel_limit <= 0 or not 0 < s.speed_scale <= 1 or s.hold_s < 0:
+            raise ValueError(f"trajectory needs accel_limit > 0, 0 < speed_scale <= 1, hold_s >= 0: {s}")
+        return s
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("PPC_GYM_CACHE") or Path.home() / ".cache" / "ppc_gym")
+
+
+def scene_files(scene: str | Path) -> list[Path]:
+    """The scene file and every file it includes (recursively): all of them decide the geometry."""
+    root = data_file("assets", scene)
+    files, todo = [], [root]
+    while todo:
+        f = todo.pop()
+        if f in files:
+            continue
+        files.append(f)
+        for inc in re.findall(r'<include\s+file="([^"]+)"', f.read_text()):
+            todo.append((f.parent / inc).resolve())
+    return files
+
+
+def _settings(task):
+    from ppc_gym.planning.bounds import BoundsSettings
+    from ppc_gym.planning.planner import PlannerSettings
+
+    extra = task.extra
+    for key in ("scene", "start", "goal"):
+        if key not in extra:
+            raise ValueError(f"task {task.id}: a planned reference needs {key!r}")
+    return (PlannerSettings.from_dict(extra.get("planner")), BoundsSettings.from_dict(extra.get("bounds")),
+            TrajectorySettings.from_dict(extra.get("trajectory")))
+
+
+def _speed_limit(task) -> np.ndarray:
+    if task.speed_limit is None:
+        raise ValueError(f"task {task.id}: a planned reference needs 'speed_limit' (rad/s per joint)")
+    v = np.asarray(task.speed_limit, dtype=float)
+    if v.shape != (task.n,):
+        raise ValueError(f"task {task.id}: speed_limit needs {task.n} entries, got {v.tolist()}")
+    return v
+
+
+def cache_key(task, dt: float) -> str:
+    planner, bounds, traj = _settings(task)
+    blob = {
+        "version": CACHE_VERSION,
+        "scene": [hashlib.sha256(f.read_bytes()).hexdigest() for f in scene_files(task.extra["scene"])],
+        "joints": list(task.joints),
+        "start": np.asarray(task.extra["start"], float).tolist(),
+        "goal": np.asarray(task.extra["goal"], float).tolist(),
+        "planner": asdict(planner), "bounds": asdict(bounds), "trajectory": asdict(traj),
+        "speed_limit": _speed_limit(task).tolist(), "dt": float(dt),
+    }
+    return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def plan_task(task, dt: float, use_cache: bool = True) -> dict:
+    """Plan, parameterise and bound a task (cached on disk)."""
+    key = cache_key(task, dt)
+    path = cache_dir() / f"{task.id}_{key}"
+    if use_cache:
+        cached = _load(path)
+        if cached is not None:
+            return cached
+    result = compute(task, dt)
+    if use_cache:
+        _save(path, result)
+    return result
+
+
+def compute(task, dt: float) -> dict:
+    from ppc_gym.planning.bounds import certify_tube, search_bounds
+    from ppc_gym.planning.collision import CollisionWorld
+    from ppc_gym.planning.planner import plan_reproducibly
+
+    planner_s, bounds_s, traj_s = _settings(task)
+    world = CollisionWorld(task.extra["scene"], task.joints)
+    plan = plan_reproducibly(task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"], planner_s)
+    reference, waypoints, traj_clearance = certified_reference(world, plan.path, _speed_limit(task) * traj_s.speed_scale,
+                                                               traj_s, planner_s.margin, dt)
+    cache_q, cache_d = plan.cache.arrays()
+    w_search, searches = search_bounds(world, cache_q, cache_d, plan.path, bounds_s)
+    rng = np.random.default_rng(bounds_s.seed + 1000)
+    cert = certify_tube(world, reference.q, w_search, bounds_s, rng)
+    w1 = cert.w if bounds_s.certify_shrink else w_search
+    report = {
+        "planner": {**asdict(planner_s), "planning_time_s": plan.planning_time_s, "states_checked": len(plan.cache),
+                    "raw_waypoints": plan.raw_waypoints, "waypoints": plan.path.tolist(),
+                    "path_min_clearance_m": plan.path_clearance(world)},
+        "trajectory": {**asdict(traj_s), "duration_s": reference.duration, "spline_waypoints": len(waypoints),
+                       "min_clearance_m": traj_clearance,
+                       "max_abs_dq": np.abs(reference.dq).max(axis=0).tolist()},
+        "bounds": {**asdict(bounds_s), "w_search": w_search.tolist(), "w1": w1.tolist(),
+                   "configurations": [_search_report(b) for b in searches],
+                   "certificate": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                                   for k, v in asdict(cert).items()}},
+        "q_c": searches[0].q_c.tolist(), "clearance": searches[0].clearance, "e_m": searches[0].e_m.tolist(),
+        "samples": int(sum(b.samples for b in searches)), "rejections": int(sum(b.rejections for b in searches)),
+    }
+    return {"reference": reference, "w1": w1, "report": report}
+
+
+def _search_report(b) -> dict:
+    return {"q_c": b.q_c.tolist(), "clearance": b.clearance, "e_m": b.e_m.tolist(), "w": b.w.tolist(),
+            "samples": b.samples, "rejections": b.rejections, "elapsed_s": b.elapsed_s,
+            "history": [[t, n, w] for t, n, w in b.history]}
+
+
+def certified_reference(world, path, speed_limit, s: TrajectorySettings, planner_margin: float, dt: float):
+    """A time-parameterised spline through the path whose samples keep the clearance
+    `check_margin`: the spline may cut corners of the checked polyline, so where it comes too
+    close, the polyline is densified (more knots pull the spline onto it) and refitted."""
+    from ppc_gym.planning.planner import interpolate
+
+    margin = planner_margin / 2 if s.check_margin is None else s.check_margin
+    waypoints = np.asarray(path, float)
+    for _ in range(s.max_refinements + 1):
+        ref = time_parameterise(waypoints, speed_limit, s.accel_limit, dt, hold_s=s.hold_s)
+        stride = max(1, int(round(0.01 / dt)))  # check q_d every 10 ms
+        clearance = float(world.min_distances(ref.q[::stride]).min())
+        if clearance >= margin:
+            return ref, waypoints, clearance
+        step = np.abs(np.diff(waypoints, axis=0)).max() / 2
+        waypoints = interpolate(waypoints, step)
+    raise RuntimeError(f"the time-parameterised path keeps only {clearance:.4f} m clearance (< {margin} m) "
+                       f"after {s.max_refinements} refinements")
+
+
+def _save(path: Path, result: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ref = result["reference"]
+    np.savez_compressed(path.with_suffix(".npz"), t=ref.t, q=ref.q, dq=ref.dq, w1=result["w1"])
+    path.with_suffix(".json").write_text(json.dumps(result["report"], indent=1, allow_nan=False))
+
+
+def _load(path: Path) -> dict | None:
+    npz, js = path.with_suffix(".npz"), path.with_suffix(".json")
+    if not (npz.exists() and js.exists()):
+        return None
+    with np.load(npz) as a:
+        ref = Reference(t=a["t"], q=a["q"], dq=a["dq"])
+        w1 = a["w1"]
+    return {"reference": ref, "w1": w1, "report": json.loads(js.read_text())}

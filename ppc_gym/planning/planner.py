@@ -1,0 +1,202 @@
+"""Joint-space planning with OMPL (RRT by default) on the FCL collision world.
+
+Every state the planner checks has its clearance computed once and cached (SPEC 5.1): the
+Monte Carlo bounds take their closest configuration q_c from that cache, with no new checks.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+
+from ppc_gym.planning.collision import CollisionWorld
+
+PLANNERS = {"rrt": og.RRT, "rrtconnect": og.RRTConnect, "rrtstar": og.RRTstar}
+
+
+class PlanningError(RuntimeError):
+    """The planner could not start or found no path; the message names the cause."""
+
+
+@dataclass
+class ClearanceCache:
+    """Clearance of every configuration the planner checked, in check order."""
+
+    q: list = field(default_factory=list)
+    d: list = field(default_factory=list)
+
+    def add(self, q: np.ndarray, d: float) -> None:
+        self.q.append(q)
+        self.d.append(d)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        n = len(self.q[0]) if self.q else 0
+        return np.asarray(self.q, dtype=float).reshape(-1, n), np.asarray(self.d, dtype=float)
+
+    def __len__(self) -> int:
+        return len(self.d)
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    algorithm: str = "rrt"
+    time_limit_s: float = 10.0
+    margin: float = 0.02  # m: clearance every planned state must keep
+    resolution: float = 0.005  # fraction of the space's extent between motion checks (OMPL's unit)
+    range: float = 0.0  # RRT step length, rad; 0 lets OMPL choose
+    goal_bias: float = 0.05
+    simplify_s: float = 2.0  # time for path simplification; 0 skips it
+    seed: int = 0
+
+    @classmethod
+    def from_dict(cls, raw: dict | None) -> "PlannerSettings":
+        raw = dict(raw or {})
+        unknown = sorted(set(raw) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"unknown planner setting(s) {unknown}; known: {sorted(cls.__dataclass_fields__)}")
+        settings = cls(**raw)
+        if settings.algorithm.lower() not in PLANNERS:
+            raise ValueError(f"planner algorithm must be one of {sorted(PLANNERS)}, got {settings.algorithm!r}")
+        if settings.time_limit_s <= 0 or settings.resolution <= 0 or settings.margin < 0:
+            raise ValueError(f"planner needs time_limit_s > 0, resolution > 0, margin >= 0: {settings}")
+        return settings
+
+
+@dataclass
+class PlanResult:
+    path: np.ndarray  # (K, n) waypoints, start and goal included
+    cache: ClearanceCache
+    planning_time_s: float
+    simplified: bool
+    raw_waypoints: int
+    settings: PlannerSettings
+
+    def path_clearance(self, world: CollisionWorld, step: float = 0.01) -> float:
+        """Smallest clearance along the straight-line interpolation of the path."""
+        return float(world.min_distances(interpolate(self.path, step)).min())
+
+
+def interpolate(path: np.ndarray, step: float) -> np.ndarray:
+    """Waypoints joined by straight segments, sampled at most `step` rad apart (max-norm)."""
+    path = np.asarray(path, dtype=float)
+    out = [path[:1]]
+    for a, b in zip(path[:-1], path[1:]):
+        k = max(1, int(np.ceil(np.abs(b - a).max() / step)))
+        s = np.linspace(0.0, 1.0, k + 1)[1:, None]
+        out.append(a + s * (b - a))
+    return np.concatenate(out)
+
+
+def check_endpoint(world: CollisionWorld, q, what: str, margin: float) -> np.ndarray:
+    """A start or goal configuration, or a PlanningError naming the joint or the link and obstacle."""
+    q = np.asarray(q, dtype=float)
+    if q.shape != (len(world.joints),):
+        raise PlanningError(f"{what} needs {len(world.joints)} joint values ({world.joints}), got shape {q.shape}")
+    bad = world.out_of_limits(q)
+    if bad:
+        raise PlanningError(f"{what} is out of the joint limits: {'; '.join(bad)}")
+    contact = world.closest(q)
+    if contact.distance < margin:
+        state = "in collision" if contact.distance <= 0 else f"closer than the margin {margin} m"
+        raise PlanningError(f"{what} is {state}: link {contact.link!r} is {contact.distance:.4f} m from "
+                            f"obstacle {contact.obstacle!r}")
+    return q
+
+
+class Planner:
+    """OMPL geometric planner in the joint box of a CollisionWorld, validity = clearance >= margin.
+
+    OMPL's seed holds only for the first plan of a process; `plan_reproducibly` plans later
+    ones in a fresh process."""
+
+    def __init__(self, world: CollisionWorld, settings: PlannerSettings | None = None):
+        self.world = world
+        self.settings = settings or PlannerSettings()
+        self.n = len(world.joints)
+
+    def _space(self):
+        space = ob.RealVectorStateSpace(self.n)
+        bounds = ob.RealVectorBounds(self.n)
+        for j in range(self.n):
+            bounds.setLow(j, float(self.world.lower[j]))
+            bounds.setHigh(j, float(self.world.upper[j]))
+        space.setBounds(bounds)
+        return space
+
+    def _state(self, space, q):
+        s = space.allocState()
+        for j, v in enumerate(q):
+            s[j] = float(v)
+        return s
+
+    def plan(self, start, goal) -> PlanResult:
+        st = self.settings
+        start = check_endpoint(self.world, start, "start", st.margin)
+        goal = check_endpoint(self.world, goal, "goal", st.margin)
+        global _RNG_STARTED
+        if not _RNG_STARTED:
+            ou.RNG.setSeed(int(st.seed) + 1)  # OMPL treats seed 0 as "no seed"
+            _RNG_STARTED = True
+        ou.setLogLevel(ou.LOG_ERROR)
+        space = self._space()
+        setup = og.SimpleSetup(space)
+        cache = ClearanceCache()
+        n, world, margin = self.n, self.world, st.margin
+
+        def valid(state) -> bool:
+            q = np.fromiter((state[j] for j in range(n)), float, n)
+            d = world.min_distance(q)
+            cache.add(q, d)
+            return d >= margin
+
+        setup.setStateValidityChecker(valid)
+        si = setup.getSpaceInformation()
+        si.setStateValidityCheckingResolution(st.resolution)
+        planner = PLANNERS[st.algorithm.lower()](si)
+        if st.range > 0:
+            planner.setRange(st.range)
+        if hasattr(planner, "setGoalBias"):
+            planner.setGoalBias(st.goal_bias)
+        setup.setPlanner(planner)
+        setup.setStartAndGoalStates(self._state(space, start), self._state(space, goal))
+        t0 = time.perf_counter()
+        status = setup.solve(st.time_limit_s)
+        if not (status and setup.haveExactSolutionPath()):
+            raise PlanningError(f"{st.algorithm} found no path from start to goal within {st.time_limit_s} s "
+                                f"({len(cache)} states checked; status: {status}); raise planner.time_limit_s "
+                                f"or lower planner.margin")
+        raw = setup.getSolutionPath().getStateCount()
+        if st.simplify_s > 0:
+            setup.simplifySolution(st.simplify_s)
+        elapsed = time.perf_counter() - t0
+        path = self._waypoints(setup.getSolutionPath())
+        path[0], path[-1] = start, goal  # exact endpoints (OMPL copies them through doubles anyway)
+        return PlanResult(path=path, cache=cache, planning_time_s=elapsed, simplified=st.simplify_s > 0,
+                          raw_waypoints=raw, settings=st)
+
+    def _waypoints(self, path) -> np.ndarray:
+        return np.array([[path.getState(i)[j] for j in range(self.n)] for i in range(path.getStateCount())])
+
+
+_RNG_STARTED = False  # OMPL ignores a new seed once its generator has been used in a process
+
+
+def plan_reproducibly(scene, joints, start, goal, settings: PlannerSettings) -> PlanResult:
+    """Plan with settings.seed honoured: in this process the first time, later in a fresh
+    (spawned) process, since OMPL's seed can be set only before its first random number."""
+    if not _RNG_STARTED:
+        return _plan(scene, joints, start, goal, settings)  # Planner.plan seeds OMPL
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
+        return pool.submit(_plan, scene, joints, start, goal, settings).result()
+
+
+def _plan(scene, joints, start, goal, settings: PlannerSettings) -> PlanResult:
+    world = CollisionWorld(scene, joints)
+    return Planner(world, settings).plan(start, goal)
