@@ -41,7 +41,7 @@ class GainSpace:
 
     def to_gains(self, x: np.ndarray) -> dict[str, np.ndarray]:
         x = np.asarray(x, dtype=float).reshape(3, self.n)
-        return {g: self._value(g, x[i]) for i, g in enumerate(GAINS)}
+        return {g: self.value(g, x[i]) for i, g in enumerate(GAINS)}
 
     def to_action(self, gains: dict) -> np.ndarray:
         """The action of the given gains (each clipped into its range)."""
@@ -52,7 +52,8 @@ class GainSpace:
             parts.append(self._coord(g, value))
         return np.concatenate(parts)
 
-    def _value(self, g: str, x) -> np.ndarray:
+    def value(self, g: str, x) -> np.ndarray:
+        """Gain g (per joint) at action coordinates x."""
         return np.exp(self._log_low[g] + 0.5 * (np.asarray(x) + 1.0) * self._log_span[g])
 
     def _coord(self, g: str, value) -> np.ndarray:

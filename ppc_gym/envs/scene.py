@@ -50,26 +50,50 @@ def _candidate_pairs(m: mujoco.MjModel, robot_geom: np.ndarray) -> list[tuple[in
 
 
 class _Renderer:
-    """Gymnasium's MuJoCo renderer with a camera framing the arm (any model, no named camera needed)."""
+    """MuJoCo's offscreen renderer ("rgb_array") or passive viewer ("human"), with a free camera
+    framing the arm, so that any model renders without a named camera."""
 
     def __init__(self, model, data, plant: Plant, width: int, height: int):
-        from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
-
-        bodies = np.flatnonzero(plant._robot_bodies())
-        mujoco.mj_kinematics(model, data)
-        base = data.xpos[bodies[0]].copy()
-        reach = float(np.linalg.norm(data.xpos[bodies] - base, axis=1).max()) + 0.1
-        camera = {"lookat": base + np.array([0.0, 0.0, 0.25 * reach]), "distance": 3.0 * reach,
-                  "azimuth": 150.0, "elevation": -20.0}
-        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
-        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
-        self._renderer = MujocoRenderer(model, data, default_cam_config=camera, width=width, height=height)
+        self.model, self.data = model, data
+        self.camera = _framing_camera(model, data, plant)
+        self._offscreen = None
+        self._viewer = None
+        self._size = (int(height), int(width))
 
     def render(self, mode: str):
-        return self._renderer.render(mode)
+        if mode == "human":
+            if self._viewer is None:
+                from mujoco import viewer
+
+                self._viewer = viewer.launch_passive(self.model, self.data)
+                self._viewer.cam.lookat[:], self._viewer.cam.distance = self.camera.lookat, self.camera.distance
+            self._viewer.sync()
+            return None
+        if self._offscreen is None:
+            height, width = self._size
+            self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+            self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+            self._offscreen = mujoco.Renderer(self.model, height=height, width=width)
+        self._offscreen.update_scene(self.data, camera=self.camera)
+        return self._offscreen.render()
 
     def close(self):
-        self._renderer.close()
+        if self._offscreen is not None:
+            self._offscreen.close()
+        if self._viewer is not None:
+            self._viewer.close()
+
+
+def _framing_camera(model, data, plant: Plant) -> mujoco.MjvCamera:
+    bodies = np.flatnonzero(plant._robot_bodies())
+    mujoco.mj_kinematics(model, data)
+    base = data.xpos[bodies[0]].copy()
+    reach = float(np.linalg.norm(data.xpos[bodies] - base, axis=1).max()) + 0.1
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = base + np.array([0.0, 0.0, 0.25 * reach])
+    camera.distance, camera.azimuth, camera.elevation = 2.2 * reach, 150.0, -20.0
+    return camera
 
 
 def make_renderer(model, data, plant: Plant, width: int, height: int) -> _Renderer:

@@ -292,8 +292,9 @@ class PPCTrackingEnv(gym.Env):
 
     # ----- helpers for users ----------------------------------------------------------------------------
     def gains_to_action(self, a, c, w2) -> np.ndarray:
-        """The action that sets these gains (clipped into the ranges), as float32."""
-        return self.gain_space.to_action({"a": a, "c": c, "w2": w2}).astype(np.float32)
+        """The action that sets these gains (clipped into the ranges). float64, so that the gains
+        come back to within roundoff (a float32 action moves them by ~1e-7 relative)."""
+        return self.gain_space.to_action({"a": a, "c": c, "w2": w2})
 
     def trace(self):
         """The episode's full trace (needs record_trace=True): the format of ppc_gym.rollout.Trace."""
