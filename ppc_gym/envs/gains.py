@@ -71,12 +71,10 @@ class GainSpace:
         top; the law then flags the violation itself.
         """
         x = np.array(x, dtype=float).reshape(3, self.n)
-        changed = np.zeros(self.n, dtype=bool)
-        for j in range(self.n):
-            if self._admissible(j, x[0, j], x[2, j], alpha_dq[j], chi[j], margin):
-                continue
+        need = np.abs(alpha_dq + self.value("a", x[0]) * chi) / margin
+        changed = need > self.value("w2", x[2])  # all joints at once: most actions need no projection
+        for j in np.flatnonzero(changed):
             x[0, j], x[2, j] = self._nearest(j, x[0, j], x[2, j], alpha_dq[j], chi[j], margin)
-            changed[j] = True
         return x.reshape(-1), changed
 
     def _needed_w2_coord(self, j: int, xa, alpha_dq: float, chi: float, margin: float) -> np.ndarray:
@@ -84,9 +82,6 @@ class GainSpace:
         need = np.abs(alpha_dq + a * chi) / margin
         with np.errstate(divide="ignore"):
             return 2.0 * (np.log(need) - self._log_low["w2"][j]) / self._log_span["w2"][j] - 1.0
-
-    def _admissible(self, j, xa, xw, alpha_dq, chi, margin) -> bool:
-        return bool(self._needed_w2_coord(j, xa, alpha_dq, chi, margin) <= xw)
 
     def _nearest(self, j, xa, xw, alpha_dq, chi, margin) -> tuple[float, float]:
         best = None
