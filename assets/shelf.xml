@@ -29,6 +29,6 @@
     </body>
     <!-- Depth camera where the robot's head (Kinect) would be, looking at the shelf: the
          point-cloud path (ppc_gym.planning.pointcloud) renders it and builds an octree. -->
-    <camera name="depth" mode="fixed" pos="0.15 -0.05 0.95" xyaxes="0.707 -0.707 0 0.42 0.42 0.80" fovy="70"/>
+    <camera name="depth" mode="fixed" pos="0.15 -0.05 0.95" xyaxes="-0.707 -0.707 0 0.34 -0.34 0.877" fovy="70"/>
   </worldbody>
 </mujoco>

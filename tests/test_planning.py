@@ -1,4 +1,8 @@
 """Planning layer: FCL world, OMPL planner, trajectory, Monte Carlo bounds, Case 2 pipeline."""
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # read when mujoco is imported: headless rendering
+
 import numpy as np
 import pytest
 
@@ -169,3 +173,19 @@ def test_case2_pipeline_is_cached_and_deterministic(case2_small):
     fresh = plan_task(task, 1e-3, use_cache=False)  # recomputed (planner in a fresh process)
     np.testing.assert_allclose(fresh["report"]["planner"]["waypoints"], first["report"]["planner"]["waypoints"])
     np.testing.assert_array_equal(fresh["w1"], first["w1"])
+
+
+def test_point_cloud_voxels_are_conservative_near_exact_geometry():
+    from ppc_gym.planning.pointcloud import depth_points, point_cloud_world
+
+    points = depth_points("shelf.xml", JOINTS, q=START, width=160, height=120)
+    assert len(points) > 1000
+    exact = CollisionWorld("shelf.xml", JOINTS)
+    # every point lies on an obstacle surface (the camera sees nothing else once the floor is dropped)
+    probe = points[:: max(1, len(points) // 200)]
+    res = 0.03
+    cloud = point_cloud_world("shelf.xml", JOINTS, probe, res, kind="boxes")
+    rng = np.random.default_rng(1)
+    for q in rng.uniform(exact.lower, exact.upper, (10, 7)):
+        # a voxel reaches at most res*sqrt(3) beyond the surface point inside it
+        assert cloud.min_distance(q) >= exact.min_distance(q) - res * np.sqrt(3) - 1e-6
