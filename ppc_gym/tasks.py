@@ -142,6 +142,9 @@ def load_task(name: str) -> Task:
     raw = yaml.safe_load(path.read_text())
     if not isinstance(raw, dict):
         raise ValueError(f"{path}: a task file is a mapping")
+    if raw.get("generic"):
+        raise ValueError(f"{raw.get('id', name)} is the generic env and has no task of its own: use "
+                         f"gym.make({raw.get('id', name)!r}, model_xml=..., reference=..., w1=...)")
     task = task_from_dict(raw, str(path))
     if payload is not None:
         task = replace(task, payload_kg=payload, case=case)
