@@ -7,6 +7,10 @@
 """
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: the depth camera renders headless
+
 import argparse
 import time
 from dataclasses import replace
@@ -86,7 +90,7 @@ def main(argv=None) -> int:
             e_pc, _ = per_joint_limits(cloud, q_c, s)
             w_pc = monte_carlo_box(cloud, q_c, e_pc, s, np.random.default_rng(0)).w
             w_ex = monte_carlo_box(world, q_c, e_m, s, np.random.default_rng(0)).w
-            print(f"3. point cloud, {len(points)} points, {res * 100:.0f} mm voxels ({len(cloud.obstacle_names)} boxes): "
+            print(f"3. point cloud, {len(points)} points, {res * 1000:.0f} mm voxels ({len(cloud.obstacle_names)} boxes): "
                   f"clearance at q_c {cloud.min_distance(q_c):.4f} m (exact {world.min_distance(q_c):.4f})")
             print(f"   e_m cloud {np.round(e_pc, 4).tolist()}\n   w   cloud {np.round(w_pc, 4).tolist()}"
                   f"\n   w   exact {np.round(w_ex, 4).tolist()} (300 samples each)")
