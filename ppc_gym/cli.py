@@ -103,13 +103,12 @@ def compare_table(rows: list[dict]) -> str:
 
 
 def compare(task_name: str, controllers: list[str], payloads: list[float] | None, out: Path, seed: int = 0,
-            figures: bool = True) -> list[dict]:
-    """One run folder per controller x payload, summary.csv and overlay figures; returns the results."""
+            figures: bool = True, extra_rows: list[tuple[dict, Path]] = ()) -> list[dict]:
+    """One run folder per controller x payload, summary.csv and overlay figures; returns the results.
+    `extra_rows` (results, run folder) made elsewhere, e.g. by the RL tuner, join the summary."""
     from tqdm import tqdm
 
-    from ppc_gym import plots
     from ppc_gym.experiment import resolve_gains
-    from ppc_gym.results import read_run
     from ppc_gym.tasks import load_task
 
     task = load_task(task_name)
@@ -122,15 +121,26 @@ def compare(task_name: str, controllers: list[str], payloads: list[float] | None
         run_dir = out / f"{Path(name).stem}_{payload:g}kg"
         results = _run_one(task, name, None, payload, seed, run_dir, figures=False, progress=False)
         rows.append((results, run_dir))
-    write_summary(rows, out / "summary.csv")
-    if figures:
-        for payload in payloads:
-            runs = [read_run(d) for r, d in rows if r["payload_kg"] == payload]
-            plots.errors_with_bounds(runs, out / f"errors_{payload:g}kg.png",
-                                     title=f"{task.name}, payload {payload:g} kg: errors inside ±w1")
-        if len(payloads) > 2:
-            plots.sweep_figure([r for r, _ in rows], out / "payload_sweep.png", task.labels)
+    rows += list(extra_rows)
+    summarize(rows, out, task.name, figures)
     return [r for r, _ in rows]
+
+
+def summarize(rows: list[tuple[dict, Path]], out: Path, task_name: str, figures: bool = True) -> None:
+    """summary.csv over the runs, overlay error figures per payload, and the sweep figure."""
+    from ppc_gym import plots
+    from ppc_gym.results import read_run
+
+    write_summary(rows, out / "summary.csv")
+    if not figures:
+        return
+    payloads = sorted({r["payload_kg"] for r, _ in rows})
+    for payload in payloads:
+        runs = [read_run(d) for r, d in rows if r["payload_kg"] == payload]
+        plots.errors_with_bounds(runs, out / f"errors_{payload:g}kg.png",
+                                 title=f"{task_name}, payload {payload:g} kg: errors inside ±w1")
+    if len(payloads) > 2:
+        plots.sweep_figure([r for r, _ in rows], out / "payload_sweep.png", rows[0][0]["joints"])
 
 
 def cmd_compare(args) -> int:
@@ -174,6 +184,25 @@ def cmd_tune(args) -> int:
     return 0
 
 
+def cmd_train_rl(args) -> int:
+    from ppc_gym.tuning.rl import evaluate, load_rl_config, train
+
+    config = load_rl_config(args.config)
+    if args.timesteps is not None:
+        config["total_timesteps"] = args.timesteps
+    if args.timesteps is not None and args.timesteps < 1:
+        raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
+    out = Path(args.out or Path("runs") / f"rl_{Path(args.config).stem}")
+    model = train(config, out)
+    evaluation = out / "evaluation"
+    rl_rows = [(evaluate(model, config, p, evaluation / f"rl_ppo_{p:g}kg", seed=args.seed), evaluation / f"rl_ppo_{p:g}kg")
+               for p in config["eval_payloads"]]
+    rows = compare(config["env_id"], ["ppc"], config["eval_payloads"], evaluation, seed=args.seed, extra_rows=rl_rows)
+    print(compare_table(rows))
+    print(f"wrote {out}/model.zip, learning_curve.png and evaluation/ (paper's gains vs the trained policy)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ppc-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -214,6 +243,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="output folder (default: runs/tune_TASK)")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("train-rl", help="train a PPO agent that sets the PPC gains online (stable-baselines3)")
+    p.add_argument("--config", default="ppo_shelf", help="RL settings YAML or a name in tuning/rl/")
+    p.add_argument("--timesteps", type=int, help="override total_timesteps (decisions)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
+    p.add_argument("--out", help="output folder (default: runs/rl_CONFIG)")
+    p.set_defaults(func=cmd_train_rl)
     return parser
 
 

@@ -47,14 +47,21 @@ def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int =
     w1 = task.w1(plant.dt)
     controller = build_controller(gains, plant.n, w1, plant.dt, effort_limit=plant.effort_limit)
     trace = rollout(plant, controller, reference, payload_kg=payload, seed=seed, progress=progress)
-    trace.clearance = _clearance(task, trace, clearance_every)
-    results = {
+    trace.clearance = clearance_along(task, trace, clearance_every)
+    results = results_from_trace(task, trace, plant, controller, w1, label or gains.name, payload, seed)
+    results["gain_set"] = gains.name
+    return results, trace
+
+
+def results_from_trace(task: Task, trace: Trace, plant: Plant, controller, w1, label: str, payload_kg: float,
+                       seed: int) -> dict:
+    """The results dict of SPEC 8 for a finished trace (also used by the env-based tuners)."""
+    return {
         "task": task.name,
         "env_id": task.id,
-        "controller": label or gains.name,
+        "controller": label,
         "controller_kind": controller.name,
-        "gain_set": gains.name,
-        "payload_kg": payload,
+        "payload_kg": float(payload_kg),
         "seed": int(seed),
         "dt": plant.dt,
         "duration_requested_s": task.duration_s,
@@ -67,10 +74,9 @@ def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int =
                    "model": task.model, "effort_limit": plant.effort_limit.tolist(),
                    "armature": plant.model.dof_armature[plant.dof_adr].tolist()}},
     }
-    return results, trace
 
 
-def _clearance(task: Task, trace: Trace, every: int) -> np.ndarray | None:
+def clearance_along(task: Task, trace: Trace, every: int = 10) -> np.ndarray | None:
     """Arm-obstacle distance along the run (every `every` steps, NaN between), for scenes with obstacles."""
     if not task.extra.get("scene"):
         return None

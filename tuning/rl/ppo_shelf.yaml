@@ -1,0 +1,16 @@
+# RL tuner settings for `ppc-gym train-rl` (stable-baselines3 PPO). The agent sets a_j, c_j, w2_j of the
+# proposed law every `decision_interval` physics steps; the payload changes from episode to episode.
+env_id: BaxterShelfPPC-v0
+env_kwargs:
+  decision_interval: 100        # physics steps per decision (0.1 s)
+  payload_range: [0.0, 2.2]     # kg, sampled per episode
+total_timesteps: 20000          # decisions; about 5 minutes on 2 cores
+n_envs: 2
+seed: 0
+ppo:                            # keyword arguments of stable_baselines3.PPO
+  n_steps: 512
+  batch_size: 128
+  learning_rate: 0.0003
+  gamma: 0.99
+  ent_coef: 0.0
+eval_payloads: [0.0, 1.8]
