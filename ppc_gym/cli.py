@@ -36,7 +36,7 @@ def table(results: dict) -> str:
         lines.append(f"{name:>6} {results['w1'][j]:7.4f} {results['rmste'][j]:8.4f} {results['max_abs_error'][j]:8.4f} "
                      f"{results['max_error_ratio'][j]:10.3f} {results['time_outside_bounds_s'][j]:8.3f} "
                      f"{results['saturation_fraction'][j]:6.3f}")
-    status = "completed" if results["completed"] else ("HALTED (safety)" if results["halted"] else "incomplete")
+    status = {"halted": "HALTED (safety)", "incomplete": "incomplete"}.get(outcome(results), "completed")
     clearance = results["min_clearance_m"]
     lines.append(f"{status}; collision: {results['collision']}; "
                  f"min clearance: {'n/a' if clearance is None else f'{clearance:.4f} m'}; "
@@ -56,6 +56,10 @@ def _run_one(task, controller, gains, payload, seed, out, figures=True, progress
         arrays = trace.arrays()
         plots.errors_with_bounds([(results, arrays)], Path(out) / "errors.png")
         plots.reference_vs_actual(results, arrays, Path(out) / "tracking.png")
+        if task.extra.get("scene"):  # the arm in the shelf (paper's Figure 10) and the hand path (6c)
+            from ppc_gym.planning.figures import shelf_figures
+
+            shelf_figures(task, out, run_q=trace.q)
     return results
 
 
@@ -69,7 +73,7 @@ def cmd_run(args) -> int:
     out = Path(args.out or Path("runs") / task.name / f"{name}_{payload:g}kg_seed{args.seed}")
     results = _run_one(task, controller, args.gains, payload, args.seed, out)
     print(table(results))
-    print(f"wrote {out}/results.json, trace.npz, errors.png, tracking.png")
+    print(f"wrote {out}: results.json, trace.npz, " + ", ".join(sorted(p.name for p in out.glob("*.png"))))
     return 0
 
 
@@ -90,15 +94,25 @@ def write_summary(rows: list[tuple[dict, Path]], path: Path) -> Path:
     return path
 
 
+def outcome(results: dict) -> str:
+    """One word for how a run went, the worst first."""
+    if results["halted"]:
+        return "halted"
+    if results["collision"]:
+        return "collision"
+    if max(results["max_error_ratio"]) >= 1:
+        return "out-of-bounds"
+    return "ok" if results["completed"] else "incomplete"
+
+
 def compare_table(rows: list[dict]) -> str:
     joints = rows[0]["joints"]
     head = f"{'controller':>22} {'kg':>4} " + " ".join(f"{j:>7}" for j in joints) + "  worst|e|/w1  sat  coll  status"
     lines = ["RMSTE (rad) per joint", head]
     for r in rows:
-        status = "halted" if r["halted"] else ("ok" if r["completed"] else "incomplete")
         lines.append(f"{r['controller']:>22} {r['payload_kg']:4g} " + " ".join(f"{v:7.4f}" for v in r["rmste"])
                      + f"  {max(r['max_error_ratio']):11.3f} {max(r['saturation_fraction']):4.2f}"
-                     + f"  {'yes' if r['collision'] else 'no':>4}  {status}")
+                     + f"  {'yes' if r['collision'] else 'no':>4}  {outcome(r)}")
     return "\n".join(lines)
 
 
