@@ -9,5 +9,7 @@
   <worldbody>
     <light pos="0.5 -0.5 2.5" dir="0 0 -1" directional="true"/>
     <geom name="floor" class="obstacle" type="plane" pos="0 0 -0.93" size="3 3 0.05" material="grid"/>
+    <!-- View of the arm for rgb_array frames (ppc_gym.envs.scene uses a camera named "render"). -->
+    <camera name="render" mode="fixed" pos="-1.171 -2.211 0.728" xyaxes="0.707 -0.707 0 0.147 0.147 0.978" fovy="60"/>
   </worldbody>
 </mujoco>

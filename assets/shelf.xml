@@ -30,5 +30,7 @@
     <!-- Depth camera where the robot's head (Kinect) would be, looking at the shelf: the
          point-cloud path (ppc_gym.planning.pointcloud) renders it and builds an octree. -->
     <camera name="depth" mode="fixed" pos="0.15 -0.05 0.95" xyaxes="-0.707 -0.707 0 0.34 -0.34 0.877" fovy="70"/>
+    <!-- View of the arm for rgb_array frames (ppc_gym.envs.scene uses a camera named "render"). -->
+    <camera name="render" mode="fixed" pos="-1.162 -0.186 1.397" xyaxes="-0.259 -0.966 0 0.554 -0.148 0.819" fovy="45"/>
   </worldbody>
 </mujoco>

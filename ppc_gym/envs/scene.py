@@ -6,6 +6,7 @@ import numpy as np
 
 from ppc_gym.plant import Plant
 
+RENDER_CAMERA = "render"
 CLEARANCE_MAX_M = 1.0  # distances are searched up to this far; a farther scene reads as 1 m
 
 
@@ -50,12 +51,14 @@ def _candidate_pairs(m: mujoco.MjModel, robot_geom: np.ndarray) -> list[tuple[in
 
 
 class _Renderer:
-    """MuJoCo's offscreen renderer ("rgb_array") or passive viewer ("human"), with a free camera
-    framing the arm, so that any model renders without a named camera."""
+    """MuJoCo's offscreen renderer ("rgb_array") or passive viewer ("human"). The scene's camera
+    named "render" when it has one, else a free camera framing the arm, so that any model renders."""
 
     def __init__(self, model, data, plant: Plant, width: int, height: int):
         self.model, self.data = model, data
         self.camera = _framing_camera(model, data, plant)
+        named = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, RENDER_CAMERA)
+        self._offscreen_camera = named if named >= 0 else self.camera
         self._offscreen = None
         self._viewer = None
         self._size = (int(height), int(width))
@@ -74,7 +77,7 @@ class _Renderer:
             self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
             self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
             self._offscreen = mujoco.Renderer(self.model, height=height, width=width)
-        self._offscreen.update_scene(self.data, camera=self.camera)
+        self._offscreen.update_scene(self.data, camera=self._offscreen_camera)
         return self._offscreen.render()
 
     def close(self):

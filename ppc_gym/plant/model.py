@@ -37,4 +37,7 @@ def set_payload(model: mujoco.MjModel, data: mujoco.MjData, mass_kg: float,
     mass = max(mass_kg, 1e-9)  # MuJoCo keeps a tiny mass so that the body stays valid
     model.body_mass[body] = mass
     model.body_inertia[body] = payload_inertia(mass)
+    geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, PAYLOAD_BODY)
+    if geom >= 0:  # drawn only when there is a payload to see
+        model.geom_rgba[geom, 3] = 1.0 if mass_kg > 0 else 0.0
     mujoco.mj_setConst(model, data)
