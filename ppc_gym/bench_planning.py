@@ -7,17 +7,18 @@
 """
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: the depth camera renders headless
-
 import argparse
 import time
 from dataclasses import replace
 
 import numpy as np
 
-from ppc_gym.planning.bounds import BoundsSettings, closest_configurations, monte_carlo_box, per_joint_limits
+from ppc_gym.planning.bounds import (
+    BoundsSettings,
+    closest_configurations,
+    monte_carlo_box,
+    per_joint_limits,
+)
 from ppc_gym.planning.collision import CollisionWorld
 from ppc_gym.planning.planner import PlannerSettings, _plan
 from ppc_gym.tasks import load_task

@@ -13,7 +13,6 @@ import pytest
 
 import ppc_gym  # noqa: F401  (registers the ids)
 from ppc_gym.envs.gains import GainSpace, chi_at
-from ppc_gym.envs.tracking import PPCTrackingEnv
 from ppc_gym.tasks import task_files
 
 ARM = Path(__file__).parent / "assets" / "three_link_arm.xml"
@@ -309,6 +308,6 @@ def test_stable_baselines3_subproc_vec_env():
 
 
 def _arm_env_factory():
-    import ppc_gym  # noqa: F401  (the child process registers the ids)
+    import ppc_gym  # noqa: F401, F811  (the child process registers the ids)
 
     return gym.make("PPCTracking-v0", **ARM_KWARGS, duration_s=0.5)

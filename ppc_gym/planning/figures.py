@@ -2,16 +2,12 @@
 instants (the paper's Figure 10) and the end-effector path in the shelf (Figure 6c)."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
-
-from ppc_gym.plant.model import load_model  # noqa: E402
+from ppc_gym.plant.model import load_model
 
 SIDE_VIEW = {"lookat": (0.42, -0.62, 0.25), "distance": 2.3, "azimuth": 45.0, "elevation": -12.0}
 SEE_THROUGH = ("side_left", "side_right")  # the side facing the camera hides the arm: draw it faint

@@ -3,17 +3,12 @@ rendered headless, the pixels that see obstacles are back-projected to world poi
 points become FCL obstacles, either an fcl.OcTree (via octomap) or occupied voxels as boxes."""
 from __future__ import annotations
 
-import os
-
+import fcl
+import mujoco
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import fcl  # noqa: E402
-import mujoco  # noqa: E402
-
-from ppc_gym.planning.collision import CollisionWorld, robot_bodies  # noqa: E402
-from ppc_gym.plant.model import load_model  # noqa: E402
+from ppc_gym.planning.collision import CollisionWorld, robot_bodies
+from ppc_gym.plant.model import load_model
 
 
 def depth_points(scene, joints, q=None, camera: str = "depth", width: int = 320, height: int = 240,
