@@ -179,7 +179,12 @@ def cmd_sweep(args) -> int:
 
 def cmd_tune(args) -> int:
     from ppc_gym.tasks import load_task
-    from ppc_gym.tuning.optuna_tuner import load_search_space, save_gain_set, tune, tuning_curve
+    from ppc_gym.tuning.optuna_tuner import (
+        load_search_space,
+        save_gain_set,
+        tune,
+        tuning_curve,
+    )
 
     task = load_task(args.task)
     space = load_search_space(args.space)

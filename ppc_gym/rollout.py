@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ppc_gym.control import Controller
-from ppc_gym.plant import Plant
 from ppc_gym.planning.trajectory import Reference
+from ppc_gym.plant import Plant
 
 
 @dataclass

@@ -10,10 +10,10 @@ from gymnasium import spaces
 from ppc_gym.control import ProposedPPC
 from ppc_gym.envs.gains import GAINS, GainSpace, chi_at
 from ppc_gym.envs.scene import Clearance
+from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
 from ppc_gym.plant.model import MAX_PAYLOAD_KG
 from ppc_gym.plant.sim import PlantOptions
-from ppc_gym.planning.trajectory import Reference
 from ppc_gym.rollout import ClosedLoop
 from ppc_gym.tasks import Task, load_task
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ppc_gym.config import settings_from_dict
 from ppc_gym.planning.collision import CollisionWorld
 
 
@@ -37,11 +38,7 @@ class BoundsSettings:
 
     @classmethod
     def from_dict(cls, raw: dict | None) -> "BoundsSettings":
-        raw = dict(raw or {})
-        unknown = sorted(set(raw) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ValueError(f"unknown bounds setting(s) {unknown}; known: {sorted(cls.__dataclass_fields__)}")
-        s = cls(**raw)
+        s = settings_from_dict(cls, raw, "bounds")
         if s.d_min < 0 or s.time_s <= 0 or s.configurations < 1 or s.w_max <= 0:
             raise ValueError(f"bounds need d_min >= 0, time_s > 0, configurations >= 1, w_max > 0: {s}")
         if s.samples is not None and s.samples < 0:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ppc_gym.config import settings_from_dict
 from ppc_gym.data import data_file
 from ppc_gym.planning.trajectory import Reference, time_parameterise
 
@@ -32,11 +33,7 @@ class TrajectorySettings:
 
     @classmethod
     def from_dict(cls, raw: dict | None) -> "TrajectorySettings":
-        raw = dict(raw or {})
-        unknown = sorted(set(raw) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ValueError(f"unknown trajectory setting(s) {unknown}; known: {sorted(cls.__dataclass_fields__)}")
-        s = cls(**raw)
+        s = settings_from_dict(cls, raw, "trajectory")
         if s.accel_limit <= 0 or not 0 < s.speed_scale <= 1 or s.hold_s < 0:
             raise ValueError(f"trajectory needs accel_limit > 0, 0 < speed_scale <= 1, hold_s >= 0: {s}")
         return s

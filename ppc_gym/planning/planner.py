@@ -13,6 +13,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+from ppc_gym.config import settings_from_dict
 from ppc_gym.planning.collision import CollisionWorld
 
 PLANNERS = {"rrt": og.RRT, "rrtconnect": og.RRTConnect, "rrtstar": og.RRTstar}
@@ -54,11 +55,7 @@ class PlannerSettings:
 
     @classmethod
     def from_dict(cls, raw: dict | None) -> "PlannerSettings":
-        raw = dict(raw or {})
-        unknown = sorted(set(raw) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ValueError(f"unknown planner setting(s) {unknown}; known: {sorted(cls.__dataclass_fields__)}")
-        settings = cls(**raw)
+        settings = settings_from_dict(cls, raw, "planner")
         if settings.algorithm.lower() not in PLANNERS:
             raise ValueError(f"planner algorithm must be one of {sorted(PLANNERS)}, got {settings.algorithm!r}")
         if settings.time_limit_s <= 0 or settings.resolution <= 0 or settings.margin < 0:

@@ -10,7 +10,6 @@ import numpy as np
 
 from ppc_gym.plant.model import PAYLOAD_BODY, load_model, set_payload
 
-
 # np.clip's Python wrapper costs more than the clipping of a 7-vector; the ufunc gives the same values.
 _clip = np._core.umath.clip if hasattr(np, "_core") else np.core.umath.clip
 

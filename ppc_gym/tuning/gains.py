@@ -5,8 +5,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from ppc_gym.config import shipped_yaml
 from ppc_gym.control import Controller, make_controller
 from ppc_gym.data import data_dir
 
@@ -33,25 +33,9 @@ def list_gain_sets() -> list[str]:
     return sorted(p.stem for p in (data_dir("tuning") / "gains").glob("*.yaml"))
 
 
-def _resolve(name_or_path: str | Path) -> Path:
-    path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") and path.exists():
-        return path
-    shipped = data_dir("tuning") / "gains" / f"{name_or_path}.yaml"
-    if shipped.exists():
-        return shipped
-    raise FileNotFoundError(f"gain set {name_or_path!s} is neither a file nor one of {list_gain_sets()}")
-
-
 def load_gain_set(name_or_path: str | Path) -> GainSet:
     """Read and validate a gain set; errors name the file and the offending key."""
-    path = _resolve(name_or_path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: not valid YAML ({exc})") from None
-    if not isinstance(raw, dict):
-        raise ValueError(f"{path}: a gain set is a mapping of keys to values")
+    path, raw = shipped_yaml("gains", name_or_path, "gain set")
     kind = raw.get("controller")
     if kind not in SCHEMA:
         raise ValueError(f"{path}: key 'controller' must be one of {sorted(SCHEMA)}, got {kind!r}")

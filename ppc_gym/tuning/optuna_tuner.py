@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ppc_gym.data import data_file
+from ppc_gym.config import shipped_yaml
 from ppc_gym.experiment import run
 from ppc_gym.tasks import Task
 from ppc_gym.tuning.gains import GainSet, load_gain_set
@@ -20,11 +20,7 @@ PPC_KEYS = ("a", "c", "w2")
 
 
 def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = Path("search") / f"{name_or_path}.yaml"
-    path = data_file("tuning", path)
-    space = yaml.safe_load(path.read_text())
+    path, space = shipped_yaml("search", name_or_path, "search space")
     for key in (*PPC_KEYS, "base", "payloads"):
         if key not in space:
             raise ValueError(f"{path}: missing key {key!r}")

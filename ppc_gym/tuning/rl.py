@@ -9,9 +9,8 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import yaml
 
-from ppc_gym.data import data_file
+from ppc_gym.config import shipped_yaml
 from ppc_gym.experiment import clearance_along, results_from_trace
 from ppc_gym.results import write_run
 
@@ -19,11 +18,7 @@ REQUIRED = ("env_id", "total_timesteps", "n_envs", "seed", "ppo", "eval_payloads
 
 
 def load_rl_config(name_or_path: str | Path = "ppo_shelf") -> dict:
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = Path("rl") / f"{name_or_path}.yaml"
-    path = data_file("tuning", path)
-    config = yaml.safe_load(path.read_text())
+    path, config = shipped_yaml("rl", name_or_path, "RL settings")
     missing = [k for k in REQUIRED if k not in config]
     if missing:
         raise ValueError(f"{path}: missing key(s) {missing}")

@@ -1,0 +1,39 @@
+"""Reading settings: named YAML files shipped in tuning/, and settings dataclasses from dicts."""
+from __future__ import annotations
+
+from dataclasses import fields
+from pathlib import Path
+
+import yaml
+
+from ppc_gym.data import data_dir, data_file
+
+
+def shipped_yaml(subdir: str, name_or_path: str | Path, what: str) -> tuple[Path, dict]:
+    """(path, mapping) of a YAML file given by path, or by name in tuning/SUBDIR/ (`what` names it in errors)."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.exists():
+            raise FileNotFoundError(f"{what} file {path} does not exist")
+    else:
+        shipped = sorted(p.stem for p in (data_dir("tuning") / subdir).glob("*.yaml"))
+        if str(name_or_path) not in shipped:
+            raise FileNotFoundError(f"{what} {name_or_path!s} is neither a YAML file nor one of {shipped}")
+        path = data_file("tuning", Path(subdir) / f"{name_or_path}.yaml")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML ({exc})") from None
+    if not isinstance(raw, dict):
+        raise ValueError(f"{path}: expected a mapping of keys to values")
+    return path, raw
+
+
+def settings_from_dict(cls, raw: dict | None, what: str):
+    """A settings dataclass from a mapping; an unknown key is an error that lists the known ones."""
+    raw = dict(raw or {})
+    known = sorted(f.name for f in fields(cls))
+    unknown = sorted(set(raw) - set(known))
+    if unknown:
+        raise ValueError(f"unknown {what} setting(s) {unknown}; known: {known}")
+    return cls(**raw)
