@@ -5,7 +5,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from ppc_gym.results import read_run, recompute  # noqa: E402
-from ppc_gym.tuning.rl import episode_returns, evaluate, load_rl_config, train  # noqa: E402
+from ppc_gym.tuning.rl import episode_log, evaluate, load_rl_config, train  # noqa: E402
 
 
 def test_short_ppo_run_trains_and_evaluates(tmp_path):
@@ -14,8 +14,9 @@ def test_short_ppo_run_trains_and_evaluates(tmp_path):
     config["env_kwargs"] = {**config["env_kwargs"], "duration_s": 2.0}
     model = train(config, tmp_path, progress=False)
     assert (tmp_path / "model.zip").exists() and (tmp_path / "learning_curve.png").exists()
-    returns = episode_returns(tmp_path / "monitor")
-    assert returns.size >= 1 and np.all(np.isfinite(returns)) and np.all(returns <= 0)
+    returns, lengths = episode_log(tmp_path / "monitor")
+    assert returns.size == lengths.size >= 1 and np.all(np.isfinite(returns)) and np.all(returns <= 0)
+    assert lengths.sum() <= 256 + 128  # every decision of the run, less the unfinished episode
     results = evaluate(model, config, 1.8, tmp_path / "eval")
     saved, arrays = read_run(tmp_path / "eval")
     assert saved["controller"] == "rl_ppo" and saved["payload_kg"] == 1.8

@@ -48,35 +48,37 @@ def train(config: dict, out: Path, progress: bool = True):
     model.learn(total_timesteps=int(config["total_timesteps"]), progress_bar=progress)
     envs.close()
     model.save(out / "model.zip")
-    learning_curve(episode_returns(out / "monitor"), out / "learning_curve.png")
+    learning_curve(episode_log(out / "monitor"), out / "learning_curve.png")
     return model
 
 
-def episode_returns(monitor_dir: Path) -> np.ndarray:
-    """Episode returns of all envs in the order they ended, from SB3's monitor files
+def episode_log(monitor_dir: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(returns, lengths) of all envs' episodes in the order they ended, from SB3's monitor files
     (a '#' JSON line, then columns r, l, t)."""
     tables = [np.atleast_1d(np.genfromtxt(f, delimiter=",", skip_header=1, names=True))
               for f in sorted(monitor_dir.glob("*.monitor.csv"))]
     table = np.concatenate([t for t in tables if t.size])
-    return table["r"][np.argsort(table["t"], kind="stable")]
+    order = np.argsort(table["t"], kind="stable")
+    return table["r"][order], table["l"][order]
 
 
-def learning_curve(returns: np.ndarray, path: Path) -> Path:
+def learning_curve(log: tuple[np.ndarray, np.ndarray], path: Path) -> Path:
+    """Episode return and length (decisions before the episode ended) against episode."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.5, 3.5))
-    ax.plot(returns, ".", color="0.6", ms=3, label="episode return")
-    window = max(1, len(returns) // 20)
-    if len(returns) >= window:
-        ax.plot(np.arange(window - 1, len(returns)), np.convolve(returns, np.ones(window) / window, "valid"),
+    fig, axes = plt.subplots(2, 1, figsize=(6.5, 5), sharex=True)
+    for ax, values, label in zip(axes, log, ("return", "length (decisions)")):
+        ax.plot(values, ".", color="0.6", ms=3)
+        window = max(1, len(values) // 20)
+        ax.plot(np.arange(window - 1, len(values)), np.convolve(values, np.ones(window) / window, "valid"),
                 "b-", label=f"mean of {window}")
-    ax.set_xlabel("episode")
-    ax.set_ylabel("return")
-    ax.set_title("PPO tuning the PPC gains")
-    ax.legend()
+        ax.set_ylabel(label)
+        ax.legend(loc="lower right")
+    axes[1].set_xlabel("episode")
+    axes[0].set_title("PPO tuning the PPC gains")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
