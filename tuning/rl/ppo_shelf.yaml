@@ -13,4 +13,6 @@ ppo:                            # keyword arguments of stable_baselines3.PPO
   learning_rate: 0.0003
   gamma: 0.99
   ent_coef: 0.0
+  policy_kwargs:
+    log_std_init: -1.5          # explore near the policy's mean: with std 1 almost every episode left the law's domain
 eval_payloads: [0.0, 1.8]
