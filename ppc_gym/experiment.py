@@ -19,7 +19,7 @@ def resolve_gains(task: Task, controller: str | None = None, gains: str | Path |
     """A gain set from a file/name, or the task's default set for controller (ppc, pid, funnel)."""
     if gains is not None:
         gain_set = load_gain_set(gains)
-        if controller is not None and controller != gain_set.controller and controller not in task.gains.values():
+        if controller is not None and controller != gain_set.controller:
             raise ValueError(f"gain set {gain_set.name} is for controller {gain_set.controller!r}, not {controller!r}")
         return gain_set
     controller = controller or "ppc"
