@@ -64,6 +64,13 @@ def geom_transform(gtype: int, pos: np.ndarray, mat: np.ndarray) -> fcl.Transfor
     return fcl.Transform(R, p)
 
 
+def _manager(objects) -> fcl.DynamicAABBTreeCollisionManager:
+    manager = fcl.DynamicAABBTreeCollisionManager()
+    manager.registerObjects(objects)
+    manager.setup()
+    return manager
+
+
 def _collides_with(model, g1: int, g2: int) -> bool:
     """MuJoCo's contype/conaffinity rule, so FCL checks the pairs that MuJoCo checks."""
     return bool((model.geom_contype[g1] & model.geom_conaffinity[g2])
@@ -106,9 +113,7 @@ class CollisionWorld:
         self._obstacle_shapes = [shape for _, shape, _ in obstacles]
         self._obstacle_objects = [fcl.CollisionObject(shape, tf) for _, shape, tf in obstacles]
         self._skip = self._skipped_pairs()
-        self.manager = fcl.DynamicAABBTreeCollisionManager()
-        self.manager.registerObjects(self._obstacle_objects)
-        self.manager.setup()
+        self.manager = _manager(self._obstacle_objects)
         self._link_manager, self._pairwise_links = self._split_links()
         self.queries = 0  # configurations evaluated (for benchmarks)
 
@@ -157,13 +162,16 @@ class CollisionWorld:
         return skip
 
     def _split_links(self):
-        """Links with an excluded pair are checked pair by pair; the rest go into one manager."""
+        """Links with an excluded pair get a manager of the obstacles they may touch; the other
+        links go into one manager, checked against all obstacles in a single call."""
         pairwise = sorted({self.links.index(link) for link, _ in self._skip})
         managed = [obj for i, obj in enumerate(self._links) if i not in pairwise]
-        manager = fcl.DynamicAABBTreeCollisionManager()
-        manager.registerObjects(managed)
-        manager.setup()
-        return manager, pairwise
+        self._obstacles_of_link = [self.manager] * len(self.links)
+        for i in pairwise:
+            allowed = [obj for name, obj in zip(self.obstacle_names, self._obstacle_objects)
+                       if (self.links[i], name) not in self._skip]
+            self._obstacles_of_link[i] = _manager(allowed)
+        return _manager(managed), pairwise
 
     # --- posing ---------------------------------------------------------------------------------
     def check_limits(self, q) -> np.ndarray:
@@ -189,22 +197,12 @@ class CollisionWorld:
 
     # --- queries --------------------------------------------------------------------------------
     def _link_distance(self, i: int) -> tuple[float, str]:
-        """Signed distance of link i to the nearest obstacle (negative: penetration depth)."""
-        link = self.links[i]
-        if not any((link, o) in self._skip for o in self.obstacle_names):
-            data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
-            self.manager.distance(self._links[i], data, fcl.defaultDistanceCallback)
-            res = data.result
-            other = res.o2 if res.o1 is self._link_shapes[i] else res.o1
-            return float(res.min_distance), self._obstacle_of.get(id(other), "?")
-        best = (np.inf, "?")
-        for name, obj in zip(self.obstacle_names, self._obstacle_objects):
-            if (link, name) in self._skip:
-                continue
-            res = fcl.DistanceResult()
-            d = fcl.distance(self._links[i], obj, fcl.DistanceRequest(enable_signed_distance=True), res)
-            best = min(best, (float(d), name))
-        return best
+        """Signed distance of link i to the nearest obstacle it may touch (negative: penetration depth)."""
+        data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
+        self._obstacles_of_link[i].distance(self._links[i], data, fcl.defaultDistanceCallback)
+        res = data.result
+        other = res.o2 if res.o1 is self._link_shapes[i] else res.o1
+        return float(res.min_distance), self._obstacle_of.get(id(other), "?")
 
     def link_distances(self, q) -> dict[str, float]:
         """Signed distance of every arm link to the nearest obstacle, m."""
@@ -254,7 +252,12 @@ class CollisionWorld:
         self._link_manager.collide(self.manager, data, fcl.defaultCollisionCallback)
         if data.result.is_collision:
             return True
-        return any(self._link_distance(i)[0] <= 0 for i in self._pairwise_links)
+        for i in self._pairwise_links:
+            data = fcl.CollisionData()
+            self._obstacles_of_link[i].collide(self._links[i], data, fcl.defaultCollisionCallback)
+            if data.result.is_collision:
+                return True
+        return False
 
     def is_free(self, q, margin: float | None = None) -> bool:
         return not self.in_collision(q, margin)
