@@ -31,7 +31,9 @@ def make_vec_env(config: dict, monitor_dir: Path | None = None):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     vec_cls = SubprocVecEnv if config["n_envs"] > 1 else DummyVecEnv
-    return sb3_make_vec_env(config["env_id"], n_envs=config["n_envs"], seed=config["seed"],
+    # "ppc_gym:ID" makes gym.make import ppc_gym (and register the ids) in each subprocess too
+    env_id = config["env_id"] if ":" in config["env_id"] else f"ppc_gym:{config['env_id']}"
+    return sb3_make_vec_env(env_id, n_envs=config["n_envs"], seed=config["seed"],
                             env_kwargs=config["env_kwargs"], vec_env_cls=vec_cls,
                             monitor_dir=None if monitor_dir is None else str(monitor_dir))
 
@@ -41,8 +43,6 @@ def train(config: dict, out: Path, progress: bool = True):
     from stable_baselines3 import PPO
 
     out.mkdir(parents=True, exist_ok=True)
-    import ppc_gym  # noqa: F401  (registers the ids in this process)
-
     envs = make_vec_env(config, monitor_dir=out / "monitor")
     model = PPO("MlpPolicy", envs, seed=config["seed"], verbose=0, device="cpu", **config["ppo"])
     model.learn(total_timesteps=int(config["total_timesteps"]), progress_bar=progress)
