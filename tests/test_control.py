@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ppc_gym.control import PID, ProposedPPC, TwoFunnelPPC, alpha, make_controller
+from ppc_gym.control import PID, ProposedPPC, TwoFunnelPPC, alpha, make_controller, ppc_law
 from ppc_gym.control.base import RATIO_MAX
 
 W1 = np.array([0.05, 0.05, 0.075])
@@ -44,6 +44,19 @@ def test_law_matches_the_written_equations():
     delta = np.tan(np.pi * lam2 / (2 * W2))
     np.testing.assert_allclose(law(t, q, dq, qd, np.zeros(3)), -C * beta * delta, rtol=1e-12)
     np.testing.assert_allclose(law.lambda2, lam2, rtol=1e-12)
+
+
+def test_fast_per_joint_law_equals_the_vectorised_statement():
+    law = ppc(t_u=0.4)
+    rng = np.random.default_rng(2)
+    for t in (0.0, 0.1, 0.3, 1.0):
+        for scale in (0.001, 0.02, 0.2):  # inside, near and far outside the domain
+            q, dq, qd = rng.normal(0, scale, 3), rng.normal(0, 10 * scale, 3), rng.normal(0, scale, 3)
+            tau, lam1, lam2, flags = ppc_law(t, q, dq, qd, W1, W2, A, C, 0.4)
+            np.testing.assert_allclose(law(t, q, dq, qd, np.zeros(3)), tau, rtol=1e-12)
+            np.testing.assert_allclose(law.lambda1, lam1, rtol=1e-12)
+            np.testing.assert_allclose(law.lambda2, lam2, rtol=1e-12)
+            assert law.domain_violation.tolist() == flags.tolist()
 
 
 def test_torque_opposes_the_error_at_rest():

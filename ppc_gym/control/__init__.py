@@ -7,9 +7,9 @@ call: `domain_violation` (per joint, the law had to saturate its transformation)
 from ppc_gym.control.base import Controller
 from ppc_gym.control.funnel import TwoFunnelPPC
 from ppc_gym.control.pid import PID
-from ppc_gym.control.ppc import ProposedPPC, alpha
+from ppc_gym.control.ppc import ProposedPPC, alpha, ppc_law
 
-__all__ = ["Controller", "ProposedPPC", "PID", "TwoFunnelPPC", "alpha", "make_controller"]
+__all__ = ["Controller", "ProposedPPC", "PID", "TwoFunnelPPC", "alpha", "make_controller", "ppc_law"]
 
 
 def make_controller(kind: str, **params) -> Controller:

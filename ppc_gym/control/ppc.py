@@ -27,6 +27,25 @@ def alpha(t, t_u: float):
 HALF_PI = 0.5 * math.pi
 
 
+def ppc_law(t: float, q, dq, q_d, w1, w2, a, c, t_u: float):
+    """The law over arrays of joints: (tau, lambda1, lambda2, domain_violation).
+
+    The plain statement of SPEC 3 with its domain guard (ratios held inside +-RATIO_MAX).
+    `ProposedPPC.__call__` computes the same per joint in floats, which is 3x faster on 7 joints;
+    the tests hold the two equal.
+    """
+    al = float(alpha(t, t_u))
+    lambda1 = al * (np.asarray(q, float) - q_d)
+    r1 = lambda1 / w1
+    chi = np.tan(HALF_PI * np.clip(r1, -RATIO_MAX, RATIO_MAX))
+    lambda2 = al * np.asarray(dq, float) + a * chi
+    r2 = lambda2 / w2
+    half_angle = HALF_PI * np.clip(r2, -RATIO_MAX, RATIO_MAX)
+    beta = 1.0 / (w2 * np.cos(half_angle) ** 2)
+    tau = -c * beta * np.tan(half_angle)
+    return tau, lambda1, lambda2, (np.abs(r1) >= RATIO_MAX) | (np.abs(r2) >= RATIO_MAX)
+
+
 def _floats(x) -> list:
     return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
 
@@ -51,9 +70,9 @@ class ProposedPPC(Controller):
         self._t_u = float(t_u)
         self._reset_state()
 
-    # The hot path keeps lambda1, lambda2 and the domain flags as Python lists (a per-joint loop
-    # over floats costs ~6 us for 7 joints where ~20 numpy calls on 7-vectors cost ~40 us); the
-    # attributes hand them out as arrays.
+    # The hot path (__call__) is `ppc_law` transcribed per joint in floats, and keeps lambda1,
+    # lambda2 and the domain flags as Python lists (a loop over 7 floats costs ~13 us where the
+    # ~20 numpy calls of ppc_law on 7-vectors cost ~35 us); the attributes hand them out as arrays.
     @property
     def lambda1(self) -> np.ndarray:
         return np.array(self._lambda1)
