@@ -44,14 +44,31 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def _run_one(task, controller, gains, payload, seed, out, figures=True, progress=True):
+def plant_options(args):
+    """PlantOptions from the --command-delay / --q-noise / --dq-noise flags (None: the ideal plant)."""
+    from ppc_gym.plant.sim import PlantOptions
+
+    if not (args.command_delay or args.q_noise or args.dq_noise):
+        return None
+    if args.q_noise < 0 or args.dq_noise < 0:
+        raise ValueError(f"noise levels must be >= 0, got --q-noise {args.q_noise}, --dq-noise {args.dq_noise}")
+    return PlantOptions(command_delay=args.command_delay, q_noise_std=args.q_noise, dq_noise_std=args.dq_noise)
+
+
+def _add_plant_flags(p) -> None:
+    p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")
+    p.add_argument("--q-noise", type=float, default=0.0, help="encoder position noise, rad (std)")
+    p.add_argument("--dq-noise", type=float, default=0.0, help="encoder velocity noise, rad/s (std)")
+
+
+def _run_one(task, controller, gains, payload, seed, out, figures=True, progress=True, options=None):
     from ppc_gym import plots
     from ppc_gym.experiment import resolve_gains, run_and_write
 
     gain_set = resolve_gains(task, controller, gains)
     label = controller if gains is None and controller in task.gains else gain_set.name
     results, trace = run_and_write(task, gain_set, out, payload_kg=payload, seed=seed, progress=progress,
-                                   label=label)
+                                   label=label, plant_options=options)
     if figures:
         arrays = trace.arrays()
         plots.errors_with_bounds([(results, arrays)], Path(out) / "errors.png")
@@ -71,7 +88,7 @@ def cmd_run(args) -> int:
     controller = args.controller or ("ppc" if args.gains is None else None)
     name = controller or Path(args.gains).stem
     out = Path(args.out or Path("runs") / task.name / f"{name}_{payload:g}kg_seed{args.seed}")
-    results = _run_one(task, controller, args.gains, payload, args.seed, out)
+    results = _run_one(task, controller, args.gains, payload, args.seed, out, options=plant_options(args))
     print(table(results))
     print(f"wrote {out}: results.json, trace.npz, " + ", ".join(sorted(p.name for p in out.glob("*.png"))))
     return 0
@@ -117,7 +134,7 @@ def compare_table(rows: list[dict]) -> str:
 
 
 def compare(task_name: str, controllers: list[str], payloads: list[float] | None, out: Path, seed: int = 0,
-            figures: bool = True, extra_rows: list[tuple[dict, Path]] = ()) -> list[dict]:
+            figures: bool = True, extra_rows: list[tuple[dict, Path]] = (), options=None) -> list[dict]:
     """One run folder per controller x payload, summary.csv and overlay figures; returns the results.
     `extra_rows` (results, run folder) made elsewhere, e.g. by the RL tuner, join the summary."""
     from tqdm import tqdm
@@ -133,7 +150,7 @@ def compare(task_name: str, controllers: list[str], payloads: list[float] | None
     jobs = [(c, p) for p in payloads for c in controllers]
     for name, payload in tqdm(jobs, desc=f"compare {task.name}", unit="run"):
         run_dir = out / f"{Path(name).stem}_{payload:g}kg"
-        results = _run_one(task, name, None, payload, seed, run_dir, figures=False, progress=False)
+        results = _run_one(task, name, None, payload, seed, run_dir, figures=False, progress=False, options=options)
         rows.append((results, run_dir))
     rows += list(extra_rows)
     summarize(rows, out, task.name, figures)
@@ -162,7 +179,7 @@ def cmd_compare(args) -> int:
 
     task = load_task(args.task)
     out = Path(args.out or Path("runs") / f"compare_{task.name}")
-    rows = compare(args.task, args.controllers, args.payload, out, seed=args.seed)
+    rows = compare(args.task, args.controllers, args.payload, out, seed=args.seed, options=plant_options(args))
     print(compare_table(rows))
     print(f"wrote {len(rows)} run folders, summary.csv and figures under {out}")
     return 0
@@ -171,7 +188,7 @@ def cmd_compare(args) -> int:
 def cmd_sweep(args) -> int:
     payloads = list(np.round(np.linspace(args.min, args.max, args.points), 4))
     out = Path(args.out or Path("runs") / f"sweep_{args.task}")
-    rows = compare(args.task, args.controllers, payloads, out, seed=args.seed)
+    rows = compare(args.task, args.controllers, payloads, out, seed=args.seed, options=plant_options(args))
     print(compare_table(rows))
     print(f"wrote {out}/payload_sweep.png and summary.csv")
     return 0
@@ -233,6 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--payload", type=float, help="payload at the hand, kg (default: the task's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="run folder (default: runs/TASK/CONTROLLER_PAYLOADkg_seedN)")
+    _add_plant_flags(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("compare", help="several controllers x payloads on one task, with summary.csv")
@@ -241,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--payload", type=_floats, help="comma-separated payloads in kg (default: the task's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="output folder (default: runs/compare_TASK)")
+    _add_plant_flags(p)
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("sweep", help="payload sweep: max |e|/w1 against payload per controller")
@@ -251,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--points", type=int, default=12)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out")
+    _add_plant_flags(p)
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("tune", help="Optuna search of the PPC gains (SQLite study, resumable)")

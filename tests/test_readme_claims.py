@@ -37,6 +37,17 @@ def test_shelf_tables(tmp_path, case, payload, ppc_s0, ppc_e0):
     assert rows["funnel", payload]["collision"] == (case == "case3")
 
 
+def test_shelf_with_command_delay_tells_the_papers_pid_story(tmp_path):
+    from ppc_gym.plant.sim import PlantOptions
+
+    rows = rows_by(compare("case2", ["ppc", "pid"], [0.0], tmp_path, figures=False,
+                           options=PlantOptions(command_delay=True)))
+    ppc, pid = rows["ppc", 0.0], rows["pid", 0.0]
+    assert round(max(ppc["max_error_ratio"]), 3) == 0.509 and not ppc["collision"]
+    assert round(max(pid["max_error_ratio"]), 3) == 1.098
+    assert (round(pid["rmste"][0], 4), round(pid["rmste"][2], 4)) == (0.0188, 0.0244)
+
+
 def test_shelf_bounds():
     w1 = load_task("case2").w1()
     np.testing.assert_allclose(np.round(w1, 4)[[0, 1, 2]], [0.077, 0.0105, 0.0729])
