@@ -64,11 +64,21 @@ def test_compare_tells_the_story_of_case1(comparison):
     (["run", "case1", "--payload", "3"], "payload mass"),
     (["run", "case1", "--gains", "missing.yaml"], "gain set"),
     (["compare", "case1", "--controllers", "ppc,nope"], "nope"),
+    (["run", "case1", "--q-noise", "-1"], "noise levels"),
 ])
 def test_bad_input_exits_non_zero_with_a_one_line_reason(tmp_path, capsys, argv, message):
     assert main(argv + (["--out", str(tmp_path / "x")] if argv[0] == "run" else [])) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_plant_flags_reach_the_plant_and_the_results(tmp_path):
+    assert main(["run", "case1", "--controller", "pid", "--command-delay", "--dq-noise", "0.01",
+                 "--out", str(tmp_path / "d")]) == 0
+    saved, arrays = read_run(tmp_path / "d")
+    plant = saved["params"]["plant"]
+    assert plant["command_delay"] is True and plant["dq_noise_std"] == 0.01
+    np.testing.assert_array_equal(arrays["tau"][0], 0.0)  # the first command is applied one step late
 
 
 def test_console_script_help():
