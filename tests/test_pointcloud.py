@@ -1,0 +1,51 @@
+"""The point-cloud path: the depth camera's points lie on the scene's obstacles, and voxel boxes
+built from them stand where the exact geometry is."""
+import fcl
+import numpy as np
+import pytest
+
+from ppc_gym.planning.collision import CollisionWorld
+from ppc_gym.planning.pointcloud import depth_points, point_cloud_world, voxel_centres
+from ppc_gym.tasks import load_task
+
+
+@pytest.fixture(scope="module")
+def shelf():
+    task = load_task("case2")
+    points = depth_points(task.extra["scene"], task.joints, task.extra["start"])
+    return task, points
+
+
+def _distance_to_obstacles(world: CollisionWorld, p) -> float:
+    probe = fcl.CollisionObject(fcl.Sphere(1e-4), fcl.Transform(np.eye(3), p))
+    data = fcl.DistanceData()
+    world.manager.distance(probe, data, fcl.defaultDistanceCallback)
+    return data.result.min_distance
+
+
+def test_depth_points_lie_on_the_obstacles(shelf):
+    task, points = shelf
+    assert len(points) > 1000
+    exact = CollisionWorld(task.extra["scene"], task.joints)
+    sample = points[np.random.default_rng(0).choice(len(points), 200, replace=False)]
+    distances = np.array([_distance_to_obstacles(exact, p) for p in sample])
+    assert np.percentile(distances, 95) < 0.01  # depth quantisation at up to 2 m: millimetres
+
+
+def test_voxels_cover_the_points_and_the_world_sees_the_shelf(shelf):
+    task, points = shelf
+    res = 0.02
+    centres = voxel_centres(points, res)
+    nearest = np.array([np.abs(centres - p).max(axis=1).min() for p in points[::50]])
+    assert np.all(nearest <= res / 2 + 1e-9)  # every point lies in an occupied voxel
+    cloud = point_cloud_world(task.extra["scene"], task.joints, points, res)
+    exact = CollisionWorld(task.extra["scene"], task.joints)
+    q = np.asarray(task.extra["start"])
+    # the hand sits in a layer of the shelf: both worlds put it a few centimetres from a board
+    assert abs(cloud.min_distance(q) - exact.min_distance(q)) < 2 * res
+
+
+def test_empty_cloud_is_a_clear_error():
+    task = load_task("case2")
+    with pytest.raises(ValueError, match="empty"):
+        point_cloud_world(task.extra["scene"], task.joints, np.zeros((0, 3)))
