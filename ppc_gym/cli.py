@@ -44,6 +44,20 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def output_dir(args, default: Path) -> Path:
+    """Where a command writes. Earlier results are never overwritten silently: a default folder that
+    already holds results gets a numbered sibling (runs/x_2, ...), an explicit --out needs --overwrite."""
+    out = Path(args.out) if args.out else default
+    if args.overwrite or not out.exists() or not any(out.iterdir()):
+        return out
+    if args.out:
+        raise ValueError(f"{out} already holds results; pass --overwrite to replace them, or another --out")
+    k = 2
+    while (out.parent / f"{out.name}_{k}").exists():
+        k += 1
+    return out.parent / f"{out.name}_{k}"
+
+
 def plant_options(args):
     """PlantOptions from the --command-delay / --q-noise / --dq-noise flags (None: the ideal plant)."""
     from ppc_gym.plant.sim import PlantOptions
@@ -87,7 +101,7 @@ def cmd_run(args) -> int:
     payload = task.payload_kg if args.payload is None else args.payload
     controller = args.controller or ("ppc" if args.gains is None else None)
     name = controller or Path(args.gains).stem
-    out = Path(args.out or Path("runs") / task.name / f"{name}_{payload:g}kg_seed{args.seed}")
+    out = output_dir(args, Path("runs") / task.name / f"{name}_{payload:g}kg_seed{args.seed}")
     results = _run_one(task, controller, args.gains, payload, args.seed, out, options=plant_options(args))
     print(table(results))
     print(f"wrote {out}: results.json, trace.npz, " + ", ".join(sorted(p.name for p in out.glob("*.png"))))
@@ -178,7 +192,7 @@ def cmd_compare(args) -> int:
     from ppc_gym.tasks import load_task
 
     task = load_task(args.task)
-    out = Path(args.out or Path("runs") / f"compare_{task.name}")
+    out = output_dir(args, Path("runs") / f"compare_{task.name}")
     rows = compare(args.task, args.controllers, args.payload, out, seed=args.seed, options=plant_options(args))
     print(compare_table(rows))
     print(f"wrote {len(rows)} run folders, summary.csv and figures under {out}")
@@ -187,7 +201,7 @@ def cmd_compare(args) -> int:
 
 def cmd_sweep(args) -> int:
     payloads = list(np.round(np.linspace(args.min, args.max, args.points), 4))
-    out = Path(args.out or Path("runs") / f"sweep_{args.task}")
+    out = output_dir(args, Path("runs") / f"sweep_{args.task}")
     rows = compare(args.task, args.controllers, payloads, out, seed=args.seed, options=plant_options(args))
     print(compare_table(rows))
     print(f"wrote {out}/payload_sweep.png and summary.csv")
@@ -228,7 +242,7 @@ def cmd_train_rl(args) -> int:
         config["total_timesteps"] = args.timesteps
     if args.timesteps is not None and args.timesteps < 1:
         raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
-    out = Path(args.out or Path("runs") / f"rl_{Path(args.config).stem}")
+    out = output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}")
     model = train(config, out)
     evaluation = out / "evaluation"
     rl_rows = [(evaluate(model, config, p, evaluation / f"rl_ppo_{p:g}kg", seed=args.seed), evaluation / f"rl_ppo_{p:g}kg")
@@ -251,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="run folder (default: runs/TASK/CONTROLLER_PAYLOADkg_seedN)")
     _add_plant_flags(p)
+    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("compare", help="several controllers x payloads on one task, with summary.csv")
@@ -260,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="output folder (default: runs/compare_TASK)")
     _add_plant_flags(p)
+    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("sweep", help="payload sweep: max |e|/w1 against payload per controller")
@@ -271,6 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out")
     _add_plant_flags(p)
+    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("tune", help="Optuna search of the PPC gains (SQLite study, resumable)")
@@ -288,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=int, help="override total_timesteps (decisions)")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
     p.add_argument("--out", help="output folder (default: runs/rl_CONFIG)")
+    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     p.set_defaults(func=cmd_train_rl)
     return parser
 

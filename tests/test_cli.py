@@ -81,6 +81,21 @@ def test_plant_flags_reach_the_plant_and_the_results(tmp_path):
     np.testing.assert_array_equal(arrays["tau"][0], 0.0)  # the first command is applied one step late
 
 
+def test_earlier_results_are_never_overwritten_silently(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "r"
+    args = ["run", "case1", "--controller", "pid", "--out", str(out)]
+    assert main(args) == 0
+    before = (out / "results.json").read_text()
+    assert main(args) == 2 and "--overwrite" in capsys.readouterr().err
+    assert (out / "results.json").read_text() == before
+    assert main(args + ["--overwrite"]) == 0
+    monkeypatch.chdir(tmp_path)  # default folders: a second run goes next to the first
+    assert main(["run", "case1", "--controller", "pid"]) == 0
+    assert main(["run", "case1", "--controller", "pid"]) == 0
+    assert (tmp_path / "runs" / "case1" / "pid_0kg_seed0" / "results.json").exists()
+    assert (tmp_path / "runs" / "case1" / "pid_0kg_seed0_2" / "results.json").exists()
+
+
 def test_console_script_help():
     result = subprocess.run([sys.executable, "-m", "ppc_gym.cli", "compare", "--help"], capture_output=True, text=True)
     assert result.returncode == 0 and "--controllers" in result.stdout
