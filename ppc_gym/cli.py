@@ -154,12 +154,16 @@ def compare(task_name: str, controllers: list[str], payloads: list[float] | None
     from tqdm import tqdm
 
     from ppc_gym.experiment import resolve_gains
+    from ppc_gym.plant.model import MAX_PAYLOAD_KG
     from ppc_gym.tasks import load_task
 
     task = load_task(task_name)
     payloads = [task.payload_kg] if not payloads else payloads
-    for name in controllers:  # fail before any run when a name is wrong
+    for name in controllers:  # fail before any run when a name or a payload is wrong
         resolve_gains(task, name)
+    bad = [p for p in payloads if not 0.0 <= p <= MAX_PAYLOAD_KG]
+    if bad:
+        raise ValueError(f"payload mass must lie in [0, {MAX_PAYLOAD_KG}] kg, got {bad}")
     rows = []
     jobs = [(c, p) for p in payloads for c in controllers]
     for name, payload in tqdm(jobs, desc=f"compare {task.name}", unit="run"):
@@ -200,6 +204,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_sweep(args) -> int:
+    if args.points < 2 or not args.min < args.max:
+        raise ValueError(f"a sweep needs --points >= 2 and --min < --max, got {args.points}, {args.min}, {args.max}")
     payloads = list(np.round(np.linspace(args.min, args.max, args.points), 4))
     out = output_dir(args, Path("runs") / f"sweep_{args.task}")
     rows = compare(args.task, args.controllers, payloads, out, seed=args.seed, options=plant_options(args))
@@ -217,6 +223,8 @@ def cmd_tune(args) -> int:
         tuning_curve,
     )
 
+    if args.trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {args.trials}")
     task = load_task(args.task)
     space = load_search_space(args.space)
     out = Path(args.out or Path("runs") / f"tune_{task.name}")

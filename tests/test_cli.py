@@ -65,9 +65,12 @@ def test_compare_tells_the_story_of_case1(comparison):
     (["run", "case1", "--gains", "missing.yaml"], "gain set"),
     (["compare", "case1", "--controllers", "ppc,nope"], "nope"),
     (["run", "case1", "--q-noise", "-1"], "noise levels"),
+    (["compare", "case1", "--payload", "0,3"], "payload mass"),
+    (["sweep", "case1", "--points", "1"], "--points"),
+    (["tune", "case1", "--trials", "0"], "--trials"),
 ])
 def test_bad_input_exits_non_zero_with_a_one_line_reason(tmp_path, capsys, argv, message):
-    assert main(argv + (["--out", str(tmp_path / "x")] if argv[0] == "run" else [])) == 2
+    assert main(argv + ["--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
 
