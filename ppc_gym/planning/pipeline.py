@@ -111,15 +111,28 @@ def compute(task, dt: float) -> dict:
     from ppc_gym.planning.collision import CollisionWorld
     from ppc_gym.planning.planner import plan_reproducibly
 
+    from tqdm import tqdm
+
     planner_s, bounds_s, traj_s = _settings(task)
     world = CollisionWorld(task.extra["scene"], task.joints)
+    # the first use of a task takes tens of seconds; later ones read the cache
+    stages = tqdm(total=4, desc=f"planning {task.id} (cached afterwards)", unit="stage", leave=False)
+    stages.set_postfix_str("OMPL")
     plan = plan_reproducibly(task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"], planner_s)
+    stages.update()
+    stages.set_postfix_str("trajectory")
     reference, waypoints, traj_clearance = certified_reference(world, plan.path, _speed_limit(task) * traj_s.speed_scale,
                                                                traj_s, planner_s.margin, dt)
+    stages.update()
+    stages.set_postfix_str("Monte Carlo bounds")
     cache_q, cache_d = plan.cache.arrays()
     w_search, searches = search_bounds(world, cache_q, cache_d, plan.path, bounds_s)
+    stages.update()
+    stages.set_postfix_str("tube certificate")
     rng = np.random.default_rng(bounds_s.seed + 1000)
     cert = certify_tube(world, reference.q, w_search, bounds_s, rng)
+    stages.update()
+    stages.close()
     w1 = cert.w if bounds_s.certify_shrink else w_search
     report = {
         "planner": {**asdict(planner_s), "planning_time_s": plan.planning_time_s, "states_checked": len(plan.cache),
