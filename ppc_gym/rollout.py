@@ -61,8 +61,6 @@ class ClosedLoop:
             raise ValueError(f"reference has {reference.q.shape[1]} joints, plant controls {plant.n}")
         self.plant, self.controller, self.reference = plant, controller, reference
         self.has_lambda = record_lambda and hasattr(controller, "lambda2")
-        # A law whose domain_violation is a property hands out a fresh array: no copy needed.
-        self._copy_violation = not isinstance(getattr(type(controller), "domain_violation", None), property)
         self.k = 0
 
     @property
@@ -90,8 +88,7 @@ class ClosedLoop:
         rec["q"].append(q)
         rec["dq"].append(dq)
         rec["tau_cmd"].append(tau_cmd)
-        violation = ctrl.domain_violation
-        rec["domain_violation"].append(violation.copy() if self._copy_violation else violation)
+        rec["domain_violation"].append(np.array(ctrl.domain_violation))  # a copy: some laws reuse theirs
         if self.has_lambda:
             rec["lambda1"].append(ctrl.lambda1)
             rec["lambda2"].append(ctrl.lambda2)
