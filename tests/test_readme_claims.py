@@ -63,3 +63,14 @@ def test_rl_run_as_reported(tmp_path):
     model = train(config, tmp_path, progress=False)
     at_zero = evaluate(model, config, 0.0, tmp_path / "eval0")
     assert at_zero["completed"] and max(at_zero["max_error_ratio"]) < 1
+
+
+def test_readme_env_example_prints_what_the_readme_says(capsys):
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    code = re.search(r"```python\n(.*?)```", readme, re.S).group(1)
+    claimed = re.search(r"prints `([^`]+)`", readme[readme.index(code):]).group(1)
+    exec(compile(code, "README.md", "exec"), {})
+    assert capsys.readouterr().out.strip() == claimed
