@@ -69,10 +69,15 @@ def plant_options(args):
     return PlantOptions(command_delay=args.command_delay, q_noise_std=args.q_noise, dq_noise_std=args.dq_noise)
 
 
-def _add_plant_flags(p) -> None:
-    p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")
-    p.add_argument("--q-noise", type=float, default=0.0, help="encoder position noise, rad (std)")
-    p.add_argument("--dq-noise", type=float, default=0.0, help="encoder velocity noise, rad/s (std)")
+def _add_common_flags(p, out_help: str, plant: bool = True, seed_help: str | None = None) -> None:
+    """--seed, --out, --overwrite, and the plant's fidelity flags."""
+    p.add_argument("--seed", type=int, default=0, help=seed_help)
+    p.add_argument("--out", help=out_help)
+    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
+    if plant:
+        p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")
+        p.add_argument("--q-noise", type=float, default=0.0, help="encoder position noise, rad (std)")
+        p.add_argument("--dq-noise", type=float, default=0.0, help="encoder velocity noise, rad/s (std)")
 
 
 def _run_one(task, controller, gains, payload, seed, out, figures=True, progress=True, options=None):
@@ -245,11 +250,11 @@ def cmd_tune(args) -> int:
 def cmd_train_rl(args) -> int:
     from ppc_gym.tuning.rl import evaluate, load_rl_config, train
 
+    if args.timesteps is not None and args.timesteps < 1:
+        raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
     config = load_rl_config(args.config)
     if args.timesteps is not None:
         config["total_timesteps"] = args.timesteps
-    if args.timesteps is not None and args.timesteps < 1:
-        raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
     out = output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}")
     model = train(config, out)
     evaluation = out / "evaluation"
@@ -270,20 +275,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", help="ppc, pid, funnel, or a gain set's name (default: ppc)")
     p.add_argument("--gains", help="a gain-set YAML file or a shipped set's name")
     p.add_argument("--payload", type=float, help="payload at the hand, kg (default: the task's)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", help="run folder (default: runs/TASK/CONTROLLER_PAYLOADkg_seedN)")
-    _add_plant_flags(p)
-    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
+    _add_common_flags(p, "run folder (default: runs/TASK/CONTROLLER_PAYLOADkg_seedN)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("compare", help="several controllers x payloads on one task, with summary.csv")
     p.add_argument("task")
     p.add_argument("--controllers", type=_names, default=["ppc", "pid", "funnel"])
     p.add_argument("--payload", type=_floats, help="comma-separated payloads in kg (default: the task's)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", help="output folder (default: runs/compare_TASK)")
-    _add_plant_flags(p)
-    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
+    _add_common_flags(p, "output folder (default: runs/compare_TASK)")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("sweep", help="payload sweep: max |e|/w1 against payload per controller")
@@ -292,10 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min", type=float, default=0.0)
     p.add_argument("--max", type=float, default=2.2)
     p.add_argument("--points", type=int, default=12)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out")
-    _add_plant_flags(p)
-    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
+    _add_common_flags(p, "output folder (default: runs/sweep_TASK)")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("tune", help="Optuna search of the PPC gains (SQLite study, resumable)")
@@ -311,9 +307,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train-rl", help="train a PPO agent that sets the PPC gains online (stable-baselines3)")
     p.add_argument("--config", default="ppo_shelf", help="RL settings YAML or a name in tuning/rl/")
     p.add_argument("--timesteps", type=int, help="override total_timesteps (decisions)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
-    p.add_argument("--out", help="output folder (default: runs/rl_CONFIG)")
-    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
+    _add_common_flags(p, "output folder (default: runs/rl_CONFIG)", plant=False,
+                      seed_help="seed of the evaluation episodes")
     p.set_defaults(func=cmd_train_rl)
     return parser
 
