@@ -50,6 +50,7 @@ def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int =
     trace.clearance = clearance_along(task, trace, clearance_every)
     results = results_from_trace(task, trace, plant, controller, w1, label or gains.name, payload, seed)
     results["gain_set"] = gains.name
+    results["clearance_sample_s"] = clearance_every * plant.dt  # min_clearance_m is sampled this often
     return results, trace
 
 
