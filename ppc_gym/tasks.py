@@ -79,8 +79,6 @@ class Task:
             return plan_task(self, dt)
         raise ValueError(f"task {self.id}: reference kind must be sinusoid, arrays or planned, got {kind!r}")
 
-    def with_payload(self, payload_kg: float) -> "Task":
-        return replace(self, payload_kg=float(payload_kg))
 
 
 REQUIRED = ("id", "model", "joints", "duration_s", "reference", "w1")

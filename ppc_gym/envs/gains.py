@@ -35,10 +35,6 @@ class GainSpace:
         self._log_low = {g: np.log(r[:, 0]) for g, r in self.ranges.items()}
         self._log_span = {g: np.log(r[:, 1]) - np.log(r[:, 0]) for g, r in self.ranges.items()}
 
-    @property
-    def dim(self) -> int:
-        return 3 * self.n
-
     def to_gains(self, x: np.ndarray) -> dict[str, np.ndarray]:
         x = np.asarray(x, dtype=float).reshape(3, self.n)
         return {g: self.value(g, x[i]) for i, g in enumerate(GAINS)}

@@ -110,12 +110,10 @@ class CollisionWorld:
         self.obstacle_names = [name for name, _, _ in obstacles]
         # FCL results name the geometries, not the objects: keep geometry -> name
         self._obstacle_of = {id(shape): name for name, shape, _ in obstacles}
-        self._obstacle_shapes = [shape for _, shape, _ in obstacles]
         self._obstacle_objects = [fcl.CollisionObject(shape, tf) for _, shape, tf in obstacles]
         self._skip = self._skipped_pairs()
         self.manager = _manager(self._obstacle_objects)
         self._link_manager, self._pairwise_links = self._split_links()
-        self.queries = 0  # configurations evaluated (for benchmarks)
 
     @classmethod
     def from_task(cls, task, margin: float = 0.0) -> "CollisionWorld":
@@ -193,7 +191,6 @@ class CollisionWorld:
         mujoco.mj_kinematics(self.model, self.data)
         for obj, g in zip(self._links, self._link_geoms):
             obj.setTransform(fcl.Transform(self.data.geom_xmat[g].reshape(3, 3), self.data.geom_xpos[g]))
-        self.queries += 1
 
     # --- queries --------------------------------------------------------------------------------
     def _link_distance(self, i: int) -> tuple[float, str]:
