@@ -189,8 +189,11 @@ class CollisionWorld:
         """Move the arm capsules to configuration q (forward kinematics only)."""
         self.data.qpos[self.qpos_adr] = self.check_limits(q)
         mujoco.mj_kinematics(self.model, self.data)
-        for obj, g in zip(self._links, self._link_geoms):
-            obj.setTransform(fcl.Transform(self.data.geom_xmat[g].reshape(3, 3), self.data.geom_xpos[g]))
+        rotations = self.data.geom_xmat[self._link_geoms].reshape(-1, 3, 3)
+        positions = self.data.geom_xpos[self._link_geoms]
+        for obj, R, p in zip(self._links, rotations, positions):  # cheaper than a new fcl.Transform each
+            obj.setRotation(R)
+            obj.setTranslation(p)
 
     # --- queries --------------------------------------------------------------------------------
     def _link_distance(self, i: int) -> tuple[float, str]:
