@@ -138,7 +138,10 @@ def outcome(results: dict) -> str:
         return "collision"
     if max(results["max_error_ratio"]) >= 1:
         return "out-of-bounds"
-    return "ok" if results["completed"] else "incomplete"
+    if not results["completed"]:
+        return "incomplete"
+    # inside the bounds, but the law left its domain on the way (its guarantee did not hold throughout)
+    return "domain-left" if any(results.get("domain_violation", [])) else "ok"
 
 
 def compare_table(rows: list[dict]) -> str:

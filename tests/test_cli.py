@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from ppc_gym.cli import main
+from ppc_gym.cli import main, outcome
 from ppc_gym.results import read_run, recompute
 
 
@@ -50,9 +50,11 @@ def test_every_summary_number_equals_the_one_recomputed_from_its_trace(compariso
 
 
 def test_compare_tells_the_story_of_case1(comparison):
-    # Simulated Case 1: the proposed law stays inside its bounds without payload.
+    # Simulated Case 1: the proposed law stays inside its bounds without payload, though its start-up
+    # transient takes lambda2 out of the domain (README, "Start-up"): the outcome says so.
     ppc = read_run(comparison / "ppc_0kg")[0]
     assert max(ppc["max_error_ratio"]) < 1 and not ppc["halted"]
+    assert outcome(ppc) == "domain-left" and outcome(read_run(comparison / "pid_0kg")[0]) == "out-of-bounds"
     halted = read_run(comparison / "funnel_0kg")[0]
     _, arrays = read_run(comparison / "funnel_0kg")
     assert halted["halted"] == bool(np.abs(arrays["e"]).max() > 0.9)  # the halt is the 0.9 rad limit

@@ -4,7 +4,11 @@ env_id: BaxterShelfPPC-v0
 env_kwargs:
   decision_interval: 100        # physics steps per decision (0.1 s)
   payload_range: [0.0, 2.2]     # kg, sampled per episode
-total_timesteps: 20000          # decisions; about 5 minutes on 2 cores
+  # Leaving the law's domain is a cost (info["cost"]), not the end of the episode: ending it made
+  # exploration die out (with PPO's action noise nearly every episode ended within a few decisions).
+  # The evaluation runs record any domain violation in results.json and in the outcome column.
+  terminate_on_domain_violation: false
+total_timesteps: 20000          # decisions; about 3 minutes on 2 cores
 n_envs: 2
 seed: 0
 ppo:                            # keyword arguments of stable_baselines3.PPO
