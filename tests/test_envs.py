@@ -311,3 +311,22 @@ def _arm_env_factory():
     import ppc_gym  # noqa: F401, F811  (the child process registers the ids)
 
     return gym.make("PPCTracking-v0", **ARM_KWARGS, duration_s=0.5)
+
+
+def test_generic_env_plans_and_searches_its_bounds_from_its_own_scene(tmp_path, monkeypatch):
+    monkeypatch.setenv("PPC_GYM_CACHE", str(tmp_path))
+    start, goal = [0.3, 0.3, 0.2], [-0.8, -0.5, -0.3]
+    reference = {"start": start, "goal": goal, "planner": {"algorithm": "rrtconnect", "time_limit_s": 5.0},
+                 "bounds": {"samples": 300, "configurations": 1, "certify_points": 10, "certify_samples": 10}}
+    env = gym.make("PPCTracking-v0", model_xml=str(ARM), reference=reference, speed_limit=2.0,
+                   terminate_on_domain_violation=False)
+    u = env.unwrapped
+    np.testing.assert_allclose(u.reference.q[0], start, atol=1e-9)
+    np.testing.assert_allclose(u.reference.q[-1], goal, atol=1e-6)
+    assert np.all(u.w1 > 0) and u.task.planning_report()["bounds"]["certificate"]["certified"]
+    _, _, infos, terminated = run_episode(env, np.zeros(9))
+    assert not terminated and infos[-1]["t"] == pytest.approx(u.reference.duration)
+    assert infos[-1]["min_clearance_m"] > 0
+    with pytest.raises(Exception, match="goal is in collision: link .* obstacle 'wall'"):
+        gym.make("PPCTracking-v0", model_xml=str(ARM), reference={**reference, "goal": [1.2, 0.4, 0.2]},
+                 speed_limit=2.0)

@@ -31,7 +31,7 @@ def _model_path(model_xml) -> str:
     return str(path.resolve())
 
 
-def _reference_spec(reference, n: int) -> tuple[dict, float, dict]:
+def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
     """(task reference spec, duration, planning extras) from the reference kwarg."""
     if isinstance(reference, Reference):
         reference = {"t": reference.t, "q_d": reference.q}
@@ -52,7 +52,7 @@ def _reference_spec(reference, n: int) -> tuple[dict, float, dict]:
         for key in ("start", "goal"):
             if np.shape(extra[key]) != (n,):
                 raise ValueError(f"reference {key} needs {n} joint values, got {np.shape(extra[key])}")
-        return {"kind": "planned"}, float(reference.get("duration_s", 0.0)), extra
+        return {"kind": "planned"}, reference.get("duration_s", "auto"), extra
     raise ValueError(f"reference needs keys ('t', 'q_d') or ('start', 'goal'), got {sorted(reference)}")
 
 
@@ -75,8 +75,11 @@ def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCT
     joints = list(joints) if joints is not None else actuated_hinges(path)
     Plant(path, joints=joints)  # names every joint that is not an actuated hinge
     spec, duration, extra = _reference_spec(reference, len(joints))
+    planned = spec["kind"] == "planned"
+    if planned:
+        extra = {"scene": path, **extra}  # the model is its own scene: its non-arm geoms are the obstacles
     raw = {"id": env_id, "model": path, "joints": joints, "duration_s": duration, "reference": spec,
-           "w1": _w1(w1, len(joints), spec["kind"] == "planned"), **extra}
+           "w1": _w1(w1, len(joints), planned), **extra}
     if speed_limit is not None:
         raw["speed_limit"] = np.broadcast_to(np.asarray(speed_limit, dtype=float), (len(joints),)).tolist()
     return task_from_dict(raw, f"{env_id} kwargs")
