@@ -13,11 +13,11 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
 from ppc_gym.config import settings_from_dict
 from ppc_gym.planning.collision import CollisionWorld
+from ppc_gym.plant.model import robot_bodies
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,7 @@ def lever_arms(world: CollisionWorld, q) -> np.ndarray:
     levers = np.zeros(len(world.joints))
     for j, jid in enumerate(world.joint_ids):
         anchor, axis = d.xanchor[jid], d.xaxis[jid]
-        moved = _subtree(m, m.jnt_bodyid[jid])
+        moved = robot_bodies(m, [jid])
         for g in world._link_geoms:
             if not moved[m.geom_bodyid[g]]:
                 continue
@@ -96,14 +96,6 @@ def lever_arms(world: CollisionWorld, q) -> np.ndarray:
                 r = end - anchor
                 levers[j] = max(levers[j], np.linalg.norm(r - (r @ axis) * axis) + m.geom_size[g, 0])
     return np.maximum(levers, 1e-3)
-
-
-def _subtree(model: mujoco.MjModel, root: int) -> np.ndarray:
-    inside = np.zeros(model.nbody, dtype=bool)
-    inside[root] = True
-    for b in range(root + 1, model.nbody):
-        inside[b] |= inside[model.body_parentid[b]]
-    return inside
 
 
 def free_along_ray(world: CollisionWorld, q_c, j: int, sign: int, lever: float, d_min: float,

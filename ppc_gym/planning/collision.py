@@ -12,7 +12,7 @@ import fcl
 import mujoco
 import numpy as np
 
-from ppc_gym.plant.model import load_model
+from ppc_gym.plant.model import load_model, robot_bodies
 
 _GEOM = mujoco.mjtGeom
 PLANE_THICKNESS = 0.1  # m: a plane becomes a slab this thick below its surface (FCL planes lack distances)
@@ -25,15 +25,6 @@ class Contact:
     link: str
     obstacle: str
     distance: float
-
-
-def robot_bodies(model: mujoco.MjModel, joint_ids) -> np.ndarray:
-    """Bodies moved by the given joints (their bodies and every descendant)."""
-    moving = np.zeros(model.nbody, dtype=bool)
-    moving[model.jnt_bodyid[np.asarray(joint_ids, dtype=int)]] = True
-    for b in range(1, model.nbody):  # MuJoCo orders parents before children
-        moving[b] |= moving[model.body_parentid[b]]
-    return moving
 
 
 def fcl_geometry(gtype: int, size: np.ndarray):

@@ -107,11 +107,11 @@ def plan_task(task, dt: float, use_cache: bool = True) -> dict:
 
 
 def compute(task, dt: float) -> dict:
+    from tqdm import tqdm
+
     from ppc_gym.planning.bounds import certify_tube, search_bounds
     from ppc_gym.planning.collision import CollisionWorld
     from ppc_gym.planning.planner import plan_reproducibly
-
-    from tqdm import tqdm
 
     planner_s, bounds_s, traj_s = _settings(task)
     world = CollisionWorld(task.extra["scene"], task.joints)

@@ -7,8 +7,8 @@ import fcl
 import mujoco
 import numpy as np
 
-from ppc_gym.planning.collision import CollisionWorld, robot_bodies
-from ppc_gym.plant.model import load_model
+from ppc_gym.planning.collision import CollisionWorld
+from ppc_gym.plant.model import load_model, robot_bodies
 
 
 def depth_points(scene, joints, q=None, camera: str = "depth", width: int = 320, height: int = 240,

@@ -18,6 +18,15 @@ def load_model(path: str | Path) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(data_file("assets", path)))
 
 
+def robot_bodies(model: mujoco.MjModel, joint_ids) -> np.ndarray:
+    """Bodies moved by the given joints (their bodies and every descendant), a mask over bodies."""
+    moving = np.zeros(model.nbody, dtype=bool)
+    moving[model.jnt_bodyid[np.asarray(joint_ids, dtype=int)]] = True
+    for b in range(1, model.nbody):  # MuJoCo orders parents before children
+        moving[b] |= moving[model.body_parentid[b]]
+    return moving
+
+
 def payload_inertia(mass_kg: float, radius: float = PAYLOAD_RADIUS) -> np.ndarray:
     """Principal inertia of a solid sphere, kg m^2."""
     return np.full(3, 0.4 * mass_kg * radius**2)

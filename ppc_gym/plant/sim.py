@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ppc_gym.plant.model import PAYLOAD_BODY, load_model, set_payload
+from ppc_gym.plant.model import PAYLOAD_BODY, load_model, robot_bodies, set_payload
 
 # np.clip's Python wrapper costs more than the clipping of a 7-vector; the ufunc gives the same values.
 _clip = np._core.umath.clip if hasattr(np, "_core") else np.core.umath.clip
@@ -91,12 +91,7 @@ class Plant:
 
     def _robot_bodies(self) -> np.ndarray:
         """Bodies moved by the controlled joints (the arm and what it carries)."""
-        m = self.model
-        moving = np.zeros(m.nbody, dtype=bool)
-        moving[m.jnt_bodyid[self.joint_ids]] = True
-        for b in range(1, m.nbody):  # parents come before children in MuJoCo's body order
-            moving[b] |= moving[m.body_parentid[b]]
-        return moving
+        return robot_bodies(self.model, self.joint_ids)
 
     def _robot_geom_mask(self) -> np.ndarray:
         return self._robot_bodies()[self.model.geom_bodyid]
