@@ -7,47 +7,28 @@ import numpy as np
 from ppc_gym.plant import Plant
 
 RENDER_CAMERA = "render"
-CLEARANCE_MAX_M = 1.0  # distances are searched up to this far; a farther scene reads as 1 m
 
 
 class Clearance:
-    """Smallest distance between the arm's geoms and the scene's, from MuJoCo's own geometry.
+    """Smallest arm-to-scene distance of the plant's current state, from the FCL collision world of
+    the planner and the run results (one definition of clearance). None for a scene without obstacles."""
 
-    The pairs are those MuJoCo could put in contact: compatible contype/conaffinity, not excluded
-    in the MJCF, not a parent and child body (MuJoCo's parent filter). No pairs: None.
-    """
+    def __init__(self, plant: Plant, model_file):
+        from ppc_gym.planning.collision import CollisionWorld
 
-    def __init__(self, plant: Plant):
-        self.model, self.data = plant.model, plant.data
-        self.pairs = _candidate_pairs(plant.model, plant._robot_geom)
-        self._fromto = np.zeros(6)
+        self.plant = plant
+        try:
+            self.world = CollisionWorld(model_file, plant.joint_names)
+        except ValueError as exc:  # a model with nothing but the arm
+            if "no obstacles" not in str(exc):
+                raise
+            self.world = None
 
     def min_distance(self) -> float | None:
-        if not self.pairs:
+        if self.world is None:
             return None
-        m, d = self.model, self.data
-        return float(min(mujoco.mj_geomDistance(m, d, g1, g2, CLEARANCE_MAX_M, self._fromto)
-                         for g1, g2 in self.pairs))
-
-
-def _candidate_pairs(m: mujoco.MjModel, robot_geom: np.ndarray) -> list[tuple[int, int]]:
-    excluded = {int(s) for s in m.exclude_signature}
-    weld, parent_weld = m.body_weldid, m.body_weldid[m.body_parentid]
-    robot = [g for g in np.flatnonzero(robot_geom) if m.geom_contype[g] or m.geom_conaffinity[g]]
-    scene = [g for g in np.flatnonzero(~robot_geom) if m.geom_contype[g] or m.geom_conaffinity[g]]
-    pairs = []
-    for g1 in robot:
-        for g2 in scene:
-            if not (m.geom_contype[g1] & m.geom_conaffinity[g2] or m.geom_contype[g2] & m.geom_conaffinity[g1]):
-                continue
-            b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
-            if (b1 << 16) + b2 in excluded or (b2 << 16) + b1 in excluded:
-                continue
-            w1, w2 = weld[b1], weld[b2]
-            if w1 and w2 and (w1 == parent_weld[w2] or w2 == parent_weld[w1]):
-                continue
-            pairs.append((int(g1), int(g2)))
-    return pairs
+        p = self.plant
+        return self.world.min_distance(p.data.qpos[p.qpos_adr])
 
 
 class _Renderer:

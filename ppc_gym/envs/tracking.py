@@ -82,7 +82,8 @@ class PPCTrackingEnv(gym.Env):
 
     `t`, `gains` (physical a, c, w2), `action_clipped`, `projected`, `cost`, `rmste` (per joint,
     so far), `max_error_ratio` (max |e_j|/w1_j for t >= t_u, so far), `min_clearance_m` (arm to
-    scene, MuJoCo distance at each decision; None without obstacles), `saturation_fraction` (so
+    scene, FCL distance at each decision, as in results.json; None without obstacles),
+    `saturation_fraction` (so
     far), `saturated` (any joint this step), `payload_kg`, `terminated_by`.
 
     ## Arguments
@@ -129,7 +130,7 @@ class PPCTrackingEnv(gym.Env):
         self.terminate_on_domain_violation = bool(terminate_on_domain_violation)
         self.halt_limit = None if halt_limit is None else np.broadcast_to(np.asarray(halt_limit, float), (n,)).copy()
         self.record_trace = bool(record_trace)
-        self.clearance = Clearance(self.plant)
+        self.clearance = Clearance(self.plant, self.task.extra.get("scene") or self.task.model)
         self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (7 * n + 2,), np.float32)
         self.render_mode, self._width, self._height, self._renderer = render_mode, int(width), int(height), None
