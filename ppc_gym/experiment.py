@@ -55,8 +55,10 @@ def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int =
 
 
 def results_from_trace(task: Task, trace: Trace, plant: Plant, controller, w1, label: str, payload_kg: float,
-                       seed: int) -> dict:
-    """The results dict of SPEC 8 for a finished trace (also used by the env-based tuners)."""
+                       seed: int, duration_s: float | None = None) -> dict:
+    """The results dict of SPEC 8 for a finished trace (also used by the env-based tuners);
+    `duration_s` is the reference's length when it differs from the task's (an env's cut one)."""
+    duration = task.duration_s if duration_s is None else float(duration_s)
     return {
         "task": task.name,
         "env_id": task.id,
@@ -65,11 +67,11 @@ def results_from_trace(task: Task, trace: Trace, plant: Plant, controller, w1, l
         "payload_kg": float(payload_kg),
         "seed": int(seed),
         "dt": plant.dt,
-        "duration_requested_s": task.duration_s,
+        "duration_requested_s": duration,
         "t_u": controller.t_u,
         "joints": task.labels,
         "w1": np.asarray(w1).tolist(),
-        **trace_metrics(trace, w1, controller.t_u, task.duration_s),
+        **trace_metrics(trace, w1, controller.t_u, duration),
         "domain_violation": trace.domain_violation.any(axis=0).tolist(),
         "params": {"controller": controller.params(), "plant": {**asdict(plant.options), "dt": plant.dt,
                    "model": task.model, "effort_limit": plant.effort_limit.tolist(),

@@ -133,18 +133,18 @@ def test_planned_path_is_free_and_cached():
 
 @pytest.fixture(scope="module")
 def case2_small(tmp_path_factory):
-    import os
     from dataclasses import replace
 
     from ppc_gym.planning.pipeline import plan_task
     from ppc_gym.tasks import load_task
 
-    os.environ["PPC_GYM_CACHE"] = str(tmp_path_factory.mktemp("cache"))
-    task = load_task("case2")
-    extra = {**task.extra, "bounds": {**task.extra["bounds"], "samples": 200, "certify_points": 10,
-                                      "certify_samples": 10, "configurations": 2}}
-    task = replace(task, extra=extra)
-    return task, plan_task(task, 1e-3)
+    with pytest.MonkeyPatch.context() as mp:  # a private cache, for this module only
+        mp.setenv("PPC_GYM_CACHE", str(tmp_path_factory.mktemp("cache")))
+        task = load_task("case2")
+        extra = {**task.extra, "bounds": {**task.extra["bounds"], "samples": 200, "certify_points": 10,
+                                          "certify_samples": 10, "configurations": 2}}
+        task = replace(task, extra=extra)
+        yield task, plan_task(task, 1e-3)
 
 
 def test_case2_pipeline_small_budget(case2_small):

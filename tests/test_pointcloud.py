@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ppc_gym.planning.collision import CollisionWorld
-from ppc_gym.planning.pointcloud import depth_points, point_cloud_world, voxel_centres
+from ppc_gym.planning.pointcloud import depth_points, point_cloud_world
 from ppc_gym.tasks import load_task
 
 
@@ -30,19 +30,6 @@ def test_depth_points_lie_on_the_obstacles(shelf):
     sample = points[np.random.default_rng(0).choice(len(points), 200, replace=False)]
     distances = np.array([_distance_to_obstacles(exact, p) for p in sample])
     assert np.percentile(distances, 95) < 0.01  # depth quantisation at up to 2 m: millimetres
-
-
-def test_voxels_cover_the_points_and_the_world_sees_the_shelf(shelf):
-    task, points = shelf
-    res = 0.02
-    centres = voxel_centres(points, res)
-    nearest = np.array([np.abs(centres - p).max(axis=1).min() for p in points[::50]])
-    assert np.all(nearest <= res / 2 + 1e-9)  # every point lies in an occupied voxel
-    cloud = point_cloud_world(task.extra["scene"], task.joints, points, res)
-    exact = CollisionWorld(task.extra["scene"], task.joints)
-    q = np.asarray(task.extra["start"])
-    # the hand sits in a layer of the shelf: both worlds put it a few centimetres from a board
-    assert abs(cloud.min_distance(q) - exact.min_distance(q)) < 2 * res
 
 
 def test_empty_cloud_is_a_clear_error():

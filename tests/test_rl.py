@@ -16,14 +16,15 @@ def test_short_ppo_run_trains_and_evaluates(tmp_path):
     assert (tmp_path / "model.zip").exists() and (tmp_path / "learning_curve.png").exists()
     returns, lengths = episode_log(tmp_path / "monitor")
     assert returns.size == lengths.size >= 1 and np.all(np.isfinite(returns)) and np.all(returns <= 0)
-    assert lengths.sum() <= 256 + 128  # every decision of the run, less the unfinished episode
+    assert lengths.sum() <= 256  # the finished episodes hold at most the run's 256 decisions
     results = evaluate(model, config, 1.8, tmp_path / "eval")
     saved, arrays = read_run(tmp_path / "eval")
     assert saved["controller"] == "rl_ppo" and saved["payload_kg"] == 1.8
     assert saved["params"]["policy"]["algorithm"] == "PPO"
     fresh = recompute(tmp_path / "eval")
     assert all(saved[k] == v for k, v in fresh.items())
-    assert results["terminated_by"] in (None, "bound", "domain", "contact", "halt", "unstable")
+    # with domain violations as a cost (the settings), a 2 s shelf episode runs to its end
+    assert results["terminated_by"] is None and results["completed"] and results["duration_s"] == pytest.approx(2.0)
 
 
 def test_missing_rl_setting_is_named(tmp_path):

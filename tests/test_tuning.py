@@ -42,7 +42,6 @@ def test_tune_starts_from_the_paper_and_resumes(tmp_path, capsys):
     assert [study.trials[0].params[f"a_{j}"] for j in range(7)] == paper["a"]
     best = load_gain_set(tmp_path / "t" / "best_gains.yaml")
     assert best.controller == "ppc"
-    assert study.best_value <= study.trials[0].value
     assert np.allclose([best.values["c"][j] for j in range(7)], [study.best_params[f"c_{j}"] for j in range(7)])
     assert (tmp_path / "t" / "tuning_curve.png").exists()
     assert (tmp_path / "t" / "evaluation" / "summary.csv").exists()

@@ -98,7 +98,8 @@ def evaluate(model, config: dict, payload_kg: float, out: Path, seed: int = 0, l
     core = env.unwrapped
     trace = core.trace()
     trace.clearance = clearance_along(core.task, trace)
-    results = results_from_trace(core.task, trace, core.plant, core.law, core.w1, label, payload_kg, seed)
+    results = results_from_trace(core.task, trace, core.plant, core.law, core.w1, label, payload_kg, seed,
+                                 duration_s=core.reference.duration)
     results["terminated_by"] = info["terminated_by"]
     results["params"]["policy"] = {"algorithm": "PPO", "config": config}
     env.close()
