@@ -222,7 +222,7 @@ def test_contact_terminates_with_a_cost_and_the_penalty():
     swing = {"t": T, "q_d": np.stack([1.5 * np.sin(np.pi * T / 4), 0 * T, 0 * T], axis=1)}
     env = gym.make("PPCTracking-v0", model_xml=str(ARM), reference=swing, w1=0.1, initial_gains=ARM_GAINS)
     _, rewards, infos, terminated = run_episode(env, env.unwrapped.gains_to_action(**ARM_GAINS))
-    assert terminated and infos[-1]["terminated_by"] == "contact" and infos[-1]["cost"] == 1.0
+    assert terminated and infos[-1]["terminated_by"] == "contact" and infos[-1]["cost_contact"] == 1.0
     assert rewards[-1] < -env.unwrapped.violation_penalty + 1.0
     assert infos[-1]["min_clearance_m"] < 0.01
 
@@ -233,7 +233,7 @@ def test_broken_bound_terminates():
                    initial_gains=weak)
     _, _, infos, terminated = run_episode(env, env.unwrapped.gains_to_action(**weak))
     info = infos[-1]
-    assert terminated and info["terminated_by"] == "bound" and info["cost"] == 1.0
+    assert terminated and info["terminated_by"] == "bound" and info["cost_bound"] == 1.0
     assert info["t"] >= env.unwrapped.t_u and max(info["max_error_ratio"]) >= 1.0
     env = gym.make("PPCTracking-v0", **{**ARM_KWARGS, "w1": 0.005}, initial_gains=weak)
     assert run_episode(env, env.unwrapped.gains_to_action(**weak))[2][-1]["terminated_by"] in ("domain", "bound")
@@ -330,3 +330,34 @@ def test_generic_env_plans_and_searches_its_bounds_from_its_own_scene(tmp_path, 
     with pytest.raises(Exception, match="goal is in collision: link .* obstacle 'wall'"):
         gym.make("PPCTracking-v0", model_xml=str(ARM), reference={**reference, "goal": [1.2, 0.4, 0.2]},
                  speed_limit=2.0)
+
+
+def _cost_from_trace(env) -> dict:
+    """Unsafe physics steps per cause, recomputed from the episode's trace alone."""
+    core = env.unwrapped
+    trace = core.trace()
+    judged = trace.t >= core.t_u
+    bound = judged & np.any(np.abs(trace.e) >= core.w1, axis=1)
+    domain = trace.domain_violation.any(axis=1) & ~bound
+    return {"bound": int(bound.sum()), "domain": int(domain.sum()), "contact": int(trace.contact.sum())}
+
+
+@pytest.mark.parametrize("terminate", [False, True])
+def test_cost_counts_every_unsafe_physics_step_with_termination_on_and_off(terminate):
+    """Case 1 with the paper's gains and 1.8 kg leaves the law's domain in the start-up: every such physics
+    step is cost, per cause, whether or not the episode ends there; the totals match the trace."""
+    env = gym.make("BaxterFreeSinePPC-v0", duration_s=1.0, payload_kg=1.8, record_trace=True,
+                   terminate_on_domain_violation=terminate, terminate_on_bound=terminate)
+    action = env.unwrapped.gains_to_action(**{g: env.unwrapped.initial_gains[g] for g in ("a", "c", "w2")})
+    _, _, infos, terminated = run_episode(env, action)
+    expected = _cost_from_trace(env)
+    assert expected["domain"] > 0  # the case is one that has something to count
+    for part in ("bound", "domain", "contact"):
+        assert sum(i[f"cost_{part}"] for i in infos) == expected[part], part
+    assert all(i["cost"] == sum(i[f"cost_{p}"] for p in ("bound", "domain", "contact", "halt")) for i in infos)
+    last = infos[-1]
+    assert last["episode_cost"] == sum(i["cost"] for i in infos)
+    assert last["episode_cost_parts"]["domain"] == expected["domain"]
+    assert terminated == terminate  # off: the run goes on to its end, cost and all
+    if not terminate:
+        assert env.unwrapped.loop.k == env.unwrapped.reference.steps

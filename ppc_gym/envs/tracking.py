@@ -20,6 +20,14 @@ from ppc_gym.tasks import Task, load_task
 DEFAULT_T_U = 0.1  # s: the default of the shipped gain sets, chosen from the t_u sweep in the README
 OBS_CLIP = 10.0  # observations are clipped to +-OBS_CLIP so that the space is bounded
 MIN_SPEED_SCALE = 0.1  # rad/s: floor of the default speed scale (a joint the reference keeps still)
+# Causes of unsafe physics steps, each counted in info["cost_<part>"]; info["cost"] is their sum
+# ("unstable", a non-finite state, is added to the cost when it happens).
+COST_PARTS = ("bound", "domain", "contact", "halt")
+
+
+def cost_info(counts: dict[str, int]) -> dict[str, float]:
+    """info's cost entries for a decision: the total and one entry per cause."""
+    return {"cost": float(sum(counts.values())), **{f"cost_{p}": float(counts.get(p, 0)) for p in COST_PARTS}}
 
 
 class PPCTrackingEnv(gym.Env):
@@ -71,12 +79,18 @@ class PPCTrackingEnv(gym.Env):
 
     ## Termination, truncation, cost
 
-    Terminated when, for t >= t_u, some |e_j| >= w1_j (the bound is broken); when the arm touches
-    the scene (`Plant.contact`); on a safety halt (the law's, or |e_j| > `halt_limit` when given);
-    when the law leaves its domain (`terminate_on_domain_violation`, default True, SPEC 3); or if
-    the simulation stops being finite. Truncated at the end of the reference. `info["cost"]` is
-    1.0 for a step with a broken bound, a contact, a halt or a domain violation, else 0.0.
+    Terminated when, for t >= t_u, some |e_j| >= w1_j (the bound is broken; `terminate_on_bound`,
+    default True); when the arm touches the scene (`Plant.contact`); on a safety halt (the law's, or
+    |e_j| > `halt_limit` when given); when the law leaves its domain (`terminate_on_domain_violation`,
+    default True); or if the simulation stops being finite. Truncated at the end of the reference.
     `info["terminated_by"]` names the cause.
+
+    The safety cost counts unsafe *physics* steps, whether or not they end the episode:
+    `info["cost"]` is the number of physics steps of this decision that broke a bound (after t_u),
+    left the law's domain (a step outside the domain with every bound held), touched the scene or
+    halted; `info["cost_bound"]`, `["cost_domain"]`, `["cost_contact"]`, `["cost_halt"]` are the
+    parts. On the last step of an episode `info["episode_cost"]` and `info["episode_cost_parts"]`
+    hold the episode's totals. This is the signal a constrained (Lagrangian) RL method budgets.
 
     ## Info
 
@@ -105,7 +119,7 @@ class PPCTrackingEnv(gym.Env):
                  t_u: float | None = None, initial_gains: dict | None = None, payload_kg: float | None = None,
                  payload_range=None, duration_s: float | None = None, speed_limit=None,
                  effort_weight: float = 0.01, violation_penalty: float = 100.0, domain_margin: float = 0.9,
-                 terminate_on_domain_violation: bool = True, halt_limit=None, record_trace: bool = False,
+                 terminate_on_domain_violation: bool = True, terminate_on_bound: bool = True, halt_limit=None, record_trace: bool = False,
                  render_mode: str | None = None, width: int = 640, height: int = 480):
         self.task = _resolve_task(task, model_xml, joints, reference, w1, speed_limit)
         options = plant_options or PlantOptions()
@@ -128,6 +142,7 @@ class PPCTrackingEnv(gym.Env):
         self.effort_weight, self.violation_penalty = float(effort_weight), float(violation_penalty)
         self.domain_margin = float(domain_margin)
         self.terminate_on_domain_violation = bool(terminate_on_domain_violation)
+        self.terminate_on_bound = bool(terminate_on_bound)
         self.halt_limit = None if halt_limit is None else np.broadcast_to(np.asarray(halt_limit, float), (n,)).copy()
         self.record_trace = bool(record_trace)
         self.clearance = Clearance(self.plant, self.task.extra.get("scene") or self.task.model)
@@ -172,7 +187,7 @@ class PPCTrackingEnv(gym.Env):
         self._gains = {g: v.copy() for g, v in self.initial_gains.items()}
         self.law.set_gains(**self._gains)
         self._stats = _EpisodeStats(self.n, payload, self.clearance.min_distance())
-        return self._observation(), self._info(clipped=False, projected=np.zeros(self.n, bool), cost=0.0, cause=None)
+        return self._observation(), self._info(False, np.zeros(self.n, bool), dict.fromkeys(COST_PARTS, 0), None)
 
     def step(self, action):
         if self._stats is None:
@@ -185,16 +200,21 @@ class PPCTrackingEnv(gym.Env):
         self.law.set_gains(**self._gains)
         k0 = self.loop.k
         steps = self.loop.steps - k0 if self.decision == "episode" else self.decision_interval
-        cause = self._run(steps)
-        reward, cost = self._account(k0, cause)
+        cause, counts = self._run(steps)
+        reward = self._account(k0, cause)
         obs = self._observation()
         if cause is None and not np.all(np.isfinite(obs)):
-            cause, cost = "unstable", 1.0
+            cause, counts["unstable"] = "unstable", 1
             reward -= self.violation_penalty
         terminated = cause is not None
         truncated = not terminated and self.loop.k >= self.loop.steps
         self._stats.over = terminated or truncated
-        return np.nan_to_num(obs, nan=0.0), reward, terminated, truncated, self._info(clipped, projected, cost, cause)
+        self._stats.add_cost(counts)
+        info = self._info(clipped, projected, counts, cause)
+        if self._stats.over:  # episode totals, as safe-RL loggers read them
+            info["episode_cost"] = self._stats.cost_total
+            info["episode_cost_parts"] = dict(self._stats.cost_parts)
+        return np.nan_to_num(obs, nan=0.0), reward, terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:
@@ -231,27 +251,37 @@ class PPCTrackingEnv(gym.Env):
         chi = chi_at(al * (q - self.reference.q[k]), self.w1)
         return self.gain_space.project(x, al * dq, chi, self.domain_margin)
 
-    def _run(self, steps: int) -> str | None:
-        """Physics steps until the decision ends or a termination cause; returns the cause."""
+    def _run(self, steps: int) -> tuple[str | None, dict[str, int]]:
+        """Physics steps until the decision ends or a termination cause; returns the cause and the
+        number of unsafe physics steps per cause (COST_PARTS), counted whether or not they terminate."""
         loop, law, stop = self.loop, self.law, min(self.loop.steps, self.loop.k + steps)
         check_halt = self.halt_limit is not None
         t, qd = self.reference.t, self.reference.q
+        counts = dict.fromkeys(COST_PARTS, 0)
         while loop.k < stop:
             k = loop.k
             loop.step()
+            cause = None
             if law.violated:  # |lambda1| or |lambda2| reached its bound: judge the position bound exactly
+                # after t_u, alpha = 1 and |e_j| >= w1_j implies the flag, so the flag is a safe pre-filter
                 if t[k] >= self.t_u and np.any(np.abs(loop.last("q") - qd[k]) >= self.w1):
-                    return "bound"
-                if self.terminate_on_domain_violation:
-                    return "domain"
+                    counts["bound"] += 1
+                    cause = "bound" if self.terminate_on_bound else None
+                else:
+                    counts["domain"] += 1
+                    cause = "domain" if self.terminate_on_domain_violation else None
             if self.plant.contact:
-                return "contact"
+                counts["contact"] += 1
+                cause = cause or "contact"
             if law.halted or (check_halt and np.any(np.abs(loop.last("q") - qd[k]) > self.halt_limit)):
-                return "halt"
-        return None
+                counts["halt"] += 1
+                cause = cause or "halt"
+            if cause is not None:
+                return cause, counts
+        return None, counts
 
-    def _account(self, k0: int, cause: str | None) -> tuple[float, float]:
-        """Reward and cost of the physics steps k0..k, and the running episode figures."""
+    def _account(self, k0: int, cause: str | None) -> float:
+        """Reward of the physics steps k0..k, and the running episode figures."""
         k1 = self.loop.k
         rec = self.loop.arrays(k0, k1, keys=("q", "tau", "saturated"))
         ratio = (rec["q"] - self.reference.q[k0:k1]) / self.w1
@@ -260,10 +290,9 @@ class PPCTrackingEnv(gym.Env):
         rate = np.mean(ratio * ratio, axis=1) + self.effort_weight * np.mean(effort * effort, axis=1)
         reward = -float(rate.sum()) / self.decision_interval
         self._stats.add(ratio * self.w1, ratio[judged], rec["saturated"], self.clearance.min_distance())
-        cost = 1.0 if cause is not None else 0.0
         if cause is not None:
             reward -= self.violation_penalty
-        return reward, cost
+        return reward
 
     # ----- observation and info ---------------------------------------------------------------------
     def _state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -282,11 +311,12 @@ class PPCTrackingEnv(gym.Env):
                               [t / max(self.reference.duration, 1e-12), self.law.alpha(t)]])
         return np.clip(obs, -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
-    def _info(self, clipped: bool, projected: np.ndarray, cost: float, cause: str | None) -> dict:
+    def _info(self, clipped: bool, projected: np.ndarray, counts: dict[str, int], cause: str | None) -> dict:
         s = self._stats
         k = min(self.loop.k, self.loop.steps - 1)
         return {"t": float(self.reference.t[k]), "gains": {g: v.tolist() for g, v in self._gains.items()},
-                "action_clipped": clipped, "projected": projected, "cost": cost, "terminated_by": cause,
+                "action_clipped": clipped, "projected": projected, "terminated_by": cause,
+                **cost_info(counts),
                 "rmste": s.rmste(), "max_error_ratio": s.max_ratio.tolist(), "min_clearance_m": s.min_clearance,
                 "saturation_fraction": s.saturation_fraction(), "saturated": s.saturated_last,
                 "payload_kg": s.payload_kg}
@@ -326,6 +356,15 @@ class _EpisodeStats:
         self.min_clearance = clearance
         self.payload_kg = payload_kg
         self.over = False
+        self.cost_parts = dict.fromkeys(COST_PARTS, 0)
+
+    def add_cost(self, counts: dict[str, int]) -> None:
+        for part, count in counts.items():
+            self.cost_parts[part] = self.cost_parts.get(part, 0) + count
+
+    @property
+    def cost_total(self) -> float:
+        return float(sum(self.cost_parts.values()))
 
     def add(self, e: np.ndarray, judged_ratio: np.ndarray, saturated: np.ndarray, clearance: float | None):
         self.sum_sq += np.sum(e * e, axis=0)
