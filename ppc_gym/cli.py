@@ -3,21 +3,56 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
+import signal
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from ppc_gym.atomic import atomic_dir, atomic_write, check_writable, is_leftover
 
 CSV_FIELDS = ("task", "controller", "payload_kg", "seed", "joint", "w1", "rmste", "max_abs_error",
               "max_error_ratio", "time_outside_bounds_s", "saturation_fraction", "collision",
               "min_clearance_m", "halted", "completed", "run_dir")
 
 
+def _finite(text: str) -> float:
+    """A float flag: NaN and inf are usage errors (they would reach the plant and the results)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
 def _floats(text: str) -> list[float]:
     try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+        values = [_finite(v) for v in text.split(",") if v.strip()]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated finite numbers, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError(f"expected at least one number, got {text!r}")
+    return values
+
+
+def _storage_url(text: str) -> str:
+    """An Optuna storage URL, checked before any trial (SQLAlchemy's own parser)."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import SQLAlchemyError
+
+    try:
+        url = make_url(text)
+        url.get_dialect()  # an unknown database kind fails here
+    except SQLAlchemyError:
+        raise argparse.ArgumentTypeError(f"expected a database URL such as sqlite:///study.db, got {text!r}") from None
+    if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
+        folder = Path(url.database).expanduser().resolve().parent
+        if not folder.is_dir():
+            raise argparse.ArgumentTypeError(f"the SQLite file's folder {str(folder)!r} does not exist (in {text!r})")
+    return text
 
 
 def _names(text: str) -> list[str]:
@@ -47,9 +82,9 @@ def table(results: dict) -> str:
 def output_dir(args, default: Path) -> Path:
     """Where a command writes. Earlier results are never overwritten silently: a default folder that
     already holds results gets a numbered sibling (runs/x_2, ...), an explicit --out needs --overwrite."""
-    out = Path(args.out) if args.out else default
-    if args.overwrite or not out.exists() or not any(out.iterdir()):
-        return out
+    out = check_writable(Path(args.out) if args.out else default)
+    if args.overwrite or not out.exists() or all(is_leftover(p) for p in out.iterdir()):
+        return out  # leftovers of an interrupted write are no results
     if args.out:
         raise ValueError(f"{out} already holds results; pass --overwrite to replace them, or another --out")
     k = 2
@@ -62,10 +97,11 @@ def plant_options(args):
     """PlantOptions from the --command-delay / --q-noise / --dq-noise flags (None: the ideal plant)."""
     from ppc_gym.plant.sim import PlantOptions
 
+    if not (math.isfinite(args.q_noise) and math.isfinite(args.dq_noise)) or args.q_noise < 0 or args.dq_noise < 0:
+        raise ValueError(f"noise levels must be finite and >= 0 (rad, rad/s), got --q-noise {args.q_noise}, "
+                         f"--dq-noise {args.dq_noise}")
     if not (args.command_delay or args.q_noise or args.dq_noise):
         return None
-    if args.q_noise < 0 or args.dq_noise < 0:
-        raise ValueError(f"noise levels must be >= 0, got --q-noise {args.q_noise}, --dq-noise {args.dq_noise}")
     return PlantOptions(command_delay=args.command_delay, q_noise_std=args.q_noise, dq_noise_std=args.dq_noise)
 
 
@@ -76,8 +112,8 @@ def _add_common_flags(p, out_help: str, plant: bool = True, seed_help: str | Non
     p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     if plant:
         p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")
-        p.add_argument("--q-noise", type=float, default=0.0, help="encoder position noise, rad (std)")
-        p.add_argument("--dq-noise", type=float, default=0.0, help="encoder velocity noise, rad/s (std)")
+        p.add_argument("--q-noise", type=_finite, default=0.0, help="encoder position noise, rad (std)")
+        p.add_argument("--dq-noise", type=_finite, default=0.0, help="encoder velocity noise, rad/s (std)")
 
 
 def _run_one(task, controller, gains, payload, seed, out, figures=True, progress=True, options=None):
@@ -86,6 +122,15 @@ def _run_one(task, controller, gains, payload, seed, out, figures=True, progress
 
     gain_set = resolve_gains(task, controller, gains)
     label = controller if gains is None and controller in task.gains else gain_set.name
+    with atomic_dir(out) as tmp:  # the folder appears complete, figures included, or not at all
+        results, trace = _run_into(task, gain_set, tmp, payload, seed, progress, label, options, figures)
+    return results
+
+
+def _run_into(task, gain_set, out, payload, seed, progress, label, options, figures):
+    from ppc_gym import plots
+    from ppc_gym.experiment import run_and_write
+
     results, trace = run_and_write(task, gain_set, out, payload_kg=payload, seed=seed, progress=progress,
                                    label=label, plant_options=options)
     if figures:
@@ -96,7 +141,7 @@ def _run_one(task, controller, gains, payload, seed, out, figures=True, progress
             from ppc_gym.planning.figures import shelf_figures
 
             shelf_figures(task, out, run_q=trace.q)
-    return results
+    return results, trace
 
 
 def cmd_run(args) -> int:
@@ -114,7 +159,7 @@ def cmd_run(args) -> int:
 
 
 def write_summary(rows: list[tuple[dict, Path]], path: Path) -> Path:
-    with open(path, "w", newline="") as fh:
+    with atomic_write(path, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
         writer.writeheader()
         for results, run_dir in rows:
@@ -277,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("task", help="case1, case2, case3, an env id, or a task YAML file")
     p.add_argument("--controller", help="ppc, pid, funnel, or a gain set's name (default: ppc)")
     p.add_argument("--gains", help="a gain-set YAML file or a shipped set's name")
-    p.add_argument("--payload", type=float, help="payload at the hand, kg (default: the task's)")
+    p.add_argument("--payload", type=_finite, help="payload at the hand, kg (default: the task's)")
     _add_common_flags(p, "run folder (default: runs/TASK/CONTROLLER_PAYLOADkg_seedN)")
     p.set_defaults(func=cmd_run)
 
@@ -291,8 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="payload sweep: max |e|/w1 against payload per controller")
     p.add_argument("task")
     p.add_argument("--controllers", type=_names, default=["ppc", "pid", "funnel"])
-    p.add_argument("--min", type=float, default=0.0)
-    p.add_argument("--max", type=float, default=2.2)
+    p.add_argument("--min", type=_finite, default=0.0)
+    p.add_argument("--max", type=_finite, default=2.2)
     p.add_argument("--points", type=int, default=12)
     _add_common_flags(p, "output folder (default: runs/sweep_TASK)")
     p.set_defaults(func=cmd_sweep)
@@ -301,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("task")
     p.add_argument("--space", default="ppc_default", help="search-space YAML or a name in tuning/search/")
     p.add_argument("--trials", type=int, default=30)
-    p.add_argument("--storage", help="Optuna storage URL (default: sqlite:///OUT/optuna.db)")
+    p.add_argument("--storage", type=_storage_url, help="Optuna storage URL (default: sqlite:///OUT/optuna.db)")
     p.add_argument("--study", help="study name (default: TASK_SPACE); an existing study is resumed")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="output folder (default: runs/tune_TASK)")
@@ -316,14 +361,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame):
+    # SIGTERM unwinds like Ctrl-C, so that temporary folders are removed on the way out
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def main(argv: list[str] | None = None) -> int:
+    import yaml
+
+    from ppc_gym.planning.planner import PlanningError
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
+        if getattr(args, "out", None):  # before any simulation: a run must be able to keep its results
+            check_writable(args.out)
         return args.func(args)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
+    except (ValueError, FileNotFoundError, KeyError, PlanningError, yaml.YAMLError) as exc:
         print(f"ppc-gym: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # permissions, a full disk: name the file
+        print(f"ppc-gym: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ppc-gym: interrupted; folders being written were removed, complete ones kept", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

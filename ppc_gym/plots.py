@@ -9,6 +9,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ppc_gym.atomic import save_figure  # noqa: E402
+
 COLORS = {"ppc": "tab:blue", "pid": "tab:red", "funnel": "tab:green"}
 
 
@@ -51,7 +53,7 @@ def errors_with_bounds(runs: list[tuple[dict, dict]], path: str | Path, joints: 
         ax.set_xlabel("t (s)")
     fig.suptitle(title or f"{results0['task']}: tracking errors inside ±w1 (grey band)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)
 
@@ -67,7 +69,7 @@ def reference_vs_actual(results: dict, a: dict, path: str | Path) -> Path:
     axes[0].legend(loc="upper right", fontsize=7)
     fig.suptitle(f"{results['task']} / {results['controller']}: reference and actual joint angles")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)
 
@@ -90,6 +92,6 @@ def sweep_figure(rows: list[dict], path: str | Path, joints: list[str]) -> Path:
     ax.set_title("Where each controller leaves its bounds (≥ 1; x = safety halt)")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)

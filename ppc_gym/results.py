@@ -1,12 +1,15 @@
 """One result format for every run (SPEC 8): DIR/results.json and DIR/trace.npz."""
 from __future__ import annotations
 
+import hashlib
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from ppc_gym import __version__
+from ppc_gym.atomic import is_leftover, save_npz, write_text
 
 TRACE_KEYS = ("t", "q", "qd", "dq", "dqd", "e", "tau")
 
@@ -41,23 +44,84 @@ def trace_metrics(trace, w1, t_u, duration_s) -> dict:
 
 
 def write_run(out_dir: str | Path, results: dict, arrays: dict) -> Path:
-    """Write results.json and trace.npz into out_dir (created if needed)."""
+    """Write trace.npz, then results.json (with the trace's checksum) into out_dir, each atomically:
+    results.json comes last, so a folder that has it is complete."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     missing = [k for k in TRACE_KEYS if k not in arrays]
     if missing:
         raise ValueError(f"trace lacks arrays {missing}")
-    results = {**results, "version": __version__}
-    (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=False))
-    np.savez_compressed(out / "trace.npz", **arrays)
+    bad = [k for k in TRACE_KEYS if not np.all(np.isfinite(arrays[k]))]
+    if bad:  # results computed from such a trace would be NaN
+        raise ValueError(f"trace arrays {bad} hold NaN or inf: the run is not written")
+    json.dumps(results, allow_nan=False)  # a non-finite figure fails here, before any write
+    save_npz(out / "trace.npz", **arrays)
+    results = {**results, "version": __version__, "trace_sha256": _sha256(out / "trace.npz")}
+    write_text(out / "results.json", json.dumps(results, indent=2, allow_nan=False))
     return out
+
+
+class IncompleteRun(ValueError):
+    """A run folder without a valid results.json or whose trace does not match it."""
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _results(run: Path) -> dict:
+    try:
+        results = json.loads((run / "results.json").read_text())
+    except FileNotFoundError:
+        raise IncompleteRun(f"run folder {run} is incomplete: it has no results.json") from None
+    except (OSError, ValueError) as exc:
+        raise IncompleteRun(f"run folder {run} is incomplete: results.json is unreadable ({exc})") from None
+    if not isinstance(results, dict):
+        raise IncompleteRun(f"run folder {run} is incomplete: results.json is not a mapping")
+    return results
+
+
+def check_run(run_dir: str | Path) -> dict:
+    """The results of a complete run folder; IncompleteRun (naming the folder) otherwise."""
+    run = Path(run_dir)
+    results = _results(run)
+    trace = run / "trace.npz"
+    if not trace.exists():
+        raise IncompleteRun(f"run folder {run} is incomplete: it has no trace.npz")
+    expected = results.get("trace_sha256")
+    if expected is not None and _sha256(trace) != expected:
+        raise IncompleteRun(f"run folder {run}: trace.npz does not match the checksum in results.json")
+    return results
+
+
+def is_complete(run_dir: str | Path) -> bool:
+    try:
+        check_run(run_dir)
+    except IncompleteRun:
+        return False
+    return True
+
+
+def run_folders(root: str | Path) -> list[Path]:
+    """The complete run folders at or below root; interrupted writes and incomplete folders are skipped."""
+    root = Path(root)
+    found = [p.parent for p in sorted(root.rglob("results.json"))]
+    return [p for p in found if not any(is_leftover(part) for part in p.relative_to(root).parts)
+            and is_complete(p)]
 
 
 def read_run(run_dir: str | Path) -> tuple[dict, dict]:
     run = Path(run_dir)
-    results = json.loads((run / "results.json").read_text())
-    with np.load(run / "trace.npz") as npz:
-        arrays = {k: npz[k] for k in npz.files}
+    results = check_run(run)
+    try:
+        with np.load(run / "trace.npz") as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise IncompleteRun(f"run folder {run}: trace.npz is unreadable ({exc})") from None
     return results, arrays
 
 

@@ -122,9 +122,11 @@ def render_hand_path(scene, joints, Q, path: str | Path, Q_actual=None, view: di
 def _save(fig, path) -> Path:
     import matplotlib.pyplot as plt
 
+    from ppc_gym.atomic import save_figure
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 

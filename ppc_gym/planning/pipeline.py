@@ -92,18 +92,26 @@ def cache_key(task, dt: float) -> str:
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
 
 
+class CacheWarning(UserWarning):
+    """A planning cache entry was corrupt, stale or tampered with, and is being rebuilt."""
+
+
 def plan_task(task, dt: float, use_cache: bool = True) -> dict:
-    """Plan, parameterise and bound a task (cached on disk)."""
+    """Plan, parameterise and bound a task (cached on disk). Parallel workers plan a task once:
+    the first holds the entry's lock while it plans, the others wait and then read its entry."""
+    from filelock import FileLock
+
     key = cache_key(task, dt)
+    if not use_cache:
+        return compute(task, dt)
     path = cache_dir() / f"{task.id}_{key}"
-    if use_cache:
-        cached = _load(path)
-        if cached is not None:
-            return cached
-    result = compute(task, dt)
-    if use_cache:
-        _save(path, result)
-    return result
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(f"{path}.lock"):
+        cached = _load(path, key)
+        if cached is None:
+            cached = compute(task, dt)
+            _save(path, key, cached)
+    return cached
 
 
 def compute(task, dt: float) -> dict:
@@ -177,18 +185,73 @@ def certified_reference(world, path, speed_limit, s: TrajectorySettings, planner
                        f"after {s.max_refinements} refinements")
 
 
-def _save(path: Path, result: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+def _entry_meta(key: str, npz_bytes: bytes, report: dict) -> dict:
+    """What made an entry and checksums of both of its files' contents."""
+    from ppc_gym import __version__
+
+    return {"format": CACHE_VERSION, "key": key, "package_version": __version__,
+            "npz_sha256": hashlib.sha256(npz_bytes).hexdigest(), "report_sha256": _report_sha(report)}
+
+
+def _report_sha(report) -> str:
+    return hashlib.sha256(json.dumps(report, sort_keys=True, allow_nan=False).encode()).hexdigest()
+
+
+def _save(path: Path, key: str, result: dict) -> None:
+    """trace arrays (.npz), then the report with what made it (.json) last, each atomically."""
+    import io
+
+    from ppc_gym.atomic import atomic_write, write_text
+
     ref = result["reference"]
-    np.savez_compressed(path.with_suffix(".npz"), t=ref.t, q=ref.q, dq=ref.dq, w1=result["w1"])
-    path.with_suffix(".json").write_text(json.dumps(result["report"], indent=1, allow_nan=False))
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, t=ref.t, q=ref.q, dq=ref.dq, w1=result["w1"])
+    with atomic_write(path.with_suffix(".npz"), "wb") as fh:
+        fh.write(buffer.getvalue())
+    entry = {**_entry_meta(key, buffer.getvalue(), result["report"]), "report": result["report"]}
+    write_text(path.with_suffix(".json"), json.dumps(entry, indent=1, allow_nan=False))
 
 
-def _load(path: Path) -> dict | None:
+def _load(path: Path, key: str) -> dict | None:
+    """The entry at path, or None when there is none or it cannot be trusted (then a CacheWarning
+    names the files and why, and the caller rebuilds it)."""
     npz, js = path.with_suffix(".npz"), path.with_suffix(".json")
-    if not (npz.exists() and js.exists()):
+    if not (npz.exists() or js.exists()):
         return None
-    with np.load(npz) as a:
-        ref = Reference(t=a["t"], q=a["q"], dq=a["dq"])
-        w1 = a["w1"]
-    return {"reference": ref, "w1": w1, "report": json.loads(js.read_text())}
+    try:
+        return _read_entry(npz, js, key)
+    except _BadEntry as exc:
+        import warnings
+
+        warnings.warn(f"planning cache entry {js} / {npz.name} is {exc}; rebuilding it", CacheWarning, stacklevel=3)
+        return None
+
+
+class _BadEntry(Exception):
+    pass
+
+
+def _read_entry(npz: Path, js: Path, key: str) -> dict:
+    import io
+
+    from ppc_gym import __version__
+
+    try:
+        entry = json.loads(js.read_text())
+        blob = npz.read_bytes()
+    except FileNotFoundError as exc:
+        raise _BadEntry(f"incomplete ({Path(exc.filename).name} is missing)") from None
+    except (OSError, ValueError) as exc:
+        raise _BadEntry(f"unreadable ({exc})") from None
+    if not isinstance(entry, dict) or entry.get("format") != CACHE_VERSION or "report" not in entry:
+        raise _BadEntry("stale (written in another cache format)")
+    if entry.get("package_version") != __version__:
+        raise _BadEntry(f"stale (made by ppc_gym {entry.get('package_version')}, this is {__version__})")
+    if entry.get("key") != key:
+        raise _BadEntry(f"stale (made for inputs {entry.get('key')}, these are {key})")
+    if entry.get("npz_sha256") != hashlib.sha256(blob).hexdigest() or entry.get("report_sha256") != _report_sha(
+            entry["report"]):
+        raise _BadEntry("corrupt or tampered with (its checksum does not match its contents)")
+    with np.load(io.BytesIO(blob)) as a:
+        ref, w1 = Reference(t=a["t"], q=a["q"], dq=a["dq"]), a["w1"]
+    return {"reference": ref, "w1": w1, "report": entry["report"]}

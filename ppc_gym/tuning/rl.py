@@ -10,6 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from ppc_gym.atomic import save_figure
 from ppc_gym.config import shipped_yaml
 from ppc_gym.experiment import clearance_along, results_from_trace
 from ppc_gym.results import write_run
@@ -80,7 +81,7 @@ def learning_curve(log: tuple[np.ndarray, np.ndarray], path: Path) -> Path:
     axes[1].set_xlabel("episode")
     axes[0].set_title("PPO tuning the PPC gains")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 

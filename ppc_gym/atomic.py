@@ -1,0 +1,121 @@
+"""Writes that are never seen half done: a file or a folder is complete or it is not there.
+
+Everything is written to a temporary sibling (same folder, so the same file system) and renamed
+into place with `os.replace`, which POSIX makes atomic. A process killed mid-write leaves at most
+a hidden sibling named `.NAME.tmp-*`, which readers skip (`is_leftover`).
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+TMP_MARK = ".tmp-"  # hidden temporary siblings: .NAME.tmp-XXXX
+
+
+def is_leftover(path: str | Path) -> bool:
+    """True for a temporary sibling left by an interrupted write (never a result)."""
+    name = Path(path).name
+    return name.startswith(".") and TMP_MARK in name
+
+
+def _fsync_dir(folder: Path) -> None:
+    # the rename itself must reach the disk, not only the file's bytes
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | Path, mode: str = "w", **open_kwargs):
+    """Open a temporary sibling of `path` for writing; on a clean exit it replaces `path`.
+    On any exception (KeyboardInterrupt included) the sibling is removed and `path` is untouched."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TMP_MARK}", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode, **open_kwargs) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(path.parent)
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    with atomic_write(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def save_figure(fig, path: str | Path, **kwargs) -> Path:
+    """fig.savefig, atomically (the format comes from the final name's suffix)."""
+    path = Path(path)
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format=path.suffix.lstrip(".") or "png", **kwargs)
+    return path
+
+
+def save_npz(path: str | Path, **arrays) -> Path:
+    """np.savez_compressed, atomically."""
+    import numpy as np
+
+    with atomic_write(path, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+    return Path(path)
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | Path):
+    """Yield a temporary sibling folder to fill; on a clean exit it takes the place of `path`
+    (an existing `path` is replaced: moved aside, then removed). On any exception the temporary
+    folder is removed, so `path` holds the old results or nothing, never a half-written set."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}{TMP_MARK}", dir=path.parent))
+    try:
+        yield tmp
+        _replace_dir(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _replace_dir(new: Path, path: Path) -> None:
+    if not path.exists():
+        os.replace(new, path)
+    else:  # a folder cannot replace a non-empty one in one rename: move the old one aside first
+        old = Path(tempfile.mkdtemp(prefix=f".{path.name}{TMP_MARK}old-", dir=path.parent))
+        os.replace(path, old / path.name)
+        os.replace(new, path)
+        shutil.rmtree(old, ignore_errors=True)
+    _fsync_dir(path.parent)
+
+
+def check_writable(path: str | Path, what: str = "--out") -> Path:
+    """Fail before any work when `path` cannot become a folder of results: it is a file, or its
+    nearest existing ancestor cannot be written."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{what} must be a folder, got {str(path)!r}, which is an existing file")
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"{what} {str(path)!r} cannot be created: {str(probe)!r} is a file")
+    try:  # a real write: os.access says yes to root on a read-only mount
+        fd, tmp = tempfile.mkstemp(prefix=f".probe{TMP_MARK}", dir=probe)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise ValueError(f"{what} {str(path)!r} is not writable ({str(probe)!r}: {exc.strerror})") from None
+    return path
