@@ -5,7 +5,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ppc_gym.control import Controller
+from ppc_gym import compiled as fast
+from ppc_gym.control import Controller, ProposedPPC
 from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
 
@@ -44,24 +45,59 @@ class Trace:
         return out
 
 
+EVENTS = ("bound", "domain", "contact", "halt")  # what can end a chunk of the env (run_chunk)
+
+
+@dataclass(frozen=True)
+class EventRule:
+    """How `ClosedLoop.run_chunk` judges each physics step, as PPCTrackingEnv does.
+
+    A step whose law left its domain is a `bound` step when t >= t_u and some |q_j - q_d,j| >= w1_j
+    (the law's w1, measured q), else a `domain` step; `contact` is the arm touching the scene and
+    `halt` the controller's halt or some |q_j - q_d,j| > halt_limit_j. Every such step is counted;
+    bound and domain steps end the chunk only when their stop flag says so, contact and halt always.
+    """
+
+    t_u: float
+    stop_on_bound: bool = True
+    stop_on_domain: bool = True
+    halt_limit: np.ndarray | None = None
+
+
 class ClosedLoop:
     """The closed loop one physics step at a time: measure, control, actuate, record.
 
     `rollout()` runs it to the end; the Gymnasium env runs it a decision interval at a time and
-    changes the gains in between. Every step is recorded (appending the step's fresh arrays to
-    lists is far cheaper than writing rows of preallocated arrays); `arrays()` stacks them.
+    changes the gains in between. Every step is recorded into arrays allocated at `reset()`.
+
+    With the proposed PPC law (`ProposedPPC`, the law the env and the tuners run) `run()` and
+    `run_chunk()` go through the compiled loop of `ppc_gym.compiled` (bit-identical trace, about
+    a 20th of the Python loop's cost per step); `step()` is always the Python reference path and
+    the two can be mixed. PID and the two-funnel law stay in Python: they are baselines run a few
+    times per table, not inside tuners, and keep their numpy code as the one definition.
+    `compiled=False` forces the Python loop.
     """
 
     KEYS = ("q", "dq", "tau", "tau_cmd", "saturated", "domain_violation", "contact", "lambda1", "lambda2")
 
-    def __init__(self, plant: Plant, controller: Controller, reference: Reference, record_lambda: bool = True):
+    def __init__(self, plant: Plant, controller: Controller, reference: Reference, record_lambda: bool = True,
+                 compiled: bool | None = None):
         if abs(reference.dt - plant.dt) > 1e-12:
             raise ValueError(f"reference step {reference.dt} s differs from the plant's {plant.dt} s")
         if reference.q.shape[1] != plant.n:
             raise ValueError(f"reference has {reference.q.shape[1]} joints, plant controls {plant.n}")
         self.plant, self.controller, self.reference = plant, controller, reference
         self.has_lambda = record_lambda and hasattr(controller, "lambda2")
+        can_compile = type(controller) is ProposedPPC and fast.available()
+        if compiled and not can_compile:
+            raise ValueError(f"compiled=True needs the ProposedPPC law and numba; got {type(controller).__name__}"
+                             f" (numba {'available' if fast.available() else 'unavailable'})")
+        self.compiled = can_compile if compiled is None else bool(compiled)
+        self._views = fast.data_views(plant.data) if self.compiled else None
+        self._qd = np.ascontiguousarray(reference.q, dtype=float)
+        self._dqd, self._t_ref, self._t = reference.dq, np.ascontiguousarray(reference.t, dtype=float), reference.t.tolist()
         self.k = 0
+        self._alloc()
 
     @property
     def steps(self) -> int:
@@ -72,58 +108,151 @@ class ClosedLoop:
         """The reference has been run to its end, or the controller halted the robot."""
         return self.k >= self.steps or self.controller.halted
 
+    def _alloc(self) -> None:
+        N, n = self.steps, self.plant.n
+        self._rec = {key: np.zeros((N,) if key == "contact" else (N, n),
+                                   dtype=bool if key in ("saturated", "domain_violation", "contact") else float)
+                     for key in self.KEYS}
+        self._noise, self._noise_pos = None, 0  # encoder noise drawn ahead for the compiled loop
+
     def reset(self, q0=None, payload_kg: float = 0.0, seed: int | None = None) -> None:
         """Arm at rest at q0 (default q_d(0)), controller reset, records emptied."""
         self.plant.reset(self.reference.q[0] if q0 is None else q0, payload_kg=payload_kg, seed=seed)
         self.controller.reset()
         self.k = 0
-        self._rec = {key: [] for key in self.KEYS}
-        self._qd, self._dqd, self._t = self.reference.q, self.reference.dq, self.reference.t.tolist()
+        self._alloc()
+
+    def _measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """Plant.measure(), using up noise the compiled loop drew ahead first (same stream order)."""
+        if self._noise is None or self._noise_pos >= len(self._noise):
+            return self.plant.measure()
+        p, row = self.plant, self._noise[self._noise_pos]
+        self._noise_pos += 1
+        q, dq = p.data.qpos[p.qpos_adr].copy(), p.data.qvel[p.dof_adr].copy()
+        if p.options.q_noise_std > 0:
+            q += row[0]
+        if p.options.dq_noise_std > 0:
+            dq += row[1]
+        return q, dq
+
+    def _noise_rows(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
+        """Encoder noise (q, dq) for the next `rows` steps, drawn from the plant's generator in the
+        order Plant.measure draws it (q then dq, step by step; empty where the option is off).
+        Rows a chunk does not use are kept for the next chunk or step()."""
+        p = self.plant
+        stds = (p.options.q_noise_std, p.options.dq_noise_std)
+        empty = np.zeros((0, p.n))
+        if max(stds) <= 0:
+            return empty, empty
+        left = np.zeros((0, 2, p.n)) if self._noise is None else self._noise[self._noise_pos:]
+        if len(left) < rows:
+            noisy = [i for i, std in enumerate(stds) if std > 0]
+            z = p.rng.standard_normal((rows - len(left), len(noisy), p.n))
+            fresh = np.zeros((len(z), 2, p.n))
+            for col, i in enumerate(noisy):
+                fresh[:, i] = 0.0 + stds[i] * z[:, col]  # Generator.normal(0, std) is 0 + std * z
+            left = np.concatenate([left, fresh])
+        self._noise, self._noise_pos = left, 0
+        return tuple(np.ascontiguousarray(left[:rows, i]) if stds[i] > 0 else empty for i in (0, 1))
 
     def step(self) -> None:
         """One physics step at index k; on a safety halt the command is recorded but not applied."""
         k, plant, ctrl, rec = self.k, self.plant, self.controller, self._rec
-        q, dq = plant.measure()
+        q, dq = self._measure()
         tau_cmd = ctrl(self._t[k], q, dq, self._qd[k], self._dqd[k])
-        rec["q"].append(q)
-        rec["dq"].append(dq)
-        rec["tau_cmd"].append(tau_cmd)
-        rec["domain_violation"].append(np.array(ctrl.domain_violation))  # a copy: some laws reuse theirs
+        rec["q"][k] = q
+        rec["dq"][k] = dq
+        rec["tau_cmd"][k] = tau_cmd
+        rec["domain_violation"][k] = ctrl.domain_violation
         if self.has_lambda:
-            rec["lambda1"].append(ctrl.lambda1)
-            rec["lambda2"].append(ctrl.lambda2)
+            rec["lambda1"][k] = ctrl.lambda1
+            rec["lambda2"][k] = ctrl.lambda2
         self.k = k + 1
-        if ctrl.halted:  # the robot stops: nothing is applied at this step
-            rec["tau"].append(np.zeros(plant.n))
-            rec["saturated"].append(np.zeros(plant.n, dtype=bool))
-            rec["contact"].append(False)
+        if ctrl.halted:  # the robot stops: nothing is applied at this step (the rows stay zero)
             return
-        rec["tau"].append(plant.step(tau_cmd))
-        rec["saturated"].append(plant.saturated.copy())
-        rec["contact"].append(plant.contact)
+        rec["tau"][k] = plant.step(tau_cmd)
+        rec["saturated"][k] = plant.saturated
+        rec["contact"][k] = plant.contact
 
     def run(self, steps: int | None = None) -> None:
         """Up to `steps` physics steps (default: to the end), stopping early when done."""
         stop = self.steps if steps is None else min(self.steps, self.k + steps)
+        if self.compiled and not self.controller.halted:
+            self._run_compiled(stop, None)
+            return
         while self.k < stop and not self.controller.halted:
             self.step()
 
+    def run_chunk(self, steps: int, events: EventRule) -> tuple[str | None, dict[str, int]]:
+        """Up to `steps` physics steps judged by `events` (see EventRule); returns the cause that
+        ended the chunk (None: it ran its steps or reached the end) and the number of steps of each
+        kind in EVENTS. The compiled loop does it when `compiled`, else the same rule in Python."""
+        stop = min(self.steps, self.k + int(steps))
+        if self.compiled:
+            return self._run_compiled(stop, events)
+        counts = dict.fromkeys(EVENTS, 0)
+        ctrl, qd, w1 = self.controller, self._qd, getattr(self.controller, "w1", None)
+        while self.k < stop:
+            k = self.k
+            self.step()
+            cause, q = None, self._rec["q"][k]
+            if getattr(ctrl, "violated", bool(np.any(ctrl.domain_violation))):
+                if w1 is not None and self._t[k] >= events.t_u and np.any(np.abs(q - qd[k]) >= w1):
+                    counts["bound"] += 1
+                    cause = "bound" if events.stop_on_bound else None
+                else:
+                    counts["domain"] += 1
+                    cause = "domain" if events.stop_on_domain else None
+            if self._rec["contact"][k]:
+                counts["contact"] += 1
+                cause = cause or "contact"
+            if ctrl.halted or (events.halt_limit is not None and np.any(np.abs(q - qd[k]) > events.halt_limit)):
+                counts["halt"] += 1
+                cause = cause or "halt"
+            if cause is not None:
+                return cause, counts
+        return None, counts
+
+    def _run_compiled(self, stop: int, events: EventRule | None):
+        k0, plant, ctrl, rec, v = self.k, self.plant, self.controller, self._rec, self._views
+        if k0 >= stop:
+            return None, dict.fromkeys(EVENTS, 0)
+        q_noise, dq_noise = self._noise_rows(stop - k0)
+        counts = np.zeros(4, dtype=np.int64)
+        halt_limit = np.zeros(0) if events is None or events.halt_limit is None else \
+            np.ascontiguousarray(np.broadcast_to(np.asarray(events.halt_limit, float), (plant.n,)))
+        m, d = plant.model, plant.data
+        k, code = fast.run_ppc(
+            m._address, d._address, d.qpos, d.qvel, d.ctrl, plant.qpos_adr.astype(np.int64),
+            plant.dof_adr.astype(np.int64), plant.actuators.astype(np.int64),
+            v.ncon, v.contact_ptr, v.arena_addr, v.arena, v.contact_stride, v.geom_offset, plant._robot_geom,
+            self._t_ref, self._qd, k0, stop, ctrl.w1, ctrl.w2, ctrl.a, ctrl.c, ctrl.t_u, plant.effort_limit,
+            plant.options.command_delay, plant._tau_prev, q_noise, dq_noise, plant.saturated,
+            rec["q"], rec["dq"], rec["tau"], rec["tau_cmd"], rec["saturated"], rec["domain_violation"],
+            rec["contact"], rec["lambda1"], rec["lambda2"],
+            events is not None, 0.0 if events is None else float(events.t_u),
+            events is None or events.stop_on_bound, events is None or events.stop_on_domain, halt_limit, counts)
+        if q_noise.size or dq_noise.size:
+            self._noise_pos += k - k0  # the rows of the steps run are used up
+        if code == fast.NONFINITE:
+            raise ValueError(f"torque command must be finite, got {rec['tau_cmd'][k]}")
+        self.k = k
+        if k > k0:  # the controller and the plant look as after their last Python step
+            ctrl._lambda1, ctrl._lambda2 = rec["lambda1"][k - 1].tolist(), rec["lambda2"][k - 1].tolist()
+            ctrl._violation = rec["domain_violation"][k - 1].tolist()
+            ctrl.violated = True in ctrl._violation
+            plant.contact = bool(rec["contact"][k - 1])
+        return fast.CAUSES[int(code)], dict(zip(EVENTS, counts.tolist()))
+
     def last(self, key: str):
         """The record of the last step for key (one of KEYS)."""
-        return self._rec[key][-1]
+        return self._rec[key][self.k - 1]
 
     def arrays(self, start: int = 0, stop: int | None = None, keys=KEYS) -> dict[str, np.ndarray]:
-        """Records of steps start..stop-1 as arrays (N, n), or (N,) for contact."""
-        stop = self.k if stop is None else stop
-        out = {}
-        for key in keys:
-            if key in ("lambda1", "lambda2") and not self.has_lambda:
-                continue
-            rows = self._rec[key][start:stop]
-            dtype = bool if key in ("saturated", "domain_violation", "contact") else float
-            out[key] = np.array(rows, dtype=dtype) if rows else np.zeros((0,) if key == "contact" else
-                                                                          (0, self.plant.n), dtype=dtype)
-        return out
+        """Records of steps start..stop-1 as arrays (N, n), or (N,) for contact (copies)."""
+        stop = self.k if stop is None else min(stop, self.k)
+        return {key: self._rec[key][start:stop].copy() for key in keys
+                if self.has_lambda or key not in ("lambda1", "lambda2")}
 
     def trace(self) -> Trace:
         """Everything recorded so far as a Trace."""
