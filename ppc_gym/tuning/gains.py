@@ -1,11 +1,12 @@
 """Gain sets: controller parameters stored as YAML files in tuning/gains/ (or any path)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ppc_gym.checks import number, vector
 from ppc_gym.config import shipped_yaml
 from ppc_gym.control import Controller, make_controller
 from ppc_gym.data import data_dir
@@ -18,6 +19,8 @@ SCHEMA = {
                "optional_per_joint": ("rho_q_inf", "l_q", "halt_limit"), "options": {"scaled": bool}},
 }
 COMMON = ("controller", "description")
+# How a set was found, kept with it (hand-tuned sets record their procedure and the runs it took).
+PROVENANCE = {"procedure": str, "runs": int, "unsafe_runs": int}
 
 
 @dataclass(frozen=True)
@@ -27,6 +30,7 @@ class GainSet:
     values: dict  # key -> list/scalar/str as in the file
     description: str = ""
     path: str | None = None
+    provenance: dict = field(default_factory=dict)
 
 
 def list_gain_sets() -> list[str]:
@@ -40,7 +44,7 @@ def load_gain_set(name_or_path: str | Path) -> GainSet:
     if kind not in SCHEMA:
         raise ValueError(f"{path}: key 'controller' must be one of {sorted(SCHEMA)}, got {kind!r}")
     schema = SCHEMA[kind]
-    allowed = set(COMMON) | set(schema["per_joint"]) | set(schema.get("optional_per_joint", ())) | set(schema["options"])
+    allowed = set(COMMON) | set(PROVENANCE) | set(schema["per_joint"]) | set(schema.get("optional_per_joint", ())) | set(schema["options"])
     unknown = sorted(set(raw) - allowed)
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {unknown} for controller {kind!r}; allowed: {sorted(allowed)}")
@@ -48,25 +52,31 @@ def load_gain_set(name_or_path: str | Path) -> GainSet:
     if missing:
         raise ValueError(f"{path}: missing key(s) {missing} for controller {kind!r}")
     for key, typ in schema["options"].items():
-        if key in raw and not isinstance(raw[key], (int, float) if typ is float else typ):
+        if key in raw and typ is float:  # t_u: true is no time (YAML booleans are ints in Python)
+            try:
+                number(raw[key], f"key {key!r}", low=0.0)
+            except ValueError as exc:
+                raise ValueError(f"{path}: {exc}") from None
+        elif key in raw and not isinstance(raw[key], typ):
             raise ValueError(f"{path}: key {key!r} must be a {typ.__name__}, got {raw[key]!r}")
-    values = {k: v for k, v in raw.items() if k not in COMMON}
+    for key, typ in PROVENANCE.items():
+        if key in raw and (not isinstance(raw[key], typ) or isinstance(raw[key], bool)):
+            raise ValueError(f"{path}: key {key!r} must be a {typ.__name__}, got {raw[key]!r}")
+    values = {k: v for k, v in raw.items() if k not in COMMON and k not in PROVENANCE}
     return GainSet(name=path.stem, controller=kind, values=values, description=str(raw.get("description", "")),
-                   path=str(path))
+                   path=str(path), provenance={k: raw[k] for k in PROVENANCE if k in raw})
 
 
 def _per_joint_value(gains: GainSet, key: str, n: int, w1) -> np.ndarray:
     value = gains.values[key]
     if value == "w1":
         value = w1
-    if isinstance(value, str) or value is None:
-        raise ValueError(f"gain set {gains.name}: key {key!r} must be a number or a list of {n}, got {value!r}")
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise ValueError(f"gain set {gains.name}: key {key!r} needs {n} entries (one per joint), got {arr.size}")
-    return arr
+    if np.ndim(value) == 1 and len(value) != n:
+        raise ValueError(f"gain set {gains.name}: key {key!r} needs {n} entries (one per joint), got {len(value)}")
+    try:
+        return vector(value, f"key {key!r}", n, broadcast=True)
+    except ValueError as exc:
+        raise ValueError(f"gain set {gains.name}: {exc}") from None
 
 
 def build_controller(gains: GainSet, n: int, w1, dt: float, effort_limit=None) -> Controller:

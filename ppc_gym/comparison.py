@@ -1,0 +1,384 @@
+"""The tuner comparison behind `ppc-gym compare-tuners`: which gain-tuning method to trust.
+
+Every tuner gets the same budget, in simulated seconds of the task, spent on the *training*
+payloads only; each result (a constant gain set or a gain-setting policy) is then run on held-out
+payloads it never saw, and on the training ones, on every plant variant. Each evaluation is a run
+folder in the one result format; `leaderboard.csv` is computed from those folders alone (and
+`leaderboard_from_folder` recomputes it, which the tests do).
+
+    OUT/tuners/TUNER_seedK/tuning.json            what the tuning cost, the gains or policy it found
+    OUT/runs/TUNER_seedK/VARIANT/PAYLOADkg/       results.json, trace.npz
+    OUT/leaderboard.csv, leaderboard.md, per_seed.csv, figures
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ppc_gym.atomic import write_text
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.results import read_run, write_run
+from ppc_gym.tasks import Task, load_task
+from ppc_gym.tuning.tuners import Tuned, TuningProblem, make_tuner
+
+# Plant variants every result is evaluated on. The encoder noise is of the order of a 14-bit
+# encoder's resolution (2 pi / 2^14 ~ 4e-4 rad) and of its differentiated velocity.
+VARIANTS = {
+    "ideal": PlantOptions(),
+    "delay": PlantOptions(command_delay=True),
+    "noise": PlantOptions(q_noise_std=2e-4, dq_noise_std=5e-3),
+}
+TRAIN_PAYLOADS = (0.0, 1.8)  # the paper's two payloads
+HELD_OUT_PAYLOADS = (0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2)  # spread over 0-2.2 kg, none a training one
+DEFAULT_TUNERS = ("paper", "hand", "optuna", "optuna-cmaes", "rl")
+DEFAULT_SEEDS = (0, 1, 2)
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What a comparison is run with (written to OUT/settings.json)."""
+
+    task: str
+    tuners: tuple[str, ...] = DEFAULT_TUNERS
+    budget_sim_s: float = 600.0
+    train_payloads: tuple[float, ...] = TRAIN_PAYLOADS
+    held_out_payloads: tuple[float, ...] = HELD_OUT_PAYLOADS
+    seeds: tuple[int, ...] = DEFAULT_SEEDS
+    variants: tuple[str, ...] = tuple(VARIANTS)
+    tune_variant: str = "ideal"  # the plant the tuners simulate while tuning
+    jobs: int = 2  # processes for the evaluation runs
+
+    def __post_init__(self):
+        from ppc_gym.plant.model import MAX_PAYLOAD_KG
+
+        for name, values in (("train_payloads", self.train_payloads), ("held_out_payloads", self.held_out_payloads)):
+            bad = [p for p in values if not (np.isfinite(p) and 0.0 <= p <= MAX_PAYLOAD_KG)]
+            if not values or bad:
+                raise ValueError(f"{name} must be payloads in [0, {MAX_PAYLOAD_KG}] kg, got {list(values)}")
+        seen = sorted(set(self.train_payloads) & set(self.held_out_payloads))
+        if seen:
+            raise ValueError(f"held_out_payloads must differ from every training payload; both hold {seen} kg")
+        for name in (*self.variants, self.tune_variant):
+            if name not in VARIANTS:
+                raise ValueError(f"plant variant must be one of {sorted(VARIANTS)}, got {name!r}")
+        if not (np.isfinite(self.budget_sim_s) and self.budget_sim_s > 0):
+            raise ValueError(f"budget_sim_s must be a positive number of simulated seconds, got {self.budget_sim_s}")
+        if not self.seeds or not self.tuners:
+            raise ValueError(f"give at least one seed and one tuner, got seeds {self.seeds}, tuners {self.tuners}")
+        if int(self.jobs) < 1:
+            raise ValueError(f"jobs must be >= 1, got {self.jobs}")
+
+
+# ----- tuning ------------------------------------------------------------------------------------
+def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
+    """Each tuner on the training payloads (stochastic ones once per seed); key TUNER_seedK."""
+    results = {}
+    for name in settings.tuners:
+        tuner = make_tuner(name)
+        for seed in (settings.seeds if tuner.stochastic else settings.seeds[:1]):
+            key = f"{name}_seed{seed}"
+            folder = out / "tuners" / key
+            folder.mkdir(parents=True, exist_ok=True)
+            problem = TuningProblem(task=task, train_payloads=tuple(settings.train_payloads),
+                                    budget_sim_s=float(settings.budget_sim_s),
+                                    plant_options=VARIANTS[settings.tune_variant], seed=int(seed), out_dir=folder)
+            start = time.perf_counter()
+            tuned = tuner.tune(problem)
+            tuned.wall_s = tuned.wall_s or time.perf_counter() - start
+            if tuned.sim_s > settings.budget_sim_s * 1.0001 and name not in SHIPPED_TUNERS:
+                raise RuntimeError(f"tuner {name} spent {tuned.sim_s:.1f} simulated s, over the budget "
+                                   f"{settings.budget_sim_s:g} s")
+            write_tuning_record(folder, name, seed, tuned)
+            results[key] = tuned
+    return results
+
+
+SHIPPED_TUNERS = {"hand", "rl"}  # report the cost of work done before the comparison, not within it
+
+
+def write_tuning_record(folder: Path, name: str, seed: int, tuned: Tuned) -> None:
+    record = {"tuner": name, "seed": seed, "kind": "gains" if tuned.gains is not None else "policy",
+              "sim_s": tuned.sim_s, "wall_s": tuned.wall_s, "evaluations": tuned.evaluations,
+              "unsafe_evaluations": tuned.unsafe_evaluations, "progress": tuned.progress, "notes": tuned.notes,
+              "env_kwargs": tuned.env_kwargs}
+    if tuned.gains is not None:
+        from ppc_gym.tuning.optuna_tuner import save_gain_set
+
+        save_gain_set(tuned.gains, folder / "gains.yaml")
+        record["gains"] = tuned.gains.values
+    write_text(folder / "tuning.json", json.dumps(record, indent=2, default=float))
+
+
+# ----- evaluation --------------------------------------------------------------------------------
+def evaluate_one(task: Task, key: str, tuned: Tuned, variant: str, payload: float, held_out: bool,
+                 out: Path, seed: int = 0) -> dict:
+    """One evaluation run of a tuner's result, written as a run folder; returns its results."""
+    options = VARIANTS[variant]
+    if tuned.gains is not None:
+        from ppc_gym.experiment import run
+
+        results, trace = run(task, tuned.gains, payload_kg=payload, seed=seed, plant_options=options, label=key)
+    else:
+        results, trace = policy_run(task, tuned, payload, options, seed, key)
+    results.update({"tuner": key.rsplit("_seed", 1)[0], "tuner_seed": int(key.rsplit("_seed", 1)[1]),
+                    "variant": variant, "held_out": bool(held_out)})
+    run_dir = out / "runs" / key / variant / f"{payload:g}kg"
+    write_run(run_dir, results, trace.arrays())
+    return results
+
+
+def policy_run(task: Task, tuned: Tuned, payload: float, options: PlantOptions, seed: int, label: str):
+    """A gain-setting policy for one whole run in the task's env (nothing terminates it early but a
+    halt or a contact, as for a constant gain set), as (results, trace) of the one result format."""
+    import gymnasium as gym
+
+    from ppc_gym.experiment import clearance_along, results_from_trace
+
+    kwargs = {**tuned.env_kwargs, "payload_kg": payload, "plant_options": options, "record_trace": True,
+              "terminate_on_domain_violation": False, "terminate_on_bound": False}
+    kwargs.pop("payload_range", None)
+    env = gym.make(f"ppc_gym:{task.id}", **kwargs)
+    core = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, _ = env.step(tuned.policy(obs))
+        done = terminated or truncated
+    trace = core.trace()
+    trace.clearance = clearance_along(core.task, trace)
+    results = results_from_trace(task, trace, core.plant, core.law, core.w1, label, payload, seed,
+                                 duration_s=core.reference.duration)
+    env.close()
+    return results, trace
+
+
+def _evaluate_job(args) -> dict:
+    return evaluate_one(*args)
+
+
+def evaluate_all(settings: Settings, task: Task, tuned: dict[str, Tuned], out: Path) -> list[dict]:
+    """Every result on every variant x payload. Constant gain sets run in `jobs` processes (each run
+    is independent and seeded, so the order changes nothing); policies run here, as a trained model
+    need not survive pickling."""
+    payloads = [(p, False) for p in settings.train_payloads] + [(p, True) for p in settings.held_out_payloads]
+    jobs = [(task, key, t, v, p, held, out) for key, t in tuned.items() for v in settings.variants
+            for p, held in payloads]
+    gain_jobs = [j for j in jobs if j[2].gains is not None]
+    done = [_evaluate_job(j) for j in jobs if j[2].gains is None]
+    if settings.jobs == 1 or len(gain_jobs) <= 1:
+        return done + [_evaluate_job(j) for j in gain_jobs]
+    with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
+        return done + list(pool.map(_evaluate_job, gain_jobs, chunksize=2))
+
+
+# ----- the leaderboard, from run folders alone ---------------------------------------------------
+def run_figures(results: dict, arrays: dict) -> dict:
+    """The per-run figures of the leaderboard, from a run's results.json and trace.npz."""
+    from ppc_gym.results import metrics
+
+    m = metrics(arrays["t"], arrays["e"], results["w1"], arrays["saturated"], arrays["contact"], results["t_u"],
+                results["duration_requested_s"], clearance=arrays.get("clearance"), halted=results["halted"])
+    t = np.asarray(arrays["t"])
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    effort = np.asarray(arrays["tau"]) / np.asarray(results["params"]["plant"]["effort_limit"])
+    worst = max(m["max_error_ratio"])
+    return {
+        "worst_error_ratio": worst,
+        "held": bool(worst < 1.0 and not m["halted"] and not m["collision"] and m["completed"]),
+        "rmste_over_w1": float(np.mean(np.asarray(m["rmste"]) / np.asarray(results["w1"]))),
+        "rms_effort": float(np.sqrt(np.mean(effort**2))),
+        "saturated_s": float(np.asarray(arrays["saturated"]).any(axis=1).sum() * dt),
+        "outside_domain_s": float(np.asarray(arrays["domain_violation"]).any(axis=1).sum() * dt),
+        "contact": bool(m["collision"]),
+    }
+
+
+LEADERBOARD_FIELDS = ("tuner", "variant", "seeds", "worst_held_out", "worst_held_out_min", "worst_held_out_max",
+                      "worst_train", "held_payloads", "payloads", "rmste_over_w1", "rmste_over_w1_0kg",
+                      "rms_effort", "saturated_s", "outside_domain_s", "contact", "tuning_sim_s",
+                      "tuning_wall_s", "unsafe_evaluations", "evaluations")
+
+
+def per_seed_rows(folder: Path) -> list[dict]:
+    """One row per tuner seed x variant: its figures over the payloads, from the run folders."""
+    groups: dict[tuple[str, int, str], list[tuple[dict, dict]]] = {}
+    for results_file in sorted((folder / "runs").glob("*/*/*/results.json")):
+        results, arrays = read_run(results_file.parent)
+        key = (results["tuner"], results["tuner_seed"], results["variant"])
+        groups.setdefault(key, []).append((results, run_figures(results, arrays)))
+    rows = []
+    for (tuner, seed, variant), runs in groups.items():
+        record = json.loads((folder / "tuners" / f"{tuner}_seed{seed}" / "tuning.json").read_text())
+        held_out = [f for r, f in runs if r["held_out"]]
+        train = [f for r, f in runs if not r["held_out"]]
+        at_zero = [f for r, f in runs if r["payload_kg"] == 0.0]
+        rows.append({
+            "tuner": tuner, "seed": seed, "variant": variant,
+            "worst_held_out": max(f["worst_error_ratio"] for f in held_out) if held_out else float("nan"),
+            "worst_train": max(f["worst_error_ratio"] for f in train) if train else float("nan"),
+            "held_payloads": sum(f["held"] for _, f in runs), "payloads": len(runs),
+            "rmste_over_w1": float(np.mean([f["rmste_over_w1"] for _, f in runs])),
+            "rmste_over_w1_0kg": at_zero[0]["rmste_over_w1"] if at_zero else float("nan"),
+            "rms_effort": float(np.mean([f["rms_effort"] for _, f in runs])),
+            "saturated_s": float(np.mean([f["saturated_s"] for _, f in runs])),
+            "outside_domain_s": float(np.mean([f["outside_domain_s"] for _, f in runs])),
+            "contact": any(f["contact"] for _, f in runs),
+            "tuning_sim_s": record["sim_s"], "tuning_wall_s": record["wall_s"],
+            "unsafe_evaluations": record["unsafe_evaluations"], "evaluations": record["evaluations"],
+        })
+    return sorted(rows, key=lambda r: (r["variant"], r["tuner"], r["seed"]))
+
+
+def leaderboard(rows: list[dict]) -> list[dict]:
+    """Median over seeds per tuner x variant (and the spread of the held-out worst ratio), best first."""
+    board = []
+    for tuner, variant in sorted({(r["tuner"], r["variant"]) for r in rows}):
+        group = [r for r in rows if r["tuner"] == tuner and r["variant"] == variant]
+        med = {k: float(np.median([r[k] for r in group])) for k in
+               ("worst_held_out", "worst_train", "held_payloads", "rmste_over_w1", "rmste_over_w1_0kg", "rms_effort",
+                "saturated_s", "outside_domain_s", "tuning_sim_s", "tuning_wall_s", "unsafe_evaluations",
+                "evaluations")}
+        spread = [r["worst_held_out"] for r in group]
+        board.append({"tuner": tuner, "variant": variant, "seeds": len(group), **med,
+                      "worst_held_out_min": min(spread), "worst_held_out_max": max(spread),
+                      "payloads": group[0]["payloads"], "contact": any(r["contact"] for r in group)})
+    return sorted(board, key=lambda r: (r["variant"] != "ideal", r["variant"], r["worst_held_out"]))
+
+
+def leaderboard_from_folder(folder: str | Path) -> list[dict]:
+    return leaderboard(per_seed_rows(Path(folder)))
+
+
+def write_csv(rows: list[dict], path: Path, fields) -> Path:
+    import csv
+    import io
+
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(fields), extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    return write_text(path, buffer.getvalue())
+
+
+def markdown(board: list[dict], settings: Settings) -> str:
+    """The leaderboard as a Markdown table (medians over seeds; spread of the held-out worst in brackets)."""
+    lines = [f"Task {settings.task}; trained on {list(settings.train_payloads)} kg, held out "
+             f"{list(settings.held_out_payloads)} kg; budget {settings.budget_sim_s:g} simulated s; "
+             f"medians over seeds {list(settings.seeds)} (stochastic tuners).", "",
+             "| variant | tuner | worst \\|e\\|/w1 held-out [min-max] | worst train | payloads held | "
+             "RMSTE/w1 (0 kg) | RMS τ/τmax | saturated s | outside domain s | contact | tuning sim s | wall s | "
+             "unsafe evals |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in board:
+        spread = f" [{r['worst_held_out_min']:.3f}-{r['worst_held_out_max']:.3f}]" if r["seeds"] > 1 else ""
+        lines.append(
+            f"| {r['variant']} | {r['tuner']} | {r['worst_held_out']:.3f}{spread} | {r['worst_train']:.3f} | "
+            f"{r['held_payloads']:g}/{r['payloads']} | {r['rmste_over_w1']:.4f} ({r['rmste_over_w1_0kg']:.4f}) | "
+            f"{r['rms_effort']:.3f} | {r['saturated_s']:.3f} | {r['outside_domain_s']:.3f} | "
+            f"{'yes' if r['contact'] else 'no'} | {r['tuning_sim_s']:.0f} | {r['tuning_wall_s']:.1f} | "
+            f"{r['unsafe_evaluations']:g}/{r['evaluations']:g} |")
+    return "\n".join(lines) + "\n"
+
+
+# ----- figures -------------------------------------------------------------------------------------
+def figures(folder: Path, settings: Settings) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ppc_gym.atomic import save_figure
+
+    runs = [json.loads(p.read_text()) for p in sorted((folder / "runs").glob("*/*/*/results.json"))]
+    tuners = sorted({r["tuner"] for r in runs})
+    colors = {t: plt.cm.tab10(i % 10) for i, t in enumerate(tuners)}
+    paths = []
+
+    fig, axes = plt.subplots(1, len(settings.variants), figsize=(4.6 * len(settings.variants), 3.8),
+                             sharey=True, squeeze=False)
+    for ax, variant in zip(axes[0], settings.variants):
+        for tuner in tuners:
+            mine = [r for r in runs if r["tuner"] == tuner and r["variant"] == variant]
+            payloads = sorted({r["payload_kg"] for r in mine})
+            per_seed = {p: [max(r["max_error_ratio"]) for r in mine if r["payload_kg"] == p] for p in payloads}
+            med = [np.median(per_seed[p]) for p in payloads]
+            ax.plot(payloads, med, "o-", color=colors[tuner], label=tuner, ms=4)
+            if max(len(v) for v in per_seed.values()) > 1:
+                ax.fill_between(payloads, [min(per_seed[p]) for p in payloads], [max(per_seed[p]) for p in payloads],
+                                color=colors[tuner], alpha=0.15)
+        for p in settings.train_payloads:
+            ax.axvline(p, color="0.8", lw=4, zorder=0)
+        ax.axhline(1.0, color="k", ls="--", lw=1, label="bound (|e| = w1)")
+        ax.set_title(f"{variant} plant")
+        ax.set_xlabel("payload (kg); grey: training payloads")
+        ax.set_yscale("log")
+    axes[0][0].set_ylabel("worst |e|/w1 after t_u")
+    axes[0][-1].legend(fontsize=7)
+    fig.suptitle(f"{settings.task}: worst error against payload (median over seeds, band: spread)")
+    fig.tight_layout()
+    paths.append(save_figure(fig, folder / "worst_error_vs_payload.png", dpi=110))
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for record_file in sorted((folder / "tuners").glob("*/tuning.json")):
+        record = json.loads(record_file.read_text())
+        progress = [(s, b) for s, b in record["progress"] if np.isfinite(b)]
+        if progress:
+            s, b = zip(*progress)
+            ax.step(s, b, where="post", color=colors.get(record["tuner"], "k"), alpha=0.8,
+                    label=record["tuner"] if record["seed"] == settings.seeds[0] else None)
+    ax.set_xlabel("simulated seconds spent tuning")
+    ax.set_ylabel("best score so far (tuner's own, lower is better)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    ax.set_title(f"{settings.task}: tuning progress (one line per seed)")
+    fig.tight_layout()
+    paths.append(save_figure(fig, folder / "tuning_progress.png", dpi=110))
+    plt.close(fig)
+
+    board = leaderboard_from_folder(folder)
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for r in board:
+        marker = {"ideal": "o", "delay": "s", "noise": "^"}.get(r["variant"], "x")
+        ax.scatter(r["rms_effort"], r["rmste_over_w1"], color=colors.get(r["tuner"], "k"), marker=marker,
+                   label=f"{r['tuner']} ({r['variant']})")
+    ax.set_xlabel("RMS τ/τ_max (effort)")
+    ax.set_ylabel("mean RMSTE/w1 (accuracy, lower is better)")
+    ax.set_title(f"{settings.task}: accuracy against effort (all payloads)")
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    paths.append(save_figure(fig, folder / "accuracy_vs_effort.png", dpi=110))
+    plt.close(fig)
+    return paths
+
+
+# ----- the whole comparison -------------------------------------------------------------------------
+def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = True) -> list[dict]:
+    """Tune, evaluate, and write the leaderboard; returns the leaderboard rows."""
+    out = Path(out)
+    task = load_task(settings.task)
+    for name in settings.tuners:  # fail before any work on a wrong name
+        make_tuner(name)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "settings.json", json.dumps(asdict(settings), indent=2))
+    tuned = tune_all(settings, task, out)
+    evaluate_all(settings, task, tuned, out)
+    rows = per_seed_rows(out)
+    board = leaderboard(rows)
+    write_csv(rows, out / "per_seed.csv", ["seed" if f == "seeds" else f for f in LEADERBOARD_FIELDS
+                                            if f not in ("worst_held_out_min", "worst_held_out_max")])
+    write_csv(board, out / "leaderboard.csv", LEADERBOARD_FIELDS)
+    write_text(out / "leaderboard.md", markdown(board, settings))
+    if make_figures:
+        figures(out, settings)
+    return board
+
+
+def default_jobs() -> int:
+    return max(1, min(2, os.cpu_count() or 1))

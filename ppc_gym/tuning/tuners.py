@@ -1,0 +1,180 @@
+"""Tuners behind one small interface, so that `ppc-gym compare-tuners` can judge them alike.
+
+A tuner gets a `TuningProblem` (the task, the *training* payloads, a budget in simulated seconds,
+the plant variant and a seed) and returns a `Tuned`: either a constant gain set or a policy that
+sets the gains during the run, with what the tuning cost (simulated seconds, evaluations, unsafe
+evaluations, progress). A user adds a tuner in a few lines:
+
+    from ppc_gym.tuning.tuners import Tuned, register
+
+    @register("double-c")
+    class DoubleC:
+        stochastic = False
+        def tune(self, problem):
+            paper = paper_gains(problem.task)
+            return Tuned(gains=replace(paper, values={**paper.values, "c": [2 * c for c in paper.values["c"]]}))
+
+and names it: `ppc-gym compare-tuners case1 --tuners paper,double-c` (or `module:Class` for a class
+defined elsewhere).
+"""
+from __future__ import annotations
+
+import importlib
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Protocol
+
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.tasks import Task
+from ppc_gym.tuning.gains import GainSet, load_gain_set
+
+
+@dataclass(frozen=True)
+class TuningProblem:
+    task: Task
+    train_payloads: tuple[float, ...]  # the only payloads a tuner may simulate
+    budget_sim_s: float  # simulated seconds of the task a tuner may spend
+    plant_options: PlantOptions | None = None  # the plant variant tuned on (None: ideal)
+    seed: int = 0
+    out_dir: Path | None = None  # where a tuner may keep its artefacts (study, model)
+
+
+@dataclass
+class Tuned:
+    """A tuner's result: a constant gain set or a gain-setting policy, and the cost of finding it."""
+
+    gains: GainSet | None = None
+    policy: Callable | None = None  # obs -> action of the task's env, called at every decision
+    env_kwargs: dict = field(default_factory=dict)  # env settings the policy expects (decision_interval, ...)
+    sim_s: float = 0.0  # simulated seconds spent tuning (on the training payloads)
+    wall_s: float = 0.0
+    evaluations: int = 0  # trials or episodes run while tuning
+    unsafe_evaluations: int = 0  # of those, the ones that broke a bound, left the law's domain or touched
+    progress: list[tuple[float, float]] = field(default_factory=list)  # (sim_s so far, best score so far)
+    notes: str = ""
+
+    def __post_init__(self):
+        if (self.gains is None) == (self.policy is None):
+            raise ValueError("a Tuned result holds exactly one of gains= (a constant gain set) or policy=")
+
+
+class Tuner(Protocol):
+    stochastic: bool  # True: the comparison runs it with several seeds
+
+    def tune(self, problem: TuningProblem) -> Tuned: ...
+
+
+TUNERS: dict[str, Callable[[], Tuner]] = {}
+OPTIONAL = {"rl": "ppc_gym.tuning.rl", "rl-train": "ppc_gym.tuning.rl"}  # registered on first use (heavy imports)
+
+
+def register(name: str):
+    """Class decorator: make a tuner available to the comparison under `name`."""
+    def add(cls):
+        TUNERS[name] = cls
+        return cls
+    return add
+
+
+def make_tuner(name: str) -> Tuner:
+    """A registered tuner by name, or `package.module:Class` for one defined elsewhere."""
+    if ":" in name:
+        module, _, attr = name.partition(":")
+        try:
+            return getattr(importlib.import_module(module), attr)()
+        except (ImportError, AttributeError) as exc:
+            raise ValueError(f"tuner {name!r}: cannot load {attr!r} from module {module!r} ({exc})") from None
+    if name not in TUNERS and name in OPTIONAL:
+        try:
+            importlib.import_module(OPTIONAL[name])  # registers the tuner
+        except ImportError as exc:
+            raise ValueError(f"tuner {name!r} needs the 'rl' extra (pip install 'ppc_gym[rl]'): {exc}") from None
+    if name not in TUNERS:
+        raise ValueError(f"unknown tuner {name!r}; expected one of {sorted(set(TUNERS) | set(OPTIONAL))} "
+                         "or module:Class")
+    return TUNERS[name]()
+
+
+def paper_gains(task: Task) -> GainSet:
+    """The paper's gain set of the task (its default PPC gains)."""
+    if "ppc" not in task.gains:
+        raise ValueError(f"task {task.name} names no paper PPC gains (key 'gains: ppc:' in its task file)")
+    return load_gain_set(task.gains["ppc"])
+
+
+@register("paper")
+class Paper:
+    """The paper's fixed gains: no tuning at all."""
+
+    stochastic = False
+
+    def tune(self, problem: TuningProblem) -> Tuned:
+        return Tuned(gains=paper_gains(problem.task), notes="the paper's gains, unchanged")
+
+
+# Hand-tuned sets shipped in tuning/gains/, per task name; each file says how it was found.
+HAND_GAINS = {"case1": "ppc_hand_case1", "case2": "ppc_hand_case2", "case3": "ppc_hand_case2"}
+
+
+@register("hand")
+class Hand:
+    """A gain set found by hand (shipped; its file records the procedure and the runs it took)."""
+
+    stochastic = False
+
+    def tune(self, problem: TuningProblem) -> Tuned:
+        name = HAND_GAINS.get(problem.task.name)
+        if name is None:
+            raise ValueError(f"no hand-tuned gain set is shipped for task {problem.task.name}; "
+                             f"shipped for {sorted(HAND_GAINS)}")
+        gains = load_gain_set(name)
+        runs = gains.provenance.get("runs", 0)
+        return Tuned(gains=gains, evaluations=runs, unsafe_evaluations=gains.provenance.get("unsafe_runs", 0),
+                     sim_s=runs * (problem.task.duration_s or 0.0), notes=gains.provenance.get("procedure", ""))
+
+
+@register("optuna")
+class OptunaTPE:
+    """Optuna's TPE, constrained (a broken bound or a left domain is infeasible), per-payload pruning."""
+
+    stochastic = True
+    sampler = "tpe"
+
+    def tune(self, problem: TuningProblem) -> Tuned:
+        from ppc_gym.tuning.optuna_tuner import load_search_space, search
+
+        space = load_search_space(SEARCH_SPACES.get(problem.task.name, "ppc_default"))
+        start = time.perf_counter()
+        study, best = search(problem.task, space, budget_sim_s=problem.budget_sim_s,
+                             payloads=list(problem.train_payloads), plant_options=problem.plant_options,
+                             sampler=self.sampler, seed=problem.seed)
+        return Tuned(gains=best, wall_s=time.perf_counter() - start, **study_cost(study),
+                     notes=f"Optuna {self.sampler}, {len(study.trials)} trials")
+
+
+@register("optuna-cmaes")
+class OptunaCMAES(OptunaTPE):
+    """Optuna's CMA-ES (no constraint support in Optuna: a broken bound is a penalty)."""
+
+    sampler = "cmaes"
+
+
+SEARCH_SPACES = {"case1": "ppc_default", "case2": "ppc_shelf", "case3": "ppc_shelf"}
+
+
+def study_cost(study) -> dict:
+    """Simulated seconds, evaluations, unsafe evaluations and the best-so-far curve of a study's trials
+    (from the user attributes `sim_s`, `unsafe`, `score` the search records on every trial)."""
+    sim, best, progress, unsafe, count = 0.0, float("inf"), [], 0, 0
+    for trial in sorted(study.trials, key=lambda t: t.number):
+        attrs = trial.user_attrs
+        if "sim_s" not in attrs:
+            continue
+        count += 1
+        sim += float(attrs["sim_s"])
+        unsafe += bool(attrs.get("unsafe", False))
+        if trial.state.name == "COMPLETE" and not attrs.get("unsafe", False):
+            best = min(best, float(attrs.get("score", trial.value)))
+        progress.append((sim, best))
+    return {"sim_s": sim, "evaluations": count, "unsafe_evaluations": unsafe, "progress": progress}
