@@ -119,7 +119,7 @@ if numba is not None:
                 return True
         return False
 
-    @njit(cache=True)
+    @njit(cache=True, nogil=True)  # nogil: batches run one MjData per thread (ppc_gym.batch)
     def run_ppc(m_addr, d_addr, qpos, qvel, ctrl, qpos_adr, dof_adr, ctrl_adr,
                 ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom,
                 t_ref, qd_ref, k0, k1, w1, w2, a, c, t_u, effort_limit, command_delay, tau_prev,

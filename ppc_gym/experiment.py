@@ -42,7 +42,14 @@ def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int =
     """Simulate one run; returns (results dict of SPEC 8, trace). `label` names the controller in
     the results (default: the gain set's name)."""
     payload = task.payload_kg if payload_kg is None else float(payload_kg)
-    plant = make_plant(task, plant_options, seed)
+    return run_on_plant(task, make_plant(task, plant_options, seed), gains, payload, seed, progress,
+                        clearance_every, label)
+
+
+def run_on_plant(task: Task, plant: Plant, gains: GainSet, payload_kg: float, seed: int = 0, progress: bool = False,
+                 clearance_every: int = 10, label: str | None = None) -> tuple[dict, Trace]:
+    """`run` on a plant made by make_plant (reset here), so that batches reuse one plant."""
+    payload = float(payload_kg)
     reference = task.reference(plant.dt)
     w1 = task.w1(plant.dt)
     controller = build_controller(gains, plant.n, w1, plant.dt, effort_limit=plant.effort_limit)
