@@ -269,29 +269,77 @@ def cmd_sweep(args) -> int:
 
 def cmd_tune(args) -> int:
     from ppc_gym.tasks import load_task
-    from ppc_gym.tuning.optuna_tuner import (
-        load_search_space,
-        save_gain_set,
-        tune,
-        tuning_curve,
-    )
+    from ppc_gym.tuning.optuna_tuner import load_search_space, open_study, run_workers, search
 
-    if args.trials < 1:
+    if args.trials is not None and args.trials < 1:
         raise ValueError(f"--trials must be >= 1, got {args.trials}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     task = load_task(args.task)
     space = load_search_space(args.space)
     out = Path(args.out or Path("runs") / f"tune_{task.name}")
-    out.mkdir(parents=True, exist_ok=True)
     storage = args.storage or f"sqlite:///{(out / 'optuna.db').resolve()}"
-    study, best = tune(task, space, args.trials, storage, args.study or f"{task.name}_{Path(args.space).stem}",
-                       seed=args.seed)
+    if args.workers > 1 and storage.startswith("sqlite"):
+        raise ValueError(f"--workers {args.workers} needs a database server (--storage postgresql://...) or a "
+                         f"journal file (--storage journal:PATH); SQLite is single-process, got {storage}")
+    out.mkdir(parents=True, exist_ok=True)
+    trials = args.trials if args.trials is not None or args.budget_sim_s is not None else 30
+    settings = dict(budget_sim_s=args.budget_sim_s, n_trials=trials, plant_options=plant_options(args),
+                    sampler=args.sampler, seed=args.seed, storage=storage,
+                    study_name=args.study or f"{task.name}_{Path(args.space).stem}", heartbeat_s=args.heartbeat)
+    if args.workers == 1:
+        study, best = search(task, space, **settings)
+    else:  # the study and the paper's trial are made here, once, before the workers start
+        study, objective, _ = open_study(task, space, worker="main", **settings)
+        study, best = run_workers(args.workers, study, objective, storage, args.heartbeat)
+    _tune_outputs(study, best, settings["plant_options"], out, args.seed)
+    return 0
+
+
+def _tune_outputs(study, best, options, out: Path, seed: int) -> None:
+    """Summary, best_gains.yaml, tuning_curve.png and evaluation/ of a finished study, from its
+    completed trials only; the paper's trial is found by its user attribute."""
+    from ppc_gym.tuning.optuna_tuner import (
+        best_trial,
+        paper_trial,
+        save_gain_set,
+        spent_sim_s,
+        study_settings,
+        trial_counts,
+        tuning_curve,
+    )
+
+    settings = study_settings(study)
+    trial, feasible = best_trial(study)
+    paper = paper_trial(study)
+    paper_text = ("not finished" if paper is None else "pruned" if paper.value is None
+                  else f"{paper.value:.4f}")
     best_path = save_gain_set(best, out / "best_gains.yaml")
     tuning_curve(study, out / "tuning_curve.png")
-    print(f"best score {study.best_value:.4f} after {len(study.trials)} trials (paper's gains: "
-          f"{study.trials[0].value:.4f}); gains in {best_path}")
-    rows = compare(args.task, ["ppc", str(best_path)], space["payloads"], out / "evaluation", seed=args.seed)
+    counts = trial_counts(study)
+    print(f"best score {trial.value:.4f} ({'feasible' if feasible else 'no trial feasible'}; worst |e|/w1 "
+          f"{trial.user_attrs['worst_error_ratio']:.3f}) after {counts.get('COMPLETE', 0)} completed and "
+          f"{counts.get('PRUNED', 0)} pruned trials ({counts.get('FAIL', 0)} failed), "
+          f"{spent_sim_s(study):.0f} simulated s; paper's gains: {paper_text}; gains in {best_path}")
+    rows = compare(settings["task"], ["ppc", str(best_path)], settings["payloads"], out / "evaluation", seed=seed,
+                   options=options)
     print(compare_table(rows))
-    print(f"wrote {out}/best_gains.yaml, tuning_curve.png, optuna.db and evaluation/")
+    print(f"wrote {out}/best_gains.yaml, tuning_curve.png and evaluation/")
+
+
+def cmd_tune_worker(args) -> int:
+    import socket
+
+    from ppc_gym.plant.sim import PlantOptions
+    from ppc_gym.tuning.optuna_tuner import finished_last, join, study_settings
+
+    worker = args.worker_id or f"{socket.gethostname()}:{__import__('os').getpid()}"
+    study, best = join(args.storage, args.study, worker, args.heartbeat)
+    if args.out and finished_last(study, worker):  # whoever finishes the budget writes the summary
+        options = study_settings(study)["plant_options"]
+        _tune_outputs(study, best, None if options is None else PlantOptions(**options), Path(args.out), 0)
+    else:
+        print(f"worker {worker}: study {args.study} is done")
     return 0
 
 
@@ -342,15 +390,36 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common_flags(p, "output folder (default: runs/sweep_TASK)")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("tune", help="Optuna search of the PPC gains (SQLite study, resumable)")
+    p = sub.add_parser("tune", help="Optuna search of the PPC gains (SQLite study by default, resumable; "
+                                    "PostgreSQL for many workers)")
     p.add_argument("task")
     p.add_argument("--space", default="ppc_default", help="search-space YAML or a name in tuning/search/")
-    p.add_argument("--trials", type=int, default=30)
-    p.add_argument("--storage", type=_storage_url, help="Optuna storage URL (default: sqlite:///OUT/optuna.db)")
+    p.add_argument("--trials", type=int, help="the study's budget of finished trials, over every worker and "
+                                              "every resume (default 30 unless --budget-sim-s is given)")
+    p.add_argument("--budget-sim-s", type=float, help="stop once the trials have simulated this many seconds")
+    p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe",
+                   help="tpe: safety as constraints; cmaes: safety as a penalty only")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes on the study (needs a server)")
+    p.add_argument("--storage", help="Optuna storage: sqlite:///F.db (default OUT/optuna.db), "
+                                     "postgresql://USER@HOST:PORT/DB, or journal:PATH")
     p.add_argument("--study", help="study name (default: TASK_SPACE); an existing study is resumed")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", help="output folder (default: runs/tune_TASK)")
+    p.add_argument("--heartbeat", type=int, default=10,
+                   help="seconds between a trial's heartbeats; a trial silent for 3 of them is failed and retried")
+    p.add_argument("--seed", type=int, default=0, help="the study's sampler seed (each worker and resume "
+                                                       "derives its own from it)")
+    p.add_argument("--out", help="output folder (default: runs/tune_TASK); an existing study there is resumed")
+    p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")
+    p.add_argument("--q-noise", type=float, default=0.0, help="encoder position noise, rad (std)")
+    p.add_argument("--dq-noise", type=float, default=0.0, help="encoder velocity noise, rad/s (std)")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("tune-worker", help="join a running `tune` study from this machine (PostgreSQL URL)")
+    p.add_argument("--storage", required=True, help="the study's storage URL (postgresql://... or journal:PATH)")
+    p.add_argument("--study", required=True, help="the study's name")
+    p.add_argument("--worker-id", help="this worker's name in the study (default: HOST:PID)")
+    p.add_argument("--heartbeat", type=int, default=10, help="seconds between a trial's heartbeats")
+    p.add_argument("--out", help="if this worker finishes the study's budget, write the summary here")
+    p.set_defaults(func=cmd_tune_worker)
 
     p = sub.add_parser("train-rl", help="train a PPO agent that sets the PPC gains online (stable-baselines3)")
     p.add_argument("--config", default="ppo_shelf", help="RL settings YAML or a name in tuning/rl/")

@@ -1,12 +1,25 @@
-"""Optuna tuning: seeded with the paper's gains, resumable SQLite study, gain set round trip."""
+"""Optuna tuning in one process: the paper's trial, resume (also after an interrupt in it), the budget,
+the recorded cost and safety, constraints, exact pruning, CMA-ES; many workers: test_distributed_tuning."""
 import numpy as np
+import optuna
 import pytest
 import yaml
 
 from ppc_gym.cli import main
 from ppc_gym.data import data_file
 from ppc_gym.tuning.gains import load_gain_set
-from ppc_gym.tuning.optuna_tuner import load_search_space, score
+from ppc_gym.tasks import load_task
+from ppc_gym.tuning.optuna_tuner import (
+    Budget,
+    Objective,
+    best_trial,
+    load_search_space,
+    rank,
+    score,
+    search,
+    trial_counts,
+    worker_seed,
+)
 
 
 def test_score_penalises_a_broken_bound_and_a_halt():
@@ -26,22 +39,122 @@ def test_search_space_errors_name_the_key(tmp_path):
     assert load_search_space("ppc_default")["payloads"] == [0.0, 1.8]
 
 
-def test_tune_starts_from_the_paper_and_resumes(tmp_path, capsys):
+def small_space(tmp_path, payloads=(0.0,)):
     space = tmp_path / "space.yaml"
     body = yaml.safe_load(data_file("tuning", "search/ppc_default.yaml").read_text())
-    body["payloads"] = [0.0]
+    body["payloads"] = list(payloads)
     space.write_text(yaml.safe_dump(body))
-    args = ["tune", "case1", "--space", str(space), "--trials", "2", "--out", str(tmp_path / "t")]
-    assert main(args) == 0
-    assert main(args) == 0  # same SQLite study: resumed, not restarted
+    return space
+
+
+def param_sets(study):
+    return [tuple(sorted(t.params.items())) for t in study.trials if t.params]
+
+
+def test_tune_starts_from_the_paper_and_resumes(tmp_path, capsys):
+    args = ["tune", "case1", "--space", str(small_space(tmp_path)), "--out", str(tmp_path / "t")]
+    assert main(args + ["--trials", "2"]) == 0
+    assert main(args + ["--trials", "4"]) == 0  # same SQLite study: resumed up to the study's budget of 4
     import optuna
 
     study = optuna.load_study(study_name="case1_space", storage=f"sqlite:///{tmp_path / 't' / 'optuna.db'}")
-    assert len(study.trials) == 4
+    assert trial_counts(study).get("COMPLETE", 0) + trial_counts(study).get("PRUNED", 0) == 4
+    assert len(set(param_sets(study))) == len(param_sets(study))  # the resumed sampler repeated nothing
     paper = load_gain_set("ppc_paper_case1").values
-    assert [study.trials[0].params[f"a_{j}"] for j in range(7)] == paper["a"]
+    paper_trials = [t for t in study.trials if t.user_attrs.get("paper")]
+    assert len(paper_trials) == 1 and [paper_trials[0].params[f"a_{j}"] for j in range(7)] == paper["a"]
     best = load_gain_set(tmp_path / "t" / "best_gains.yaml")
+    chosen, _ = best_trial(study)
     assert best.controller == "ppc"
-    assert np.allclose([best.values["c"][j] for j in range(7)], [study.best_params[f"c_{j}"] for j in range(7)])
+    assert np.allclose(best.values["c"], [chosen.params[f"c_{j}"] for j in range(7)])
     assert (tmp_path / "t" / "tuning_curve.png").exists()
     assert (tmp_path / "t" / "evaluation" / "summary.csv").exists()
+    assert "paper's gains: 0." in capsys.readouterr().out
+
+
+def test_resume_after_an_interrupt_in_the_papers_trial(tmp_path, monkeypatch, capsys):
+    import ppc_gym.tuning.optuna_tuner as tuner
+
+    real, calls = tuner.run_payload, []
+
+    def interrupted_once(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(tuner, "run_payload", interrupted_once)
+    args = ["tune", "case1", "--space", str(small_space(tmp_path)), "--trials", "3", "--out", str(tmp_path / "t")]
+    assert main(args) == 130  # interrupted, as by Ctrl-C
+    assert main(args) == 0
+    import optuna
+
+    study = optuna.load_study(study_name="case1_space", storage=f"sqlite:///{tmp_path / 't' / 'optuna.db'}")
+    paper = [t for t in study.trials if t.user_attrs.get("paper")]
+    assert [t.state.name for t in paper] == ["FAIL", "COMPLETE"]  # enqueued again once, after the failure
+    assert trial_counts(study).get("FAIL") == 1
+    assert trial_counts(study).get("COMPLETE", 0) + trial_counts(study).get("PRUNED", 0) == 3
+    assert f"paper's gains: {paper[1].value:.4f}" in capsys.readouterr().out
+    assert (tmp_path / "t" / "evaluation" / "summary.csv").exists()
+
+
+def test_search_records_cost_and_safety_and_stops_at_the_sim_budget():
+    space = load_search_space("ppc_default")
+    study, best = search(load_task("case1"), space, budget_sim_s=200.0, seed=1)
+    finished = [t for t in study.trials if t.state.name in ("COMPLETE", "PRUNED")]
+    spent = [t.user_attrs["sim_s"] for t in finished]
+    assert sum(spent[:-1]) < 200.0 <= sum(spent)  # stopped by the trial that reached the budget
+    for t in finished:
+        attrs = t.user_attrs
+        runs = 2 if t.state.name == "COMPLETE" else len(t.intermediate_values)
+        assert attrs["sim_s"] == pytest.approx(10.0 * runs, abs=0.01)  # pruned trials count what they ran
+        assert attrs["unsafe"] == (attrs["worst_error_ratio"] >= 1 or attrs["domain_fraction"] > 0)
+        assert t.constraints == pytest.approx({"bound": attrs["worst_error_ratio"] - 1,
+                                              "domain": attrs["domain_fraction"]})
+        if t.state.name == "COMPLETE":
+            assert attrs["score"] == pytest.approx(t.value)
+    chosen, _ = best_trial(study)
+    assert min(rank(t) for t in study.trials if t.state.name == "COMPLETE") == rank(chosen)
+    assert np.allclose(best.values["a"], [chosen.params[f"a_{j}"] for j in range(7)])
+
+
+def test_pruning_loses_nothing_a_pruned_trial_run_in_full_is_no_better():
+    task, space = load_task("case1"), load_search_space("ppc_default")
+    study, _ = search(task, space, n_trials=10, seed=2)
+    pruned = [t for t in study.trials if t.state.name == "PRUNED"]
+    assert pruned and all(len(t.intermediate_values) < 2 for t in pruned)
+    best = rank(best_trial(study)[0])
+    objective = Objective(task, space, space["payloads"], None, Budget(1, None), "check", True, prune=False)
+    for t in pruned[:3]:
+        full = optuna.create_study()
+        full.enqueue_trial(t.params)
+        full.optimize(objective, n_trials=1)
+        assert rank(full.trials[0]) > best
+
+
+def test_cmaes_is_selectable_and_penalises_what_tpe_constrains():
+    task, space = load_task("case1"), load_search_space("ppc_default")
+    tpe, _ = search(task, space, n_trials=1, payloads=[0.0], sampler="tpe")
+    cma, _ = search(task, space, n_trials=2, payloads=[0.0], sampler="cmaes")
+    paper_tpe, paper_cma = (next(t for t in s.trials if t.user_attrs.get("paper")) for s in (tpe, cma))
+    assert paper_tpe.user_attrs["domain_fraction"] > 0  # the paper's gains leave the domain in the start-up
+    assert paper_cma.value - paper_tpe.value == pytest.approx(
+        float(space["violation_penalty"]) * paper_tpe.user_attrs["domain_fraction"])
+    assert isinstance(cma.sampler, optuna.samplers.CmaEsSampler)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({}, "n_trials or budget_sim_s"),
+    ({"n_trials": 0}, "n_trials"),
+    ({"budget_sim_s": -1.0}, "budget_sim_s"),
+    ({"n_trials": 2, "sampler": "random"}, "sampler must be one of"),
+    ({"n_trials": 2, "payloads": []}, "payloads"),
+])
+def test_search_rejects_bad_arguments_by_name(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        search(load_task("case1"), load_search_space("ppc_default"), **kwargs)
+
+
+def test_sampler_seeds_differ_per_worker_and_per_resume():
+    seeds = {worker_seed(0, w, before) for w in ("0", "1", "host:12") for before in (0, 5)}
+    assert len(seeds) == 6 and worker_seed(0, "1", 5) == worker_seed(0, "1", 5)

@@ -1,23 +1,45 @@
-"""Black-box tuning of the proposed law's gains with Optuna (embedded SQLite by default).
+"""Black-box tuning of the proposed law's gains with Optuna: in memory, in an embedded SQLite file, or
+by many workers on one PostgreSQL study.
 
-Score of a gain set (lower is better), worst over the payloads of the search file:
-    mean_j RMSTE_j / w1_j  +  penalty * max(0, max_j max|e_j|/w1_j - 1)  (+ penalty if halted)
+Score of a gain set (lower is better), the worst over the payloads:
+    mean_j RMSTE_j / w1_j  +  penalty * (max(0, max_j max|e_j|/w1_j - 1) + halted)
+Safety is also a constraint, which TPE uses (Optuna 5's `Trial.set_constraint`, `constraints_func`
+before it): a trial is feasible when every bound held after t_u (max |e|/w1 < 1) and the law never left
+its domain, in every payload run.
+CMA-ES has no constraints in Optuna, so there safety is a penalty only: the fraction of steps outside
+the domain is added to the penalised excess. (The domain's constraint is that fraction, not how far
+lambda went past w: past the edge the clipped tan makes lambda2 jump by thousands of w2, and as the
+constraint TPE ranks infeasible trials by, that swamped the bound's.)
+
+Pruning is exact: the score is a max over payloads and the safety tier (feasible; bounds held but
+domain left; bound broken) only worsens, so neither improves as more payloads are run; once a trial's
+(tier, score) so far is worse than the best completed trial's, it cannot become the best.
+
+The budget (trials and/or simulated seconds) is the study's, shared by every worker that joins it.
 """
 from __future__ import annotations
 
-from dataclasses import replace
+import time
+import warnings
+import zlib
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
 from ppc_gym.experiment import run
-from ppc_gym.tasks import Task
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.tasks import Task, load_task
 from ppc_gym.tuning.gains import GainSet, load_gain_set
 
 PPC_KEYS = ("a", "c", "w2")
+SAMPLERS = ("tpe", "cmaes")
+PAPER_ATTR = "paper"  # user attribute that marks the trial of the paper's gains
+SETTINGS_ATTR = "ppc_gym_search"  # study user attribute: what a joining worker needs to run trials
+DEFAULT_HEARTBEAT_S = 10
+MAX_RETRY = 3  # a trial whose worker died is rerun at most this often
 
 
 def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
@@ -32,15 +54,12 @@ def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
     return space
 
 
-def score(results: dict, penalty: float) -> float:
+def score(results: dict, penalty: float, domain_excess: float = 0.0) -> float:
+    """Mean RMSTE/w1 plus `penalty` per unit of broken bound, per halt, and per unit of `domain_excess`
+    (the fraction of steps outside the law's domain; added only where the domain is not a constraint)."""
     ratio = np.asarray(results["rmste"]) / np.asarray(results["w1"])
     excess = max(0.0, max(results["max_error_ratio"]) - 1.0)
-    return float(ratio.mean() + penalty * (excess + (1.0 if results["halted"] else 0.0)))
-
-
-def evaluate(task: Task, gains: GainSet, payloads, penalty: float) -> tuple[float, list[dict]]:
-    runs = [run(task, gains, payload_kg=p)[0] for p in payloads]
-    return max(score(r, penalty) for r in runs), runs
+    return float(ratio.mean() + penalty * (excess + (1.0 if results["halted"] else 0.0) + domain_excess))
 
 
 def gains_from_params(base: GainSet, params: dict, n: int, t_u: float, name: str) -> GainSet:
@@ -49,53 +68,441 @@ def gains_from_params(base: GainSet, params: dict, n: int, t_u: float, name: str
                    description=f"Tuned by Optuna from {base.name}", path=None)
 
 
-def tune(task: Task, space: dict, trials: int, storage: str, study_name: str, seed: int = 0):
-    """Run (or resume) a study; returns (study, best GainSet)."""
+def paper_params(base: GainSet, space: dict, n: int) -> dict:
+    """The base (paper's) gains as trial parameters, clipped into the search space."""
+    return {f"{k}_{j}": float(np.clip(base.values[k][j], *space[k])) for k in PPC_KEYS for j in range(n)}
+
+
+def run_payload(task: Task, gains: GainSet, payload: float, plant_options: PlantOptions | None):
+    """One run: (results, simulated seconds it ran, fraction of its steps outside the law's domain)."""
+    results, trace = run(task, gains, payload_kg=payload, plant_options=plant_options)
+    steps = len(trace.t)
+    domain = float(trace.domain_violation.any(axis=1).mean()) if steps else 0.0
+    return results, steps * results["dt"], domain
+
+
+# ---- feasibility, best trials ------------------------------------------------------------------
+
+def _has_set_constraint() -> bool:
     import optuna
 
-    base = load_gain_set(space["base"])
-    n, t_u, penalty = task.n, float(space.get("t_u", base.values.get("t_u", 0.1))), float(space["violation_penalty"])
+    return hasattr(optuna.trial.Trial, "set_constraint")  # Optuna >= 5; constraints_func is deprecated there
 
-    def objective(trial):
-        params = {f"{k}_{j}": trial.suggest_float(f"{k}_{j}", *space[k], log=True) for k in PPC_KEYS for j in range(n)}
-        value, runs = evaluate(task, gains_from_params(base, params, n, t_u, "trial"), space["payloads"], penalty)
-        trial.set_user_attr("worst_error_ratio", max(max(r["max_error_ratio"]) for r in runs))
-        return value
 
-    study = optuna.create_study(study_name=study_name, storage=storage, load_if_exists=True, direction="minimize",
-                                sampler=optuna.samplers.TPESampler(seed=seed))
-    if not study.trials:  # seed the search with the paper's gains so the tuner can only do better
-        paper = {f"{k}_{j}": float(np.clip(base.values[k][j], *space[k])) for k in PPC_KEYS for j in range(n)}
-        study.enqueue_trial(paper)
-    study.optimize(objective, n_trials=trials, show_progress_bar=True)
-    best = gains_from_params(base, study.best_params, n, t_u, f"optuna_{study_name}")
-    return study, best
+_HAS_SET_CONSTRAINT = _has_set_constraint()
+
+
+def constraints(trial) -> list[float]:
+    """Optuna's convention, <= 0 is feasible: worst max|e|/w1 - 1 (after t_u), domain-left fraction."""
+    attrs = trial.user_attrs
+    if "worst_error_ratio" not in attrs:
+        return [1.0, 1.0]
+    return [float(attrs["worst_error_ratio"]) - 1.0, float(attrs["domain_fraction"])]
+
+
+def is_feasible(trial) -> bool:
+    return safety_tier(trial.user_attrs) == 0
+
+
+def safety_tier(attrs: dict) -> int:
+    """0: feasible (every bound held, the law in its domain); 1: every bound held after t_u, but the
+    domain was left (in Case 1 every gain set of the space leaves it during the start-up); 2: a bound
+    broken, a halt, or nothing run. A trial's tier never improves as more payloads are run."""
+    if "worst_error_ratio" not in attrs or attrs.get("halted") or attrs["worst_error_ratio"] >= 1.0:
+        return 2
+    return 1 if attrs["unsafe"] else 0
+
+
+def rank(trial) -> tuple[int, float]:
+    """Safety first, then the score: the order in which `best_trial` picks."""
+    return safety_tier(trial.user_attrs), trial.value
+
+
+def _trials(study, *states):
+    from optuna.trial import TrialState
+
+    return study.get_trials(deepcopy=False, states=tuple(getattr(TrialState, s) for s in states))
+
+
+def best_feasible_trial(study):
+    """The completed trial of least score among those that held every bound and stayed in the domain."""
+    feasible = [t for t in _trials(study, "COMPLETE") if is_feasible(t)]
+    return min(feasible, key=lambda t: t.value) if feasible else None
+
+
+def best_trial(study):
+    """(trial, feasible): the best feasible completed trial; if none is feasible, the least-score one
+    of those that held every bound, else of all (see `rank`). None while no trial has completed."""
+    completed = _trials(study, "COMPLETE")
+    if not completed:
+        return None, False
+    best = min(completed, key=rank)
+    return best, is_feasible(best)
+
+
+def paper_trial(study):
+    """The finished (completed or pruned) trial of the paper's gains, found by its user attribute."""
+    found = [t for t in _trials(study, "COMPLETE", "PRUNED") if t.user_attrs.get(PAPER_ATTR)]
+    return found[0] if found else None
+
+
+# ---- the budget, shared by every worker ----------------------------------------------------------
+
+class OverBudget(Exception):
+    """Raised by a trial that another worker's trial beat to the budget's last place."""
+
+
+class Budget:
+    """Trials (completed + pruned, with running and waiting ones holding a place) and simulated seconds
+    (completed + pruned trials), counted over the whole study, so over every worker."""
+
+    def __init__(self, n_trials: int | None, sim_s: float | None):
+        if n_trials is None and sim_s is None:
+            raise ValueError("give a budget: n_trials or budget_sim_s (or both), got neither")
+        if n_trials is not None and (isinstance(n_trials, bool) or int(n_trials) != n_trials or n_trials < 1):
+            raise ValueError(f"n_trials must be an integer >= 1 or None, got {n_trials!r}")
+        if sim_s is not None and not sim_s > 0:
+            raise ValueError(f"budget_sim_s must be > 0 or None, got {sim_s!r}")
+        self.n_trials = None if n_trials is None else int(n_trials)
+        self.sim_s = None if sim_s is None else float(sim_s)
+
+    def callbacks(self) -> list:
+        import optuna
+
+        counted = []
+        if self.n_trials is not None:
+            states = tuple(getattr(optuna.trial.TrialState, s) for s in ("COMPLETE", "PRUNED", "RUNNING", "WAITING"))
+            counted.append(optuna.study.MaxTrialsCallback(self.n_trials, states=states))
+        if self.sim_s is not None:
+            counted.append(self._stop_when_sim_spent)
+        return counted
+
+    def _stop_when_sim_spent(self, study, trial) -> None:
+        if spent_sim_s(study) >= self.sim_s:
+            study.stop()
+
+    def reached(self, study) -> bool:
+        if self.n_trials is not None and len(_trials(study, "COMPLETE", "PRUNED", "RUNNING", "WAITING")) >= self.n_trials:
+            return True
+        return self.sim_s is not None and spent_sim_s(study) >= self.sim_s
+
+    def is_surplus(self, study, number: int) -> bool:
+        """Trial `number` would go past the budget (two workers took the last place at once)."""
+        if self.n_trials is not None:
+            ahead = [t for t in _trials(study, "COMPLETE", "PRUNED", "RUNNING", "WAITING") if t.number < number]
+            if len(ahead) >= self.n_trials:
+                return True
+        return self.sim_s is not None and spent_sim_s(study) >= self.sim_s
+
+
+def spent_sim_s(study) -> float:
+    return float(sum(t.user_attrs.get("sim_s", 0.0) for t in _trials(study, "COMPLETE", "PRUNED")))
+
+
+# ---- the objective -------------------------------------------------------------------------------
+
+class Objective:
+    """One trial: the payloads one at a time (heaviest first: it breaks a bound first, so pruning comes
+    early), reporting the partial score after each; user attributes say what the trial cost and risked."""
+
+    def __init__(self, task: Task, space: dict, payloads, plant_options, budget: Budget, worker: str,
+                 constrained: bool, prune: bool):
+        self.task, self.space, self.plant_options, self.budget, self.worker = task, space, plant_options, budget, worker
+        self.payloads = sorted((float(p) for p in payloads), reverse=True)
+        self.base = load_gain_set(space["base"])
+        self.t_u = float(space.get("t_u", self.base.values.get("t_u", 0.1)))
+        self.penalty = float(space.get("violation_penalty", 10.0))
+        self.constrained, self.prune = constrained, prune
+
+    @staticmethod
+    def _cannot_win(study, worst: float, domain: float, halted: bool, value: float) -> bool:
+        """Exact pruning: (tier, score) so far only grows with more payloads; past the best's, it lost."""
+        best, _ = best_trial(study)
+        if best is None:
+            return False
+        so_far = {"worst_error_ratio": worst, "unsafe": worst >= 1.0 or domain > 0.0, "halted": halted}
+        return (safety_tier(so_far), value) > rank(best)
+
+    def __call__(self, trial) -> float:
+        import optuna
+
+        if self.budget.is_surplus(trial.study, trial.number):
+            trial.set_user_attr("over_budget", True)
+            trial.study.stop()
+            raise OverBudget(f"trial {trial.number} is past the study's budget")
+        trial.set_user_attr("worker", self.worker)
+        params = {f"{k}_{j}": trial.suggest_float(f"{k}_{j}", *self.space[k], log=True)
+                  for k in PPC_KEYS for j in range(self.task.n)}
+        gains = gains_from_params(self.base, params, self.task.n, self.t_u, "trial")
+        value, sim_s, worst, domain, halted = -np.inf, 0.0, 0.0, 0.0, False
+        try:
+            for step, payload in enumerate(self.payloads):
+                results, seconds, fraction = run_payload(self.task, gains, payload, self.plant_options)
+                sim_s += seconds
+                worst, domain = max(worst, max(results["max_error_ratio"])), max(domain, fraction)
+                halted |= bool(results["halted"])
+                excess = 0.0 if self.constrained else fraction
+                value = max(value, score(results, self.penalty, excess))
+                trial.report(value, step)
+                if self.prune and self._cannot_win(trial.study, worst, domain, halted, value):
+                    raise optuna.TrialPruned(f"worse than the best completed trial after {payload:g} kg")
+            return value
+        finally:  # a pruned trial records what it ran too
+            if sim_s:
+                if _HAS_SET_CONSTRAINT and self.constrained:  # CMA-ES would ignore them (with a warning)
+                    for key, bound in zip(("bound", "domain"), (worst - 1.0, domain)):
+                        trial.set_constraint(key, bound)
+                for key, attr in (("sim_s", sim_s), ("worst_error_ratio", worst), ("domain_fraction", domain),
+                                  ("unsafe", bool(worst >= 1.0 or domain > 0.0)), ("halted", halted),
+                                  ("score", float(value))):
+                    trial.set_user_attr(key, attr)
+
+
+# ---- storage, sampler, the search ----------------------------------------------------------------
+
+def open_storage(url: str | None, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S):
+    """None: in memory; 'journal:PATH': Optuna's journal file; else an SQLAlchemy URL (sqlite://,
+    postgresql://, ...) with heartbeats, so a dead worker's trial is failed and retried."""
+    import optuna
+
+    if url is None:
+        return None
+    if url.startswith("journal:"):
+        from optuna.storages.journal import JournalFileBackend
+
+        return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:"):]))
+    if url.startswith(("postgresql://", "postgres://")):
+        url = "postgresql+psycopg://" + url.split("://", 1)[1]  # psycopg 3 (the `postgres` extra)
+    kwargs = {}
+    if heartbeat_s:
+        kwargs = {"heartbeat_interval": int(heartbeat_s), "grace_period": 3 * int(heartbeat_s),
+                  "heartbeat_stale_trial_callback": _retry_callback()}
+    try:
+        with warnings.catch_warnings():  # heartbeats are flagged experimental
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(url, **kwargs)
+    except ModuleNotFoundError as exc:
+        raise ValueError(f"storage {url!r} needs a database driver: {exc} (pip install 'ppc_gym[postgres]')") from None
+
+
+def _retry_callback():
+    """Optuna's retry of a trial failed by a stale heartbeat (renamed in Optuna 4.9)."""
+    import optuna
+
+    retry = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None) or optuna.storages.RetryFailedTrialCallback
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return retry(max_retry=MAX_RETRY)
+
+
+def worker_seed(seed: int, worker: str, trials_before: int) -> int:
+    """A sampler seed of its own for each worker and each (re)start, reproducible from the three."""
+    return int(np.random.SeedSequence([int(seed), zlib.crc32(str(worker).encode()), int(trials_before)])
+               .generate_state(1)[0])
+
+
+def make_sampler(kind: str, seed: int):
+    import optuna
+
+    if kind == "tpe":
+        with warnings.catch_warnings():  # multivariate and constant_liar are flagged experimental
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            # constant_liar: a running trial of another worker repels the next suggestion
+            return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
+                                              constraints_func=None if _HAS_SET_CONSTRAINT else constraints)
+    if kind == "cmaes":
+        # no constraints_func in Optuna's CMA-ES: safety enters as a penalty in the score
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.samplers.CmaEsSampler(seed=seed, consider_pruned_trials=True)
+    raise ValueError(f"sampler must be one of {list(SAMPLERS)}, got {kind!r}")
+
+
+def _settings(task: Task, space: dict, payloads, plant_options, sampler: str, seed: int, budget: Budget,
+              prune: bool) -> dict:
+    return {"task": task.name, "prune": bool(prune), "space": space, "payloads": [float(p) for p in payloads],
+            "plant_options": None if plant_options is None else asdict(plant_options),
+            "sampler": sampler, "seed": int(seed), "n_trials": budget.n_trials, "budget_sim_s": budget.sim_s}
+
+
+def _enqueue_paper_once(study, base: GainSet, space: dict, n: int) -> None:
+    """The paper's gains as a trial, once per study: skipped while a paper trial is waiting, running or
+    finished; enqueued again only if the earlier one failed (an interrupt during it)."""
+    marked = [t for t in study.get_trials(deepcopy=False) if t.user_attrs.get(PAPER_ATTR)]
+    if any(t.state.name != "FAIL" for t in marked):
+        return
+    study.enqueue_trial(paper_params(base, space, n), user_attrs={PAPER_ATTR: True}, skip_if_exists=not marked)
+
+
+def open_study(task: Task, space: dict, *, budget_sim_s: float | None = None, n_trials: int | None = None,
+               payloads=None, plant_options: PlantOptions | None = None, sampler: str = "tpe", seed: int = 0,
+               storage: str | None = None, study_name: str | None = None, worker: str = "0",
+               heartbeat_s: int | None = DEFAULT_HEARTBEAT_S, prune: bool = True) -> tuple:
+    """Create or load the study, record its settings (so workers can join it), enqueue the paper's
+    trial once; returns (study, objective, budget). `search` and `tune --workers` start here."""
+    import optuna
+
+    budget = Budget(n_trials, budget_sim_s)
+    payloads = list(space["payloads"] if payloads is None else payloads)
+    if not payloads:
+        raise ValueError("payloads must name at least one payload mass (kg), got []")
+    study_name = study_name or f"{task.name}_search"
+    sampler_now = make_sampler(sampler, seed)  # checks the name before any storage is touched
+    study = optuna.create_study(study_name=study_name, storage=open_storage(storage, heartbeat_s),
+                                load_if_exists=True, direction="minimize", sampler=sampler_now)
+    study.sampler = make_sampler(sampler, worker_seed(seed, worker, len(study.trials)))
+    study.set_user_attr(SETTINGS_ATTR, _settings(task, space, payloads, plant_options, sampler, seed, budget,
+                                                      prune))
+    objective = Objective(task, space, payloads, plant_options, budget, worker, constrained=sampler == "tpe",
+                          prune=prune)
+    _enqueue_paper_once(study, objective.base, space, task.n)
+    return study, objective, budget
+
+
+def search(task: Task, space: dict, *, budget_sim_s: float | None = None, n_trials: int | None = None,
+           payloads=None, plant_options: PlantOptions | None = None, sampler: str = "tpe", seed: int = 0,
+           storage: str | None = None, study_name: str | None = None, worker: str = "0",
+           heartbeat_s: int | None = DEFAULT_HEARTBEAT_S, prune: bool = True) -> tuple:
+    """Run (or join, or resume) a study until its budget is spent; returns (study, best GainSet).
+
+    The budget is the study's, whichever worker spends it: `n_trials` finished (completed or pruned)
+    trials and/or `budget_sim_s` simulated seconds. `storage` None is in memory, else a URL for
+    `open_storage`; `payloads` None takes the space's. The gains returned are the best feasible
+    completed trial's (see `best_trial` for the fallback when none is feasible, said in the gain set's
+    description). `worker` names this process in the study (its sampler seed, the trials' `worker`
+    attribute); `prune` False runs every payload of every trial.
+    """
+    study, objective, budget = open_study(
+        task, space, budget_sim_s=budget_sim_s, n_trials=n_trials, payloads=payloads, plant_options=plant_options,
+        sampler=sampler, seed=seed, storage=storage, study_name=study_name, worker=worker, heartbeat_s=heartbeat_s,
+        prune=prune)
+    beating = heartbeat_s if storage is not None and not storage.startswith("journal:") else None
+    _work(study, objective, budget, beating)
+    return study, best_gains(study, objective.base, task.n, objective.t_u)
+
+
+def best_gains(study, base: GainSet, n: int, t_u: float) -> GainSet:
+    trial, feasible = best_trial(study)
+    if trial is None:
+        raise ValueError(f"study {study.study_name!r} has no completed trial: every trial failed or was cut")
+    gains = gains_from_params(base, trial.params, n, t_u, f"optuna_{study.study_name}")
+    if not feasible:
+        held = "held every bound but left the law's domain" if safety_tier(trial.user_attrs) == 1 else "broke a bound"
+        gains = replace(gains, description=f"{gains.description}; no trial was feasible: this one {held}")
+    return gains
+
+
+def _work(study, objective: Objective, budget: Budget, heartbeat_s: int | None) -> None:
+    """Trials until the budget is spent and no trial is waiting; with heartbeats, also until every
+    running trial (of any worker) has finished or been failed as stale, and its retry run."""
+    while True:
+        if _trials(study, "WAITING") or not budget.reached(study):
+            study.optimize(objective, callbacks=budget.callbacks(), catch=(OverBudget,))
+            continue
+        if not heartbeat_s:
+            return
+        import optuna
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)  # a dead worker's trial: FAIL, retried as WAITING
+        if _trials(study, "WAITING") or not budget.reached(study):
+            continue
+        if not _trials(study, "RUNNING"):
+            return
+        time.sleep(min(heartbeat_s, 2))
+
+
+def study_settings(study) -> dict:
+    settings = study.user_attrs.get(SETTINGS_ATTR)
+    if settings is None:
+        raise ValueError(f"study {study.study_name!r} was not started by ppc-gym tune (no {SETTINGS_ATTR!r})")
+    return settings
+
+
+def join(storage: str, study_name: str, worker: str, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S) -> tuple:
+    """A worker on another machine: the task, space, payloads and budget come from the study itself."""
+    import optuna
+
+    if storage.startswith("sqlite"):
+        raise ValueError("SQLite is single-process; a worker joins a study on a server "
+                         f"(postgresql://...) or a journal file (journal:PATH), got {storage!r}")
+    s = study_settings(optuna.load_study(study_name=study_name, storage=open_storage(storage, None)))
+    options = None if s["plant_options"] is None else PlantOptions(**s["plant_options"])
+    return search(load_task(s["task"]), s["space"], budget_sim_s=s["budget_sim_s"], n_trials=s["n_trials"],
+                  payloads=s["payloads"], plant_options=options, sampler=s["sampler"], seed=s["seed"],
+                  storage=storage, study_name=study_name, worker=worker, heartbeat_s=heartbeat_s,
+                  prune=s.get("prune", True))
+
+
+def run_workers(n: int, study, objective: Objective, storage: str, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S):
+    """`n` local worker processes (`ppc-gym tune-worker`) on a study made by `open_study`; whatever
+    they leave (a worker that died) this process finishes. Returns (study, best GainSet)."""
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "ppc_gym.cli", "tune-worker", "--storage", storage,
+               "--study", study.study_name, "--heartbeat", str(heartbeat_s or DEFAULT_HEARTBEAT_S)]
+    workers = [subprocess.Popen([*command, "--worker-id", f"w{i}"]) for i in range(n)]
+    failed = [i for i, w in enumerate(workers) if w.wait() != 0]
+    if failed:
+        print(f"workers {failed} ended with an error; finishing the study here", file=sys.stderr)
+    _work(study, objective, objective.budget, heartbeat_s)
+    return study, best_gains(study, objective.base, objective.task.n, objective.t_u)
+
+
+def finished_last(study, worker: str) -> bool:
+    """This worker finished the study's last trial (the one that writes the summary)."""
+    finished = [t for t in _trials(study, "COMPLETE", "PRUNED") if t.datetime_complete is not None]
+    return bool(finished) and max(finished, key=lambda t: t.datetime_complete).user_attrs.get("worker") == worker
+
+
+def trial_counts(study) -> dict:
+    counts: dict = {}
+    for t in study.get_trials(deepcopy=False):
+        counts[t.state.name] = counts.get(t.state.name, 0) + 1
+    return counts
 
 
 def save_gain_set(gains: GainSet, path: Path) -> Path:
     body = {"controller": gains.controller, "description": gains.description, **gains.values}
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_text(path, yaml.safe_dump(body, sort_keys=False))
+    path.write_text(yaml.safe_dump(body, sort_keys=False))
     return path
 
 
 def tuning_curve(study, path: Path) -> Path:
+    """Score of each completed trial against simulated seconds spent, the best feasible so far, the paper's."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    values = [t.value for t in study.trials if t.value is not None]
+    spent, points, best, curve = 0.0, [], np.inf, []
+    for t in sorted(study.get_trials(deepcopy=False), key=lambda t: t.number):
+        spent += float(t.user_attrs.get("sim_s", 0.0))
+        if t.state.name == "COMPLETE":
+            points.append((spent, t.value, is_feasible(t)))
+            if is_feasible(t):
+                best = min(best, t.value)
+        if np.isfinite(best):
+            curve.append((spent, best))
     fig, ax = plt.subplots(figsize=(6.5, 3.5))
-    ax.plot(values, ".", color="0.6", label="trial")
-    ax.plot(np.minimum.accumulate(values), "b-", label="best so far")
-    ax.axhline(values[0], color="k", ls="--", lw=0.8, label="paper's gains (trial 0)")
-    ax.set_xlabel("trial")
+    for feasible, style, label in ((True, "o", "feasible trial"), (False, "x", "unsafe trial")):
+        xy = [(s, v) for s, v, f in points if f == feasible]
+        if xy:
+            ax.plot(*zip(*xy), style, color="0.55", ms=4, label=label)
+    if curve:
+        ax.step(*zip(*curve), "b-", where="post", label="best feasible so far")
+    paper = paper_trial(study)
+    if paper is not None and paper.state.name == "COMPLETE":
+        ax.axhline(paper.value, color="k", ls="--", lw=0.8, label="paper's gains")
+    ax.set_xlabel("simulated seconds spent")
     ax.set_ylabel("score (lower is better)")
     ax.set_yscale("log")
-    ax.legend()
+    ax.legend(fontsize=8)
     ax.set_title(f"Optuna study {study.study_name}")
     fig.tight_layout()
-    save_figure(fig, path, dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
