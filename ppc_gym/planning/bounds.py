@@ -181,6 +181,8 @@ def monte_carlo_box(world: CollisionWorld, q_c, e_m, s: BoundsSettings, rng: np.
     q_c, w = np.asarray(q_c, dtype=float), np.asarray(e_m, dtype=float).copy()
     t0 = time.perf_counter()
     history, rejected, samples = [(0.0, 0, w.tolist())], [], 0
+    if s.samples is not None and hasattr(world, "shrink_box"):  # the compiled loop, same draws
+        w, samples = _shrink_compiled(world, q_c, w, s, rng, history, rejected), s.samples
     while _budget_left(s, samples, t0):
         dq = rng.uniform(-w, w)
         samples += 1
@@ -193,6 +195,25 @@ def monte_carlo_box(world: CollisionWorld, q_c, e_m, s: BoundsSettings, rng: np.
     return BoxSearch(q_c=q_c, clearance=clearance, e_m=np.asarray(e_m, float), w=w, samples=samples,
                      rejections=len(rejected), history=history,
                      rejected=np.asarray(rejected, float).reshape(-1, n), elapsed_s=time.perf_counter() - t0)
+
+
+def _shrink_compiled(world, q_c, w, s: BoundsSettings, rng, history: list, rejected: list) -> np.ndarray:
+    """monte_carlo_box's loop in one call of world.shrink_box (MujocoCollisionWorld): the
+    uniform doubles of all s.samples draws are taken at once (the stream rng.uniform(-w, w) would
+    use, sample by sample), and the shrinks are replayed here from the hits for the history.
+    History times are spread evenly over the call (the compiled loop keeps no clock)."""
+    t0 = time.perf_counter()
+    U = rng.random((s.samples, len(q_c)))
+    w_end, hit = world.shrink_box(q_c, U, w, s.d_min)
+    elapsed = time.perf_counter() - t0
+    for i in np.flatnonzero(hit):
+        dq = -w + (w - -w) * U[i]  # Generator.uniform(-w, w): low + (high - low) * u
+        w = shrink_to_exclude(w, dq)
+        rejected.append(dq)
+        history.append((elapsed * (i + 1) / s.samples, int(i) + 1, w.tolist()))
+    if not np.array_equal(w, w_end):
+        raise RuntimeError("compiled Monte Carlo loop and its replay disagree")
+    return w
 
 
 def _budget_left(s: BoundsSettings, samples: int, t0: float) -> bool:
@@ -241,7 +262,11 @@ def certify_tube(world: CollisionWorld, Q, w, s: BoundsSettings, rng: np.random.
     fractions, total, collisions = [], 0, 0
     for rounds in range(1, s.certify_rounds + 1):
         hits = 0
-        for q_d in Q[idx]:
+        if hasattr(world, "shrink_box"):  # the compiled loop over the round, same draws and order
+            U = rng.random((len(idx) * s.certify_samples, len(w)))
+            w, hit = world.shrink_box(np.repeat(Q[idx], s.certify_samples, axis=0), U, w, s.d_min, s.certify_shrink)
+            hits = int(hit.sum())
+        for q_d in Q[idx] if not hasattr(world, "shrink_box") else ():
             for _ in range(s.certify_samples):
                 dq = rng.uniform(-w, w)
                 if world.in_collision(np.clip(q_d + dq, world.lower, world.upper), s.d_min):

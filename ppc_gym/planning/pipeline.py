@@ -86,10 +86,19 @@ def cache_key(task, dt: float) -> str:
         "joints": list(task.joints),
         "start": np.asarray(task.extra["start"], float).tolist(),
         "goal": np.asarray(task.extra["goal"], float).tolist(),
-        "planner": asdict(planner), "bounds": asdict(bounds), "trajectory": asdict(traj),
+        "planner": _planner_key(planner), "bounds": asdict(bounds), "trajectory": asdict(traj),
         "speed_limit": _speed_limit(task).tolist(), "dt": float(dt),
     }
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def _planner_key(planner) -> dict:
+    """The planner settings in the key; the default FCL world is left out so that the keys (and
+    the cached results) of entries made before the setting existed stay valid."""
+    key = asdict(planner)
+    if key.get("collision") == "fcl":
+        del key["collision"]
+    return key
 
 
 class CacheWarning(UserWarning):
@@ -118,11 +127,11 @@ def compute(task, dt: float) -> dict:
     from tqdm import tqdm
 
     from ppc_gym.planning.bounds import certify_tube, search_bounds
-    from ppc_gym.planning.collision import CollisionWorld
+    from ppc_gym.planning.mj_collision import collision_world
     from ppc_gym.planning.planner import plan_reproducibly
 
     planner_s, bounds_s, traj_s = _settings(task)
-    world = CollisionWorld(task.extra["scene"], task.joints)
+    world = collision_world(planner_s.collision, task.extra["scene"], task.joints)
     # the first use of a task takes tens of seconds; later ones read the cache
     stages = tqdm(total=4, desc=f"planning {task.id} (cached afterwards)", unit="stage", leave=False)
     stages.set_postfix_str("OMPL")

@@ -52,12 +52,17 @@ class PlannerSettings:
     goal_bias: float = 0.05
     simplify_s: float = 2.0  # time for path simplification; 0 skips it
     seed: int = 0
+    # the collision world of planning, bounds and certificate: "fcl" (the exact reference, the
+    # shipped tasks' choice) or "mujoco" (mj_geomDistance, ~20x faster; boxes agree to ~3e-6 rad)
+    collision: str = "fcl"
 
     @classmethod
     def from_dict(cls, raw: dict | None) -> "PlannerSettings":
         settings = settings_from_dict(cls, raw, "planner")
         if settings.algorithm.lower() not in PLANNERS:
             raise ValueError(f"planner algorithm must be one of {sorted(PLANNERS)}, got {settings.algorithm!r}")
+        if settings.collision not in ("fcl", "mujoco"):
+            raise ValueError(f"planner.collision must be 'fcl' or 'mujoco', got {settings.collision!r}")
         if settings.time_limit_s <= 0 or settings.resolution <= 0 or settings.margin < 0:
             raise ValueError(f"planner needs time_limit_s > 0, resolution > 0, margin >= 0: {settings}")
         return settings
@@ -195,5 +200,7 @@ def plan_reproducibly(scene, joints, start, goal, settings: PlannerSettings) -> 
 
 
 def _plan(scene, joints, start, goal, settings: PlannerSettings) -> PlanResult:
-    world = CollisionWorld(scene, joints)
+    from ppc_gym.planning.mj_collision import collision_world
+
+    world = collision_world(settings.collision, scene, joints)
     return Planner(world, settings).plan(start, goal)
