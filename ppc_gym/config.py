@@ -20,13 +20,21 @@ def shipped_yaml(subdir: str, name_or_path: str | Path, what: str) -> tuple[Path
         if str(name_or_path) not in shipped:
             raise FileNotFoundError(f"{what} {name_or_path!s} is neither a YAML file nor one of {shipped}")
         path = data_file("tuning", Path(subdir) / f"{name_or_path}.yaml")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: not valid YAML ({exc})") from None
+    raw = read_yaml(path)
     if not isinstance(raw, dict):
         raise ValueError(f"{path}: expected a mapping of keys to values")
     return path, raw
+
+
+def read_yaml(path: Path):
+    """The YAML document in path; a syntax error is a one-line ValueError naming file, line and column."""
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ValueError(f"{path}: not valid YAML ({where}{problem})") from None
 
 
 def settings_from_dict(cls, raw: dict | None, what: str):

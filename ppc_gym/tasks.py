@@ -10,10 +10,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from ppc_gym.checks import number, vector
+from ppc_gym.config import read_yaml
 from ppc_gym.data import data_dir
 from ppc_gym.planning.trajectory import Reference, from_arrays, sinusoid
+from ppc_gym.plant.model import MAX_PAYLOAD_KG
 
 CASES = {"case1": ("BaxterFreeSinePPC-v0", 0.0), "case2": ("BaxterShelfPPC-v0", 0.0),
          "case3": ("BaxterShelfPPC-v0", 1.8)}
@@ -100,27 +102,67 @@ def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
         raise ValueError(f"{source}: 'labels' has {len(labels)} entries, 'joints' {len(joints)}")
     w1 = raw["w1"]
     if not isinstance(w1, str):
-        w1 = [float(v) for v in w1]
-        if len(w1) != len(joints) or min(w1) <= 0:
-            raise ValueError(f"{source}: 'w1' needs {len(joints)} positive entries, got {w1}")
+        w1 = _checked(vector, source, w1, "'w1' (rad, one per joint)", len(joints), low=0.0, low_open=True).tolist()
     elif w1 != "search":
         raise ValueError(f"{source}: 'w1' must be a list or 'search', got {w1!r}")
     extra = {k: raw[k] for k in ("start", "goal", "planner", "bounds", "scene", "trajectory") if k in raw}
     case_gains = {CASE_GAINS.match(k).group(1): dict(v) for k, v in raw.items() if CASE_GAINS.match(k)}
+    if not isinstance(raw["reference"], dict):
+        raise ValueError(f"{source}: 'reference' must be a mapping with a 'kind', got {raw['reference']!r}")
     duration = raw["duration_s"]
     if duration == "auto":
         if raw["reference"].get("kind") != "planned":
             raise ValueError(f"{source}: duration_s 'auto' needs reference kind 'planned'")
         duration = None
     else:
-        duration = float(duration)
-        if not duration > 0:
-            raise ValueError(f"{source}: duration_s must be > 0 or 'auto', got {duration}")
+        duration = _checked(number, source, duration, "'duration_s' (s, or 'auto')", low=0.0, low_open=True)
+    _check_reference(raw["reference"], len(joints), source)
+    for key in ("start", "goal"):  # before any collision check: NaN in FCL is a segmentation fault
+        if key in extra:
+            extra[key] = _checked(vector, source, extra[key], f"{key!r} (rad, one per joint)", len(joints)).tolist()
+    speed_limit = raw.get("speed_limit")
+    if speed_limit is not None:
+        speed_limit = _checked(vector, source, speed_limit, "'speed_limit' (rad/s, one per joint)", len(joints),
+                               low=0.0, low_open=True).tolist()
+    payload = _checked(number, source, raw.get("payload_kg", 0.0), "'payload_kg' (kg)", low=0.0, high=MAX_PAYLOAD_KG)
     return Task(id=raw["id"], model=raw["model"], joints=joints, labels=labels,
                 duration_s=duration, reference_spec=dict(raw["reference"]), w1_spec=w1,
-                payload_kg=float(raw.get("payload_kg", 0.0)), gains=dict(raw.get("gains", {})),
-                speed_limit=raw.get("speed_limit"), description=raw.get("description", ""),
+                payload_kg=payload, gains=dict(raw.get("gains", {})),
+                speed_limit=speed_limit, description=raw.get("description", ""),
                 case=raw.get("case"), extra=extra, case_gains=case_gains)
+
+
+def _checked(check, source: str, value, name: str, *args, **kwargs):
+    """check(value, name, ...), its error prefixed with the file or kwargs it came from."""
+    try:
+        return check(value, name, *args, **kwargs)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from None
+
+
+def _check_reference(spec: dict, n: int, source: str) -> None:
+    """The numbers of a sinusoid or arrays reference (a planned one is checked by the planner)."""
+    kind = spec.get("kind")
+    if kind == "sinusoid":
+        for key in ("amplitude", "period_s", "offset"):
+            if key not in spec:
+                raise ValueError(f"{source}: a sinusoid reference needs {key!r}")
+        _checked(vector, source, spec["amplitude"], "reference 'amplitude' (rad)", n, broadcast=True)
+        _checked(vector, source, spec["period_s"], "reference 'period_s' (s)", n, low=0.0, low_open=True,
+                 broadcast=True)
+        _checked(vector, source, spec["offset"], "reference 'offset' (rad)", n, broadcast=True)
+    elif kind == "arrays":
+        t = _checked(vector, source, spec.get("t"), "reference 't' (s)")
+        q_d = np.asarray(spec.get("q_d"), dtype=object)
+        if q_d.ndim != 2 or q_d.shape != (t.size, n):
+            raise ValueError(f"{source}: reference 'q_d' must have shape ({t.size}, {n}), got {q_d.shape}")
+        for j in range(n):
+            _checked(vector, source, q_d[:, j].tolist(), f"reference 'q_d' column {j} (rad)", t.size)
+        if t.size < 2 or np.any(np.diff(t) <= 0):
+            raise ValueError(f"{source}: reference 't' must hold at least 2 strictly increasing times, "
+                             f"got {t.tolist()[:10]}{'...' if t.size > 10 else ''}")
+    elif kind != "planned":
+        raise ValueError(f"{source}: reference kind must be sinusoid, arrays or planned, got {kind!r}")
 
 
 def task_files() -> dict[str, Path]:
@@ -137,7 +179,7 @@ def load_task(name: str) -> Task:
     path = Path(name) if Path(name).suffix in (".yaml", ".yml") else files.get(name)
     if path is None or not path.exists():
         raise ValueError(f"unknown task {name!r}; expected one of {sorted(CASES)} or {sorted(files)}")
-    raw = yaml.safe_load(path.read_text())
+    raw = read_yaml(path)
     if not isinstance(raw, dict):
         raise ValueError(f"{path}: a task file is a mapping")
     if raw.get("generic"):

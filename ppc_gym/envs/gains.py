@@ -13,7 +13,10 @@ _GRID = np.linspace(-1.0, 1.0, 401)  # coarse search of the projection, refined 
 
 def _range(value, n: int, name: str) -> np.ndarray:
     """A (low, high) pair, or one per joint, as an array (n, 2) with 0 < low < high."""
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be (low, high) or {n} such pairs of numbers, got {value!r}") from None
     if arr.shape == (2,):
         arr = np.tile(arr, (n, 1))
     if arr.shape != (n, 2):

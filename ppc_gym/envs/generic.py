@@ -6,6 +6,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ppc_gym.checks import vector
 from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
 from ppc_gym.tasks import Task, task_from_dict
@@ -39,13 +40,15 @@ def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
         raise ValueError("reference must be a dict with arrays 't' and 'q_d', or with 'start' and 'goal' "
                          f"to plan, got {type(reference).__name__}")
     if "t" in reference and "q_d" in reference:
-        t = np.asarray(reference["t"], dtype=float)
-        q_d = np.asarray(reference["q_d"], dtype=float)
+        t = vector(reference["t"], "reference 't' (s)")
+        q_d = np.asarray(reference["q_d"], dtype=object)
         if q_d.ndim != 2 or q_d.shape[1] != n:
             raise ValueError(f"reference q_d must have shape (N, {n}) (one column per joint), got {q_d.shape}")
         if t.ndim != 1 or t.size < 2:
             raise ValueError(f"reference t must have shape (N,) with N >= 2, got {t.shape}")
-        spec = {"kind": "arrays", "t": t.tolist(), "q_d": q_d.tolist()}
+        if np.any(np.diff(t) <= 0):
+            raise ValueError(f"reference 't' must increase strictly, got {t.tolist()[:8]}{'...' if t.size > 8 else ''}")
+        spec = {"kind": "arrays", "t": t.tolist(), "q_d": q_d.tolist()}  # numbers checked by task_from_dict
         return spec, float(t[-1] - t[0]), {}
     if "start" in reference and "goal" in reference:
         extra = {k: v for k, v in reference.items() if k not in ("duration_s",)}
@@ -57,15 +60,12 @@ def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
 
 
 def _w1(w1, n: int, planned: bool):
-    if w1 is None or w1 == "search":
+    if w1 is None or (isinstance(w1, str) and w1 == "search"):
         if not planned:
             raise ValueError("w1 is needed with a reference given as arrays: give w1=[...] (rad, one per joint), "
                              "or give reference start/goal so that the bounds are searched from the scene")
         return "search"
-    arr = np.broadcast_to(np.asarray(w1, dtype=float), (n,))
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"w1 must be > 0 for every joint, got {arr.tolist()}")
-    return arr.tolist()
+    return vector(w1, "w1 (rad)", n, low=0.0, low_open=True, broadcast=True).tolist()
 
 
 def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCTracking-v0",
@@ -81,5 +81,6 @@ def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCT
     raw = {"id": env_id, "model": path, "joints": joints, "duration_s": duration, "reference": spec,
            "w1": _w1(w1, len(joints), planned), **extra}
     if speed_limit is not None:
-        raw["speed_limit"] = np.broadcast_to(np.asarray(speed_limit, dtype=float), (len(joints),)).tolist()
+        raw["speed_limit"] = vector(speed_limit, "speed_limit (rad/s)", len(joints), low=0.0, low_open=True,
+                                    broadcast=True).tolist()
     return task_from_dict(raw, f"{env_id} kwargs")

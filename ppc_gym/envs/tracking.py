@@ -1,12 +1,14 @@
 """PPCTrackingEnv: safe trajectory tracking in which the proposed PPC law is the inner loop."""
 from __future__ import annotations
 
-import math
+import os
+import sys
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ppc_gym.checks import number, vector
 from ppc_gym.control import ProposedPPC
 from ppc_gym.envs.gains import GAINS, GainSpace, chi_at
 from ppc_gym.envs.scene import Clearance
@@ -129,11 +131,12 @@ class PPCTrackingEnv(gym.Env):
         self.reference = _cut(self.task.reference(self.plant.dt), duration_s)
         self.w1 = np.asarray(self.task.w1(self.plant.dt), dtype=float)
         n = self.n = self.plant.n
-        self._check_settings(decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode)
+        self._check_settings(decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode,
+                             width, height)
         self.decision_interval, self.decision = int(decision_interval), decision
         self.gain_space = GainSpace(n, a_range, c_range, w2_range)
         defaults = _task_gains(self.task)
-        self.t_u = float(t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U))
+        self.t_u = number(t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U), "t_u (s)", low=0.0)
         self.initial_gains = self._initial_gains(initial_gains or defaults)
         self.law = ProposedPPC(w1=self.w1, t_u=self.t_u, **self.initial_gains)
         self.loop = ClosedLoop(self.plant, self.law, self.reference, record_lambda=record_trace)
@@ -143,7 +146,8 @@ class PPCTrackingEnv(gym.Env):
         self.domain_margin = float(domain_margin)
         self.terminate_on_domain_violation = bool(terminate_on_domain_violation)
         self.terminate_on_bound = bool(terminate_on_bound)
-        self.halt_limit = None if halt_limit is None else np.broadcast_to(np.asarray(halt_limit, float), (n,)).copy()
+        self.halt_limit = None if halt_limit is None else vector(halt_limit, "halt_limit (rad)", n, low=0.0,
+                                                                 low_open=True, broadcast=True)
         self.record_trace = bool(record_trace)
         self.clearance = Clearance(self.plant, self.task.extra.get("scene") or self.task.model)
         self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
@@ -154,17 +158,23 @@ class PPCTrackingEnv(gym.Env):
 
     # ----- settings -------------------------------------------------------------------------------
     @staticmethod
-    def _check_settings(decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode):
-        if int(decision_interval) != decision_interval or decision_interval < 1:
-            raise ValueError(f"decision_interval must be a positive whole number of physics steps, got {decision_interval}")
+    def _check_settings(decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode,
+                        width=640, height=480):
+        for name, value in (("decision_interval", decision_interval), ("width", width), ("height", height)):
+            if number(value, name, low=1) != int(value):
+                raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
         if decision not in ("step", "episode"):
             raise ValueError(f"decision must be 'step' or 'episode', got {decision!r}")
-        if not 0.0 < domain_margin < 1.0:
-            raise ValueError(f"domain_margin must lie in (0, 1), got {domain_margin}")
-        if effort_weight < 0 or violation_penalty < 0:
-            raise ValueError(f"effort_weight and violation_penalty must be >= 0, got {effort_weight}, {violation_penalty}")
+        number(domain_margin, "domain_margin", 0.0, 1.0, low_open=True, high_open=True)
+        number(effort_weight, "effort_weight", low=0.0)
+        number(violation_penalty, "violation_penalty", low=0.0)
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+        if render_mode == "human" and sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            # MuJoCo's viewer would end the process (GLFW) on a headless machine
+            raise ValueError("render_mode='human' needs a display, and DISPLAY is not set on this machine; "
+                             "use render_mode='rgb_array' for frames without one")
 
     def _initial_gains(self, gains: dict) -> dict[str, np.ndarray]:
         """Gains in effect before the first action (shown in the first observation), within range."""
@@ -172,7 +182,7 @@ class PPCTrackingEnv(gym.Env):
         if missing:
             raise ValueError(f"initial_gains needs {list(GAINS)}, missing {missing}")
         space = self.gain_space
-        return {g: np.clip(np.broadcast_to(np.asarray(gains[g], dtype=float), (self.n,)),
+        return {g: np.clip(vector(gains[g], f"initial_gains[{g!r}]", self.n, low=0.0, low_open=True, broadcast=True),
                            space.ranges[g][:, 0], space.ranges[g][:, 1]) for g in GAINS}
 
     # ----- gymnasium API --------------------------------------------------------------------------
@@ -233,7 +243,12 @@ class PPCTrackingEnv(gym.Env):
 
     # ----- the closed loop ------------------------------------------------------------------------
     def _validated(self, action) -> tuple[np.ndarray, bool]:
-        x = np.asarray(action, dtype=float)
+        raw = np.asarray(action) if isinstance(action, (np.ndarray, list, tuple)) else None
+        if raw is None or raw.dtype.kind not in "iuf":  # strings, complex, bool, objects: never converted
+            kind = type(action).__name__ if raw is None else f"{type(action).__name__} of dtype {raw.dtype}"
+            raise ValueError(f"action must be a real array of shape ({3 * self.n},) (a, c, w2 per joint), "
+                             f"got a {kind}: {np.array2string(np.asarray(action, dtype=object), threshold=12)}")
+        x = raw.astype(float)
         if x.shape != (3 * self.n,):
             raise ValueError(f"action must have shape ({3 * self.n},) (a, c, w2 per joint), got {x.shape}")
         bad = np.flatnonzero(~np.isfinite(x))
@@ -339,10 +354,7 @@ class PPCTrackingEnv(gym.Env):
                 return self.payload_kg
             low, high = self.payload_range
             return float(self.np_random.uniform(low, high))
-        payload = float(payload)
-        if not (math.isfinite(payload) and 0.0 <= payload <= MAX_PAYLOAD_KG):
-            raise ValueError(f"payload must lie in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
-        return payload
+        return number(payload, "reset option 'payload' (kg)", 0.0, MAX_PAYLOAD_KG)
 
 
 class _EpisodeStats:
@@ -410,8 +422,7 @@ def _task_gains(task: Task) -> dict:
 def _cut(reference: Reference, duration_s: float | None) -> Reference:
     if duration_s is None:
         return reference
-    if not duration_s > 0:
-        raise ValueError(f"duration_s must be > 0, got {duration_s}")
+    number(duration_s, "duration_s (s)", low=0.0, low_open=True)
     keep = reference.t <= duration_s + 0.5 * reference.dt
     return Reference(t=reference.t[keep], q=reference.q[keep], dq=reference.dq[keep])
 
@@ -420,13 +431,11 @@ def _payload_settings(task: Task, payload_kg, payload_range):
     if payload_kg is not None and payload_range is not None:
         raise ValueError("give payload_kg or payload_range, not both")
     if payload_range is not None:
-        low, high = (float(v) for v in payload_range)
-        if not 0.0 <= low <= high <= MAX_PAYLOAD_KG:
+        low, high = vector(payload_range, "payload_range (kg, low and high)", 2, 0.0, MAX_PAYLOAD_KG)
+        if not low <= high:
             raise ValueError(f"payload_range must satisfy 0 <= low <= high <= {MAX_PAYLOAD_KG} kg, got {payload_range}")
-        return task.payload_kg, (low, high)
-    payload = task.payload_kg if payload_kg is None else float(payload_kg)
-    if not 0.0 <= payload <= MAX_PAYLOAD_KG:
-        raise ValueError(f"payload_kg must lie in [0, {MAX_PAYLOAD_KG}] kg, got {payload}")
+        return task.payload_kg, (float(low), float(high))
+    payload = task.payload_kg if payload_kg is None else number(payload_kg, "payload_kg", 0.0, MAX_PAYLOAD_KG)
     return payload, None
 
 
@@ -435,7 +444,4 @@ def _speed_scale(task: Task, reference: Reference, speed_limit) -> np.ndarray:
     value = speed_limit if speed_limit is not None else task.speed_limit
     if value is None:
         return np.maximum(np.abs(reference.dq).max(axis=0), MIN_SPEED_SCALE)
-    scale = np.broadcast_to(np.asarray(value, dtype=float), (reference.q.shape[1],)).copy()
-    if np.any(scale <= 0):
-        raise ValueError(f"speed_limit must be > 0 for every joint, got {scale.tolist()}")
-    return scale
+    return vector(value, "speed_limit (rad/s)", reference.q.shape[1], low=0.0, low_open=True, broadcast=True)

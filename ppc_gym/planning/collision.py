@@ -167,6 +167,8 @@ class CollisionWorld:
         q = np.asarray(q, dtype=float)
         if q.shape != (len(self.joints),):
             raise ValueError(f"configuration needs {len(self.joints)} entries ({self.joints}), got shape {q.shape}")
+        if not np.all(np.isfinite(q)):  # FCL ends the process (segmentation fault) on a NaN pose
+            raise ValueError(f"configuration must be finite, got {q.tolist()} ({self.joints})")
         return q
 
     def out_of_limits(self, q, tol: float = 1e-9) -> list[str]:

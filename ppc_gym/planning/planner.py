@@ -23,6 +23,10 @@ class PlanningError(RuntimeError):
     """The planner could not start or found no path; the message names the cause."""
 
 
+class EndpointError(PlanningError, ValueError):
+    """A start or goal that cannot be planned from (outside the limits, in collision): bad input."""
+
+
 @dataclass
 class ClearanceCache:
     """Clearance of every configuration the planner checked, in check order."""
@@ -97,14 +101,16 @@ def check_endpoint(world: CollisionWorld, q, what: str, margin: float) -> np.nda
     """A start or goal configuration, or a PlanningError naming the joint or the link and obstacle."""
     q = np.asarray(q, dtype=float)
     if q.shape != (len(world.joints),):
-        raise PlanningError(f"{what} needs {len(world.joints)} joint values ({world.joints}), got shape {q.shape}")
+        raise EndpointError(f"{what} needs {len(world.joints)} joint values ({world.joints}), got shape {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise EndpointError(f"{what} must be finite, got {q.tolist()}")
     bad = world.out_of_limits(q)
     if bad:
-        raise PlanningError(f"{what} is out of the joint limits: {'; '.join(bad)}")
+        raise EndpointError(f"{what} is out of the joint limits: {'; '.join(bad)}")
     contact = world.closest(q)
     if contact.distance < margin:
         state = "in collision" if contact.distance <= 0 else f"closer than the margin {margin} m"
-        raise PlanningError(f"{what} is {state}: link {contact.link!r} is {contact.distance:.4f} m from "
+        raise EndpointError(f"{what} is {state}: link {contact.link!r} is {contact.distance:.4f} m from "
                             f"obstacle {contact.obstacle!r}")
     return q
 

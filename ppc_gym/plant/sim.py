@@ -31,6 +31,14 @@ class PlantOptions:
     command_delay: bool = False  # apply the previous step's command (one-step delay)
     armature: float | None = None  # kg m^2 rotor inertia per joint; None keeps the model's
 
+    def __post_init__(self):
+        from ppc_gym.checks import number
+
+        number(self.q_noise_std, "q_noise_std (rad)", low=0.0)
+        number(self.dq_noise_std, "dq_noise_std (rad/s)", low=0.0)
+        if self.armature is not None:
+            number(self.armature, "armature (kg m^2)", low=0.0)
+
 
 class Plant:
     """Closed-loop view of a MuJoCo arm: `step(tau)` applies a torque command for one physics step.
