@@ -46,6 +46,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _run(command: list[str], log: Path) -> None:
+    done = subprocess.run(command, capture_output=True, text=True, cwd="/")  # cwd: one user postgres may enter
+    if done.returncode:
+        server_log = log.read_text()[-2000:] if log.exists() else ""
+        raise RuntimeError(f"{' '.join(command)} failed ({done.returncode}): {done.stderr.strip()} {server_log}")
+
+
 @contextmanager
 def throwaway_server():
     """Start a server (trust authentication, loopback only, a fresh data folder) and yield its URL;
@@ -59,17 +66,15 @@ def throwaway_server():
     if os.geteuid() == 0:  # the server refuses to run as root
         shutil.chown(folder, "postgres")
         as_user = ["runuser", "-u", "postgres", "--"]
-    data = folder / "data"
+    data, log = folder / "data", folder / "server.log"
     try:
-        subprocess.run([*as_user, str(bin_dir / "initdb"), "-D", str(data), "-A", "trust", "-U", "postgres"],
-                       check=True, capture_output=True)
-        subprocess.run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-l", str(folder / "server.log"), "-w",
-                        "-o", f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=200",
-                        "start"], check=True, capture_output=True)
+        _run([*as_user, str(bin_dir / "initdb"), "-D", str(data), "-A", "trust", "-U", "postgres"], log)
+        _run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-l", str(log), "-w",
+              "-o", f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=200", "start"], log)
         try:
             yield f"postgresql://postgres@127.0.0.1:{port}/postgres"
         finally:
             subprocess.run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-m", "immediate", "-w", "stop"],
-                           capture_output=True)
+                           capture_output=True, cwd="/")
     finally:
         shutil.rmtree(folder, ignore_errors=True)

@@ -230,9 +230,9 @@ class Objective:
             trial.set_user_attr("over_budget", True)
             trial.study.stop()
             raise OverBudget(f"trial {trial.number} is past the study's budget")
-        trial.set_user_attr("worker", self.worker)
         params = {f"{k}_{j}": trial.suggest_float(f"{k}_{j}", *self.space[k], log=True)
                   for k in PPC_KEYS for j in range(self.task.n)}
+        trial.set_user_attr("worker", self.worker)  # from here on the trial simulates
         gains = gains_from_params(self.base, params, self.task.n, self.t_u, "trial")
         value, sim_s, worst, domain, halted = -np.inf, 0.0, 0.0, 0.0, False
         try:
