@@ -3,8 +3,8 @@ by many workers on one PostgreSQL study.
 
 Score of a gain set (lower is better), the worst over the payloads:
     mean_j RMSTE_j / w1_j  +  penalty * (max(0, max_j max|e_j|/w1_j - 1) + halted)
-Safety is also a constraint, which TPE uses (Optuna 5's `Trial.set_constraint`, `constraints_func`
-before it): a trial is feasible when every bound held after t_u (max |e|/w1 < 1) and the law never left
+Safety is also a constraint, which TPE uses (`Trial.set_constraint`, which replaced the sampler's
+`constraints_func` in Optuna 5): a trial is feasible when every bound held after t_u (max |e|/w1 < 1) and the law never left
 its domain, in every payload run.
 CMA-ES has no constraints in Optuna, so there safety is a penalty only: the fraction of steps outside
 the domain is added to the penalised excess. (The domain's constraint is that fraction, not how far
@@ -82,23 +82,6 @@ def run_payload(task: Task, gains: GainSet, payload: float, plant_options: Plant
 
 
 # ---- feasibility, best trials ------------------------------------------------------------------
-
-def _has_set_constraint() -> bool:
-    import optuna
-
-    return hasattr(optuna.trial.Trial, "set_constraint")  # Optuna >= 5; constraints_func is deprecated there
-
-
-_HAS_SET_CONSTRAINT = _has_set_constraint()
-
-
-def constraints(trial) -> list[float]:
-    """Optuna's convention, <= 0 is feasible: worst max|e|/w1 - 1 (after t_u), domain-left fraction."""
-    attrs = trial.user_attrs
-    if "worst_error_ratio" not in attrs:
-        return [1.0, 1.0]
-    return [float(attrs["worst_error_ratio"]) - 1.0, float(attrs["domain_fraction"])]
-
 
 def is_feasible(trial) -> bool:
     return safety_tier(trial.user_attrs) == 0
@@ -249,9 +232,9 @@ class Objective:
             return value
         finally:  # a pruned trial records what it ran too
             if sim_s:
-                if _HAS_SET_CONSTRAINT and self.constrained:  # CMA-ES would ignore them (with a warning)
-                    for key, bound in zip(("bound", "domain"), (worst - 1.0, domain)):
-                        trial.set_constraint(key, bound)
+                if self.constrained:  # Optuna's convention, <= 0 is feasible (CMA-ES would ignore them)
+                    trial.set_constraint("bound", worst - 1.0)  # worst max|e|/w1 after t_u, less 1
+                    trial.set_constraint("domain", domain)  # fraction of steps outside the law's domain
                 for key, attr in (("sim_s", sim_s), ("worst_error_ratio", worst), ("domain_fraction", domain),
                                   ("unsafe", bool(worst >= 1.0 or domain > 0.0)), ("halted", halted),
                                   ("score", float(value))):
@@ -286,13 +269,12 @@ def open_storage(url: str | None, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S)
 
 
 def _retry_callback():
-    """Optuna's retry of a trial failed by a stale heartbeat (renamed in Optuna 4.9)."""
+    """Optuna's retry of a trial failed by a stale heartbeat (RetryFailedTrialCallback before 4.9)."""
     import optuna
 
-    retry = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None) or optuna.storages.RetryFailedTrialCallback
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        return retry(max_retry=MAX_RETRY)
+        return optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY)
 
 
 def worker_seed(seed: int, worker: str, trials_before: int) -> int:
@@ -308,8 +290,7 @@ def make_sampler(kind: str, seed: int):
         with warnings.catch_warnings():  # multivariate and constant_liar are flagged experimental
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             # constant_liar: a running trial of another worker repels the next suggestion
-            return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
-                                              constraints_func=None if _HAS_SET_CONSTRAINT else constraints)
+            return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
     if kind == "cmaes":
         # no constraints_func in Optuna's CMA-ES: safety enters as a penalty in the score
         with warnings.catch_warnings():
