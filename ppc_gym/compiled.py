@@ -119,6 +119,15 @@ if numba is not None:
                 return True
         return False
 
+    @njit(cache=True, nogil=True)
+    def replay(m_addr, d_addr, ctrl, ctrl_adr, tau):
+        """Bare stepping in C: apply the rows of tau (already saturated) one mj_step each (the
+        benchmarks' baseline, the physics alone)."""
+        for k in range(tau.shape[0]):
+            for j in range(ctrl_adr.size):
+                ctrl[ctrl_adr[j]] = tau[k, j]
+            _mj_step(m_addr, d_addr)
+
     @njit(cache=True, nogil=True)  # nogil: batches run one MjData per thread (ppc_gym.batch)
     def run_ppc(m_addr, d_addr, qpos, qvel, ctrl, qpos_adr, dof_adr, ctrl_adr,
                 ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom,

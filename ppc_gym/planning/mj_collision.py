@@ -146,6 +146,9 @@ class MujocoCollisionWorld:
         self._rbound = m.geom_rbound.copy()
         self._lo, self._hi = self._obstacle_boxes()
         self._out = np.zeros(1)
+        q0 = np.clip(self.data.qpos[self.qpos_adr], self.lower, self.upper)
+        self.min_distance(q0)  # load (or compile) the compiled loops now, not inside a timed search
+        self.shrink_box(q0, np.zeros((0, len(q0))), np.ones(len(q0)), 0.0)
 
     def _obstacle_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """World-aligned boxes around the (static) obstacle geoms; unbounded for planes."""

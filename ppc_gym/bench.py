@@ -1,0 +1,260 @@
+"""Speed benchmark (prints figures; not a timed test): `python -m ppc_gym.bench [--quick]`.
+
+Every figure of issue 10 as a ratio measured in this run, with its aim beside it:
+
+  1. closed loop / bare mj_step stepping in C (same model, same torques replayed);
+  2. env (default decision interval) / bare;
+  3. batched physics steps/s per core (evaluate_many, N gain sets), and 2 threads / 1;
+  4. an Optuna-like trial on Case 1 (two payloads x 10 s) through evaluate_many;
+  5. bound search + certificate on the shelf task, MuJoCo world against FCL, same box;
+  6. RRTConnect on the shelf, MuJoCo validity (median over seeds) against FCL, same path.
+
+Best of `--repeat` for the short figures; times vary with the machine's load, ratios much less.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+
+
+def _best(fn, repeat: int) -> float:
+    return _interleaved({"fn": fn}, repeat)["fn"]
+
+
+def _interleaved(fns: dict, repeat: int) -> dict:
+    """Best time of each function, run in turns (A, B, A, B, ...) so that a burst of load from
+    other processes hits all of them alike."""
+    times = {name: [] for name in fns}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {name: min(t) for name, t in times.items()}
+
+
+def _loop(task, compiled: bool, options=None):
+    from ppc_gym.experiment import make_plant, resolve_gains
+    from ppc_gym.rollout import ClosedLoop
+    from ppc_gym.tuning.gains import build_controller
+
+    plant = make_plant(task, options, 0)
+    law = build_controller(resolve_gains(task, "ppc"), plant.n, task.w1(plant.dt), plant.dt, plant.effort_limit)
+    return ClosedLoop(plant, law, task.reference(plant.dt), compiled=compiled)
+
+
+def closed_loop(task, repeat: int) -> dict:
+    """Figure 1: the compiled and the Python closed loop against bare stepping (C and Python)."""
+    from ppc_gym import compiled
+
+    fast, slow = _loop(task, True), _loop(task, False)
+
+    def run(loop):
+        loop.reset(seed=0)
+        loop.run()
+
+    run(fast)
+    tau = fast.arrays(keys=("tau",))["tau"]
+    plant = fast.plant
+    m, d, adr = plant.model, plant.data, plant.actuators.astype(np.int64)
+
+    def bare_c():
+        plant.reset(fast.reference.q[0])
+        compiled.replay(m._address, d._address, d.ctrl, adr, tau)
+
+    def bare_py():
+        plant.reset(fast.reference.q[0])
+        ctrl = d.ctrl
+        for row in tau:
+            ctrl[adr] = row
+            mujoco.mj_step(m, d)
+
+    best = _interleaved({"loop": lambda: run(fast), "bare_c": bare_c, "loop_py": lambda: run(slow),
+                         "bare_py": bare_py}, repeat)
+    return {"steps": len(tau), **best}
+
+
+def env_figures(env_id: str, seconds: float, repeat: int) -> dict:
+    """Figure 2: an env episode at the default decision interval, and the same episode as compiled
+    chunks of that interval (ClosedLoop.run_chunk, what the env's inner loop costs once it uses it)."""
+    import gymnasium as gym
+
+    import ppc_gym  # noqa: F401
+    from ppc_gym import compiled
+    from ppc_gym.rollout import ClosedLoop, EventRule
+
+    env = gym.make(env_id, duration_s=seconds, terminate_on_domain_violation=False).unwrapped
+    action = env.gains_to_action(**env.initial_gains)
+
+    def episode():
+        env.reset(seed=0)
+        done = False
+        while not done:
+            _, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+
+    loop = ClosedLoop(env.plant, env.law, env.reference, record_lambda=False)
+    rule = EventRule(t_u=env.t_u, stop_on_domain=False)
+
+    def chunks():
+        loop.reset(seed=0)
+        while loop.k < loop.steps:
+            loop.run_chunk(env.decision_interval, rule)
+
+    chunks()
+    tau = loop.arrays(keys=("tau",))["tau"]
+    p = env.plant
+
+    def bare_c():
+        p.reset(env.reference.q[0])
+        compiled.replay(p.model._address, p.data._address, p.data.ctrl, p.actuators.astype(np.int64), tau)
+
+    best = _interleaved({"env": episode, "chunks": chunks, "bare_c": bare_c}, repeat)
+    return {"steps": len(tau), "decision_interval": env.decision_interval, **best}
+
+
+def batch_figures(task, n: int, seconds: float) -> dict:
+    """Figure 3: evaluate_many over n gain sets (c scaled 0.8..1.2) on one and on two threads."""
+    from ppc_gym.batch import evaluate_many
+    from ppc_gym.experiment import resolve_gains
+
+    short = replace(task, duration_s=seconds)
+    base = resolve_gains(task, "ppc")
+    gains = [replace(base, name=f"{base.name}_{i}", values={**base.values, "c": (np.asarray(base.values["c"], float)
+             * f).tolist()}) for i, f in enumerate(np.linspace(0.8, 1.2, n))]
+    evaluate_many(short, gains[:1], [0.0])  # plan and compile outside the timing
+    steps = n * short.reference(1e-3).steps
+    out = {"n": n, "steps": steps}
+    for workers in (1, 2):
+        start = time.perf_counter()
+        evaluate_many(short, gains, [0.0], workers=workers)
+        out[workers] = time.perf_counter() - start
+    return out
+
+
+def trial_figures(task, repeat: int) -> dict:
+    """Figure 4: an Optuna trial's evaluation on Case 1: the paper's gains at 0 and 1.8 kg, 10 s
+    each, through evaluate_many; and the same two runs through the Python loop."""
+    from ppc_gym.batch import evaluate_many
+    from ppc_gym.experiment import resolve_gains
+
+    gains = resolve_gains(task, "ppc")
+    t_trial = _best(lambda: evaluate_many(task, [gains], [0.0, 1.8]), repeat)
+    slow = _loop(task, False)
+
+    def python_trial():
+        for payload in (0.0, 1.8):
+            slow.reset(payload_kg=payload, seed=0)
+            slow.run()
+
+    return {"trial": t_trial, "python_loops": _best(python_trial, 1)}
+
+
+def bounds_figures(task, with_fcl: bool) -> dict:
+    """Figure 5: search_bounds + certify_tube with the task's settings, on the path planned with
+    MuJoCo validity (the same path as FCL's, tests/test_mj_collision.py)."""
+    from ppc_gym.planning.bounds import certify_tube, search_bounds
+    from ppc_gym.planning.mj_collision import collision_world
+    from ppc_gym.planning.pipeline import _settings
+    from ppc_gym.planning.planner import plan_reproducibly
+
+    planner_s, bounds_s, _ = _settings(task)
+    plan = plan_reproducibly(task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"],
+                             replace(planner_s, collision="mujoco"))
+    cache_q, cache_d = plan.cache.arrays()
+    reference = task.reference(1e-3)
+    out = {}
+    for backend in ("mujoco", "fcl") if with_fcl else ("mujoco",):
+        world = collision_world(backend, task.extra["scene"], task.joints)
+        world.min_distance(reference.q[0])  # load and compile outside the timing
+        start = time.perf_counter()
+        w, _ = search_bounds(world, cache_q, cache_d, plan.path, bounds_s)
+        cert = certify_tube(world, reference.q, w, bounds_s, np.random.default_rng(bounds_s.seed + 1000))
+        out[backend] = (time.perf_counter() - start, cert.w)
+    return out
+
+
+def _plan_in_fresh_process(task, settings):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from ppc_gym.planning.planner import _plan
+
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+        return pool.submit(_plan, task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"],
+                           settings).result()
+
+
+def planning_figures(task, seeds: int, with_fcl: bool) -> dict:
+    """Figure 6: RRTConnect planning times with MuJoCo validity over seeds (each in a fresh
+    process, so that OMPL's seed holds), and FCL's for seed 0 with its path."""
+    from ppc_gym.planning.pipeline import _settings
+
+    settings = replace(_settings(task)[0], algorithm="rrtconnect")
+    mj = [_plan_in_fresh_process(task, replace(settings, collision="mujoco", seed=s)) for s in range(seeds)]
+    out = {"mujoco": [p.planning_time_s for p in mj], "states": [len(p.cache) for p in mj]}
+    if with_fcl:
+        ref = _plan_in_fresh_process(task, replace(settings, collision="fcl", seed=0))
+        out["fcl0"] = ref.planning_time_s
+        out["same_path"] = ref.path.shape == mj[0].path.shape and bool(np.array_equal(ref.path, mj[0].path))
+    return out
+
+
+def main(argv=None) -> int:
+    from ppc_gym.tasks import load_task
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=5)
+    p.add_argument("--batch", type=int, default=64, help="gain sets of the batched figure")
+    p.add_argument("--batch-seconds", type=float, default=2.0, help="simulated seconds per batched run")
+    p.add_argument("--seeds", type=int, default=3, help="planning seeds (MuJoCo validity)")
+    p.add_argument("--quick", action="store_true", help="skip the FCL references (bounds, planning)")
+    args = p.parse_args(argv)
+    case1, shelf = load_task("case1"), load_task("case2")
+    with_fcl = not args.quick
+
+    r = closed_loop(case1, args.repeat)
+    us = 1e6 / r["steps"]
+    print(f"1. closed loop, Case 1, {r['steps']} steps (best of {args.repeat}):")
+    print(f"   bare mj_step in C {r['bare_c'] * us:5.1f} us/step, in a Python loop {r['bare_py'] * us:5.1f}")
+    print(f"   compiled loop     {r['loop'] * us:5.1f} us/step  {r['loop'] / r['bare_c']:5.2f}x bare in C    (aim <= 1.1x)")
+    print(f"   Python loop       {r['loop_py'] * us:5.1f} us/step  {r['loop_py'] / r['bare_py']:5.2f}x bare in Python "
+          f"({r['loop_py'] / r['loop']:.1f}x the compiled loop)")
+
+    e = env_figures("BaxterFreeSinePPC-v0", 10.0, args.repeat)
+    print(f"2. env, decision interval {e['decision_interval']} steps, {e['steps']} steps:")
+    print(f"   env episode       {e['env'] / e['bare_c']:5.2f}x bare in C    (aim <= 1.3x)")
+    print(f"   compiled chunks   {e['chunks'] / e['bare_c']:5.2f}x bare in C    (run_chunk per decision, the env's loop once wired)")
+
+    b = batch_figures(case1, args.batch, args.batch_seconds)
+    one, two = b["steps"] / b[1], b["steps"] / b[2]
+    print(f"3. evaluate_many, N = {b['n']} gain sets x {args.batch_seconds:g} s: {one:,.0f} physics steps/s on 1 thread "
+          f"(aim >= 100k per core); 2 threads {two:,.0f}/s = {two / one:.2f}x of 1 (aim >= 1.8x; cores shared)")
+
+    t = trial_figures(case1, args.repeat)
+    print(f"4. Case 1 trial (2 payloads x 10 s) through evaluate_many: {t['trial']:.3f} s (aim <= 0.25 s); "
+          f"the Python loop's two runs alone {t['python_loops']:.3f} s ({t['python_loops'] / t['trial']:.1f}x)")
+
+    bf = bounds_figures(shelf, with_fcl)
+    line = f"5. bound search + certificate, shelf: MuJoCo world {bf['mujoco'][0]:.3f} s (aim <= 0.4 s)"
+    if with_fcl:
+        diff = np.abs(bf["mujoco"][1] - bf["fcl"][1]).max()
+        line += f", FCL {bf['fcl'][0]:.2f} s ({bf['fcl'][0] / bf['mujoco'][0]:.0f}x); boxes differ by {diff:.1e} rad"
+    print(line)
+
+    pl = planning_figures(shelf, args.seeds, with_fcl)
+    line = (f"6. RRTConnect, shelf, MuJoCo validity: median {np.median(pl['mujoco']):.3f} s over {args.seeds} seeds "
+            f"(aim <= 0.2 s; states checked {pl['states']})")
+    if with_fcl:
+        line += (f"; FCL seed 0 {pl['fcl0']:.2f} s ({pl['fcl0'] / pl['mujoco'][0]:.0f}x of MuJoCo's), "
+                 f"same path: {pl['same_path']}")
+    print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
