@@ -26,6 +26,7 @@ from ppc_gym.tasks import Task, load_task
 from ppc_gym.tuning.gains import GainSet
 
 QUICK_ENV = "PPC_GYM_LAB_QUICK"
+QUICK_DURATION_S = 3.0  # quick settings cut timed tasks to their start, where the labs' questions live
 NOTEBOOKS_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 FIGURE_DPI = 72  # the stored notebooks carry PNGs: a modest resolution keeps them small
 PENDING = "not answered yet"  # printed by a self-check whose exercise still holds `...`
@@ -41,6 +42,15 @@ def quick() -> bool:
 def pick(full, light):
     """`full` normally, `light` under PPC_GYM_LAB_QUICK=1 (the tests)."""
     return light if quick() else full
+
+
+def task(name: str) -> Task:
+    """`load_task(name)`; under the quick settings a task of fixed duration (Case 1) is cut to its
+    first QUICK_DURATION_S seconds. Planned tasks (the shelf) keep their reference."""
+    loaded = load_task(name)
+    if quick() and loaded.duration_s is not None and loaded.reference_spec.get("kind") == "sinusoid":
+        return replace(loaded, duration_s=min(loaded.duration_s, QUICK_DURATION_S))
+    return loaded
 
 
 def setup(dpi: int = FIGURE_DPI) -> None:
@@ -118,9 +128,19 @@ def summary(results: dict) -> str:
             f"law left its domain on {', '.join(left) if left else 'no joint'}")
 
 
+def window_max(t, x, points: int = 1000):
+    """(t, x) cut into about `points` windows, each drawn as its first time and its largest value:
+    the peaks stay visible and a stored figure stays small (a 10 s run has 10,000 steps)."""
+    k = max(1, len(t) // points)
+    m = (len(t) // k) * k
+    head = np.abs(x[:m]).reshape(m // k, k, *x.shape[1:]).max(axis=1)
+    return t[:m:k], head
+
+
 def hand_tuning_figure(results: dict, trace, fig=None):
-    """|e_j|/w1_j (bound at 1) and |lambda2_j|/w2_j (domain edge at 1) against time, every joint.
-    Draws into `fig` when given (a matplotlib Figure), else a new pyplot figure."""
+    """|e_j|/w1_j (bound at 1) and |lambda2_j|/w2_j (domain edge at 1) against time, every joint, as
+    the largest value of short windows (`window_max`). Draws into `fig` when given (a
+    matplotlib Figure), else a new pyplot figure."""
     if fig is None:
         import matplotlib.pyplot as plt
 
@@ -129,21 +149,22 @@ def hand_tuning_figure(results: dict, trace, fig=None):
     w1 = np.asarray(results["w1"])
     w2 = np.asarray(results["params"]["controller"]["w2"])
     t_u = results["t_u"] or 0.0
+    t, e_ratio = window_max(trace.t, trace.e / w1)
     for j, name in enumerate(results["joints"]):
-        axes[0].plot(trace.t, np.abs(trace.e[:, j]) / w1[j], lw=0.9, label=name)
-        if trace.lambda2 is not None:
-            axes[1].plot(trace.t, np.abs(trace.lambda2[:, j]) / w2[j], lw=0.9)
+        axes[0].plot(t, e_ratio[:, j], lw=0.9, label=name)
+    if trace.lambda2 is not None:
+        axes[1].plot(*window_max(trace.t, trace.lambda2 / w2), lw=0.9)
     for ax in axes:
         ax.axhline(1.0, color="k", ls="--", lw=0.8)
         ax.axvspan(0, t_u, color="0.85", lw=0)  # before t_u the law bounds alpha*e, not e
     axes[0].set_ylim(0, max(1.3, min(3.0, 1.1 * float(np.max(results["max_error_ratio"])))))
     axes[0].set_ylabel("|e| / w1")
-    axes[0].legend(ncol=7, fontsize=7, loc="upper right")
+    axes[0].legend(ncol=7, fontsize=7, loc="upper right", framealpha=0.9)
     axes[1].set_yscale("log")
     axes[1].set_ylim(1e-3, 2)
     axes[1].set_ylabel("|λ2| / w2")
     axes[1].set_xlabel("t (s)   (grey: t < t_u)")
-    axes[0].set_title(summary(results), fontsize=8)
+    axes[0].set_title(summary(results).replace("; mean", "\nmean"), fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -244,17 +265,21 @@ def notebook_paths(root: Path = NOTEBOOKS_DIR) -> list[Path]:
     return sorted(root.glob("*.ipynb")) + sorted((root / "solutions").glob("*.ipynb"))
 
 
-def execute_notebook(path: Path, timeout: int = 600, store: bool = True):
+def execute_notebook(path: Path, timeout: int = 600, store: bool = True, quick_settings: bool | None = None):
     """Run a notebook top to bottom in a fresh kernel (its own folder as working directory);
-    with `store`, write it back with its outputs. Raises nbclient's CellExecutionError on a failing cell."""
+    `quick_settings` True/False sets PPC_GYM_LAB_QUICK for that kernel only (None: inherit). With
+    `store`, write it back with its outputs. A failing cell raises nbclient's CellExecutionError."""
     import nbclient
     import nbformat
 
     path = Path(path)
     nb = nbformat.read(path, as_version=4)
+    env = dict(os.environ)
+    if quick_settings is not None:
+        env[QUICK_ENV] = "1" if quick_settings else "0"
     client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=False,
                                      store_widget_state=False, resources={"metadata": {"path": str(path.parent)}})
-    client.execute()
+    client.execute(env=env)
     nb.metadata.pop("widgets", None)  # widget state would store every PNG the sliders drew
     if store:
         nbformat.write(nb, path)
@@ -269,8 +294,6 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     if not args.execute:
         parser.error("nothing to do: give --execute")
-    if args.quick:
-        os.environ[QUICK_ENV] = "1"
     paths = args.notebooks or notebook_paths()
     missing = [str(p) for p in paths if not Path(p).is_file()]
     if missing:
@@ -279,7 +302,7 @@ def main(argv=None) -> None:
 
     for path in paths:
         t0 = time.perf_counter()
-        execute_notebook(path)
+        execute_notebook(path, quick_settings=True if args.quick else None)
         print(f"{path}: executed and stored in {time.perf_counter() - t0:.1f} s ({Path(path).stat().st_size / 1024:.0f} KiB)")
 
 
