@@ -94,6 +94,8 @@ class ClosedLoop:
                              f" (numba {'available' if fast.available() else 'unavailable'})")
         self.compiled = can_compile if compiled is None else bool(compiled)
         self._views = fast.data_views(plant.data) if self.compiled else None
+        self._adr = tuple(a.astype(np.int64) for a in (plant.qpos_adr, plant.dof_adr, plant.actuators))
+        self._no_halt_limit = np.zeros(0)
         self._qd = np.ascontiguousarray(reference.q, dtype=float)
         self._dqd, self._t_ref, self._t = reference.dq, np.ascontiguousarray(reference.t, dtype=float), reference.t.tolist()
         self.k = 0
@@ -219,12 +221,11 @@ class ClosedLoop:
             return None, dict.fromkeys(EVENTS, 0)
         q_noise, dq_noise = self._noise_rows(stop - k0)
         counts = np.zeros(4, dtype=np.int64)
-        halt_limit = np.zeros(0) if events is None or events.halt_limit is None else \
+        halt_limit = self._no_halt_limit if events is None or events.halt_limit is None else \
             np.ascontiguousarray(np.broadcast_to(np.asarray(events.halt_limit, float), (plant.n,)))
         m, d = plant.model, plant.data
         k, code = fast.run_ppc(
-            m._address, d._address, d.qpos, d.qvel, d.ctrl, plant.qpos_adr.astype(np.int64),
-            plant.dof_adr.astype(np.int64), plant.actuators.astype(np.int64),
+            m._address, d._address, d.qpos, d.qvel, d.ctrl, *self._adr,
             v.ncon, v.contact_ptr, v.arena_addr, v.arena, v.contact_stride, v.geom_offset, plant._robot_geom,
             self._t_ref, self._qd, k0, stop, ctrl.w1, ctrl.w2, ctrl.a, ctrl.c, ctrl.t_u, plant.effort_limit,
             plant.options.command_delay, plant._tau_prev, q_noise, dq_noise, plant.saturated,
