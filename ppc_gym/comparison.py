@@ -46,7 +46,7 @@ class Settings:
 
     task: str
     tuners: tuple[str, ...] = DEFAULT_TUNERS
-    budget_sim_s: float = 600.0
+    budget_sim_s: float = 2000.0
     train_payloads: tuple[float, ...] = TRAIN_PAYLOADS
     held_out_payloads: tuple[float, ...] = HELD_OUT_PAYLOADS
     seeds: tuple[int, ...] = DEFAULT_SEEDS
@@ -91,14 +91,16 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
             start = time.perf_counter()
             tuned = tuner.tune(problem)
             tuned.wall_s = tuned.wall_s or time.perf_counter() - start
-            if tuned.sim_s > settings.budget_sim_s * 1.0001 and name not in SHIPPED_TUNERS:
-                raise RuntimeError(f"tuner {name} spent {tuned.sim_s:.1f} simulated s, over the budget "
-                                   f"{settings.budget_sim_s:g} s")
+            if tuned.sim_s > settings.budget_sim_s * (1 + BUDGET_TOLERANCE) and name not in SHIPPED_TUNERS:
+                raise ValueError(f"tuner {name} spent {tuned.sim_s:.1f} simulated s, over the budget "
+                                 f"{settings.budget_sim_s:g} s (tolerance {BUDGET_TOLERANCE:.0%})")
             write_tuning_record(folder, name, seed, tuned)
             results[key] = tuned
     return results
 
 
+# A search may finish the run under way when its budget runs out; the leaderboard shows what it spent.
+BUDGET_TOLERANCE = 0.01
 SHIPPED_TUNERS = {"hand", "rl"}  # report the cost of work done before the comparison, not within it
 
 
@@ -286,6 +288,32 @@ def markdown(board: list[dict], settings: Settings) -> str:
     return "\n".join(lines) + "\n"
 
 
+def aims(board: list[dict], variants=("ideal", "delay")) -> str:
+    """The comparison's aims, measured: on each variant, does some tuner hold every bound at every
+    payload with worst |e|/w1 <= 0.6 after t_u, and with mean RMSTE/w1 at 0 kg at most half the
+    paper's gains'? Prints the best tuner and its distance from the aim either way."""
+    lines = []
+    for variant in variants:
+        rows = [r for r in board if r["variant"] == variant]
+        paper = next((r for r in rows if r["tuner"] == "paper"), None)
+        if not rows:
+            continue
+        for r in rows:  # distance to the aim: how far the worse of the two figures is past its target
+            accuracy = r["rmste_over_w1_0kg"] / (0.5 * paper["rmste_over_w1_0kg"]) if paper else 0.0
+            r["_gap"] = max(max(r["worst_held_out"], r["worst_train"]) / 0.6, accuracy)
+        best = min(rows, key=lambda r: r["_gap"])
+        met = best["_gap"] <= 1.0 and best["held_payloads"] == best["payloads"]
+        paper_text = (f"; RMSTE/w1 at 0 kg {best['rmste_over_w1_0kg']:.4f} vs paper's "
+                      f"{paper['rmste_over_w1_0kg']:.4f}") if paper else ""
+        lines.append(f"aim on the {variant} plant (every bound held, worst |e|/w1 <= 0.6, RMSTE/w1 at 0 kg <= half "
+                     f"the paper's): {'MET' if met else 'not met'} by {best['tuner']}: worst held-out "
+                     f"{best['worst_held_out']:.3f}, train {best['worst_train']:.3f}, held "
+                     f"{best['held_payloads']:g}/{best['payloads']}{paper_text}")
+        for r in rows:
+            r.pop("_gap")
+    return "\n".join(lines)
+
+
 # ----- figures -------------------------------------------------------------------------------------
 def figures(folder: Path, settings: Settings) -> list[Path]:
     import matplotlib
@@ -367,6 +395,9 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
         make_tuner(name)
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "settings.json", json.dumps(asdict(settings), indent=2))
+    from ppc_gym.experiment import make_plant
+
+    task.w1(make_plant(task).dt)  # plan once here (a planned task learns its duration), not in every worker
     tuned = tune_all(settings, task, out)
     evaluate_all(settings, task, tuned, out)
     rows = per_seed_rows(out)

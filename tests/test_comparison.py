@@ -66,7 +66,7 @@ def test_unknown_tuner_is_named_with_the_choices():
 def test_a_tuner_over_its_budget_is_refused(tmp_path):
     settings = Settings(task="case1", tuners=("test-greedy",), seeds=(0,), variants=("ideal",),
                         held_out_payloads=(1.2,), budget_sim_s=10.0, jobs=1)
-    with pytest.raises(RuntimeError, match="over the budget"):
+    with pytest.raises(ValueError, match="over the budget"):
         compare_tuners(settings, tmp_path / "out", make_figures=False)
 
 

@@ -16,7 +16,7 @@ from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
 from ppc_gym.plant.model import MAX_PAYLOAD_KG
 from ppc_gym.plant.sim import PlantOptions
-from ppc_gym.rollout import ClosedLoop
+from ppc_gym.rollout import EVENTS, ClosedLoop, EventRule
 from ppc_gym.tasks import Task, load_task
 
 DEFAULT_T_U = 0.1  # s: the default of the shipped gain sets, chosen from the t_u sweep in the README
@@ -24,7 +24,7 @@ OBS_CLIP = 10.0  # observations are clipped to +-OBS_CLIP so that the space is b
 MIN_SPEED_SCALE = 0.1  # rad/s: floor of the default speed scale (a joint the reference keeps still)
 # Causes of unsafe physics steps, each counted in info["cost_<part>"]; info["cost"] is their sum
 # ("unstable", a non-finite state, is added to the cost when it happens).
-COST_PARTS = ("bound", "domain", "contact", "halt")
+COST_PARTS = EVENTS  # ("bound", "domain", "contact", "halt")
 
 
 def cost_info(counts: dict[str, int]) -> dict[str, float]:
@@ -136,7 +136,8 @@ class PPCTrackingEnv(gym.Env):
         self.decision_interval, self.decision = int(decision_interval), decision
         self.gain_space = GainSpace(n, a_range, c_range, w2_range)
         defaults = _task_gains(self.task)
-        self.t_u = number(t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U), "t_u (s)", low=0.0)
+        self.t_u = number(t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U), "t_u (s)", low=0.0,
+                          low_open=True)
         self.initial_gains = self._initial_gains(initial_gains or defaults)
         self.law = ProposedPPC(w1=self.w1, t_u=self.t_u, **self.initial_gains)
         self.loop = ClosedLoop(self.plant, self.law, self.reference, record_lambda=record_trace)
@@ -166,8 +167,9 @@ class PPCTrackingEnv(gym.Env):
         if decision not in ("step", "episode"):
             raise ValueError(f"decision must be 'step' or 'episode', got {decision!r}")
         number(domain_margin, "domain_margin", 0.0, 1.0, low_open=True, high_open=True)
-        number(effort_weight, "effort_weight", low=0.0)
-        number(violation_penalty, "violation_penalty", low=0.0)
+        # upper ends keep every reward finite in float64 (a step's cost rate is O(1) inside the bounds)
+        number(effort_weight, "effort_weight", 0.0, 1e6)
+        number(violation_penalty, "violation_penalty", 0.0, 1e9)
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
         if render_mode == "human" and sys.platform.startswith("linux") and not (
@@ -268,32 +270,11 @@ class PPCTrackingEnv(gym.Env):
 
     def _run(self, steps: int) -> tuple[str | None, dict[str, int]]:
         """Physics steps until the decision ends or a termination cause; returns the cause and the
-        number of unsafe physics steps per cause (COST_PARTS), counted whether or not they terminate."""
-        loop, law, stop = self.loop, self.law, min(self.loop.steps, self.loop.k + steps)
-        check_halt = self.halt_limit is not None
-        t, qd = self.reference.t, self.reference.q
-        counts = dict.fromkeys(COST_PARTS, 0)
-        while loop.k < stop:
-            k = loop.k
-            loop.step()
-            cause = None
-            if law.violated:  # |lambda1| or |lambda2| reached its bound: judge the position bound exactly
-                # after t_u, alpha = 1 and |e_j| >= w1_j implies the flag, so the flag is a safe pre-filter
-                if t[k] >= self.t_u and np.any(np.abs(loop.last("q") - qd[k]) >= self.w1):
-                    counts["bound"] += 1
-                    cause = "bound" if self.terminate_on_bound else None
-                else:
-                    counts["domain"] += 1
-                    cause = "domain" if self.terminate_on_domain_violation else None
-            if self.plant.contact:
-                counts["contact"] += 1
-                cause = cause or "contact"
-            if law.halted or (check_halt and np.any(np.abs(loop.last("q") - qd[k]) > self.halt_limit)):
-                counts["halt"] += 1
-                cause = cause or "halt"
-            if cause is not None:
-                return cause, counts
-        return None, counts
+        number of unsafe physics steps per cause (COST_PARTS), counted whether or not they terminate
+        (the compiled loop judges every step; see ppc_gym.rollout.EventRule)."""
+        events = EventRule(t_u=self.t_u, stop_on_bound=self.terminate_on_bound,
+                           stop_on_domain=self.terminate_on_domain_violation, halt_limit=self.halt_limit)
+        return self.loop.run_chunk(steps, events)
 
     def _account(self, k0: int, cause: str | None) -> float:
         """Reward of the physics steps k0..k, and the running episode figures."""

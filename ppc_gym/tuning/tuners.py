@@ -114,7 +114,8 @@ class Paper:
 
 
 # Hand-tuned sets shipped in tuning/gains/, per task name; each file says how it was found.
-HAND_GAINS = {"case1": "ppc_hand_case1", "case2": "ppc_hand_case2", "case3": "ppc_hand_case2"}
+HAND_GAINS = {"case1": "ppc_hand_case1", "case2": "ppc_hand_case2", "case3": "ppc_hand_case2",
+              "shelf_fast": "ppc_hand_case2"}
 
 
 @register("hand")
@@ -144,6 +145,9 @@ class OptunaTPE:
     def tune(self, problem: TuningProblem) -> Tuned:
         from ppc_gym.tuning.optuna_tuner import load_search_space, search
 
+        import optuna
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)  # a line per trial drowns the comparison's output
         space = load_search_space(SEARCH_SPACES.get(problem.task.name, "ppc_default"))
         start = time.perf_counter()
         study, best = search(problem.task, space, budget_sim_s=problem.budget_sim_s,
@@ -160,12 +164,12 @@ class OptunaCMAES(OptunaTPE):
     sampler = "cmaes"
 
 
-SEARCH_SPACES = {"case1": "ppc_default", "case2": "ppc_shelf", "case3": "ppc_shelf"}
+SEARCH_SPACES = {"case1": "ppc_default", "case2": "ppc_shelf", "case3": "ppc_shelf", "shelf_fast": "ppc_shelf"}
 
 
 def study_cost(study) -> dict:
-    """Simulated seconds, evaluations, unsafe evaluations and the best-so-far curve of a study's trials
-    (from the user attributes `sim_s`, `unsafe`, `score` the search records on every trial)."""
+    """Simulated seconds, evaluations, unsafe evaluations and the best-so-far score curve of a study's
+    trials (from the user attributes `sim_s`, `unsafe`, `score` the search records on every trial)."""
     sim, best, progress, unsafe, count = 0.0, float("inf"), [], 0, 0
     for trial in sorted(study.trials, key=lambda t: t.number):
         attrs = trial.user_attrs
@@ -174,7 +178,7 @@ def study_cost(study) -> dict:
         count += 1
         sim += float(attrs["sim_s"])
         unsafe += bool(attrs.get("unsafe", False))
-        if trial.state.name == "COMPLETE" and not attrs.get("unsafe", False):
+        if trial.state.name == "COMPLETE":  # the search's own score (an unsafe trial's carries its penalty)
             best = min(best, float(attrs.get("score", trial.value)))
         progress.append((sim, best))
     return {"sim_s": sim, "evaluations": count, "unsafe_evaluations": unsafe, "progress": progress}
