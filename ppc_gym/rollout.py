@@ -71,9 +71,9 @@ class ClosedLoop:
     changes the gains in between. Every step is recorded into arrays allocated at `reset()`.
 
     With the proposed PPC law (`ProposedPPC`, the law the env and the tuners run) `run()` and
-    `run_chunk()` go through the compiled loop of `ppc_gym.compiled` (bit-identical trace, about
-    a 20th of the Python loop's cost per step); `step()` is always the Python reference path and
-    the two can be mixed. PID and the two-funnel law stay in Python: they are baselines run a few
+    `run_chunk()` go through the compiled loop of `ppc_gym.compiled` (bit-identical trace; the whole
+    step, physics included, costs about what bare mj_step does, 3.5-5x less than the Python loop);
+    `step()` is always the Python path and the two can be mixed. PID and the two-funnel law stay in Python: they are baselines run a few
     times per table, not inside tuners, and keep their numpy code as the one definition.
     `compiled=False` forces the Python loop.
     """

@@ -55,6 +55,23 @@ def test_compiled_trace_equals_python_trace_bit_for_bit(case, payload, options):
     assert np.abs(traces[0]["tau"]).max() > 1.0  # the law did work: the comparison is not of zeros
 
 
+def test_compiled_loop_follows_the_reference_law_ppc_law():
+    """Every recorded step of the compiled loop is ppc_law (the numpy statement of SPEC 3) at the
+    measured state, to 1e-12 relative."""
+    from ppc_gym.control import ppc_law
+
+    loop = _loop(load_task("case1"), PlantOptions(dq_noise_std=1e-2), True, duration_s=2.0)
+    loop.reset(payload_kg=1.8, seed=1)
+    loop.run()
+    rec, law, ref = loop.arrays(), loop.controller, loop.reference
+    for k in range(0, loop.steps, 7):
+        tau, lambda1, lambda2, violation = ppc_law(ref.t[k], rec["q"][k], rec["dq"][k], ref.q[k], law.w1, law.w2,
+                                                   law.a, law.c, law.t_u)
+        np.testing.assert_allclose(rec["tau_cmd"][k], tau, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(rec["lambda2"][k], lambda2, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(rec["domain_violation"][k], violation)
+
+
 def test_steps_and_chunks_mix_with_the_same_noise_stream():
     """step() after a compiled chunk uses the noise the chunk drew ahead, in Python's order."""
     task = load_task("case1")
