@@ -13,6 +13,11 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+# A throwaway server need not survive a crash: no waiting for the disk at each commit (every
+# suggested parameter and user attribute of a trial is a commit of its own in Optuna's RDB storage).
+NO_FLUSH = "-c fsync=off -c synchronous_commit=off -c full_page_writes=off"
+
+
 def server_bin() -> Path | None:
     """The folder holding initdb and pg_ctl: on PATH, or Debian's /usr/lib/postgresql/VERSION/bin."""
     found = shutil.which("initdb")
@@ -70,7 +75,8 @@ def throwaway_server():
     try:
         _run([*as_user, str(bin_dir / "initdb"), "-D", str(data), "-A", "trust", "-U", "postgres"], log)
         _run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-l", str(log), "-w",
-              "-o", f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=200", "start"], log)
+              "-o", f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=200 {NO_FLUSH}",
+              "start"], log)
         try:
             yield f"postgresql://postgres@127.0.0.1:{port}/postgres"
         finally:

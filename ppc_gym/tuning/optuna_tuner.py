@@ -198,9 +198,8 @@ class Objective:
         self.constrained, self.prune = constrained, prune
 
     @staticmethod
-    def _cannot_win(study, worst: float, domain: float, halted: bool, value: float) -> bool:
+    def _cannot_win(best, worst: float, domain: float, halted: bool, value: float) -> bool:
         """Exact pruning: (tier, score) so far only grows with more payloads; past the best's, it lost."""
-        best, _ = best_trial(study)
         if best is None:
             return False
         so_far = {"worst_error_ratio": worst, "unsafe": worst >= 1.0 or domain > 0.0, "halted": halted}
@@ -216,6 +215,9 @@ class Objective:
         params = {f"{k}_{j}": trial.suggest_float(f"{k}_{j}", *self.space[k], log=True)
                   for k in PPC_KEYS for j in range(self.task.n)}
         trial.set_user_attr("worker", self.worker)  # from here on the trial simulates
+        # the best completed trial as this one starts (read once: one that completes meanwhile only
+        # makes pruning later, never wrong)
+        best = best_trial(trial.study)[0] if self.prune else None
         gains = gains_from_params(self.base, params, self.task.n, self.t_u, "trial")
         value, sim_s, worst, domain, halted = -np.inf, 0.0, 0.0, 0.0, False
         try:
@@ -227,7 +229,7 @@ class Objective:
                 excess = 0.0 if self.constrained else fraction
                 value = max(value, score(results, self.penalty, excess))
                 trial.report(value, step)
-                if self.prune and self._cannot_win(trial.study, worst, domain, halted, value):
+                if self.prune and self._cannot_win(best, worst, domain, halted, value):
                     raise optuna.TrialPruned(f"worse than the best completed trial after {payload:g} kg")
             return value
         finally:  # a pruned trial records what it ran too
