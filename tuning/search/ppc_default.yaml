@@ -6,5 +6,8 @@ t_u: 0.1
 a: [2.0, 60.0]
 c: [5.0, 150.0]
 w2: [1.0, 10.0]
-payloads: [0.0, 1.8]         # each trial runs every payload; the score is the worst one
-violation_penalty: 10.0      # added per unit of max |e|/w1 above 1 (a broken bound)
+payloads: [0.0, 1.8]         # each trial runs these, heaviest first, and is pruned once one already scores worse
+                             # than the best completed trial; the score is the worst payload's
+violation_penalty: 10.0      # added per unit of max |e|/w1 above 1 (a broken bound) and per halt; with
+                             # --sampler cmaes also per unit of the fraction of steps outside the law's domain
+                             # (TPE has no domain term here: it takes a broken bound and a left domain as constraints)
