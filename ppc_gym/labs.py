@@ -5,8 +5,9 @@ notebooks and stores them with their outputs.
     python -m ppc_gym.labs --execute            # every lab and solution, outputs stored in place
     python -m ppc_gym.labs --execute --quick    # lighter settings (as the tests run them)
 
-Lighter settings: with the environment variable PPC_GYM_LAB_QUICK=1, `pick(full, quick)` returns
-`quick`; the labs use it for their costly loops (Optuna trials, sweeps, Monte Carlo samples).
+Lighter settings: with the environment variable PPC_GYM_LAB_QUICK=1, `pick(full, light)` returns
+`light` (the labs use it for Optuna trials, held-out payloads, Monte Carlo budgets, the comparison) and
+`task("case1")` is Case 1 cut to its first QUICK_DURATION_S seconds, the start-up.
 """
 from __future__ import annotations
 
