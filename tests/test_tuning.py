@@ -36,6 +36,10 @@ def test_search_space_errors_name_the_key(tmp_path):
     bad.write_text("controller: ppc\nbase: ppc_paper_case1\na: [5, 1]\nc: [1, 2]\nw2: [1, 2]\npayloads: [0]\n")
     with pytest.raises(ValueError, match="'a'"):
         load_search_space(bad)
+    bad.write_text("controller: ppc\nbase: ppc_paper_case1\na: [1, 5]\nc: [1, 2]\nw2: [1, 2]\npayloads: [0]\n"
+                   "target_error_ratio: 1.5\n")
+    with pytest.raises(ValueError, match="'target_error_ratio' must be a number in \\(0, 1\\], got 1.5"):
+        load_search_space(bad)
     assert load_search_space("ppc_default")["payloads"] == [0.0, 1.8]
 
 
@@ -132,15 +136,28 @@ def test_pruning_loses_nothing_a_pruned_trial_run_in_full_is_no_better():
         assert rank(full.trials[0]) > best
 
 
-def test_cmaes_is_selectable_and_penalises_what_tpe_constrains():
+@pytest.mark.parametrize("kind", [{"sampler": "cmaes"}, {"sampler": "tpe", "constrained": False}])
+def test_cmaes_and_plain_tpe_penalise_what_constrained_tpe_constrains(kind):
     task, space = load_task("case1"), load_search_space("ppc_default")
     tpe, _ = search(task, space, n_trials=1, payloads=[0.0], sampler="tpe")
-    cma, _ = search(task, space, n_trials=2, payloads=[0.0], sampler="cmaes")
-    paper_tpe, paper_cma = (next(t for t in s.trials if t.user_attrs.get("paper")) for s in (tpe, cma))
+    other, _ = search(task, space, n_trials=2, payloads=[0.0], **kind)
+    paper_tpe, paper_other = (next(t for t in s.trials if t.user_attrs.get("paper")) for s in (tpe, other))
     assert paper_tpe.user_attrs["domain_fraction"] > 0  # the paper's gains leave the domain in the start-up
-    assert paper_cma.value - paper_tpe.value == pytest.approx(
+    assert paper_other.value - paper_tpe.value == pytest.approx(
         float(space["violation_penalty"]) * paper_tpe.user_attrs["domain_fraction"])
-    assert isinstance(cma.sampler, optuna.samplers.CmaEsSampler)
+    assert paper_tpe.constraints and not paper_other.constraints
+    expected = optuna.samplers.CmaEsSampler if kind["sampler"] == "cmaes" else optuna.samplers.TPESampler
+    assert isinstance(other.sampler, expected)
+
+
+def test_a_target_error_ratio_below_one_keeps_a_margin():
+    space = {**load_search_space("ppc_default"), "target_error_ratio": 0.5}
+    study, _ = search(load_task("case1"), space, n_trials=3, payloads=[0.0], seed=3)
+    for t in study.trials:
+        worst = t.user_attrs["worst_error_ratio"]
+        assert t.constraints["bound"] == pytest.approx(worst - 0.5)
+        assert t.user_attrs["within_target"] == (worst < 0.5)
+        assert t.user_attrs["unsafe"] == (worst >= 1 or t.user_attrs["domain_fraction"] > 0)  # the bound is still 1
 
 
 @pytest.mark.parametrize("kwargs, message", [

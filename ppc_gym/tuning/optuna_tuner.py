@@ -4,12 +4,13 @@ by many workers on one PostgreSQL study.
 Score of a gain set (lower is better), the worst over the payloads:
     mean_j RMSTE_j / w1_j  +  penalty * (max(0, max_j max|e_j|/w1_j - 1) + halted)
 Safety is also a constraint, which TPE uses (`Trial.set_constraint`, which replaced the sampler's
-`constraints_func` in Optuna 5): a trial is feasible when every bound held after t_u (max |e|/w1 < 1) and the law never left
-its domain, in every payload run.
-CMA-ES has no constraints in Optuna, so there safety is a penalty only: the fraction of steps outside
-the domain is added to the penalised excess. (The domain's constraint is that fraction, not how far
-lambda went past w: past the edge the clipped tan makes lambda2 jump by thousands of w2, and as the
-constraint TPE ranks infeasible trials by, that swamped the bound's.)
+`constraints_func` in Optuna 5): a trial is feasible when max |e|/w1 after t_u stayed below the space's
+`target_error_ratio` (default 1, the bound itself; less keeps a margin for payloads the search never
+ran) and the law never left its domain, in every payload run. CMA-ES has no constraints in Optuna, so
+there safety is a penalty only: the fraction of steps outside the domain joins the penalised excess.
+(The domain's constraint is that fraction, not how far lambda went past w: past the edge the clipped
+tan makes lambda2 jump by thousands of w2, and that swamped the bound's constraint, TPE ranking
+infeasible trials by the sum.) The gains returned are the best feasible trial's, else see `best_trial`.
 
 Pruning is exact: the score is a max over payloads and the safety tier (feasible; bounds held but
 domain left; bound broken) only worsens, so neither improves as more payloads are run; once a trial's
@@ -51,6 +52,9 @@ def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
         low, high = space[key]
         if not 0 < low < high:
             raise ValueError(f"{path}: {key!r} must be [low, high] with 0 < low < high, got {space[key]}")
+    target = space.get("target_error_ratio", 1.0)
+    if not (isinstance(target, (int, float)) and 0 < target <= 1):
+        raise ValueError(f"{path}: 'target_error_ratio' must be a number in (0, 1], got {target!r}")
     return space
 
 
@@ -88,12 +92,15 @@ def is_feasible(trial) -> bool:
 
 
 def safety_tier(attrs: dict) -> int:
-    """0: feasible (every bound held, the law in its domain); 1: every bound held after t_u, but the
-    domain was left (in Case 1 every gain set of the space leaves it during the start-up); 2: a bound
-    broken, a halt, or nothing run. A trial's tier never improves as more payloads are run."""
-    if "worst_error_ratio" not in attrs or attrs.get("halted") or attrs["worst_error_ratio"] >= 1.0:
+    """0: feasible (max |e|/w1 after t_u below the space's `target_error_ratio`, 1 = the bound, and the
+    law in its domain); 1: below the target, but the domain was left (in Case 1 every gain set of the
+    space leaves it during the start-up); 2: at or past the target, a halt, or nothing run. A trial's
+    tier never improves as more payloads are run."""
+    if "worst_error_ratio" not in attrs or attrs.get("halted"):
         return 2
-    return 1 if attrs["unsafe"] else 0
+    if not attrs.get("within_target", attrs["worst_error_ratio"] < 1.0):
+        return 2
+    return 1 if attrs["domain_fraction"] > 0 else 0
 
 
 def rank(trial) -> tuple[int, float]:
@@ -105,12 +112,6 @@ def _trials(study, *states):
     from optuna.trial import TrialState
 
     return study.get_trials(deepcopy=False, states=tuple(getattr(TrialState, s) for s in states))
-
-
-def best_feasible_trial(study):
-    """The completed trial of least score among those that held every bound and stayed in the domain."""
-    feasible = [t for t in _trials(study, "COMPLETE") if is_feasible(t)]
-    return min(feasible, key=lambda t: t.value) if feasible else None
 
 
 def best_trial(study):
@@ -195,14 +196,15 @@ class Objective:
         self.base = load_gain_set(space["base"])
         self.t_u = float(space.get("t_u", self.base.values.get("t_u", 0.1)))
         self.penalty = float(space.get("violation_penalty", 10.0))
+        self.target = float(space.get("target_error_ratio", 1.0))
         self.constrained, self.prune = constrained, prune
 
-    @staticmethod
-    def _cannot_win(best, worst: float, domain: float, halted: bool, value: float) -> bool:
+    def _cannot_win(self, best, worst: float, domain: float, halted: bool, value: float) -> bool:
         """Exact pruning: (tier, score) so far only grows with more payloads; past the best's, it lost."""
         if best is None:
             return False
-        so_far = {"worst_error_ratio": worst, "unsafe": worst >= 1.0 or domain > 0.0, "halted": halted}
+        so_far = {"worst_error_ratio": worst, "within_target": worst < self.target, "domain_fraction": domain,
+                  "halted": halted}
         return (safety_tier(so_far), value) > rank(best)
 
     def __call__(self, trial) -> float:
@@ -235,10 +237,11 @@ class Objective:
         finally:  # a pruned trial records what it ran too
             if sim_s:
                 if self.constrained:  # Optuna's convention, <= 0 is feasible (CMA-ES would ignore them)
-                    trial.set_constraint("bound", worst - 1.0)  # worst max|e|/w1 after t_u, less 1
+                    trial.set_constraint("bound", worst - self.target)  # worst max|e|/w1 after t_u, less the target
                     trial.set_constraint("domain", domain)  # fraction of steps outside the law's domain
                 for key, attr in (("sim_s", sim_s), ("worst_error_ratio", worst), ("domain_fraction", domain),
                                   ("unsafe", bool(worst >= 1.0 or domain > 0.0)), ("halted", halted),
+                                  ("within_target", bool(worst < self.target)),
                                   ("score", float(value))):
                     trial.set_user_attr(key, attr)
 
@@ -302,8 +305,8 @@ def make_sampler(kind: str, seed: int):
 
 
 def _settings(task: Task, space: dict, payloads, plant_options, sampler: str, seed: int, budget: Budget,
-              prune: bool) -> dict:
-    return {"task": task.name, "prune": bool(prune), "space": space, "payloads": [float(p) for p in payloads],
+              prune: bool, constrained: bool) -> dict:
+    return {"task": task.name, "prune": bool(prune), "constrained": bool(constrained), "space": space, "payloads": [float(p) for p in payloads],
             "plant_options": None if plant_options is None else asdict(plant_options),
             "sampler": sampler, "seed": int(seed), "n_trials": budget.n_trials, "budget_sim_s": budget.sim_s}
 
@@ -320,7 +323,7 @@ def _enqueue_paper_once(study, base: GainSet, space: dict, n: int) -> None:
 def open_study(task: Task, space: dict, *, budget_sim_s: float | None = None, n_trials: int | None = None,
                payloads=None, plant_options: PlantOptions | None = None, sampler: str = "tpe", seed: int = 0,
                storage: str | None = None, study_name: str | None = None, worker: str = "0",
-               heartbeat_s: int | None = DEFAULT_HEARTBEAT_S, prune: bool = True) -> tuple:
+               heartbeat_s: int | None = DEFAULT_HEARTBEAT_S, prune: bool = True, constrained: bool = True) -> tuple:
     """Create or load the study, record its settings (so workers can join it), enqueue the paper's
     trial once; returns (study, objective, budget). `search` and `tune --workers` start here."""
     import optuna
@@ -335,8 +338,8 @@ def open_study(task: Task, space: dict, *, budget_sim_s: float | None = None, n_
                                 load_if_exists=True, direction="minimize", sampler=sampler_now)
     study.sampler = make_sampler(sampler, worker_seed(seed, worker, len(study.trials)))
     study.set_user_attr(SETTINGS_ATTR, _settings(task, space, payloads, plant_options, sampler, seed, budget,
-                                                      prune))
-    objective = Objective(task, space, payloads, plant_options, budget, worker, constrained=sampler == "tpe",
+                                                      prune, constrained))
+    objective = Objective(task, space, payloads, plant_options, budget, worker, constrained=constrained and sampler == "tpe",
                           prune=prune)
     _enqueue_paper_once(study, objective.base, space, task.n)
     return study, objective, budget
@@ -345,7 +348,7 @@ def open_study(task: Task, space: dict, *, budget_sim_s: float | None = None, n_
 def search(task: Task, space: dict, *, budget_sim_s: float | None = None, n_trials: int | None = None,
            payloads=None, plant_options: PlantOptions | None = None, sampler: str = "tpe", seed: int = 0,
            storage: str | None = None, study_name: str | None = None, worker: str = "0",
-           heartbeat_s: int | None = DEFAULT_HEARTBEAT_S, prune: bool = True) -> tuple:
+           heartbeat_s: int | None = DEFAULT_HEARTBEAT_S, prune: bool = True, constrained: bool = True) -> tuple:
     """Run (or join, or resume) a study until its budget is spent; returns (study, best GainSet).
 
     The budget is the study's, whichever worker spends it: `n_trials` finished (completed or pruned)
@@ -353,12 +356,13 @@ def search(task: Task, space: dict, *, budget_sim_s: float | None = None, n_tria
     `open_storage`; `payloads` None takes the space's. The gains returned are the best feasible
     completed trial's (see `best_trial` for the fallback when none is feasible, said in the gain set's
     description). `worker` names this process in the study (its sampler seed, the trials' `worker`
-    attribute); `prune` False runs every payload of every trial.
+    attribute); `prune` False runs every payload of every trial; `constrained` False makes TPE's safety
+    a penalty only, as CMA-ES's always is (plain TPE, a baseline for the constrained one).
     """
     study, objective, budget = open_study(
         task, space, budget_sim_s=budget_sim_s, n_trials=n_trials, payloads=payloads, plant_options=plant_options,
         sampler=sampler, seed=seed, storage=storage, study_name=study_name, worker=worker, heartbeat_s=heartbeat_s,
-        prune=prune)
+        prune=prune, constrained=constrained)
     beating = heartbeat_s if storage is not None and not storage.startswith("journal:") else None
     _work(study, objective, budget, beating)
     return study, best_gains(study, objective.base, task.n, objective.t_u)
@@ -370,7 +374,8 @@ def best_gains(study, base: GainSet, n: int, t_u: float) -> GainSet:
         raise ValueError(f"study {study.study_name!r} has no completed trial: every trial failed or was cut")
     gains = gains_from_params(base, trial.params, n, t_u, f"optuna_{study.study_name}")
     if not feasible:
-        held = "held every bound but left the law's domain" if safety_tier(trial.user_attrs) == 1 else "broke a bound"
+        held = ("stayed below the target max |e|/w1 but left the law's domain" if safety_tier(trial.user_attrs) == 1
+                else "reached the target max |e|/w1 (or broke a bound)")
         gains = replace(gains, description=f"{gains.description}; no trial was feasible: this one {held}")
     return gains
 
@@ -415,7 +420,7 @@ def join(storage: str, study_name: str, worker: str, heartbeat_s: int | None = D
     return search(load_task(s["task"]), s["space"], budget_sim_s=s["budget_sim_s"], n_trials=s["n_trials"],
                   payloads=s["payloads"], plant_options=options, sampler=s["sampler"], seed=s["seed"],
                   storage=storage, study_name=study_name, worker=worker, heartbeat_s=heartbeat_s,
-                  prune=s.get("prune", True))
+                  prune=s.get("prune", True), constrained=s.get("constrained", True))
 
 
 def run_workers(n: int, study, objective: Objective, storage: str, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S):

@@ -11,3 +11,5 @@ payloads: [0.0, 1.8, 2.2]    # each trial runs these, heaviest first, and is pru
 violation_penalty: 10.0      # added per unit of max |e|/w1 above 1 (a broken bound) and per halt; with
                              # --sampler cmaes also per unit of the fraction of steps outside the law's domain
                              # (TPE has no domain term here: it takes a broken bound and a left domain as constraints)
+target_error_ratio: 1.0      # feasible (for TPE's constraint and the gains returned) only below this max |e|/w1
+                             # after t_u: 1 is the bound itself, less keeps a margin for unseen payloads
