@@ -344,22 +344,48 @@ def cmd_tune_worker(args) -> int:
 
 
 def cmd_train_rl(args) -> int:
-    from ppc_gym.tuning.rl import evaluate, load_rl_config, train
+    from ppc_gym.tuning.rl import evaluate, load_rl_config, ship_policy, train_seeds, training_payload_range
 
-    if args.timesteps is not None and args.timesteps < 1:
-        raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
+    for flag, value in (("--timesteps", args.timesteps), ("--wall-budget", args.wall_budget),
+                        ("--sim-budget", args.sim_budget)):
+        if value is not None and not value > 0:
+            raise ValueError(f"{flag} must be > 0, got {value}")
     config = load_rl_config(args.config)
-    if args.timesteps is not None:
-        config["total_timesteps"] = args.timesteps
+    for key, value in (("total_timesteps", args.timesteps), ("wall_budget_s", args.wall_budget),
+                       ("sim_budget_s", args.sim_budget), ("seeds", args.seeds)):
+        if value is not None:
+            config[key] = [int(v) for v in value] if key == "seeds" else value
     out = output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}")
-    model = train(config, out)
-    evaluation = out / "evaluation"
-    rl_rows = [(evaluate(model, config, p, evaluation / f"rl_ppo_{p:g}kg", seed=args.seed), evaluation / f"rl_ppo_{p:g}kg")
-               for p in config["eval_payloads"]]
-    rows = compare(config["env_id"], ["ppc"], config["eval_payloads"], evaluation, seed=args.seed, extra_rows=rl_rows)
+    summary = train_seeds(config, out)
+    low, high = training_payload_range(config)
+    payloads = sorted({low, high, *config["eval_payloads"]})
+    evaluation, rl_rows = out / "evaluation", []
+    algo = _algorithm_loader(config)
+    for seed in config["seeds"]:
+        model = algo.load(out / f"seed{seed}" / "best_model.zip", device="cpu")
+        for p in payloads:
+            folder = evaluation / f"rl_{config['algo']}_seed{seed}_{p:g}kg"
+            rl_rows.append((evaluate(model, config, p, folder, seed=args.seed, label=f"rl_{config['algo']}_seed{seed}"),
+                            folder))
+    rows = compare(config["env_id"], ["ppc"], payloads, evaluation, seed=args.seed, extra_rows=rl_rows)
     print(compare_table(rows))
-    print(f"wrote {out}/model.zip, learning_curve.png and evaluation/ (paper's gains vs the trained policy)")
+    print(f"held-out ({config['eval_payloads']} kg) worst |e|/w1 of the best models over seeds {config['seeds']}: "
+          f"median {summary['median']:.3f} [{summary['min']:.3f}-{summary['max']:.3f}]; unsafe training episodes "
+          f"{summary['unsafe_episodes']} of {summary['episodes']}")
+    if args.ship:
+        argv = sys.argv[sys.argv.index("train-rl"):] if "train-rl" in sys.argv else ["train-rl", "--config", args.config]
+        command = "ppc-gym " + " ".join(argv)
+        for seed in config["seeds"]:
+            print(f"shipped {ship_policy(out / f'seed{seed}', config, command, args.ship_payloads)}")
+    print(f"wrote {out}/seedK/ (model.zip, best_model.zip, checkpoints/, tensorboard/, training.json, "
+          f"learning_curve.png), summary.json, learning_curve.png and evaluation/ (paper's gains vs the policies)")
     return 0
+
+
+def _algorithm_loader(config):
+    from stable_baselines3 import PPO, SAC
+
+    return {"ppo": PPO, "sac": SAC}[config["algo"]]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -421,9 +447,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="if this worker finishes the study's budget, write the summary here")
     p.set_defaults(func=cmd_tune_worker)
 
-    p = sub.add_parser("train-rl", help="train a PPO agent that sets the PPC gains online (stable-baselines3)")
-    p.add_argument("--config", default="ppo_shelf", help="RL settings YAML or a name in tuning/rl/")
-    p.add_argument("--timesteps", type=int, help="override total_timesteps (decisions)")
+    p = sub.add_parser("train-rl", help="train PPO(-Lagrangian) or SAC agents that set the PPC gains online, "
+                                         "several seeds, evaluated on held-out payloads (stable-baselines3)")
+    p.add_argument("--config", default="ppo_lag_case1", help="RL settings YAML or a name in tuning/rl/ "
+                   "(ppo_lag_case1, ppo_case1 (unconstrained), sac_lag_case1, ppo_shelf)")
+    p.add_argument("--timesteps", type=int, help="override n_timesteps (decisions per seed)")
+    p.add_argument("--seeds", type=_floats, help="comma-separated training seeds (default: the settings', 0,1,2)")
+    p.add_argument("--wall-budget", type=float, help="wall-clock seconds per seed (default: the settings')")
+    p.add_argument("--sim-budget", type=float, help="simulated seconds of training per seed (default: the settings')")
+    p.add_argument("--ship", action="store_true", help="copy each seed's best model to tuning/rl/policies/ with its record")
+    p.add_argument("--ship-payloads", type=_floats, default=[0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2],
+                   help="held-out payloads measured into the shipped record (default: the comparison's)")
     _add_common_flags(p, "output folder (default: runs/rl_CONFIG)", plant=False,
                       seed_help="seed of the evaluation episodes")
     p.set_defaults(func=cmd_train_rl)

@@ -1,34 +1,219 @@
-"""The RL tuner: a short PPO run trains, saves, and writes evaluation runs in the one result format."""
+"""The RL tuner: the Lagrange multiplier, the start-up schedule, the held-out split, a short training run
+that writes what it promises, and the shipped policies."""
+import json
+
+import gymnasium as gym
 import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
+
+import ppc_gym  # noqa: E402, F401
+from ppc_gym.comparison import HELD_OUT_PAYLOADS  # noqa: E402
 from ppc_gym.results import read_run, recompute  # noqa: E402
-from ppc_gym.tuning.rl import episode_log, evaluate, load_rl_config, train  # noqa: E402
+from ppc_gym.tasks import load_task  # noqa: E402
+from ppc_gym.tuning.gains import load_gain_set  # noqa: E402
+from ppc_gym.tuning.lagrangian import LagrangeMultiplier, VecCostPenalty  # noqa: E402
+from ppc_gym.tuning.rl import (  # noqa: E402
+    ShippedPolicy,
+    ShippedRL,
+    check_held_out,
+    episode_log,
+    evaluate,
+    evaluation_env,
+    load_rl_config,
+    policies_dir,
+    run_episode,
+    train,
+)
+from ppc_gym.tuning.rl_schedule import ScheduledPolicy, StartupSchedule, schedule_settings  # noqa: E402
+from ppc_gym.tuning.tuners import TuningProblem  # noqa: E402
+
+CASE1 = "BaxterFreeSinePPC-v0"
 
 
-def test_short_ppo_run_trains_and_evaluates(tmp_path):
-    config = load_rl_config("ppo_shelf")
-    config.update(total_timesteps=256, n_envs=1, ppo={**config["ppo"], "n_steps": 128, "batch_size": 64})
-    config["env_kwargs"] = {**config["env_kwargs"], "duration_s": 2.0}
-    model = train(config, tmp_path, progress=False)
-    assert (tmp_path / "model.zip").exists() and (tmp_path / "learning_curve.png").exists()
-    returns, lengths = episode_log(tmp_path / "monitor")
-    assert returns.size == lengths.size >= 1 and np.all(np.isfinite(returns)) and np.all(returns <= 0)
-    assert lengths.sum() <= 256  # the finished episodes hold at most the run's 256 decisions
-    results = evaluate(model, config, 1.8, tmp_path / "eval")
-    saved, arrays = read_run(tmp_path / "eval")
-    assert saved["controller"] == "rl_ppo" and saved["payload_kg"] == 1.8
-    assert saved["params"]["policy"]["algorithm"] == "PPO"
-    fresh = recompute(tmp_path / "eval")
-    assert all(saved[k] == v for k, v in fresh.items())
-    # with domain violations as a cost (the settings), a 2 s shelf episode runs to its end
-    assert results["terminated_by"] is None and results["completed"] and results["duration_s"] == pytest.approx(2.0)
+# ----- the multiplier -----------------------------------------------------------------------------------
+def test_multiplier_rises_when_cost_exceeds_budget_and_falls_when_under():
+    lam = LagrangeMultiplier(budget=5.0, lr=0.1, value=1.0)
+    assert lam.update([15.0, 25.0]) == pytest.approx(1.0 + 0.1 * (20.0 - 5.0))  # over budget: up
+    assert lam.update([0.0, 2.0]) == pytest.approx(2.5 - 0.1 * 4.0)  # under budget: down
+    for _ in range(50):
+        lam.update([0.0])
+    assert lam.value == 0.0  # never negative
+    assert lam.history[:2] == pytest.approx([2.5, 2.1])
+    with pytest.raises(ValueError, match="at least one episode"):
+        lam.update([])
+    with pytest.raises(ValueError, match="budget"):
+        LagrangeMultiplier(budget=-1.0)
 
 
-def test_missing_rl_setting_is_named(tmp_path):
+def _penalised_steps(lagrangian: bool, steps: int = 5):
+    """A cost-making Case 1 run (the paper's gains leave the law's domain in the start-up) through VecCostPenalty."""
+    def make():
+        return gym.make(CASE1, decision_interval=100, duration_s=0.3, terminate_on_domain_violation=False,
+                        terminate_on_bound=False)
+
+    envs = VecCostPenalty(DummyVecEnv([make]), budget=1.0, lr=0.01, initial=2.0, update_episodes=1,
+                          lagrangian=lagrangian)
+    envs.reset()
+    paper = load_gain_set("ppc_paper_case1").values
+    action = envs.venv.envs[0].unwrapped.gains_to_action(paper["a"], paper["c"], paper["w2"])[None]
+    rewards, costs, dones = [], [], []
+    for _ in range(steps):
+        _, reward, done, infos = envs.step(action)
+        rewards.append(float(reward[0]))
+        costs.append(infos[0]["cost"])
+        dones.append(bool(done[0]))
+    return envs, np.array(rewards), np.array(costs), dones.index(True) + 1
+
+
+def test_cost_penalty_wrapper_applies_and_updates_lambda_from_episode_costs():
+    plain, raw, costs, first = _penalised_steps(lagrangian=False)
+    assert plain.multiplier.value == 0.0 and costs.sum() > 0  # the start-up leaves the domain: there is a cost
+    lag, penalised, same_costs, _ = _penalised_steps(lagrangian=True)
+    np.testing.assert_array_equal(costs, same_costs)
+    # the first episode ran with lambda = 2: reward' = (r - 2 cost / 100) / (1 + 2)
+    np.testing.assert_allclose(penalised[:first], (raw[:first] - 2.0 * costs[:first] / 100.0) / 3.0, rtol=1e-5)
+    first_episode_cost = costs[:first].sum()
+    assert lag.multiplier.history[0] == pytest.approx(2.0 + 0.01 * (first_episode_cost - 1.0))  # cost > budget: up
+    assert lag.episodes == plain.episodes == 1 and lag.unsafe_episodes == 1
+    # one 0.3 s episode and the decisions of the next, 0.1 s each
+    assert lag.sim_s == pytest.approx(0.3 + 0.1 * (5 - first), abs=0.002)
+
+
+# ----- the start-up schedule ----------------------------------------------------------------------------
+class ZeroModel:
+    """A stand-in for a trained SB3 model: no correction to the base gains."""
+
+    def predict(self, obs, deterministic=True):
+        return np.zeros(21), None
+
+
+def test_schedule_with_zero_correction_holds_the_base_gains_as_the_plain_env_policy_does():
+    """Zero corrections = the base gains throughout. The wrapper runs the held tail as one episode-mode
+    step; ScheduledPolicy on the plain env (as compare-tuners runs it) holds decision by decision, where
+    the env's projection may touch the held gains: the two agree to within a small fraction."""
+    kwargs = dict(payload_kg=1.8, decision_interval=20, duration_s=2.0, terminate_on_domain_violation=False,
+                  terminate_on_bound=False)
+    schedule = dict(schedule_s=0.8, worst_ratio_weight=0.0, base_gains="ppc_hand_case1")  # as in ppo_lag_case1
+    wrapped = StartupSchedule(gym.make(CASE1, **kwargs), **schedule)
+    obs, _ = wrapped.reset(seed=0)
+    assert obs[7 * 7] == 0.0  # the phase is hidden from the policy
+    ret, cost, decisions, done = 0.0, 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = wrapped.step(ZeroModel().predict(obs)[0])
+        ret, cost, decisions, done = ret + reward, cost + info["cost"], decisions + 1, terminated or truncated
+    assert decisions == 40  # 0.8 s of 20 ms decisions, the last one carrying the held tail
+    assert cost == info["episode_cost"] > 0
+    hand = load_gain_set("ppc_hand_case1").values
+    np.testing.assert_allclose(wrapped.unwrapped.law.c, hand["c"], rtol=1e-5)  # the base gains, held
+
+    plain = gym.make(CASE1, **kwargs)
+    policy = ScheduledPolicy(ZeroModel(), schedule_settings(plain, **schedule))
+    obs, _ = plain.reset(seed=0)
+    plain_ret, plain_cost, done = 0.0, 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, info = plain.step(policy(obs))
+        plain_ret, plain_cost, done = plain_ret + reward, plain_cost + info["cost"], terminated or truncated
+    assert ret == pytest.approx(plain_ret, rel=1e-3)
+    assert abs(cost - plain_cost) <= 0.02 * plain_cost  # after the start-up the projection rarely acts
+
+
+# ----- held-out split ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["ppo_lag_case1", "ppo_case1", "sac_lag_case1"])
+def test_case1_settings_evaluate_on_held_out_payloads_only(name):
+    config = load_rl_config(name)
+    low, high = config["env_kwargs"]["payload_range"]
+    assert (low, high) == (0.0, 1.8) and config["eval_payloads"]
+    assert all(p > high for p in config["eval_payloads"])  # never a training payload
+    assert not set(config["eval_payloads"]) & set(HELD_OUT_PAYLOADS)  # nor the comparison's test payloads
+    assert len(config["seeds"]) == 3
+
+
+def test_evaluation_payload_inside_the_training_range_is_refused():
+    config = load_rl_config("ppo_lag_case1")
+    config["eval_payloads"] = [2.0, 1.2]
+    with pytest.raises(ValueError, match=r"eval_payloads .*0-1.8 kg.*\[1.2\]"):
+        check_held_out(config)
+
+
+def test_settings_errors_name_the_key(tmp_path):
     path = tmp_path / "rl.yaml"
-    path.write_text("env_id: BaxterShelfPPC-v0\nn_envs: 1\n")
-    with pytest.raises(ValueError, match="total_timesteps"):
+    path.write_text("BaxterShelfPPC-v0:\n  n_envs: 1\n")
+    with pytest.raises(ValueError, match="n_timesteps"):
         load_rl_config(path)
+    path.write_text("BaxterShelfPPC-v0:\n  n_envs: 1\n  n_timesteps: 10\nppc_gym:\n  algo: dqn\n")
+    with pytest.raises(ValueError, match="algo must be one of"):
+        load_rl_config(path)
+
+
+# ----- a short training run --------------------------------------------------------------------------------
+def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_path):
+    config = load_rl_config("ppo_lag_case1")
+    config.update(total_timesteps=128, n_envs=1, eval_freq=64, eval_payloads=[2.1], progress_payloads=[1.8],
+                  hyperparams={**config["hyperparams"], "n_steps": 64, "batch_size": 32, "n_epochs": 2})
+    config["env_kwargs"] = {**config["env_kwargs"], "duration_s": 1.0}
+    model = train(config, tmp_path, progress=False)
+    for name in ("model.zip", "best_model.zip", "learning_curve.png", "training.json"):
+        assert (tmp_path / name).exists(), name
+    assert any((tmp_path / "tensorboard").rglob("events.out.tfevents*"))
+    record = json.loads((tmp_path / "training.json").read_text())
+    returns, lengths = episode_log(tmp_path / "monitor")
+    assert record["episodes"] == returns.size >= 1 and record["timesteps"] == 128
+    assert 0 <= record["unsafe_episodes"] <= record["episodes"]
+    assert record["sim_s"] == pytest.approx(record["episodes"] * 1.0, abs=1.0)  # whole 1 s episodes, plus a part
+    assert [row["timesteps"] for row in record["curve"]] == [64, 128]
+    assert all(row["heldout_worst_error_ratio"] > 0 for row in record["curve"])
+    results = evaluate(model, config, 2.2, tmp_path / "eval")
+    saved, _ = read_run(tmp_path / "eval")
+    assert saved["payload_kg"] == 2.2 and saved["params"]["policy"]["algorithm"] == "PPO"
+    assert all(saved[k] == v for k, v in recompute(tmp_path / "eval").items())
+    assert results["completed"] and results["duration_s"] == pytest.approx(10.0)  # judged on the whole run
+
+
+# ----- shipped policies --------------------------------------------------------------------------------------
+SHIPPED_SEEDS = sorted(int(p.stem.rsplit("seed", 1)[1]) for p in policies_dir().glob("ppo_lag_case1_seed*.json"))
+
+
+def test_three_seeds_are_shipped_small_with_their_training_record():
+    assert SHIPPED_SEEDS == [0, 1, 2]
+    for seed in SHIPPED_SEEDS:
+        record = ShippedPolicy("ppo_lag_case1", seed).record
+        assert (policies_dir() / f"ppo_lag_case1_seed{seed}.zip").stat().st_size < 400_000
+        assert record["seed"] == seed and record["payload_range"] == [0.0, 1.8]
+        assert record["command"].startswith("ppc-gym train-rl") and record["sim_s"] > 0
+        assert 0 <= record["unsafe_episodes"] <= record["episodes"]
+
+
+@pytest.mark.parametrize("seed", SHIPPED_SEEDS[:1])
+def test_shipped_policy_runs_a_held_out_episode_as_recorded(seed):
+    """The "rl" tuner loads the shipped policy; one held-out episode (2.2 kg, beyond any training payload)
+    reproduces the worst |e|/w1 and cost written next to the policy when it was shipped."""
+    problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=600.0, seed=seed)
+    tuned = ShippedRL().tune(problem)
+    record = ShippedPolicy("ppo_lag_case1", seed).record
+    assert tuned.sim_s == record["sim_s"] and tuned.unsafe_evaluations == record["unsafe_episodes"]
+    config = load_rl_config("ppo_lag_case1")
+    env = evaluation_env(config, 2.2, **tuned.env_kwargs, terminate_on_bound=False, terminate_on_domain_violation=False)
+    outcome = run_episode(tuned.policy, env)
+    assert outcome["sim_s"] == pytest.approx(10.0, abs=0.002)
+    assert outcome["worst_error_ratio"] == pytest.approx(record["held_out"]["2.2"]["worst_error_ratio"], rel=1e-6)
+    assert outcome["episode_cost"] == record["held_out"]["2.2"]["episode_cost"]
+
+
+def test_shipped_policy_refuses_other_training_payloads():
+    problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.1, 2.2), budget_sim_s=600.0, seed=0)
+    with pytest.raises(ValueError, match="trained on payloads 0-1.8 kg.*0-2.2 kg"):
+        ShippedRL().tune(problem)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ppo_lag_case1", "ppo_case1", "sac_lag_case1"])
+def test_each_case1_setting_trains_a_minute(tmp_path, name):
+    config = load_rl_config(name)
+    config.update(wall_budget_s=60, eval_freq=2000)
+    train(config, tmp_path, progress=False)
+    record = json.loads((tmp_path / "training.json").read_text())
+    assert record["stopped_by"].startswith("wall-clock") and record["episodes"] > 10

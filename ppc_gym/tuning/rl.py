@@ -1,56 +1,337 @@
-"""RL tuner: PPO (stable-baselines3) learns to set the PPC gains a_j, c_j, w2_j while the arm tracks.
+"""RL tuner: PPO(-Lagrangian) or SAC (stable-baselines3) learns to set the PPC gains a_j, c_j, w2_j while
+the arm tracks.
 
-Reads top to bottom: settings -> vectorised envs -> PPO -> training -> learning curve -> evaluation
-run folders in the one result format (so `ppc-gym compare` tables and figures read them too).
+Reads top to bottom: settings (rl-baselines3-zoo's hyperparameter format) -> vectorised envs ->
+callbacks (held-out evaluation with best-model saving, budgets) -> training of one seed and of
+several seeds -> learning curves -> evaluation run folders in the one result format -> the shipped
+policies and the two tuners of `ppc-gym compare-tuners` ("rl": a shipped policy, "rl-train": train
+within the comparison's budget).
+
+A settings file holds one block named by the env id, read by rl-zoo3 as well
+(`python -m rl_zoo3.train --algo ppo --env BaxterFreeSinePPC-v0 --gym-packages ppc_gym --conf-file
+tuning/rl/ppo_lag_case1.yaml`), and a `ppc_gym:` block with what rl-zoo3 does not know (algorithm,
+seeds, held-out evaluation payloads, budgets).
 """
 from __future__ import annotations
 
+import importlib
+import json
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-from ppc_gym.atomic import save_figure
+from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
+from ppc_gym.data import data_dir
 from ppc_gym.experiment import clearance_along, results_from_trace
 from ppc_gym.results import write_run
+from ppc_gym.tuning.tuners import Tuned, TuningProblem, register
 
-REQUIRED = ("env_id", "total_timesteps", "n_envs", "seed", "ppo", "eval_payloads")
+ALGORITHMS = ("ppo", "sac")
+ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "env_kwargs", "env_wrapper", "vec_env_wrapper", "callback")
+PPC_GYM_DEFAULTS = {"algo": "ppo", "seeds": [0], "eval_payloads": [], "eval_freq": 10000, "checkpoint_freq": 50000,
+                    "wall_budget_s": None, "sim_budget_s": None, "progress_payloads": None}
 
 
-def load_rl_config(name_or_path: str | Path = "ppo_shelf") -> dict:
-    path, config = shipped_yaml("rl", name_or_path, "RL settings")
-    missing = [k for k in REQUIRED if k not in config]
+# ----- settings -----------------------------------------------------------------------------------
+def load_rl_config(name_or_path: str | Path = "ppo_lag_case1") -> dict:
+    """Settings as one flat dict: env_id, algo, n_envs, total_timesteps, policy, hyperparams (the
+    algorithm's keyword arguments), env_kwargs, env_wrapper / vec_env_wrapper / callback (rl-zoo3's
+    `[{module.Class: kwargs}]` lists), seeds, seed (the first), eval_payloads, eval_freq, budgets."""
+    path, raw = shipped_yaml("rl", name_or_path, "RL settings")
+    env_ids = [k for k in raw if k != "ppc_gym"]
+    if len(env_ids) != 1 or not isinstance(raw[env_ids[0]], dict):
+        raise ValueError(f"{path}: expected one block of rl-zoo3 hyperparameters named by the env id "
+                         f"(and an optional 'ppc_gym:' block), got top-level keys {sorted(raw)}")
+    zoo = dict(raw[env_ids[0]])
+    missing = [k for k in ("n_envs", "n_timesteps") if k not in zoo]
     if missing:
-        raise ValueError(f"{path}: missing key(s) {missing}")
-    return {"env_kwargs": {}, **config}
+        raise ValueError(f"{path}: missing key(s) {missing} in the {env_ids[0]} block")
+    extra = {**PPC_GYM_DEFAULTS, **(raw.get("ppc_gym") or {})}
+    unknown = sorted(set(extra) - set(PPC_GYM_DEFAULTS))
+    if unknown:
+        raise ValueError(f"{path}: unknown ppc_gym setting(s) {unknown}; known: {sorted(PPC_GYM_DEFAULTS)}")
+    if extra["algo"] not in ALGORITHMS:
+        raise ValueError(f"{path}: algo must be one of {ALGORITHMS}, got {extra['algo']!r}")
+    seeds = [int(s) for s in extra["seeds"]]
+    if not seeds:
+        raise ValueError(f"{path}: seeds must name at least one seed")
+    return {"path": str(path), "env_id": env_ids[0], "algo": extra["algo"], "n_envs": int(zoo["n_envs"]),
+            "total_timesteps": int(float(zoo["n_timesteps"])), "policy": zoo.get("policy", "MlpPolicy"),
+            "hyperparams": {k: v for k, v in zoo.items() if k not in ZOO_KEYS},
+            "env_kwargs": dict(zoo.get("env_kwargs") or {}), "env_wrapper": zoo.get("env_wrapper") or [],
+            "vec_env_wrapper": zoo.get("vec_env_wrapper") or [], "callback": zoo.get("callback") or [],
+            **{k: extra[k] for k in PPC_GYM_DEFAULTS if k not in ("algo", "seeds")}, "seeds": seeds, "seed": seeds[0]}
 
 
-def make_vec_env(config: dict, monitor_dir: Path | None = None):
-    """n_envs monitored copies of the env in subprocesses (one per core), seeded from config."""
+def _class_specs(entries) -> list[tuple[type, dict]]:
+    """rl-zoo3's wrapper / callback lists: 'module.Class' or {'module.Class': kwargs} -> (class, kwargs)."""
+    specs = []
+    for entry in entries if isinstance(entries, list) else [entries]:
+        name, kwargs = (entry, {}) if isinstance(entry, str) else next(iter(entry.items()))
+        module, _, attr = name.rpartition(".")
+        try:
+            specs.append((getattr(importlib.import_module(module), attr), dict(kwargs or {})))
+        except (ImportError, AttributeError, ValueError) as exc:
+            raise ValueError(f"cannot load {name!r} named in the RL settings ({exc})") from None
+    return specs
+
+
+def schedule_kwargs(config: dict) -> dict | None:
+    """The StartupSchedule wrapper's settings in the config, or None if the policy sets raw gains."""
+    from ppc_gym.tuning.rl_schedule import StartupSchedule
+
+    for cls, kwargs in _class_specs(config["env_wrapper"]):
+        if issubclass(cls, StartupSchedule):
+            return kwargs
+    return None
+
+
+def training_payload_range(config: dict) -> tuple[float, float]:
+    kwargs = config["env_kwargs"]
+    if "payload_range" in kwargs:
+        low, high = kwargs["payload_range"]
+        return float(low), float(high)
+    payload = float(kwargs.get("payload_kg", 0.0))
+    return payload, payload
+
+
+def check_held_out(config: dict) -> None:
+    """The evaluation payloads must lie outside the training payloads (range or single payload)."""
+    low, high = training_payload_range(config)
+    seen = [p for p in config["eval_payloads"] if low <= float(p) <= high]
+    if seen:
+        raise ValueError(f"eval_payloads must be held out from training (outside {low:g}-{high:g} kg), "
+                         f"got {seen} kg inside it")
+
+
+# ----- envs -----------------------------------------------------------------------------------------
+def _env_id(config: dict) -> str:
+    # "ppc_gym:ID" makes gym.make import ppc_gym (and register the ids) in each subprocess too
+    return config["env_id"] if ":" in config["env_id"] else f"ppc_gym:{config['env_id']}"
+
+
+def _wrap(env: gym.Env, config: dict) -> gym.Env:
+    for cls, kwargs in _class_specs(config["env_wrapper"]):
+        env = cls(env, **kwargs)
+    return env
+
+
+def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None = None):
+    """n_envs monitored copies of the training env in subprocesses (one per core), seeded, wrapped as
+    the settings say, and wrapped in VecCostPenalty (the Lagrangian, or lambda = 0 bookkeeping)."""
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    from ppc_gym.tuning.lagrangian import VecCostPenalty, find_cost_penalty
+
     vec_cls = SubprocVecEnv if config["n_envs"] > 1 else DummyVecEnv
-    # "ppc_gym:ID" makes gym.make import ppc_gym (and register the ids) in each subprocess too
-    env_id = config["env_id"] if ":" in config["env_id"] else f"ppc_gym:{config['env_id']}"
-    return sb3_make_vec_env(env_id, n_envs=config["n_envs"], seed=config["seed"],
-                            env_kwargs=config["env_kwargs"], vec_env_cls=vec_cls,
+    specs = _class_specs(config["env_wrapper"])
+
+    def wrapper(env):
+        for cls, kwargs in specs:
+            env = cls(env, **kwargs)
+        return env
+
+    envs = sb3_make_vec_env(_env_id(config), n_envs=config["n_envs"], seed=config["seed"] if seed is None else seed,
+                            env_kwargs=config["env_kwargs"], vec_env_cls=vec_cls, wrapper_class=wrapper,
                             monitor_dir=None if monitor_dir is None else str(monitor_dir))
+    for cls, kwargs in _class_specs(config["vec_env_wrapper"]):
+        envs = cls(envs, **kwargs)
+    if find_cost_penalty(envs) is None:
+        envs = VecCostPenalty(envs, lagrangian=False)
+    return envs
 
 
-def train(config: dict, out: Path, progress: bool = True):
-    """Train PPO; saves out/model.zip and out/learning_curve.png; returns the model."""
-    from stable_baselines3 import PPO
+def evaluation_env(config: dict, payload_kg: float, record_trace: bool = False, **overrides) -> gym.Env:
+    """The plain env (no wrapper) at a fixed payload over the whole reference, as `compare-tuners` runs it."""
+    kwargs = {k: v for k, v in config["env_kwargs"].items() if k not in ("payload_range", "payload_kg", "duration_s")}
+    return gym.make(_env_id(config), payload_kg=payload_kg, record_trace=record_trace, **{**kwargs, **overrides})
 
+
+def policy_for(model, config: dict, env: gym.Env):
+    """obs -> action of the plain env `env` for a trained model (through the start-up schedule if any)."""
+    from ppc_gym.tuning.rl_schedule import ScheduledPolicy, schedule_settings
+
+    kwargs = schedule_kwargs(config)
+    if kwargs is None:
+        return lambda obs: model.predict(obs, deterministic=True)[0]
+    return ScheduledPolicy(model, schedule_settings(env, **kwargs))
+
+
+def run_episode(policy, env: gym.Env, seed: int = 0) -> dict:
+    """One episode of a policy on a plain env: worst |e|/w1 (after t_u), episode cost and its parts."""
+    obs, _ = env.reset(seed=seed)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        done = terminated or truncated
+    return {"worst_error_ratio": float(max(info["max_error_ratio"])), "episode_cost": info["episode_cost"],
+            "cost_parts": info["episode_cost_parts"], "terminated_by": info["terminated_by"], "sim_s": info["t"]}
+
+
+def score_payloads(model, config: dict, payloads, seed: int = 0) -> dict:
+    """Worst |e|/w1 over the payloads and their summed cost, one deterministic full episode each."""
+    runs = {}
+    for p in payloads:
+        env = evaluation_env(config, float(p), terminate_on_bound=False, terminate_on_domain_violation=False)
+        runs[float(p)] = run_episode(policy_for(model, config, env), env, seed)
+        env.close()
+    return {"worst_error_ratio": max(r["worst_error_ratio"] for r in runs.values()),
+            "episode_cost": sum(r["episode_cost"] for r in runs.values()),
+            "sim_s": sum(r["sim_s"] for r in runs.values()), "runs": runs}
+
+
+# ----- callbacks ------------------------------------------------------------------------------------
+def _callbacks():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from ppc_gym.tuning.lagrangian import find_cost_penalty
+
+    class HeldOutEvalCallback(BaseCallback):
+        """EvalCallback on held-out payloads: every eval_freq decisions one deterministic full episode per
+        payload; the model with the lowest (unsafe, worst |e|/w1) is saved as best_model.zip. Also scores
+        `progress_payloads` (the training ones) for a held-out-free progress curve. Logged as heldout/*."""
+
+        def __init__(self, config: dict, out: Path, eval_payloads, progress_payloads=(), count_sim: bool = False):
+            super().__init__()
+            self.config, self.out, self.eval_freq = config, out, max(1, int(config["eval_freq"]) // config["n_envs"])
+            self.eval_payloads, self.progress_payloads = list(eval_payloads), list(progress_payloads)
+            self.count_sim, self.eval_sim_s = count_sim, 0.0
+            self.curve, self.best_key = [], None
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.eval_freq == 0:
+                self.evaluate()
+            return True
+
+        def _on_training_end(self) -> None:
+            if not self.curve or self.curve[-1]["timesteps"] != self.num_timesteps:
+                self.evaluate()
+
+        def evaluate(self) -> None:
+            penalty = find_cost_penalty(self.training_env)
+            row = {"timesteps": int(self.num_timesteps), "train_sim_s": penalty.sim_s, "episodes": penalty.episodes,
+                   "unsafe_episodes": penalty.unsafe_episodes, "lagrange_multiplier": penalty.multiplier.value,
+                   "wall_s": time.perf_counter() - self.start}
+            for name, payloads in (("heldout", self.eval_payloads), ("train", self.progress_payloads)):
+                if payloads:
+                    scored = score_payloads(self.model, self.config, payloads)
+                    row[f"{name}_worst_error_ratio"], row[f"{name}_episode_cost"] = (scored["worst_error_ratio"],
+                                                                                   scored["episode_cost"])
+                    self.eval_sim_s += scored["sim_s"]
+                    self.logger.record(f"{name}/worst_error_ratio", scored["worst_error_ratio"])
+                    self.logger.record(f"{name}/episode_cost", scored["episode_cost"])
+            row["eval_sim_s"] = self.eval_sim_s
+            self.curve.append(row)
+            select = "heldout" if self.eval_payloads else "train"
+            key = (row[f"{select}_episode_cost"] > 0, row[f"{select}_worst_error_ratio"])
+            if self.best_key is None or key < self.best_key:
+                self.best_key = key
+                self.model.save(self.out / "best_model.zip")
+
+        def _on_training_start(self) -> None:
+            self.start = time.perf_counter()
+
+    class StopAtBudget(BaseCallback):
+        """Ends training once the wall-clock or the simulated-seconds budget is spent."""
+
+        def __init__(self, wall_s: float | None, sim_s: float | None, evaluation=None):
+            super().__init__()
+            self.wall_s, self.sim_s, self.evaluation, self.reason = wall_s, sim_s, evaluation, None
+
+        def _on_training_start(self) -> None:
+            self.start = time.perf_counter()
+
+        def spent_sim_s(self) -> float:
+            extra = self.evaluation.eval_sim_s if self.evaluation is not None and self.evaluation.count_sim else 0.0
+            return find_cost_penalty(self.training_env).sim_s + extra
+
+        def _on_step(self) -> bool:
+            if self.wall_s is not None and time.perf_counter() - self.start >= self.wall_s:
+                self.reason = f"wall-clock budget {self.wall_s:g} s"
+            elif self.sim_s is not None and self.spent_sim_s() >= self.sim_s:
+                self.reason = f"simulated-seconds budget {self.sim_s:g} s"
+            return self.reason is None
+
+    return HeldOutEvalCallback, StopAtBudget
+
+
+# ----- training -----------------------------------------------------------------------------------------
+def _algorithm(name: str):
+    from stable_baselines3 import PPO, SAC
+
+    return {"ppo": PPO, "sac": SAC}[name]
+
+
+def train(config: dict, out: Path, progress: bool = True, seed: int | None = None,
+          count_eval_sim: bool = False):
+    """Train one seed. Writes out/model.zip (final), best_model.zip (best held-out score),
+    checkpoints/, tensorboard/, monitor/, training.json (seed, budgets spent, episodes, unsafe
+    episodes, the held-out curve) and learning_curve.png; returns the final model."""
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+    from ppc_gym.tuning.lagrangian import SafetyLogger, find_cost_penalty
+
+    seed = config["seed"] if seed is None else int(seed)
+    check_held_out(config)
     out.mkdir(parents=True, exist_ok=True)
-    envs = make_vec_env(config, monitor_dir=out / "monitor")
-    model = PPO("MlpPolicy", envs, seed=config["seed"], verbose=0, device="cpu", **config["ppo"])
-    model.learn(total_timesteps=int(config["total_timesteps"]), progress_bar=progress)
+    envs = make_vec_env(config, seed, monitor_dir=out / "monitor")
+    model = _algorithm(config["algo"])(config["policy"], envs, seed=seed, verbose=0, device="cpu",
+                                       tensorboard_log=str(out / "tensorboard"), **config["hyperparams"])
+    HeldOutEval, StopAtBudget = _callbacks()
+    low, high = training_payload_range(config)
+    progress_payloads = config["progress_payloads"] if config["progress_payloads"] is not None else sorted({low, high})
+    evaluation = HeldOutEval(config, out, config["eval_payloads"], progress_payloads, count_sim=count_eval_sim)
+    budget = StopAtBudget(config["wall_budget_s"], config["sim_budget_s"], evaluation)
+    extra = [cls(**kwargs) for cls, kwargs in _class_specs(config["callback"]) if cls is not SafetyLogger]
+    checkpoints = CheckpointCallback(max(1, int(config["checkpoint_freq"]) // config["n_envs"]), str(out / "checkpoints"),
+                                     name_prefix="model")
+    start = time.perf_counter()
+    model.learn(total_timesteps=config["total_timesteps"], progress_bar=progress, tb_log_name="run",
+                callback=CallbackList([SafetyLogger(), checkpoints, evaluation, budget, *extra]))
+    wall = time.perf_counter() - start
+    penalty = find_cost_penalty(envs)
     envs.close()
     model.save(out / "model.zip")
-    learning_curve(episode_log(out / "monitor"), out / "learning_curve.png")
+    record = {"config": config["path"], "algo": config["algo"], "seed": seed, "env_id": config["env_id"],
+              "payload_range": list(training_payload_range(config)), "eval_payloads": config["eval_payloads"],
+              "progress_payloads": progress_payloads, "timesteps": int(model.num_timesteps), "wall_s": wall,
+              "sim_s": penalty.sim_s, "eval_sim_s": evaluation.eval_sim_s, "episodes": penalty.episodes,
+              "unsafe_episodes": penalty.unsafe_episodes, "stopped_by": budget.reason or "n_timesteps",
+              "lagrange_multiplier": penalty.multiplier.history, "best": dict(zip(("unsafe", "worst_error_ratio"),
+                                                                                   evaluation.best_key)),
+              "curve": evaluation.curve, "schedule": schedule_kwargs(config), "env_kwargs": config["env_kwargs"]}
+    write_text(out / "training.json", json.dumps(record, indent=2, default=_json_value))
+    learning_curve([(seed, evaluation.curve, episode_log(out / "monitor"))], out / "learning_curve.png")
     return model
+
+
+def _json_value(value):
+    return float(value) if isinstance(value, (np.floating, np.integer, np.bool_)) else str(value)
+
+
+def train_seeds(config: dict, out: Path, progress: bool = True) -> dict:
+    """Train every seed of the settings (one after another, each on n_envs cores) into out/seedK/;
+    writes out/summary.json with the median and spread of the best held-out scores and
+    out/learning_curve.png with every seed's curve."""
+    rows = []
+    for seed in config["seeds"]:
+        train(config, out / f"seed{seed}", progress=progress, seed=seed)
+        rows.append(json.loads((out / f"seed{seed}" / "training.json").read_text()))
+    best = [r["best"]["worst_error_ratio"] for r in rows]
+    summary = {"seeds": config["seeds"], "best_worst_error_ratio": best, "median": float(np.median(best)),
+               "min": float(np.min(best)), "max": float(np.max(best)),
+               "unsafe_best": [r["best"]["unsafe"] for r in rows], "wall_s": [r["wall_s"] for r in rows],
+               "sim_s": [r["sim_s"] for r in rows], "episodes": [r["episodes"] for r in rows],
+               "unsafe_episodes": [r["unsafe_episodes"] for r in rows], "eval_payloads": config["eval_payloads"]}
+    write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
+    learning_curve([(r["seed"], r["curve"], episode_log(out / f"seed{r['seed']}" / "monitor")) for r in rows],
+                   out / "learning_curve.png")
+    return summary
 
 
 def episode_log(monitor_dir: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -58,51 +339,204 @@ def episode_log(monitor_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     (a '#' JSON line, then columns r, l, t)."""
     tables = [np.atleast_1d(np.genfromtxt(f, delimiter=",", skip_header=1, names=True))
               for f in sorted(monitor_dir.glob("*.monitor.csv"))]
-    table = np.concatenate([t for t in tables if t.size])
+    tables = [t for t in tables if t.size]
+    if not tables:
+        return np.zeros(0), np.zeros(0)
+    table = np.concatenate(tables)
     order = np.argsort(table["t"], kind="stable")
     return table["r"][order], table["l"][order]
 
 
-def learning_curve(log: tuple[np.ndarray, np.ndarray], path: Path) -> Path:
-    """Episode return and length (decisions before the episode ended) against episode."""
+def learning_curve(seeds: list[tuple[int, list[dict], tuple]], path: Path) -> Path:
+    """Per seed: training episode return against episode, and the held-out worst |e|/w1 (bound at 1)
+    against the simulated seconds of training."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 1, figsize=(6.5, 5), sharex=True)
-    for ax, values, label in zip(axes, log, ("return", "length (decisions)")):
-        ax.plot(values, ".", color="0.6", ms=3)
-        window = max(1, len(values) // 20)
-        ax.plot(np.arange(window - 1, len(values)), np.convolve(values, np.ones(window) / window, "valid"),
-                "b-", label=f"mean of {window}")
-        ax.set_ylabel(label)
-        ax.legend(loc="lower right")
-    axes[1].set_xlabel("episode")
-    axes[0].set_title("PPO tuning the PPC gains")
+    fig, axes = plt.subplots(2, 1, figsize=(6.5, 6))
+    for seed, curve, (returns, _) in seeds:
+        if returns.size:
+            window = max(1, len(returns) // 20)
+            axes[0].plot(np.arange(window - 1, len(returns)), np.convolve(returns, np.ones(window) / window, "valid"),
+                         label=f"seed {seed} (mean of {window})")
+        for name, style in (("heldout", "-o"), ("train", ":x")):
+            key = f"{name}_worst_error_ratio"
+            points = [(row["train_sim_s"], row[key]) for row in curve if key in row]
+            if points:
+                axes[1].plot(*zip(*points), style, ms=3, label=f"seed {seed}, {name} payloads")
+    axes[0].set(xlabel="training episode", ylabel="episode return")
+    axes[1].axhline(1.0, color="r", lw=0.8)
+    axes[1].set(xlabel="simulated seconds of training", ylabel="worst |e|/w1 (deterministic)")
+    for ax in axes:
+        ax.legend(fontsize=7)
+    axes[0].set_title("RL tuning the PPC gains")
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
 
+# ----- evaluation run folders ---------------------------------------------------------------------------
 def evaluate(model, config: dict, payload_kg: float, out: Path, seed: int = 0, label: str = "rl_ppo") -> dict:
-    """One deterministic episode of the policy at a fixed payload, written as a run folder."""
-    kwargs = {k: v for k, v in config["env_kwargs"].items() if k != "payload_range"}
-    env = gym.make(config["env_id"], payload_kg=payload_kg, record_trace=True, **kwargs)
-    obs, _ = env.reset(seed=seed)
-    done = False
-    while not done:
-        action, _ = model.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        done = terminated or truncated
+    """One deterministic episode of the policy at a fixed payload over the whole reference, written as
+    a run folder (nothing but a halt or contact ends it early, as for a constant gain set)."""
+    env = evaluation_env(config, payload_kg, record_trace=True, terminate_on_bound=False,
+                         terminate_on_domain_violation=False)
+    outcome = run_episode(policy_for(model, config, env), env, seed)
     core = env.unwrapped
     trace = core.trace()
     trace.clearance = clearance_along(core.task, trace)
     results = results_from_trace(core.task, trace, core.plant, core.law, core.w1, label, payload_kg, seed,
                                  duration_s=core.reference.duration)
-    results["terminated_by"] = info["terminated_by"]
-    results["params"]["policy"] = {"algorithm": "PPO", "config": config}
+    results["terminated_by"] = outcome["terminated_by"]
+    results["episode_cost"] = outcome["cost_parts"]
+    results["params"]["policy"] = {"algorithm": config["algo"].upper(), "config": config["path"],
+                                   "schedule": schedule_kwargs(config)}
     env.close()
     write_run(out, results, trace.arrays())
     return results
+
+
+# ----- shipped policies and the tuners of the comparison ---------------------------------------------------
+SHIPPED = {"case1": "ppo_lag_case1"}  # task name -> settings whose policies are shipped in tuning/rl/policies/
+
+
+def policies_dir() -> Path:
+    return data_dir("tuning") / "rl" / "policies"
+
+
+@dataclass
+class ShippedPolicy:
+    """A trained policy shipped in tuning/rl/policies/NAME_seedK.zip with NAME_seedK.json beside it
+    (training command, seed, payload range, simulated seconds, episodes, unsafe episodes)."""
+
+    name: str
+    seed: int
+
+    @property
+    def record(self) -> dict:
+        path = policies_dir() / f"{self.name}_seed{self.seed}.json"
+        if not path.exists():
+            shipped = sorted(p.stem for p in policies_dir().glob("*.json"))
+            raise FileNotFoundError(f"no shipped policy {self.name} for seed {self.seed}; shipped: {shipped}")
+        return json.loads(path.read_text())
+
+    def load(self):
+        record = self.record
+        return _algorithm(record["algo"]).load(policies_dir() / f"{self.name}_seed{self.seed}.zip", device="cpu")
+
+    def policy(self, config: dict | None = None):
+        """obs -> action of the plain env of the record's settings."""
+        config = config or load_rl_config(self.name)
+        env = evaluation_env(config, 0.0)
+        policy = policy_for(self.load(), config, env)
+        env.close()
+        return policy
+
+
+def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=(), name: str | None = None) -> Path:
+    """Copy a trained seed's best model into tuning/rl/policies/NAME_seedK.zip and write NAME_seedK.json
+    beside it: the training command, seed, payload range, simulated seconds, episodes and unsafe
+    episodes of its training, its held-out-free progress curve, and its deterministic worst |e|/w1
+    and cost at `held_out_payloads` (measured here, on the plain env over the whole run)."""
+    import shutil
+
+    record = json.loads((seed_dir / "training.json").read_text())
+    name = name or Path(config["path"]).stem
+    target = policies_dir() / f"{name}_seed{record['seed']}"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    model = _algorithm(config["algo"]).load(seed_dir / "best_model.zip", device="cpu")
+    scored = score_payloads(model, config, held_out_payloads)["runs"] if held_out_payloads else {}
+    shutil.copyfile(seed_dir / "best_model.zip", target.with_suffix(".zip"))
+    shipped = {"name": name, "command": command, **{k: record[k] for k in (
+        "algo", "seed", "env_id", "payload_range", "eval_payloads", "timesteps", "wall_s", "sim_s", "eval_sim_s",
+        "episodes", "unsafe_episodes", "stopped_by", "best", "schedule", "env_kwargs")},
+        "progress": progress_of(record, counted=False), "lagrange_multiplier_final":
+        (record["lagrange_multiplier"] or [None])[-1],
+        "held_out": {f"{p:g}": {k: r[k] for k in ("worst_error_ratio", "episode_cost", "cost_parts")}
+                     for p, r in scored.items()}}
+    write_text(target.with_suffix(".json"), json.dumps(shipped, indent=2, default=_json_value))
+    return target.with_suffix(".zip")
+
+
+def _policy_env_kwargs(config: dict) -> dict:
+    """Env settings the policy needs (its decision interval and gain ranges), without training-only ones."""
+    skip = ("payload_range", "payload_kg", "duration_s", "terminate_on_bound", "terminate_on_domain_violation")
+    return {k: v for k, v in config["env_kwargs"].items() if k not in skip}
+
+
+def _check_task(problem: TuningProblem, config: dict) -> None:
+    if problem.task.id != config["env_id"]:
+        raise ValueError(f"RL settings {config['path']} train {config['env_id']}, the problem's task is {problem.task.id}")
+
+
+@register("rl")
+class ShippedRL:
+    """The policy shipped for the task and seed (trained before the comparison; its training cost is
+    the one recorded next to it). Refuses a problem whose training payloads differ from its own."""
+
+    stochastic = True
+
+    def tune(self, problem: TuningProblem) -> Tuned:
+        name = SHIPPED.get(problem.task.name)
+        if name is None:
+            raise ValueError(f"no RL policy is shipped for task {problem.task.name}; shipped for {sorted(SHIPPED)}")
+        shipped = ShippedPolicy(name, problem.seed)
+        record = shipped.record
+        wanted = [min(problem.train_payloads), max(problem.train_payloads)]
+        if not np.allclose(wanted, record["payload_range"]):
+            raise ValueError(f"the shipped policy {name} seed {problem.seed} was trained on payloads "
+                             f"{record['payload_range'][0]:g}-{record['payload_range'][1]:g} kg, the problem's "
+                             f"training payloads span {wanted[0]:g}-{wanted[1]:g} kg; train one with the rl-train tuner")
+        config = load_rl_config(name)
+        _check_task(problem, config)
+        return Tuned(policy=shipped.policy(config), env_kwargs=_policy_env_kwargs(config), sim_s=record["sim_s"],
+                     wall_s=record["wall_s"], evaluations=record["episodes"],
+                     unsafe_evaluations=record["unsafe_episodes"], progress=[tuple(p) for p in record["progress"]],
+                     notes=f"shipped {record['algo'].upper()} policy {name} seed {problem.seed} "
+                           f"({record['command']}); cost of its training, not spent in this comparison")
+
+
+@register("rl-train")
+class TrainRL:
+    """Train within the problem's simulated-seconds budget on its training payloads only (the payload
+    drawn per episode from their range); the evaluation that picks the best model runs on the
+    training payloads too and counts towards the budget."""
+
+    stochastic = True
+    settings = "ppo_lag_case1"
+
+    def tune(self, problem: TuningProblem) -> Tuned:
+        config = load_rl_config(SHIPPED.get(problem.task.name, self.settings))
+        _check_task(problem, config)
+        if problem.plant_options is not None:
+            config["env_kwargs"]["plant_options"] = problem.plant_options
+        config["env_kwargs"]["payload_range"] = [min(problem.train_payloads), max(problem.train_payloads)]
+        config.update(eval_payloads=[], progress_payloads=sorted(set(problem.train_payloads)),
+                      sim_budget_s=float(problem.budget_sim_s), seed=problem.seed)
+        out = Path(problem.out_dir or Path("runs") / f"rl_train_seed{problem.seed}")
+        start = time.perf_counter()
+        train(config, out, progress=False, seed=problem.seed, count_eval_sim=True)
+        record = json.loads((out / "training.json").read_text())
+        best = _algorithm(config["algo"]).load(out / "best_model.zip", device="cpu")
+        env = evaluation_env(config, 0.0)
+        policy = policy_for(best, config, env)
+        env.close()
+        return Tuned(policy=policy, env_kwargs=_policy_env_kwargs(config), sim_s=record["sim_s"] + record["eval_sim_s"],
+                     wall_s=time.perf_counter() - start, evaluations=record["episodes"],
+                     unsafe_evaluations=record["unsafe_episodes"], progress=progress_of(record),
+                     notes=f"{config['algo'].upper()} trained here, stopped by {record['stopped_by']}")
+
+
+def progress_of(record: dict, counted: bool = True) -> list[tuple[float, float]]:
+    """(simulated seconds so far, best worst |e|/w1 on the training payloads so far: no held-out payload
+    enters it); `counted`: the evaluation episodes' simulated seconds count too (they ran on training
+    payloads)."""
+    best, progress = float("inf"), []
+    for row in record["curve"]:
+        if "train_worst_error_ratio" in row:
+            best = min(best, row["train_worst_error_ratio"])
+        progress.append((row["train_sim_s"] + (row["eval_sim_s"] if counted else 0.0), best))
+    return progress

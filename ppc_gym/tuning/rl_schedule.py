@@ -1,0 +1,134 @@
+"""Gain scheduling through the start-up: what the RL policy sees and sets, as a gymnasium wrapper.
+
+On Case 1 every unsafe step of a constant gain set falls in the start-up transient (the first
+~0.6 s: the law leaves its domain while alpha rises, and an uncompensated payload pulls S1 past its
+bound before the law has built up torque). So the policy schedules the gains during the first
+`schedule_s` seconds, one decision every `decision_interval` physics steps, and then holds the gains
+in effect to the end of the run (the rest of the episode is one transition: the full 10 s are
+simulated and scored, but the agent spends no decisions where constant gains already suffice; the
+tail runs as one step of the env's episode mode).
+
+- **action**: a correction to the task's own gains in the env's action coordinates,
+  env action = clip(base + scale * policy action, -1, 1), so the untrained policy (mean 0) starts
+  from a constant gain set (`base_gains`; default the task's, the paper's).
+- **observation**: the env's observation with the phase t/T set to 0 (the policy must not key on
+  the episode length: it reads alpha, the errors, lambda2, speeds and the gains in effect). No payload.
+- **reward**: the env's reward minus `worst_ratio_weight` times each rise of the worst |e|/w1 so far
+  (the episode's sum is the final worst |e|/w1, the figure the comparison ranks).
+
+`ScheduledPolicy` applies the same rules to a trained SB3 model so that it acts on the *plain* env
+(`compare-tuners`, `ppc-gym run`-style evaluation) exactly as it did in training.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ScheduleSettings:
+    base: tuple[float, ...]  # the env's action coordinates of the task's gains (3n)
+    n: int  # joints
+    duration_s: float  # the reference's duration (phase t/T -> t)
+    schedule_s: float | None = 1.0  # None: the policy decides through the whole run
+    scale: float = 1.0
+    worst_ratio_weight: float = 1.0
+
+    def to_dict(self) -> dict:
+        return {"base": list(self.base), "n": self.n, "duration_s": self.duration_s, "schedule_s": self.schedule_s,
+                "scale": self.scale, "worst_ratio_weight": self.worst_ratio_weight}
+
+    def holding(self, obs: np.ndarray) -> bool:
+        """True once the start-up schedule is over (t >= schedule_s, t read from the env's phase entry)."""
+        return self.schedule_s is not None and float(obs[7 * self.n]) * self.duration_s >= self.schedule_s - 1e-9
+
+    def policy_observation(self, obs: np.ndarray) -> np.ndarray:
+        seen = np.array(obs, dtype=np.float32, copy=True)
+        seen[7 * self.n] = 0.0
+        return seen
+
+    def env_action(self, obs: np.ndarray, policy_action: np.ndarray | None) -> np.ndarray:
+        """The plain env's action: the held gains after the schedule, else base + scale * policy action."""
+        if policy_action is None or self.holding(obs):
+            return np.asarray(obs[4 * self.n:7 * self.n], dtype=np.float64)  # the gains in effect, unchanged
+        return np.clip(np.asarray(self.base) + self.scale * np.asarray(policy_action, dtype=float), -1.0, 1.0)
+
+
+def schedule_settings(env: gym.Env, schedule_s: float | None = 1.0, scale: float = 1.0,
+                      worst_ratio_weight: float = 1.0, base_gains: str | None = None) -> ScheduleSettings:
+    """Settings for `env`; `base_gains` names the gain set the corrections start from (a shipped set
+    or a YAML file; default: the env's own initial gains, the task's)."""
+    core = env.unwrapped
+    if schedule_s is not None and not schedule_s > 0:
+        raise ValueError(f"schedule_s must be > 0 seconds or null (schedule the whole run), got {schedule_s}")
+    if not scale > 0 or worst_ratio_weight < 0:
+        raise ValueError(f"scale must be > 0 and worst_ratio_weight >= 0, got {scale}, {worst_ratio_weight}")
+    if base_gains is None:
+        base = core.gain_space.to_action(core.initial_gains)
+    else:
+        from ppc_gym.tuning.gains import load_gain_set
+
+        values = load_gain_set(base_gains).values
+        base = core.gain_space.to_action({g: values[g] for g in ("a", "c", "w2")})
+    return ScheduleSettings(tuple(float(v) for v in base), core.n, float(core.reference.duration),
+                            None if schedule_s is None else float(schedule_s), float(scale), float(worst_ratio_weight))
+
+
+class StartupSchedule(gym.Wrapper):
+    """The PPC env as the scheduling policy trains on it (see the module's docstring)."""
+
+    def __init__(self, env: gym.Env, schedule_s: float | None = 1.0, scale: float = 1.0,
+                 worst_ratio_weight: float = 1.0, base_gains: str | None = None):
+        super().__init__(env)
+        self.settings = schedule_settings(env, schedule_s, scale, worst_ratio_weight, base_gains)
+        self._obs, self._worst = None, 0.0
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs, self._worst = obs, 0.0
+        return self.settings.policy_observation(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self._step(self.settings.env_action(self._obs, action))
+        cost, parts = info["cost"], {k: info[k] for k in info if k.startswith("cost_")}
+        if not (terminated or truncated) and self.settings.holding(obs):  # hold the gains to the end
+            obs, more, terminated, truncated, info = self._hold(obs)
+            reward += more
+            cost += info["cost"]
+            parts = {k: parts[k] + info[k] for k in parts}
+        self._obs = obs
+        return self.settings.policy_observation(obs), reward, terminated, truncated, {**info, "cost": cost, **parts}
+
+    def _hold(self, obs):
+        """The rest of the run with the gains in effect, as one step of the env's episode mode: the same
+        physics, reward (summed over the same decision_interval) and cost as decision by decision, at a
+        fraction of the cost (no per-decision projection, which held gains do not need at a decision
+        boundary unless |lambda2| is already past the margin)."""
+        core = self.env.unwrapped
+        core.decision = "episode"
+        try:
+            return self._step(self.settings.env_action(obs, None))
+        finally:
+            core.decision = "step"
+
+    def _step(self, env_action):
+        obs, reward, terminated, truncated, info = self.env.step(env_action)
+        worst = max(info["max_error_ratio"])
+        reward -= self.settings.worst_ratio_weight * max(0.0, worst - self._worst)
+        self._worst = max(self._worst, worst)
+        return obs, reward, terminated, truncated, info
+
+
+class ScheduledPolicy:
+    """obs -> action of the plain env, from an SB3 model trained on StartupSchedule."""
+
+    def __init__(self, model, settings: ScheduleSettings):
+        self.model, self.settings = model, settings
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self.settings.holding(obs):
+            return self.settings.env_action(obs, None)
+        action, _ = self.model.predict(self.settings.policy_observation(obs), deterministic=True)
+        return self.settings.env_action(obs, action)
