@@ -15,6 +15,16 @@ from pathlib import Path
 TMP_MARK = ".tmp-"  # hidden temporary siblings: .NAME.tmp-XXXX
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+# mkstemp/mkdtemp make private (0600/0700) entries; results get the modes a plain open/mkdir gives
+_FILE_MODE, _DIR_MODE = 0o666 & ~_umask(), 0o777 & ~_umask()
+
+
 def is_leftover(path: str | Path) -> bool:
     """True for a temporary sibling left by an interrupted write (never a result)."""
     name = Path(path).name
@@ -43,6 +53,7 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs):
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -83,6 +94,7 @@ def atomic_dir(path: str | Path):
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}{TMP_MARK}", dir=path.parent))
     try:
+        os.chmod(tmp, _DIR_MODE)
         yield tmp
         _replace_dir(tmp, path)
     except BaseException:

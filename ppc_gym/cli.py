@@ -6,6 +6,7 @@ import csv
 import math
 import signal
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -39,9 +40,16 @@ def _floats(text: str) -> list[float]:
 
 
 def _storage_url(text: str) -> str:
-    """An Optuna storage URL, checked before any trial (SQLAlchemy's own parser)."""
+    """An Optuna storage (journal:PATH or a database URL), checked before any trial: a journal's
+    folder must exist; a URL must parse and name a known database kind (SQLAlchemy's own parser)."""
     from sqlalchemy.engine import make_url
     from sqlalchemy.exc import SQLAlchemyError
+
+    if text.startswith("journal:"):
+        folder = Path(text[len("journal:"):]).expanduser().resolve().parent
+        if not text[len("journal:"):] or not folder.is_dir():
+            raise argparse.ArgumentTypeError(f"journal:PATH needs a file in an existing folder, got {text!r}")
+        return text
 
     try:
         url = make_url(text)
@@ -426,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe",
                    help="tpe: safety as constraints; cmaes: safety as a penalty only")
     p.add_argument("--workers", type=int, default=1, help="local worker processes on the study (needs a server)")
-    p.add_argument("--storage", help="Optuna storage: sqlite:///F.db (default OUT/optuna.db), "
+    p.add_argument("--storage", type=_storage_url, help="Optuna storage: sqlite:///F.db (default OUT/optuna.db), "
                                      "postgresql://USER@HOST:PORT/DB, or journal:PATH")
     p.add_argument("--study", help="study name (default: TASK_SPACE); an existing study is resumed")
     p.add_argument("--heartbeat", type=int, default=10,
@@ -440,7 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("tune-worker", help="join a running `tune` study from this machine (PostgreSQL URL)")
-    p.add_argument("--storage", required=True, help="the study's storage URL (postgresql://... or journal:PATH)")
+    p.add_argument("--storage", type=_storage_url, required=True, help="the study's storage URL (postgresql://... or journal:PATH)")
     p.add_argument("--study", required=True, help="the study's name")
     p.add_argument("--worker-id", help="this worker's name in the study (default: HOST:PID)")
     p.add_argument("--heartbeat", type=int, default=10, help="seconds between a trial's heartbeats")
@@ -476,7 +484,8 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    previous = signal.signal(signal.SIGTERM, _terminate)
+    in_main_thread = threading.current_thread() is threading.main_thread()  # signals can only be set there
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     try:
         if getattr(args, "out", None):  # before any simulation: a run must be able to keep its results
             check_writable(args.out)
@@ -491,7 +500,8 @@ def main(argv: list[str] | None = None) -> int:
         print("ppc-gym: interrupted; folders being written were removed, complete ones kept", file=sys.stderr)
         return 130
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from ppc_gym.data import data_dir
 from ppc_gym.planning.trajectory import Reference, from_arrays, sinusoid
 from ppc_gym.plant.model import MAX_PAYLOAD_KG
 
+W1_MIN = 1e-6  # rad: a tighter error bound is no bound a simulation can keep (and (e/w1)^2 overflows)
 CASES = {"case1": ("BaxterFreeSinePPC-v0", 0.0), "case2": ("BaxterShelfPPC-v0", 0.0),
          "case3": ("BaxterShelfPPC-v0", 1.8)}
 
@@ -102,7 +103,7 @@ def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
         raise ValueError(f"{source}: 'labels' has {len(labels)} entries, 'joints' {len(joints)}")
     w1 = raw["w1"]
     if not isinstance(w1, str):
-        w1 = _checked(vector, source, w1, "'w1' (rad, one per joint)", len(joints), low=0.0, low_open=True).tolist()
+        w1 = _checked(vector, source, w1, "'w1' (rad, one per joint)", len(joints), low=W1_MIN).tolist()
     elif w1 != "search":
         raise ValueError(f"{source}: 'w1' must be a list or 'search', got {w1!r}")
     extra = {k: raw[k] for k in ("start", "goal", "planner", "bounds", "scene", "trajectory") if k in raw}

@@ -307,13 +307,13 @@ def run_case(thunk, names, timeout_s: float = 300.0) -> dict:
     return json.loads(body) if body else {"outcome": "crash", "message": "no result"}
 
 
-def run_battery(select=None, verbose: bool = False) -> dict:
+def run_battery(select=None, verbose: bool = False, every: int = 1) -> dict:
     import ppc_gym  # noqa: F401  (imports before the forks: each child starts warm)
     import ppc_gym.cli  # noqa: F401
 
     counts = {"clear": 0, "unclear": 0, "silent": 0, "crash": 0}
     findings = []
-    for name, thunk, names in cases():
+    for name, thunk, names in cases()[::every]:
         if select and select not in name:
             continue
         result = run_case(thunk, names)

@@ -9,7 +9,7 @@ import numpy as np
 from ppc_gym.checks import vector
 from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
-from ppc_gym.tasks import Task, task_from_dict
+from ppc_gym.tasks import W1_MIN, Task, task_from_dict
 
 
 def actuated_hinges(model_xml: str | Path) -> list[str]:
@@ -65,7 +65,7 @@ def _w1(w1, n: int, planned: bool):
             raise ValueError("w1 is needed with a reference given as arrays: give w1=[...] (rad, one per joint), "
                              "or give reference start/goal so that the bounds are searched from the scene")
         return "search"
-    return vector(w1, "w1 (rad)", n, low=0.0, low_open=True, broadcast=True).tolist()
+    return vector(w1, "w1 (rad)", n, low=W1_MIN, broadcast=True).tolist()
 
 
 def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCTracking-v0",

@@ -54,7 +54,7 @@ def load_gain_set(name_or_path: str | Path) -> GainSet:
     for key, typ in schema["options"].items():
         if key in raw and typ is float:  # t_u: true is no time (YAML booleans are ints in Python)
             try:
-                number(raw[key], f"key {key!r}", low=0.0)
+                number(raw[key], f"key {key!r}", low=0.0, low_open=True)
             except ValueError as exc:
                 raise ValueError(f"{path}: {exc}") from None
         elif key in raw and not isinstance(raw[key], typ):
