@@ -80,7 +80,7 @@ def closed_loop(task, repeat: int) -> dict:
 
 def env_figures(env_id: str, seconds: float, repeat: int) -> dict:
     """Figure 2: an env episode at the default decision interval, and the same episode as compiled
-    chunks of that interval (ClosedLoop.run_chunk, what the env's inner loop costs once it uses it)."""
+    chunks of that interval alone (ClosedLoop.run_chunk, the env's inner loop)."""
     import gymnasium as gym
 
     import ppc_gym  # noqa: F401
@@ -228,7 +228,7 @@ def main(argv=None) -> int:
     e = env_figures("BaxterFreeSinePPC-v0", 10.0, args.repeat)
     print(f"2. env, decision interval {e['decision_interval']} steps, {e['steps']} steps:")
     print(f"   env episode       {e['env'] / e['bare_c']:5.2f}x bare in C    (aim <= 1.3x)")
-    print(f"   compiled chunks   {e['chunks'] / e['bare_c']:5.2f}x bare in C    (run_chunk per decision, the env's loop once wired)")
+    print(f"   compiled chunks   {e['chunks'] / e['bare_c']:5.2f}x bare in C    (ClosedLoop.run_chunk per decision alone: the env's inner loop)")
 
     b = batch_figures(case1, args.batch, args.batch_seconds)
     one, two = b["steps"] / b[1], b["steps"] / b[2]

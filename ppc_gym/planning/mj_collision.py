@@ -20,7 +20,7 @@ from ppc_gym.plant.model import load_model, robot_bodies
 
 FAR = 100.0  # m: distmax of the first pair; every scene here is far smaller
 
-if compiled.numba is not None:
+if compiled.kernels() is not None:  # numba imported and libmujoco's symbols loaded
     from numba import njit, types
 
     _mj_kinematics = types.ExternalFunction("mj_kinematics", types.void(types.intp, types.intp))

@@ -1,0 +1,156 @@
+"""The numba kernels of `ppc_gym.compiled` (imported on first use: numba takes ~0.5 s to import,
+which a process that never runs the compiled loop should not pay)."""
+from __future__ import annotations
+
+import math
+import os
+
+import llvmlite.binding as _llvm
+import mujoco
+import numpy as np
+from numba import njit, types
+
+from ppc_gym.compiled import BOUND, CONTACT, DOMAIN, HALF_PI, HALT, NONE, NONFINITE, RATIO_MAX
+
+
+def _load_libmujoco() -> bool:
+    """Make libmujoco's symbols (the library the bindings loaded) visible to numba's linker."""
+    folder = os.path.dirname(mujoco.__file__)
+    names = sorted(f for f in os.listdir(folder) if f.startswith(("libmujoco", "mujoco.dll")))
+    for name in names:
+        try:
+            _llvm.load_library_permanently(os.path.join(folder, name))
+            return True
+        except RuntimeError:
+            continue
+    return False
+
+
+if not _load_libmujoco():
+    raise ImportError("no libmujoco library next to the mujoco bindings")
+
+# By symbol name, so that numba can cache the compiled loop (a ctypes pointer would be baked in).
+_mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
+
+
+@njit(cache=True)
+def _in_contact(ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom) -> bool:
+    """Plant._in_contact: any detected contact touches a robot geom."""
+    n = ncon[0]
+    if n == 0:
+        return False
+    first = (np.int64(contact_ptr[0]) - arena_addr) // 4 + geom_offset
+    for i in range(n):
+        j = first + i * stride
+        if robot_geom[arena[j]] or robot_geom[arena[j + 1]]:
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def replay(m_addr, d_addr, ctrl, ctrl_adr, tau):
+    """Bare stepping in C: apply the rows of tau (already saturated) one mj_step each (the
+    benchmarks' baseline, the physics alone)."""
+    for k in range(tau.shape[0]):
+        for j in range(ctrl_adr.size):
+            ctrl[ctrl_adr[j]] = tau[k, j]
+        _mj_step(m_addr, d_addr)
+
+
+@njit(cache=True, nogil=True)  # nogil: batches run one MjData per thread (ppc_gym.batch)
+def run_ppc(m_addr, d_addr, qpos, qvel, ctrl, qpos_adr, dof_adr, ctrl_adr,
+            ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom,
+            t_ref, qd_ref, k0, k1, w1, w2, a, c, t_u, effort_limit, command_delay, tau_prev,
+            q_noise, dq_noise, saturated_now,
+            rec_q, rec_dq, rec_tau, rec_tau_cmd, rec_sat, rec_viol, rec_contact, rec_l1, rec_l2,
+            check_events, t_judge, stop_on_bound, stop_on_domain, halt_limit, counts):
+    """Physics steps k0..k1-1 of the PPC closed loop; returns (k, cause) with k the index after the
+    last step run. With check_events, steps are judged as the env judges them (counts per
+    cause: bound, domain, contact, halt) and the loop stops after the first terminating one."""
+    n = qpos_adr.size
+    tau_cmd = np.empty(n)
+    tau = np.empty(n)
+    for k in range(k0, k1):
+        t = t_ref[k]
+        al = 0.5 - 0.5 * math.cos(math.pi * t / t_u) if t < t_u else 1.0
+        violated = False
+        for j in range(n):
+            qj = qpos[qpos_adr[j]]
+            dqj = qvel[dof_adr[j]]
+            if q_noise.shape[0]:
+                qj += q_noise[k - k0, j]
+            if dq_noise.shape[0]:
+                dqj += dq_noise[k - k0, j]
+            rec_q[k, j] = qj
+            rec_dq[k, j] = dqj
+            l1 = al * (qj - qd_ref[k, j])
+            r1 = l1 / w1[j]
+            out1 = abs(r1) >= RATIO_MAX
+            if out1:
+                r1 = RATIO_MAX if r1 > 0 else -RATIO_MAX
+            chi = math.tan(HALF_PI * r1)
+            l2 = al * dqj + a[j] * chi
+            r2 = l2 / w2[j]
+            out2 = abs(r2) >= RATIO_MAX
+            if out2:
+                r2 = RATIO_MAX if r2 > 0 else -RATIO_MAX
+            half_angle = HALF_PI * r2
+            cos = math.cos(half_angle)
+            beta = 1.0 / (w2[j] * cos * cos)
+            delta = math.tan(half_angle)
+            tj = -c[j] * beta * delta
+            tau_cmd[j] = tj
+            rec_tau_cmd[k, j] = tj
+            rec_l1[k, j] = l1
+            rec_l2[k, j] = l2
+            rec_viol[k, j] = out1 or out2
+            violated = violated or out1 or out2
+        for j in range(n):
+            if not math.isfinite(tau_cmd[j]):
+                return k, NONFINITE  # Plant.step raises; the caller does so from here
+        for j in range(n):  # Plant.step: clip to the effort limits, then the optional delay
+            lim = effort_limit[j]
+            tj = tau_cmd[j]
+            tj = -lim if tj < -lim else (lim if tj > lim else tj)
+            saturated_now[j] = tj != tau_cmd[j]
+            rec_sat[k, j] = saturated_now[j]
+            if command_delay:
+                tau[j] = tau_prev[j]
+                tau_prev[j] = tj
+            else:
+                tau[j] = tj
+            rec_tau[k, j] = tau[j]
+            ctrl[ctrl_adr[j]] = tau[j]
+        _mj_step(m_addr, d_addr)
+        contact = _in_contact(ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom)
+        rec_contact[k] = contact
+        if check_events:
+            cause = NONE
+            if violated:  # as PPCTrackingEnv._run: the flag pre-filters the exact bound test
+                broken = False
+                if t >= t_judge:
+                    for j in range(n):
+                        if abs(rec_q[k, j] - qd_ref[k, j]) >= w1[j]:
+                            broken = True
+                if broken:
+                    counts[0] += 1
+                    if stop_on_bound:
+                        cause = BOUND
+                else:
+                    counts[1] += 1
+                    if stop_on_domain:
+                        cause = DOMAIN
+            if contact:
+                counts[2] += 1
+                if cause == NONE:
+                    cause = CONTACT
+            if halt_limit.size:
+                for j in range(n):
+                    if abs(rec_q[k, j] - qd_ref[k, j]) > halt_limit[j]:
+                        counts[3] += 1
+                        if cause == NONE:
+                            cause = HALT
+                        break
+            if cause != NONE:
+                return k + 1, cause
+    return k1, NONE
