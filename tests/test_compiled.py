@@ -40,12 +40,13 @@ def _assert_same(a: dict, b: dict):
     ("case1", 0.0, PlantOptions(q_noise_std=1e-3, dq_noise_std=1e-2, command_delay=True)),
     ("case2", 0.0, None),
     ("case2", 0.0, PlantOptions(command_delay=True)),
+    ("case3", 1.8, PlantOptions(command_delay=True)),
 ])
 def test_compiled_trace_equals_python_trace_bit_for_bit(case, payload, options):
     task = load_task(case)
     traces = []
     for compiled_loop in (False, True):
-        loop = _loop(task, options, compiled_loop, duration_s=4.0 if case == "case2" else None)
+        loop = _loop(task, options, compiled_loop)
         assert loop.compiled is compiled_loop
         loop.reset(payload_kg=payload, seed=3)
         loop.run()
