@@ -71,11 +71,11 @@ class ClosedLoop:
     changes the gains in between. Every step is recorded into arrays allocated at `reset()`.
 
     With the proposed PPC law (`ProposedPPC`, the law the env and the tuners run) `run()` and
-    `run_chunk()` go through the compiled loop of `ppc_gym.compiled` (bit-identical trace; the whole
-    step, physics included, costs about what bare mj_step does, 3.5-5x less than the Python loop);
-    `step()` is always the Python path and the two can be mixed. PID and the two-funnel law stay in Python: they are baselines run a few
-    times per table, not inside tuners, and keep their numpy code as the one definition.
-    `compiled=False` forces the Python loop.
+    `run_chunk()` go through the compiled loop of `ppc_gym.compiled` (bit-identical trace; a step,
+    physics included, costs about what bare mj_step does, 3.5-5x less than the Python loop);
+    `step()` is always the Python path and the two can be mixed; `compiled=False` forces Python.
+    PID and the two-funnel law stay in Python: they are baselines run a few times per table (no
+    tuner or env runs them), so a second, compiled copy of each law would cost more than it saves.
     """
 
     KEYS = ("q", "dq", "tau", "tau_cmd", "saturated", "domain_violation", "contact", "lambda1", "lambda2")
@@ -91,13 +91,14 @@ class ClosedLoop:
         can_compile = type(controller) is ProposedPPC and fast.available()
         if compiled and not can_compile:
             raise ValueError(f"compiled=True needs the ProposedPPC law and numba; got {type(controller).__name__}"
-                             f" (numba {'available' if fast.available() else 'unavailable'})")
+                             f" (compiled loop {'available' if fast.available() else 'unavailable'} here)")
         self.compiled = can_compile if compiled is None else bool(compiled)
         self._views = fast.data_views(plant.data) if self.compiled else None
         self._adr = tuple(a.astype(np.int64) for a in (plant.qpos_adr, plant.dof_adr, plant.actuators))
         self._no_halt_limit = np.zeros(0)
         self._qd = np.ascontiguousarray(reference.q, dtype=float)
-        self._dqd, self._t_ref, self._t = reference.dq, np.ascontiguousarray(reference.t, dtype=float), reference.t.tolist()
+        self._t_ref = np.ascontiguousarray(reference.t, dtype=float)
+        self._dqd, self._t = reference.dq, reference.t.tolist()
         self.k = 0
         self._alloc()
 
@@ -216,6 +217,7 @@ class ClosedLoop:
         return None, counts
 
     def _run_compiled(self, stop: int, events: EventRule | None):
+        """Steps k..stop-1 in ppc_gym.compiled's loop (judged by events, if given)."""
         k0, plant, ctrl, rec, v = self.k, self.plant, self.controller, self._rec, self._views
         if k0 >= stop:
             return None, dict.fromkeys(EVENTS, 0)
