@@ -108,6 +108,35 @@ def test_a_sigkilled_worker_loses_nothing_and_its_trial_is_retried(postgres_url,
     assert len(finished(study)) == 12 and "RUNNING" not in trial_counts(study)
 
 
+def test_sqlite_resume_after_a_sigkill_fails_and_retries_the_killed_trial(tmp_path):
+    out = tmp_path / "t"
+    args = ["tune", "case1", "--space", str(small_space(tmp_path, (0.0, 1.8))), "--trials", "4", "--heartbeat", "1",
+            "--out", str(out)]
+    first = subprocess.Popen([sys.executable, "-m", "ppc_gym.cli", *args], stderr=subprocess.DEVNULL)
+    url = f"sqlite:///{out / 'optuna.db'}"
+
+    def second_trial_running():
+        try:
+            trials = optuna.load_study(study_name="case1_space", storage=open_storage(url, None)).trials
+        except Exception:  # the file, its tables or the study may not exist yet
+            return None
+        done = [t for t in trials if t.state.name in ("COMPLETE", "PRUNED")]
+        running = [t.number for t in trials if t.state.name == "RUNNING" and "worker" in t.user_attrs]
+        return (done, running[0]) if done and running else None
+
+    before, killed = wait_for(second_trial_running, what="a finished trial and a running one")
+    first.kill()
+    first.wait()
+    assert main(args) == 0
+    study = load(url, "case1_space")
+    after = {t.number: t for t in study.trials}
+    assert all(after[t.number].value == t.value for t in before)
+    assert after[killed].state.name == "FAIL"
+    assert [t.state.name in ("COMPLETE", "PRUNED") for t in study.trials
+            if t.system_attrs.get("failed_trial") == killed] == [True]
+    assert len(finished(study)) == 4
+
+
 def test_resume_after_an_interrupt_in_the_papers_trial_on_postgres(postgres_url, tmp_path, capsys):
     args = ["tune", "case1", "--space", str(small_space(tmp_path, (0.0, 1.8))), "--trials", "3",
             "--storage", postgres_url, "--study", "interrupted", "--heartbeat", "1", "--out", str(tmp_path / "t")]
