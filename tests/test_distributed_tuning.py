@@ -189,3 +189,10 @@ def test_optuna_dashboard_reads_the_study_over_http(postgres_url, tmp_path):
     finally:
         dashboard.terminate()
         dashboard.wait(timeout=30)
+
+
+def test_tune_worker_refuses_sqlite_and_names_a_missing_study(postgres_url, tmp_path, capsys):
+    assert main(["tune-worker", "--storage", f"sqlite:///{tmp_path / 'x.db'}", "--study", "s"]) == 2
+    assert "SQLite is single-process" in capsys.readouterr().err
+    assert main(["tune-worker", "--storage", postgres_url, "--study", "no_such_study"]) == 2
+    assert "no_such_study" in capsys.readouterr().err
