@@ -418,8 +418,8 @@ def join(storage: str, study_name: str, worker: str, heartbeat_s: int | None = D
     store = open_storage(storage, None)
     names = sorted(summary.study_name for summary in optuna.get_all_study_summaries(store, include_best_trial=False))
     if study_name not in names:
-        raise ValueError(f"no study {study_name!r} in {storage}: start it with `ppc-gym tune ... --storage "
-                         f"{storage} --study {study_name}` first; studies there: {names}")
+        raise ValueError(f"no study {study_name!r} on that storage (start it with `ppc-gym tune ... --storage "
+                         f"URL --study {study_name}`); studies there: {names}")
     s = study_settings(optuna.load_study(study_name=study_name, storage=store))
     options = None if s["plant_options"] is None else PlantOptions(**s["plant_options"])
     return search(load_task(s["task"]), s["space"], budget_sim_s=s["budget_sim_s"], n_trials=s["n_trials"],
