@@ -221,19 +221,22 @@ def main(argv=None) -> int:
     us = 1e6 / r["steps"]
     print(f"1. closed loop, Case 1, {r['steps']} steps (best of {args.repeat}):")
     print(f"   bare mj_step in C {r['bare_c'] * us:5.1f} us/step, in a Python loop {r['bare_py'] * us:5.1f}")
-    print(f"   compiled loop     {r['loop'] * us:5.1f} us/step  {r['loop'] / r['bare_c']:5.2f}x bare in C    (aim <= 1.1x)")
+    print(f"   compiled loop     {r['loop'] * us:5.1f} us/step  {r['loop'] / r['bare_c']:5.2f}x bare in C"
+          "    (aim <= 1.1x)")
     print(f"   Python loop       {r['loop_py'] * us:5.1f} us/step  {r['loop_py'] / r['bare_py']:5.2f}x bare in Python "
           f"({r['loop_py'] / r['loop']:.1f}x the compiled loop)")
 
     e = env_figures("BaxterFreeSinePPC-v0", 10.0, args.repeat)
     print(f"2. env, decision interval {e['decision_interval']} steps, {e['steps']} steps:")
     print(f"   env episode       {e['env'] / e['bare_c']:5.2f}x bare in C    (aim <= 1.3x)")
-    print(f"   compiled chunks   {e['chunks'] / e['bare_c']:5.2f}x bare in C    (ClosedLoop.run_chunk per decision alone: the env's inner loop)")
+    print(f"   compiled chunks   {e['chunks'] / e['bare_c']:5.2f}x bare in C"
+          "    (ClosedLoop.run_chunk per decision alone: the env's inner loop)")
 
     b = batch_figures(case1, args.batch, args.batch_seconds)
     one, two = b["steps"] / b[1], b["steps"] / b[2]
-    print(f"3. evaluate_many, N = {b['n']} gain sets x {args.batch_seconds:g} s: {one:,.0f} physics steps/s on 1 thread "
-          f"(aim >= 100k per core); 2 threads {two:,.0f}/s = {two / one:.2f}x of 1 (aim >= 1.8x; cores shared)")
+    print(f"3. evaluate_many, N = {b['n']} gain sets x {args.batch_seconds:g} s: {one:,.0f} physics steps/s "
+          f"on 1 thread (aim >= 100k per core); 2 threads {two:,.0f}/s = {two / one:.2f}x of 1 "
+          "(aim >= 1.8x; cores shared)")
 
     t = trial_figures(case1, args.repeat)
     print(f"4. Case 1 trial (2 payloads x 10 s) through evaluate_many: {t['trial']:.3f} s (aim <= 0.25 s); "
