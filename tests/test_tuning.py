@@ -15,6 +15,7 @@ from ppc_gym.tuning.optuna_tuner import (
     best_trial,
     load_search_space,
     rank,
+    safety_tier,
     score,
     search,
     trial_counts,
@@ -175,3 +176,14 @@ def test_search_rejects_bad_arguments_by_name(kwargs, message):
 def test_sampler_seeds_differ_per_worker_and_per_resume():
     seeds = {worker_seed(0, w, before) for w in ("0", "1", "host:12") for before in (0, 5)}
     assert len(seeds) == 6 and worker_seed(0, "1", 5) == worker_seed(0, "1", 5)
+
+
+def test_safety_tiers_put_the_bound_first_then_the_target_then_the_domain():
+    def attrs(worst, domain=0.0, target=1.0, halted=False):
+        return {"worst_error_ratio": worst, "domain_fraction": domain, "within_target": worst < target,
+                "halted": halted}
+
+    assert safety_tier(attrs(0.5)) == 0
+    assert safety_tier(attrs(0.5, domain=0.01)) == 1
+    assert safety_tier(attrs(0.7, target=0.6)) == safety_tier(attrs(0.7, 0.01, target=0.6)) == 2
+    assert safety_tier(attrs(1.0)) == safety_tier(attrs(0.5, halted=True)) == safety_tier({}) == 3

@@ -94,11 +94,11 @@ def is_feasible(trial) -> bool:
 def safety_tier(attrs: dict) -> int:
     """0: feasible (max |e|/w1 after t_u below the space's `target_error_ratio`, 1 = the bound, and the
     law in its domain); 1: below the target, but the domain was left (in Case 1 every gain set of the
-    space leaves it during the start-up); 2: at or past the target, a halt, or nothing run. A trial's
-    tier never improves as more payloads are run."""
-    if "worst_error_ratio" not in attrs or attrs.get("halted"):
-        return 2
-    if not attrs.get("within_target", attrs["worst_error_ratio"] < 1.0):
+    space leaves it during the start-up); 2: every bound held, but not below a target under 1;
+    3: a bound broken, a halt, or nothing run. A trial's tier never improves as more payloads are run."""
+    if "worst_error_ratio" not in attrs or attrs.get("halted") or attrs["worst_error_ratio"] >= 1.0:
+        return 3
+    if not attrs.get("within_target", True):
         return 2
     return 1 if attrs["domain_fraction"] > 0 else 0
 
@@ -374,8 +374,8 @@ def best_gains(study, base: GainSet, n: int, t_u: float) -> GainSet:
         raise ValueError(f"study {study.study_name!r} has no completed trial: every trial failed or was cut")
     gains = gains_from_params(base, trial.params, n, t_u, f"optuna_{study.study_name}")
     if not feasible:
-        held = ("stayed below the target max |e|/w1 but left the law's domain" if safety_tier(trial.user_attrs) == 1
-                else "reached the target max |e|/w1 (or broke a bound)")
+        held = {1: "stayed below the target max |e|/w1 but left the law's domain",
+                2: "held every bound but not the target max |e|/w1", 3: "broke a bound"}[safety_tier(trial.user_attrs)]
         gains = replace(gains, description=f"{gains.description}; no trial was feasible: this one {held}")
     return gains
 
