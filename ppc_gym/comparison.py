@@ -371,7 +371,7 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     plt.close(fig)
 
     board = leaderboard_from_folder(folder)
-    fig, ax = plt.subplots(figsize=(6.5, 4))
+    fig, ax = plt.subplots(figsize=(8.5, 4))
     for r in board:
         marker = {"ideal": "o", "delay": "s", "noise": "^"}.get(r["variant"], "x")
         ax.scatter(r["rms_effort"], r["rmste_over_w1"], color=colors.get(r["tuner"], "k"), marker=marker,
@@ -379,7 +379,7 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     ax.set_xlabel("RMS τ/τ_max (effort)")
     ax.set_ylabel("mean RMSTE/w1 (accuracy, lower is better)")
     ax.set_title(f"{settings.task}: accuracy against effort (all payloads)")
-    ax.legend(fontsize=6, ncol=2)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), title="tuner (plant)", title_fontsize=7)
     fig.tight_layout()
     paths.append(save_figure(fig, folder / "accuracy_vs_effort.png", dpi=110))
     plt.close(fig)
