@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
 from ppc_gym.experiment import run
 from ppc_gym.plant.sim import PlantOptions
@@ -459,9 +460,7 @@ def trial_counts(study) -> dict:
 
 def save_gain_set(gains: GainSet, path: Path) -> Path:
     body = {"controller": gains.controller, "description": gains.description, **gains.values}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump(body, sort_keys=False))
-    return path
+    return write_text(path, yaml.safe_dump(body, sort_keys=False))  # atomic: never a half-written gain set
 
 
 def tuning_curve(study, path: Path) -> Path:
@@ -496,6 +495,6 @@ def tuning_curve(study, path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.set_title(f"Optuna study {study.study_name}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
