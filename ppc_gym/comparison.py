@@ -36,7 +36,7 @@ VARIANTS = {
 }
 TRAIN_PAYLOADS = (0.0, 1.8)  # the paper's two payloads
 HELD_OUT_PAYLOADS = (0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2)  # spread over 0-2.2 kg, none a training one
-DEFAULT_TUNERS = ("paper", "hand", "optuna", "optuna-cmaes", "rl")
+DEFAULT_TUNERS = ("paper", "hand", "optuna", "optuna-plain", "optuna-margin", "rl")
 DEFAULT_SEEDS = (0, 1, 2)
 
 
@@ -46,7 +46,7 @@ class Settings:
 
     task: str
     tuners: tuple[str, ...] = DEFAULT_TUNERS
-    budget_sim_s: float = 2000.0
+    budget_sim_s: float = 1000.0
     train_payloads: tuple[float, ...] = TRAIN_PAYLOADS
     held_out_payloads: tuple[float, ...] = HELD_OUT_PAYLOADS
     seeds: tuple[int, ...] = DEFAULT_SEEDS
@@ -77,26 +77,39 @@ class Settings:
 
 # ----- tuning ------------------------------------------------------------------------------------
 def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
-    """Each tuner on the training payloads (stochastic ones once per seed); key TUNER_seedK."""
-    results = {}
+    """Each tuner on the training payloads (stochastic ones once per seed); key TUNER_seedK. Tuners
+    that say `parallel = True` (their result is a plain gain set) run in `jobs` processes; the rest,
+    e.g. RL whose policy holds a model, run here."""
+    problems = {}
     for name in settings.tuners:
-        tuner = make_tuner(name)
-        for seed in (settings.seeds if tuner.stochastic else settings.seeds[:1]):
-            key = f"{name}_seed{seed}"
-            folder = out / "tuners" / key
-            folder.mkdir(parents=True, exist_ok=True)
-            problem = TuningProblem(task=task, train_payloads=tuple(settings.train_payloads),
-                                    budget_sim_s=float(settings.budget_sim_s),
-                                    plant_options=VARIANTS[settings.tune_variant], seed=int(seed), out_dir=folder)
-            start = time.perf_counter()
-            tuned = tuner.tune(problem)
-            tuned.wall_s = tuned.wall_s or time.perf_counter() - start
-            if tuned.sim_s > settings.budget_sim_s * (1 + BUDGET_TOLERANCE) and name not in SHIPPED_TUNERS:
-                raise ValueError(f"tuner {name} spent {tuned.sim_s:.1f} simulated s, over the budget "
-                                 f"{settings.budget_sim_s:g} s (tolerance {BUDGET_TOLERANCE:.0%})")
-            write_tuning_record(folder, name, seed, tuned)
-            results[key] = tuned
-    return results
+        for seed in (settings.seeds if make_tuner(name).stochastic else settings.seeds[:1]):
+            problems[f"{name}_seed{seed}"] = (name, TuningProblem(
+                task=task, train_payloads=tuple(settings.train_payloads), budget_sim_s=float(settings.budget_sim_s),
+                plant_options=VARIANTS[settings.tune_variant], seed=int(seed), out_dir=out / "tuners" / f"{name}_seed{seed}"))
+    pooled = [k for k, (name, _) in problems.items() if getattr(make_tuner(name), "parallel", False)]
+    results = {}
+    if settings.jobs > 1 and len(pooled) > 1:
+        with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
+            results.update(zip(pooled, pool.map(_tune_one, [problems[k] for k in pooled])))
+    for key, job in problems.items():
+        if key not in results:
+            results[key] = _tune_one(job)
+    for key, (name, problem) in problems.items():
+        tuned = results[key]
+        if tuned.sim_s > settings.budget_sim_s * (1 + BUDGET_TOLERANCE) and name not in SHIPPED_TUNERS:
+            raise ValueError(f"tuner {name} spent {tuned.sim_s:.1f} simulated s, over the budget "
+                             f"{settings.budget_sim_s:g} s (tolerance {BUDGET_TOLERANCE:.0%})")
+        write_tuning_record(problem.out_dir, name, problem.seed, tuned)
+    return {key: results[key] for key in problems}  # in the order of the settings
+
+
+def _tune_one(job: tuple[str, TuningProblem]) -> Tuned:
+    name, problem = job
+    problem.out_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    tuned = make_tuner(name).tune(problem)
+    tuned.wall_s = tuned.wall_s or time.perf_counter() - start
+    return tuned
 
 
 # A search may finish the run under way when its budget runs out; the leaderboard shows what it spent.

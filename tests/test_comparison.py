@@ -144,3 +144,25 @@ def test_hand_tuner_reports_the_runs_its_file_records():
     tuned = make_tuner("hand").tune(TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=1.0))
     assert tuned.evaluations == tuned.gains.provenance["runs"] > 0
     assert tuned.sim_s == tuned.evaluations * 10.0 and "paper" in tuned.notes
+
+
+def test_optuna_spends_its_budget_on_the_training_payloads_only(tmp_path, monkeypatch):
+    """Budget accounting: the search's simulated seconds are the sum of its runs, within the budget, and
+    every run it made was at a training payload."""
+    import ppc_gym.tuning.optuna_tuner as optuna_tuner
+
+    ran = []
+    real = optuna_tuner.run_payload
+
+    def spy(task, gains, payload, plant_options):
+        ran.append(payload)
+        return real(task, gains, payload, plant_options)
+
+    monkeypatch.setattr(optuna_tuner, "run_payload", spy)
+    settings = Settings(task="case1", tuners=("optuna",), seeds=(0,), variants=("ideal",), held_out_payloads=(2.2,),
+                        budget_sim_s=60.0, jobs=1)
+    compare_tuners(settings, tmp_path / "out", make_figures=False)
+    record = json.loads((tmp_path / "out" / "tuners" / "optuna_seed0" / "tuning.json").read_text())
+    assert set(ran) <= {0.0, 1.8} and len(ran) >= 3
+    assert record["sim_s"] == pytest.approx(10.0 * len(ran), rel=1e-3) and record["sim_s"] <= 60.0 * 1.01
+    assert record["evaluations"] >= 2 and record["progress"][-1][0] == pytest.approx(record["sim_s"])

@@ -140,7 +140,10 @@ class OptunaTPE:
     """Optuna's TPE, constrained (a broken bound or a left domain is infeasible), per-payload pruning."""
 
     stochastic = True
+    parallel = True  # the result is a plain gain set: the comparison may tune seeds in parallel processes
     sampler = "tpe"
+    constrained = True
+    target_error_ratio = None  # None: the search space's (1, the bound itself)
 
     def tune(self, problem: TuningProblem) -> Tuned:
         from ppc_gym.tuning.optuna_tuner import load_search_space, search
@@ -149,12 +152,31 @@ class OptunaTPE:
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # a line per trial drowns the comparison's output
         space = load_search_space(SEARCH_SPACES.get(problem.task.name, "ppc_default"))
+        if self.target_error_ratio is not None:
+            space = {**space, "target_error_ratio": self.target_error_ratio}
         start = time.perf_counter()
         study, best = search(problem.task, space, budget_sim_s=problem.budget_sim_s,
                              payloads=list(problem.train_payloads), plant_options=problem.plant_options,
-                             sampler=self.sampler, seed=problem.seed)
+                             sampler=self.sampler, seed=problem.seed, constrained=self.constrained)
         return Tuned(gains=best, wall_s=time.perf_counter() - start, **study_cost(study),
-                     notes=f"Optuna {self.sampler}, {len(study.trials)} trials")
+                     notes=f"Optuna {self.sampler}{'' if self.constrained else ' (unconstrained)'}, "
+                           f"{len(study.trials)} trials")
+
+
+@register("optuna-plain")
+class OptunaPlainTPE(OptunaTPE):
+    """Plain TPE: safety only as a penalty in the score (the baseline the constrained search is judged against)."""
+
+    constrained = False
+
+
+@register("optuna-margin")
+class OptunaMarginTPE(OptunaTPE):
+    """Constrained TPE that counts a trial feasible only below 0.8 of every bound on the training
+    payloads: a 20 % margin kept for payloads it never ran (the held-out ones reach 2.2 kg, 22 %
+    past the paper's heaviest, 1.8 kg)."""
+
+    target_error_ratio = 0.8
 
 
 @register("optuna-cmaes")
