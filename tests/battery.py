@@ -41,6 +41,10 @@ class Rejected(Exception):
     """A CLI call that exited 2 with a message (how the CLI rejects)."""
 
 
+class Accepted(Exception):
+    """Accepted, and a non-finite number came out (a silent acceptance too)."""
+
+
 def make_env(**kwargs):
     import gymnasium as gym
 
@@ -55,7 +59,7 @@ def env_case(**kwargs):
         env.reset(seed=0)
         _, reward, *_ = env.step(np.zeros(9))
         if not math.isfinite(reward):
-            raise AssertionError(f"accepted, and the reward is {reward}")
+            raise Accepted(f"accepted, and the reward is {reward}")
     return run
 
 
@@ -268,6 +272,8 @@ def _human():
 def _child(thunk, names) -> dict:
     try:
         thunk()
+    except Accepted as exc:
+        return {"outcome": "silent", "message": str(exc)}
     except Rejected as exc:
         return _judge("rejected", str(exc), names)
     except ValueError as exc:

@@ -198,6 +198,38 @@ def test_a_damaged_cache_entry_is_reported_with_its_path_and_rebuilt(planned, su
     assert len(calls) == 1
 
 
+def test_readers_never_see_a_half_rewritten_entry(planned):
+    """A writer rewrites the entry (as a worker with a fresh plan would) while a reader loads it:
+    every load is whole (a torn one would warn and call compute, which counts)."""
+    import threading
+
+    from filelock import FileLock
+
+    from ppc_gym.planning import pipeline
+
+    task, first, entry, calls = planned
+    key = entry.name.rsplit("_", 1)[1]
+    stop, loads = threading.Event(), []
+
+    def rewrite():
+        while not stop.is_set():
+            with FileLock(f"{entry}.lock"):
+                pipeline._save(entry, key, first)
+            time.sleep(0.002)  # let the reader take the lock between rewrites
+
+    writer = threading.Thread(target=rewrite)
+    writer.start()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            for _ in range(100):
+                loads.append(pipeline.plan_task(task, 1e-3)["w1"])
+    finally:
+        stop.set()
+        writer.join()
+    assert calls == [] and all(np.array_equal(w, first["w1"]) for w in loads)
+
+
 def _plan_in_child(cache: str, log: str) -> None:
     from ppc_gym.envs.generic import generic_task
     from ppc_gym.planning import pipeline
@@ -450,7 +482,8 @@ def _fault_cache(tmp_path, slow):
         for i, (sig, fraction, _) in enumerate(_fault_trials(slow)):
             cache = tmp_path / f"cache{i}"
             moment = None if fraction is None else fraction * duration
-            _kill_at(fill(cache), sig, moment, writing=cache)
+            code = _kill_at(fill(cache), sig, moment, writing=cache)
+            print(f"cache fill: {signal.Signals(sig).name} -> exit {code}, entry files {len(list(cache.glob('*_*.*')))}")
             os.environ["PPC_GYM_CACHE"] = str(cache)
             with warnings.catch_warnings(record=True):  # a torn entry warns and is rebuilt
                 warnings.simplefilter("always")
