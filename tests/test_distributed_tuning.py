@@ -167,9 +167,10 @@ def test_optuna_dashboard_reads_the_study_over_http(postgres_url, tmp_path):
     assert main(["tune", "case1", "--space", str(small_space(tmp_path)), "--trials", "3", "--storage",
                  postgres_url, "--study", "watched", "--heartbeat", "1", "--out", str(tmp_path / "t")]) == 0
     port = free_port()
-    dashboard = subprocess.Popen([sys.executable, "-c", "from optuna_dashboard._cli import main; main()", postgres_url.replace(
-        "postgresql://", "postgresql+psycopg://"), "--host", "127.0.0.1", "--port", str(port)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = postgres_url.replace("postgresql://", "postgresql+psycopg://")  # the dashboard's SQLAlchemy URL
+    dashboard = subprocess.Popen([sys.executable, "-c", "from optuna_dashboard._cli import main; main()", url,
+                                  "--host", "127.0.0.1", "--port", str(port)],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         def studies():
             try:

@@ -167,7 +167,8 @@ class Budget:
             study.stop()
 
     def reached(self, study) -> bool:
-        if self.n_trials is not None and len(_trials(study, "COMPLETE", "PRUNED", "RUNNING", "WAITING")) >= self.n_trials:
+        placed = _trials(study, "COMPLETE", "PRUNED", "RUNNING", "WAITING")
+        if self.n_trials is not None and len(placed) >= self.n_trials:
             return True
         return self.sim_s is not None and spent_sim_s(study) >= self.sim_s
 
@@ -307,7 +308,8 @@ def make_sampler(kind: str, seed: int):
 
 def _settings(task: Task, space: dict, payloads, plant_options, sampler: str, seed: int, budget: Budget,
               prune: bool, constrained: bool) -> dict:
-    return {"task": task.name, "prune": bool(prune), "constrained": bool(constrained), "space": space, "payloads": [float(p) for p in payloads],
+    return {"task": task.name, "prune": bool(prune), "constrained": bool(constrained), "space": space,
+            "payloads": [float(p) for p in payloads],
             "plant_options": None if plant_options is None else asdict(plant_options),
             "sampler": sampler, "seed": int(seed), "n_trials": budget.n_trials, "budget_sim_s": budget.sim_s}
 
@@ -340,8 +342,8 @@ def open_study(task: Task, space: dict, *, budget_sim_s: float | None = None, n_
     study.sampler = make_sampler(sampler, worker_seed(seed, worker, len(study.trials)))
     study.set_user_attr(SETTINGS_ATTR, _settings(task, space, payloads, plant_options, sampler, seed, budget,
                                                       prune, constrained))
-    objective = Objective(task, space, payloads, plant_options, budget, worker, constrained=constrained and sampler == "tpe",
-                          prune=prune)
+    objective = Objective(task, space, payloads, plant_options, budget, worker,
+                          constrained=constrained and sampler == "tpe", prune=prune)
     _enqueue_paper_once(study, objective.base, space, task.n)
     return study, objective, budget
 
