@@ -434,13 +434,23 @@ def join(storage: str, study_name: str, worker: str, heartbeat_s: int | None = D
 def run_workers(n: int, study, objective: Objective, storage: str, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S):
     """`n` local worker processes (`ppc-gym tune-worker`) on a study made by `open_study`; whatever
     they leave (a worker that died) this process finishes. Returns (study, best GainSet)."""
+    import signal
     import subprocess
     import sys
 
     command = [sys.executable, "-m", "ppc_gym.cli", "tune-worker", "--storage", storage,
                "--study", study.study_name, "--heartbeat", str(heartbeat_s or DEFAULT_HEARTBEAT_S)]
-    workers = [subprocess.Popen([*command, "--worker-id", f"w{i}"]) for i in range(n)]
-    failed = [i for i, w in enumerate(workers) if w.wait() != 0]
+    # Each worker in a session of its own: Linux's autogroup scheduling gives all processes of one session
+    # one share of the CPU together, so workers in the caller's session would only split its share.
+    workers = [subprocess.Popen([*command, "--worker-id", f"w{i}"], start_new_session=True) for i in range(n)]
+    try:
+        failed = [i for i, w in enumerate(workers) if w.wait() != 0]
+    except BaseException:  # Ctrl-C reaches only this session: pass it on, so the workers' trials end FAIL
+        for w in workers:
+            w.send_signal(signal.SIGINT)
+        for w in workers:
+            w.wait(timeout=60)
+        raise
     if failed:
         print(f"workers {failed} ended with an error; finishing the study here", file=sys.stderr)
     _work(study, objective, objective.budget, heartbeat_s)
