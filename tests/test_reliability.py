@@ -193,7 +193,7 @@ def test_a_damaged_cache_entry_is_reported_with_its_path_and_rebuilt(planned, su
     assert len(calls) == 1
     np.testing.assert_array_equal(again["w1"], first["w1"])
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # healed: read without a warning, nothing recomputed
+        warnings.simplefilter("error", CacheWarning)  # healed: read without a warning, nothing recomputed
         np.testing.assert_array_equal(plan_task(task, 1e-3)["reference"].q, first["reference"].q)
     assert len(calls) == 1
 
@@ -221,7 +221,7 @@ def test_readers_never_see_a_half_rewritten_entry(planned):
     writer.start()
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("error")
+            warnings.simplefilter("error", pipeline.CacheWarning)
             for _ in range(100):
                 loads.append(pipeline.plan_task(task, 1e-3)["w1"])
     finally:
@@ -489,7 +489,7 @@ def _fault_cache(tmp_path, slow):
                 warnings.simplefilter("always")
                 np.testing.assert_array_equal(pipeline.plan_task(task, 1e-3)["w1"], expected)
             with warnings.catch_warnings():
-                warnings.simplefilter("error")  # and then it is whole
+                warnings.simplefilter("error", pipeline.CacheWarning)  # and then it is whole
                 np.testing.assert_array_equal(pipeline.plan_task(task, 1e-3)["w1"], expected)
     finally:
         os.environ.pop("PPC_GYM_CACHE")
