@@ -197,3 +197,25 @@ def test_tune_worker_refuses_sqlite_and_names_a_missing_study(postgres_url, tmp_
     assert "SQLite is single-process" in capsys.readouterr().err
     assert main(["tune-worker", "--storage", postgres_url, "--study", "no_such_study"]) == 2
     assert "no_such_study" in capsys.readouterr().err
+
+
+def test_ctrl_c_on_tune_reaches_its_workers(postgres_url, tmp_path):
+    args = ["tune", "case1", "--space", str(small_space(tmp_path, (0.0, 1.8))), "--trials", "400", "--workers", "2",
+            "--storage", postgres_url, "--study", "ctrl_c", "--heartbeat", "1", "--out", str(tmp_path / "t")]
+    parent = subprocess.Popen([sys.executable, "-m", "ppc_gym.cli", *args], stderr=subprocess.DEVNULL)
+    storage = open_storage(postgres_url, None)
+
+    def workers_running():
+        try:
+            trials = optuna.load_study(study_name="ctrl_c", storage=storage).get_trials(deepcopy=False)
+        except KeyError:
+            return False
+        finished_by = {t.user_attrs.get("worker") for t in trials if t.state.name in ("COMPLETE", "PRUNED")}
+        return finished_by >= {"w0", "w1"} and any(t.state.name == "RUNNING" for t in trials)
+
+    wait_for(workers_running, what="both workers to have run a trial")
+    parent.send_signal(signal.SIGINT)
+    assert parent.wait(timeout=90) == 130
+    study = load(postgres_url, "ctrl_c")
+    assert "RUNNING" not in trial_counts(study)  # the workers were interrupted too: their trials ended FAIL
+    assert len(finished(study)) < 400
