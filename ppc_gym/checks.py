@@ -34,6 +34,13 @@ def number(value, name: str, low=None, high=None, low_open: bool = False, high_o
     return x
 
 
+def flag(value, name: str) -> bool:
+    """value, if it is a boolean (True/False): a string such as "no" would otherwise count as True."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r} ({type(value).__name__})")
+    return bool(value)
+
+
 def vector(value, name: str, n: int | None = None, low=None, high=None, low_open: bool = False,
            broadcast: bool = False) -> np.ndarray:
     """value as a float array of n entries (a scalar is broadcast when `broadcast`), each a real,

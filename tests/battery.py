@@ -148,6 +148,12 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
             shown = key if isinstance(v, (dict, list, tuple)) else repr(v) if isinstance(v, str) else str(v)
             names = (key,) if isinstance(v, (dict, list, tuple)) else (key, shown.strip("'"))
             c.append((f"env {key}={v!r}", env_case(**{key: v}), names))
+    for key, value in (("gravity_compensation", "no"), ("terminate_on_domain_violation", "no"), ("record_trace", 2),
+                       ("terminate_on_bound", "yes"), ("plant_options", {"q_noise_std": 0.1}), ("joints", ["knee"]),
+                       ("model_xml", "/nowhere/arm.xml"), ("reference", [1, 2, 3]), ("task", "NoSuchTask-v0")):
+        names = (key,) if key != "task" else ("NoSuchTask-v0",)
+        kwargs = {key: value} if key != "task" else {"task": value, "model_xml": None, "reference": None, "w1": None}
+        c.append((f"env {key}={value!r}", env_case(**kwargs), names))
     if not os.environ.get("DISPLAY"):
         c.append(("env render_mode='human' (no display)", _human(), ("render_mode", "display")))
     for where, ref in {

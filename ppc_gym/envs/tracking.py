@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ppc_gym.checks import number, vector
+from ppc_gym.checks import flag, number, vector
 from ppc_gym.control import ProposedPPC
 from ppc_gym.envs.gains import GAINS, GainSpace, chi_at
 from ppc_gym.envs.scene import Clearance
@@ -123,6 +123,9 @@ class PPCTrackingEnv(gym.Env):
                  effort_weight: float = 0.01, violation_penalty: float = 100.0, domain_margin: float = 0.9,
                  terminate_on_domain_violation: bool = True, terminate_on_bound: bool = True, halt_limit=None, record_trace: bool = False,
                  render_mode: str | None = None, width: int = 640, height: int = 480):
+        _check_kwarg_types(plant_options, gravity_compensation=gravity_compensation, record_trace=record_trace,
+                           terminate_on_domain_violation=terminate_on_domain_violation,
+                           terminate_on_bound=terminate_on_bound)
         self.task = _resolve_task(task, model_xml, joints, reference, w1, speed_limit)
         options = plant_options or PlantOptions()
         if gravity_compensation != options.gravity_compensation:
@@ -406,6 +409,14 @@ def _cut(reference: Reference, duration_s: float | None) -> Reference:
     number(duration_s, "duration_s (s)", low=0.0, low_open=True)
     keep = reference.t <= duration_s + 0.5 * reference.dt
     return Reference(t=reference.t[keep], q=reference.q[keep], dq=reference.dq[keep])
+
+
+def _check_kwarg_types(plant_options, **flags) -> None:
+    """Switches are booleans (bool("no") is True) and plant_options a PlantOptions."""
+    if plant_options is not None and not isinstance(plant_options, PlantOptions):
+        raise ValueError(f"plant_options must be a ppc_gym.plant.sim.PlantOptions or None, got {plant_options!r}")
+    for name, value in flags.items():
+        flag(value, name)
 
 
 def _payload_settings(task: Task, payload_kg, payload_range):
