@@ -39,9 +39,32 @@ def read_yaml(path: Path):
 
 def settings_from_dict(cls, raw: dict | None, what: str):
     """A settings dataclass from a mapping; an unknown key is an error that lists the known ones."""
+    if raw is not None and not isinstance(raw, dict):
+        raise ValueError(f"{what} settings must be a mapping of setting to value, got {raw!r}")
     raw = dict(raw or {})
     known = sorted(f.name for f in fields(cls))
     unknown = sorted(set(raw) - set(known))
     if unknown:
         raise ValueError(f"unknown {what} setting(s) {unknown}; known: {known}")
+    for f in fields(cls):
+        if f.name in raw:
+            _check_setting(raw[f.name], str(f.type), f"{what} setting {f.name!r}")
     return cls(**raw)
+
+
+def _check_setting(value, kind: str, name: str) -> None:
+    """A number setting is a finite real (YAML's true or .nan is none); a switch is a boolean."""
+    from ppc_gym.checks import flag, number
+
+    optional = kind.endswith("| None")
+    kind = kind.removesuffix("| None").strip()
+    if value is None and optional:
+        return
+    if kind in ("float", "int"):
+        x = number(value, name)
+        if kind == "int" and x != int(x):
+            raise ValueError(f"{name} must be a whole number, got {value!r}")
+    elif kind == "bool":
+        flag(value, name)
+    elif kind == "str" and not isinstance(value, str):
+        raise ValueError(f"{name} must be a string, got {value!r}")

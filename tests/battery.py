@@ -213,6 +213,19 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
          ("start", "zero")),
         ("task goal outside the joint limits (PlanningError)",
          cli_case("run", task_yaml("glim", "goal: [-0.934,", "goal: [9.0,", SHELF)), ("goal", "9.0")),
+        ("task accel_limit NaN", cli_case("run", task_yaml("acc", "accel_limit: 2.0", "accel_limit: .nan", SHELF)),
+         ("accel_limit", "nan")),
+        ("task samples 2.5", cli_case("run", task_yaml("smp", "samples: 3000", "samples: 2.5", SHELF)),
+         ("samples", "2.5")),
+        ("task certify_shrink yes", cli_case("run", task_yaml("shr", "certify_shrink: true", "certify_shrink: 'yes'",
+                                                              SHELF)), ("certify_shrink", "yes")),
+        ("task time_limit_s inf", cli_case("run", task_yaml("tl", "time_limit_s: 30.0", "time_limit_s: .inf", SHELF)),
+         ("time_limit_s", "inf")),
+        ("task planner unknown key", cli_case("run", task_yaml("pk", "margin: 0.02", "margins: 0.02", SHELF)),
+         ("margins",)),
+        ("task unknown key", cli_case("run", task_yaml("uk", "payload_kg: 0.0", "payload: 0.0")), ("payload",)),
+        ("task missing w1", cli_case("run", task_yaml("mw", "w1: [0.05,", "w_1: [0.05,")), ("w1",)),
+        ("task labels mismatch", cli_case("run", task_yaml("lab", "labels: [S0, S1,", "labels: [S1,")), ("labels",)),
     ]
     # --- gain files (through `ppc-gym run case1 --gains FILE`) -----------------------------------------
     for label, text, names in (
