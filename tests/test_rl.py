@@ -217,3 +217,23 @@ def test_each_case1_setting_trains_a_minute(tmp_path, name):
     train(config, tmp_path, progress=False)
     record = json.loads((tmp_path / "training.json").read_text())
     assert record["stopped_by"].startswith("wall-clock") and record["episodes"] > 10
+
+
+def test_rl_train_tuner_stays_within_the_simulated_budget(tmp_path):
+    """The comparison's "rl-train" tuner: training on the problem's payloads only, its evaluations
+    included, never past budget_sim_s."""
+    from ppc_gym.tuning.rl import TrainRL
+
+    problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=45.0, seed=0,
+                            out_dir=tmp_path)
+    tuned = TrainRL().tune(problem)
+    record = json.loads((tmp_path / "training.json").read_text())
+    assert record["payload_range"] == [0.0, 1.8] and record["eval_payloads"] == []
+    assert record["progress_payloads"] == [0.0, 1.8]
+    assert 0 < tuned.sim_s <= 45.0 and tuned.sim_s == pytest.approx(record["sim_s"] + record["eval_sim_s"])
+    assert tuned.evaluations == record["episodes"] >= 1 and tuned.progress
+    assert tuned.env_kwargs == {"decision_interval": 20}
+    assert callable(tuned.policy)
+    with pytest.raises(ValueError, match="sim_budget_s must exceed"):
+        TrainRL().tune(TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=20.0,
+                                     out_dir=tmp_path / "small"))

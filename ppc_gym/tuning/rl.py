@@ -237,11 +237,13 @@ def _callbacks():
             self.start = time.perf_counter()
 
     class StopAtBudget(BaseCallback):
-        """Ends training once the wall-clock or the simulated-seconds budget is spent."""
+        """Ends training once the wall-clock or the simulated-seconds budget is spent; `reserve_s` of the
+        simulated budget is kept for what may still run after a step (the last evaluation, the step)."""
 
-        def __init__(self, wall_s: float | None, sim_s: float | None, evaluation=None):
+        def __init__(self, wall_s: float | None, sim_s: float | None, evaluation=None, reserve_s: float = 0.0):
             super().__init__()
             self.wall_s, self.sim_s, self.evaluation, self.reason = wall_s, sim_s, evaluation, None
+            self.reserve_s = float(reserve_s)
 
         def _on_training_start(self) -> None:
             self.start = time.perf_counter()
@@ -253,7 +255,7 @@ def _callbacks():
         def _on_step(self) -> bool:
             if self.wall_s is not None and time.perf_counter() - self.start >= self.wall_s:
                 self.reason = f"wall-clock budget {self.wall_s:g} s"
-            elif self.sim_s is not None and self.spent_sim_s() >= self.sim_s:
+            elif self.sim_s is not None and self.spent_sim_s() + self.reserve_s >= self.sim_s:
                 self.reason = f"simulated-seconds budget {self.sim_s:g} s"
             return self.reason is None
 
@@ -286,7 +288,8 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
     low, high = training_payload_range(config)
     progress_payloads = config["progress_payloads"] if config["progress_payloads"] is not None else sorted({low, high})
     evaluation = HeldOutEval(config, out, config["eval_payloads"], progress_payloads, count_sim=count_eval_sim)
-    budget = StopAtBudget(config["wall_budget_s"], config["sim_budget_s"], evaluation)
+    budget = StopAtBudget(config["wall_budget_s"], config["sim_budget_s"], evaluation,
+                          _sim_reserve(config, progress_payloads) if count_eval_sim else 0.0)
     extra = [cls(**kwargs) for cls, kwargs in _class_specs(config["callback"]) if cls is not SafetyLogger]
     checkpoints = CheckpointCallback(max(1, int(config["checkpoint_freq"]) // config["n_envs"]), str(out / "checkpoints"),
                                      name_prefix="model")
@@ -301,7 +304,8 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
               "payload_range": list(training_payload_range(config)), "eval_payloads": config["eval_payloads"],
               "progress_payloads": progress_payloads, "timesteps": int(model.num_timesteps), "wall_s": wall,
               "sim_s": penalty.sim_s, "eval_sim_s": evaluation.eval_sim_s, "episodes": penalty.episodes,
-              "unsafe_episodes": penalty.unsafe_episodes, "stopped_by": budget.reason or "n_timesteps",
+              "unsafe_episodes": penalty.unsafe_episodes, "episode_costs": penalty.episode_costs,
+              "stopped_by": budget.reason or "n_timesteps",
               "lagrange_multiplier": penalty.multiplier.history, "best": dict(zip(("unsafe", "worst_error_ratio"),
                                                                                    evaluation.best_key)),
               "curve": evaluation.curve, "schedule": schedule_kwargs(config), "env_kwargs": config["env_kwargs"]}
@@ -312,6 +316,20 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
 
 def _json_value(value):
     return float(value) if isinstance(value, (np.floating, np.integer, np.bool_)) else str(value)
+
+
+def _sim_reserve(config: dict, progress_payloads) -> float:
+    """Simulated seconds that may still run once the budget check passes: one evaluation (a full run
+    per payload) and one step of every env (at most a whole training episode each)."""
+    env = evaluation_env(config, 0.0)
+    full = float(env.unwrapped.reference.duration)
+    env.close()
+    train_s = float(config["env_kwargs"].get("duration_s") or full)
+    reserve = len(set(progress_payloads) | set(config["eval_payloads"])) * full + config["n_envs"] * train_s
+    if config["sim_budget_s"] is not None and config["sim_budget_s"] <= reserve:
+        raise ValueError(f"sim_budget_s must exceed {reserve:g} simulated s (one evaluation and one step of "
+                         f"every env), got {config['sim_budget_s']:g}")
+    return reserve
 
 
 def train_seeds(config: dict, out: Path, progress: bool = True) -> dict:
@@ -463,7 +481,8 @@ def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=()
 
 def _policy_env_kwargs(config: dict) -> dict:
     """Env settings the policy needs (its decision interval and gain ranges), without training-only ones."""
-    skip = ("payload_range", "payload_kg", "duration_s", "terminate_on_bound", "terminate_on_domain_violation")
+    skip = ("payload_range", "payload_kg", "duration_s", "terminate_on_bound", "terminate_on_domain_violation",
+            "plant_options")  # the comparison sets the plant of each evaluation itself
     return {k: v for k, v in config["env_kwargs"].items() if k not in skip}
 
 
