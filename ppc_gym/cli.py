@@ -29,6 +29,17 @@ def _finite(text: str) -> float:
     return value
 
 
+def _seed(text: str) -> int:
+    """A seed: a whole number >= 0 (NumPy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return value
+
+
 def _floats(text: str) -> list[float]:
     try:
         values = [_finite(v) for v in text.split(",") if v.strip()]
@@ -115,7 +126,7 @@ def plant_options(args):
 
 def _add_common_flags(p, out_help: str, plant: bool = True, seed_help: str | None = None) -> None:
     """--seed, --out, --overwrite, and the plant's fidelity flags."""
-    p.add_argument("--seed", type=int, default=0, help=seed_help)
+    p.add_argument("--seed", type=_seed, default=0, help=seed_help)
     p.add_argument("--out", help=out_help)
     p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     if plant:
@@ -439,7 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--study", help="study name (default: TASK_SPACE); an existing study is resumed")
     p.add_argument("--heartbeat", type=int, default=10,
                    help="seconds between a trial's heartbeats; a trial silent for 3 of them is failed and retried")
-    p.add_argument("--seed", type=int, default=0, help="the study's sampler seed (each worker and resume "
+    p.add_argument("--seed", type=_seed, default=0, help="the study's sampler seed (each worker and resume "
                                                        "derives its own from it)")
     p.add_argument("--out", help="output folder (default: runs/tune_TASK); an existing study there is resumed")
     p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")

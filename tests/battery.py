@@ -180,7 +180,7 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
     }.items():
         c.append((f"action {label}", action_case(action), ("action",)))
     for options, names in (({"payload": NAN}, ("payload", "nan")), ({"payload": "x"}, ("payload", "x")),
-                           ({"payload": -2.0}, ("payload", "-2")), ({"mass": 1.0}, ("mass",))):
+                           ({"payload": -2.0}, ("payload", "-2")), ({"mass": 1.0}, ("mass",)), ("x", ("options", "x"))):
         c.append((f"reset options {options}", reset_case(options), names))
     # --- task YAML files (through `ppc-gym run FILE`) --------------------------------------------------
     c += [
@@ -255,6 +255,10 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
         ("cli --payload abc", cli_case("run", "case1", "--payload", "abc"), ("--payload", "abc")),
         ("cli --payload 5", cli_case("run", "case1", "--payload", "5"), ("payload", "5")),
         ("cli --seed x", cli_case("run", "case1", "--seed", "x"), ("--seed", "x")),
+        ("cli --seed -1", cli_case("run", "case1", "--seed", "-1"), ("seed", "-1")),
+        ("cli compare --controllers missing.yaml", cli_case("compare", "case1", "--controllers", "missing.yaml"),
+         ("missing.yaml",)),
+        ("cli train-rl --config missing", cli_case("train-rl", "--config", "nowhere_rl"), ("nowhere_rl",)),
         ("cli --out an existing file", cli_case("run", "case1", "--out", a_file, out=False), ("--out", "a_file")),
         ("cli --out below a file", cli_case("run", "case1", "--out", a_file + "/sub", out=False), ("--out", "a_file")),
         ("cli --out read-only", cli_case("run", "case1", "--out", "/proc/ppc_gym_out", out=False),

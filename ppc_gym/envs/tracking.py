@@ -193,6 +193,8 @@ class PPCTrackingEnv(gym.Env):
     # ----- gymnasium API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset options must be a dict such as {{'payload': kg}}, got {options!r}")
         options = dict(options or {})
         payload = options.pop("payload", None)
         if options:
