@@ -121,12 +121,15 @@ def test_incomplete_folders_are_named_and_skipped(tmp_path, tiny):
         read_run(tampered)
 
 
-def test_output_paths_are_checked_before_any_simulation(tmp_path, tiny, capsys):
+def test_output_paths_are_checked_before_any_simulation(tmp_path, tiny, capsys, monkeypatch):
+    import ppc_gym.experiment
+
     a_file = write_text(tmp_path / "f", "x")
-    for out, message in ((a_file, "existing file"), (a_file / "sub", "is a file")):
-        start = time.perf_counter()
-        assert main(["run", str(tiny), "--out", str(out)]) == 2
-        assert message in capsys.readouterr().err and time.perf_counter() - start < 1.0
+    with monkeypatch.context() as mp:
+        mp.setattr(ppc_gym.experiment, "rollout", lambda *a, **k: pytest.fail("simulated before checking --out"))
+        for out, message in ((a_file, "existing file"), (a_file / "sub", "is a file")):
+            assert main(["run", str(tiny), "--out", str(out)]) == 2
+            assert message in capsys.readouterr().err
     (tmp_path / "left").mkdir()
     (tmp_path / "left" / ".r.tmp-abc").mkdir()  # only leftovers: reused without --overwrite
     assert main(["run", str(tiny), "--out", str(tmp_path / "left")]) == 0
