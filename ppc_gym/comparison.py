@@ -94,11 +94,12 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
     for key, job in problems.items():
         if key not in results:
             results[key] = _tune_one(job)
+    one_trial = (task.duration_s or 0.0) * len(settings.train_payloads) * 1.001  # a run is duration + dt long
     for key, (name, problem) in problems.items():
         tuned = results[key]
-        if tuned.sim_s > settings.budget_sim_s * (1 + BUDGET_TOLERANCE) and name not in SHIPPED_TUNERS:
+        if tuned.sim_s > settings.budget_sim_s + one_trial and name not in SHIPPED_TUNERS:
             raise ValueError(f"tuner {name} spent {tuned.sim_s:.1f} simulated s, over the budget "
-                             f"{settings.budget_sim_s:g} s (tolerance {BUDGET_TOLERANCE:.0%})")
+                             f"{settings.budget_sim_s:g} s and the {one_trial:.1f} s of the trial under way")
         write_tuning_record(problem.out_dir, name, problem.seed, tuned)
     return {key: results[key] for key in problems}  # in the order of the settings
 
@@ -112,15 +113,16 @@ def _tune_one(job: tuple[str, TuningProblem]) -> Tuned:
     return tuned
 
 
-# A search may finish the run under way when its budget runs out; the leaderboard shows what it spent.
-BUDGET_TOLERANCE = 0.01
+# A search may finish the trial under way (one run per training payload) when its budget runs out;
+# the leaderboard shows what each tuner spent.
 SHIPPED_TUNERS = {"hand", "rl"}  # report the cost of work done before the comparison, not within it
 
 
 def write_tuning_record(folder: Path, name: str, seed: int, tuned: Tuned) -> None:
     record = {"tuner": name, "seed": seed, "kind": "gains" if tuned.gains is not None else "policy",
               "sim_s": tuned.sim_s, "wall_s": tuned.wall_s, "evaluations": tuned.evaluations,
-              "unsafe_evaluations": tuned.unsafe_evaluations, "progress": tuned.progress, "notes": tuned.notes,
+              "unsafe_evaluations": tuned.unsafe_evaluations, "bound_evaluations": tuned.bound_evaluations,
+              "progress": tuned.progress, "notes": tuned.notes,
               "env_kwargs": tuned.env_kwargs}
     if tuned.gains is not None:
         from ppc_gym.tuning.optuna_tuner import save_gain_set
@@ -217,7 +219,7 @@ def run_figures(results: dict, arrays: dict) -> dict:
 LEADERBOARD_FIELDS = ("tuner", "variant", "seeds", "worst_held_out", "worst_held_out_min", "worst_held_out_max",
                       "worst_train", "held_payloads", "payloads", "rmste_over_w1", "rmste_over_w1_0kg",
                       "rms_effort", "saturated_s", "outside_domain_s", "contact", "tuning_sim_s",
-                      "tuning_wall_s", "unsafe_evaluations", "evaluations")
+                      "tuning_wall_s", "unsafe_evaluations", "bound_evaluations", "evaluations")
 
 
 def per_seed_rows(folder: Path) -> list[dict]:
@@ -246,6 +248,7 @@ def per_seed_rows(folder: Path) -> list[dict]:
             "contact": any(f["contact"] for _, f in runs),
             "tuning_sim_s": record["sim_s"], "tuning_wall_s": record["wall_s"],
             "unsafe_evaluations": record["unsafe_evaluations"], "evaluations": record["evaluations"],
+            "bound_evaluations": nan_if_none(record.get("bound_evaluations")),
         })
     return sorted(rows, key=lambda r: (r["variant"], r["tuner"], r["seed"]))
 
@@ -258,12 +261,21 @@ def leaderboard(rows: list[dict]) -> list[dict]:
         med = {k: float(np.median([r[k] for r in group])) for k in
                ("worst_held_out", "worst_train", "held_payloads", "rmste_over_w1", "rmste_over_w1_0kg", "rms_effort",
                 "saturated_s", "outside_domain_s", "tuning_sim_s", "tuning_wall_s", "unsafe_evaluations",
+                "bound_evaluations",
                 "evaluations")}
         spread = [r["worst_held_out"] for r in group]
         board.append({"tuner": tuner, "variant": variant, "seeds": len(group), **med,
                       "worst_held_out_min": min(spread), "worst_held_out_max": max(spread),
                       "payloads": group[0]["payloads"], "contact": any(r["contact"] for r in group)})
     return sorted(board, key=lambda r: (r["variant"] != "ideal", r["variant"], r["worst_held_out"]))
+
+
+def nan_if_none(value) -> float:
+    return float("nan") if value is None else float(value)
+
+
+def _count(value: float) -> str:
+    return "n/a" if not np.isfinite(value) else f"{value:g}"
 
 
 def leaderboard_from_folder(folder: str | Path) -> list[dict]:
@@ -288,7 +300,7 @@ def markdown(board: list[dict], settings: Settings) -> str:
              f"medians over seeds {list(settings.seeds)} (stochastic tuners).", "",
              "| variant | tuner | worst \\|e\\|/w1 held-out [min-max] | worst train | payloads held | "
              "RMSTE/w1 (0 kg) | RMS τ/τmax | saturated s | outside domain s | contact | tuning sim s | wall s | "
-             "unsafe evals |",
+             "evals unsafe / broke a bound / all |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in board:
         spread = f" [{r['worst_held_out_min']:.3f}-{r['worst_held_out_max']:.3f}]" if r["seeds"] > 1 else ""
@@ -297,7 +309,7 @@ def markdown(board: list[dict], settings: Settings) -> str:
             f"{r['held_payloads']:g}/{r['payloads']} | {r['rmste_over_w1']:.4f} ({r['rmste_over_w1_0kg']:.4f}) | "
             f"{r['rms_effort']:.3f} | {r['saturated_s']:.3f} | {r['outside_domain_s']:.3f} | "
             f"{'yes' if r['contact'] else 'no'} | {r['tuning_sim_s']:.0f} | {r['tuning_wall_s']:.1f} | "
-            f"{r['unsafe_evaluations']:g}/{r['evaluations']:g} |")
+            f"{r['unsafe_evaluations']:g} / {_count(r['bound_evaluations'])} / {r['evaluations']:g} |")
     return "\n".join(lines) + "\n"
 
 

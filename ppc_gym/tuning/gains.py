@@ -20,7 +20,7 @@ SCHEMA = {
 }
 COMMON = ("controller", "description")
 # How a set was found, kept with it (hand-tuned sets record their procedure and the runs it took).
-PROVENANCE = {"procedure": str, "runs": int, "unsafe_runs": int}
+PROVENANCE = {"procedure": str, "runs": int, "unsafe_runs": int, "bound_broken_runs": int}
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,7 @@ class Tuned:
     wall_s: float = 0.0
     evaluations: int = 0  # trials or episodes run while tuning
     unsafe_evaluations: int = 0  # of those, the ones that broke a bound, left the law's domain or touched
+    bound_evaluations: int | None = None  # of those, the ones that broke a bound (None: not recorded)
     progress: list[tuple[float, float]] = field(default_factory=list)  # (sim_s so far, best score so far)
     notes: str = ""
 
@@ -132,6 +133,7 @@ class Hand:
         gains = load_gain_set(name)
         runs = gains.provenance.get("runs", 0)
         return Tuned(gains=gains, evaluations=runs, unsafe_evaluations=gains.provenance.get("unsafe_runs", 0),
+                     bound_evaluations=gains.provenance.get("bound_broken_runs"),
                      sim_s=runs * (problem.task.duration_s or 0.0), notes=gains.provenance.get("procedure", ""))
 
 
@@ -191,8 +193,9 @@ SEARCH_SPACES = {"case1": "ppc_default", "case2": "ppc_shelf", "case3": "ppc_she
 
 def study_cost(study) -> dict:
     """Simulated seconds, evaluations, unsafe evaluations and the best-so-far score curve of a study's
-    trials (from the user attributes `sim_s`, `unsafe`, `score` the search records on every trial)."""
-    sim, best, progress, unsafe, count = 0.0, float("inf"), [], 0, 0
+    trials (from the user attributes `sim_s`, `unsafe`, `worst_error_ratio`, `halted`, `score` the search
+    records on every trial)."""
+    sim, best, progress, unsafe, broke, count = 0.0, float("inf"), [], 0, 0, 0
     for trial in sorted(study.trials, key=lambda t: t.number):
         attrs = trial.user_attrs
         if "sim_s" not in attrs:
@@ -200,7 +203,9 @@ def study_cost(study) -> dict:
         count += 1
         sim += float(attrs["sim_s"])
         unsafe += bool(attrs.get("unsafe", False))
+        broke += bool(attrs.get("worst_error_ratio", 0.0) >= 1.0 or attrs.get("halted", False))
         if trial.state.name == "COMPLETE":  # the search's own score (an unsafe trial's carries its penalty)
             best = min(best, float(attrs.get("score", trial.value)))
         progress.append((sim, best))
-    return {"sim_s": sim, "evaluations": count, "unsafe_evaluations": unsafe, "progress": progress}
+    return {"sim_s": sim, "evaluations": count, "unsafe_evaluations": unsafe, "bound_evaluations": broke,
+            "progress": progress}

@@ -12,7 +12,8 @@ procedure: >-
   One step further (w2 0.7, c 400) reached 0.729 but S1 chattered at its torque limit 29 % of the time
   at 0 kg: rejected. Kept: w2 1.0 and c 250 on S0 and S1, W1's c 60, the rest the paper's.
 runs: 24            # simulations run by hand (12 tries x 2 payloads), 10 simulated s each
-unsafe_runs: 8      # of those, runs that broke a bound after t_u (all 24 left the law's domain in the start-up)
+unsafe_runs: 24     # of those, runs that broke a bound or left the law's domain (all 24 left it in the start-up)
+bound_broken_runs: 8  # runs that broke a bound after t_u
 t_u: 0.1
 w2: [1.0, 1.0, 3.5, 3.5, 3.5, 3.5, 3.5]
 a: [15, 15, 15, 10, 10, 15, 10]

@@ -10,7 +10,8 @@ procedure: >-
   at 1.8 kg on the ideal plant). Combining both (c 15, w2 7) or going further (w2 10, a 25, c 20)
   chattered more again (17 %, 48 %). Kept: w2 3.5 / 7 / 3.5 on S0 / S1 / E0, a and c the paper's.
 runs: 16            # simulations run by hand (4 tries x 2 payloads x 2 plants), 6.1 simulated s each
-unsafe_runs: 0      # none broke a bound; 9 of the 16 left the law's domain for a while
+unsafe_runs: 9      # runs that broke a bound or left the law's domain for a while
+bound_broken_runs: 0  # none broke a bound
 t_u: 0.1
 w2: [3.5, 7.0, 3.5, 3.5, 3.5, 3.5, 3.5]
 a: [10, 15, 10, 10, 10, 15, 10]
