@@ -40,7 +40,7 @@ def trials_per_minute(url: str, workers: int, trials: int, name: str) -> tuple[f
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=24, help="trials per measurement")
+    parser.add_argument("--trials", type=int, default=48, help="trials per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="measurements of each worker count")
     args = parser.parse_args()
     print(f"{os.cpu_count()} cores, load average before: {os.getloadavg()[0]:.2f}")
