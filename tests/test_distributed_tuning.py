@@ -86,7 +86,8 @@ def test_a_sigkilled_worker_loses_nothing_and_its_trial_is_retried(postgres_url,
                              heartbeat_s=1)
     command = [*WORKER, "--storage", postgres_url, "--study", "killed", "--heartbeat", "1"]
     victim = subprocess.Popen([*command, "--worker-id", "victim"])
-    survivor = subprocess.Popen([*command, "--worker-id", "survivor"], stdout=subprocess.DEVNULL)
+    survivor = subprocess.Popen([*command, "--worker-id", "survivor", "--out", str(tmp_path / "s")],
+                                stdout=subprocess.DEVNULL)
 
     def victim_mid_trial():
         trials = study.get_trials(deepcopy=False)
@@ -106,6 +107,8 @@ def test_a_sigkilled_worker_loses_nothing_and_its_trial_is_retried(postgres_url,
     assert len(retries) == 1 and retries[0].state.name in ("COMPLETE", "PRUNED")
     assert retries[0].params == after[killed].params
     assert len(finished(study)) == 12 and "RUNNING" not in trial_counts(study)
+    # the worker that finished the budget wrote the summary
+    assert (tmp_path / "s" / "best_gains.yaml").exists() and (tmp_path / "s" / "evaluation" / "summary.csv").exists()
 
 
 def test_sqlite_resume_after_a_sigkill_fails_and_retries_the_killed_trial(tmp_path):
