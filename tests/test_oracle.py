@@ -1,0 +1,121 @@
+"""The physical-limit oracle: a known optimum on a single torque-limited joint, the replayed optimum
+equal to the reported value, the bracket, the disk cache and the input checks."""
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+from ppc_gym import oracle  # noqa: E402
+from ppc_gym.plant.sim import Plant, PlantOptions  # noqa: E402
+
+INERTIA = 0.1  # kg m^2 about the hinge
+TAU_MAX = 2.0  # N m
+V_REF = 1.0  # rad/s: the reference's speed from t = 0
+W1 = 0.05  # rad
+DT = 1e-3
+
+# One link turning about the vertical axis (gravity plays no part), driven by a torque-limited motor.
+JOINT_XML = f"""
+<mujoco>
+  <option timestep="{DT}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <worldbody>
+    <body name="link">
+      <joint name="hinge" type="hinge" axis="0 0 1"/>
+      <inertial pos="0 0 0" mass="1" diaginertia="{INERTIA} {INERTIA} {INERTIA}"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="hinge_motor" joint="hinge" ctrlrange="-{TAU_MAX} {TAU_MAX}" ctrllimited="true"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def joint_plant(options=None):
+    return Plant(mujoco.MjModel.from_xml_string(JOINT_XML), options=options)
+
+
+def ramp(t_end):
+    t = np.arange(int(round(t_end / DT)) + 1) * DT
+    return t, (V_REF * t)[:, None]
+
+
+def known_optimum(delay: bool) -> float:
+    """Worst |e|/w1 from t = 0 on: full torque from the start is the fastest any trajectory can move
+    (v_k <= k a dt, so q_k <= a dt^2 k(k+1)/2 under semi-implicit Euler), so the lag it leaves at its
+    worst step is unavoidable, and it is achievable (the joint then catches up without overshoot).
+    With a command delay the first applied torque is zero: everything starts one step later."""
+    a, k = TAU_MAX / INERTIA, np.arange(1, 400)
+    lead = k - 1 if delay else k
+    q_fastest = a * DT**2 * lead * (lead + 1) / 2
+    return float(np.max(V_REF * k * DT - q_fastest)) / W1
+
+
+@pytest.mark.parametrize("delay", [False, True])
+def test_single_joint_reaches_the_closed_form_limit(delay):
+    options = PlantOptions(command_delay=delay)
+    t, q_d = ramp(0.3)
+    limit = oracle.limit_on_plant(lambda: joint_plant(options), t, q_d, [W1], t_u=0.0, t_end=0.3)
+    expected = known_optimum(delay)
+    # continuous time: v^2 / (2 a) / w1 = 0.5; the discrete optimum sits within a step's lag of it
+    assert abs(expected - 0.5) <= V_REF * DT / W1
+    assert limit.converged, limit.status
+    assert limit.upper == pytest.approx(expected, rel=1e-5)
+    assert limit.lower == pytest.approx(expected, rel=1e-5)  # one joint: the relaxation is exact
+    assert limit.lower <= limit.upper + 1e-9
+
+
+def test_replayed_optimum_matches_the_reported_value():
+    """The commands the oracle returns, replayed by hand through a fresh Plant, give the reported
+    upper bound, and the solver's own value agrees with the replay (exact discrete dynamics)."""
+    options = PlantOptions()
+    t, q_d = ramp(0.3)
+    q_d = q_d + 0.01 * np.sin(7.0 * t)[:, None]  # a reference the joint can follow after catching up
+    limit = oracle.limit_on_plant(lambda: joint_plant(options), t, q_d, [W1], t_u=0.1, t_end=0.3)
+    plant = joint_plant(options)
+    plant.reset(q_d[0])
+    q = [plant.data.qpos[0]]
+    for cmd in limit.tau_cmd:
+        plant.step(cmd)
+        q.append(plant.data.qpos[0])
+    e = np.abs(np.array(q) - q_d[:, 0]) / W1
+    replayed = e[t >= 0.1].max()
+    assert replayed == pytest.approx(limit.upper, abs=1e-12)
+    assert limit.solver_value == pytest.approx(limit.upper, abs=1e-6)
+    assert np.all(np.abs(limit.tau_cmd) <= TAU_MAX)
+    assert limit.lower <= limit.upper + 1e-9
+    # judged from t = 0 the limit is the start-up lag; t_u = 0.1 s leaves the joint time to catch up
+    from_start = oracle.limit_on_plant(lambda: joint_plant(options), t, q_d, [W1], t_u=0.0, t_end=0.3)
+    assert limit.upper < 0.5 * from_start.upper
+
+
+def test_limit_is_cached_per_inputs(tmp_path, monkeypatch):
+    monkeypatch.setenv("PPC_GYM_CACHE", str(tmp_path))
+    calls = []
+    t, q_d = ramp(0.2)
+
+    def compute():
+        calls.append(1)
+        return oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.2)
+
+    path = tmp_path / "oracle" / "entry.json"
+    first = oracle._cached(path, "key-a", compute)
+    again = oracle._cached(path, "key-a", compute)
+    assert len(calls) == 1
+    assert again.summary() == first.summary()
+    np.testing.assert_array_equal(again.tau_cmd, first.tau_cmd)
+    assert json.loads(path.read_text())["key"] == "key-a"
+    with pytest.warns(UserWarning, match="made for inputs key-a"):
+        oracle._cached(path, "key-b", compute)  # other inputs: recomputed, not read
+    assert len(calls) == 2
+
+
+def test_bad_window_is_a_clear_error():
+    t, q_d = ramp(0.2)
+    with pytest.raises(ValueError, match="t_end must exceed t_u"):
+        oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.2, t_end=0.1)
+    with pytest.raises(ValueError, match="t_end must lie within the reference"):
+        oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.5)
