@@ -286,6 +286,29 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_oracle(args) -> int:
+    """The physical limit of a task's start-up, bracketed, per payload (cached on disk)."""
+    import json
+
+    from ppc_gym.oracle import format_limit, physical_limit
+    from ppc_gym.plant.sim import PlantOptions
+
+    options = PlantOptions(command_delay=args.command_delay)
+    print(f"{args.task}: smallest worst |e|/w1 over t in [{args.t_u:g}, {args.t_end:g}] s any torques within the "
+          f"effort limits can reach from rest at q_d(0){' (command delay)' if args.command_delay else ''}")
+    limits = []
+    for payload in args.payload:
+        limit = physical_limit(args.task, payload, options, t_u=args.t_u, t_end=args.t_end, use_cache=not args.no_cache)
+        limits.append(limit)
+        print(format_limit(limit), flush=True)
+    if args.out:
+        from ppc_gym.atomic import write_text
+
+        write_text(args.out, json.dumps([lim.summary() for lim in limits], indent=2))
+        print(f"wrote {args.out}")
+    return 0 if all(lim.converged for lim in limits) else 1
+
+
 def cmd_tune(args) -> int:
     from ppc_gym.tasks import load_task
     from ppc_gym.tuning.optuna_tuner import load_search_space, open_study, run_workers, search
@@ -434,6 +457,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--points", type=int, default=12)
     _add_common_flags(p, "output folder (default: runs/sweep_TASK)")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("oracle", help="the physical limit: the start-up error no torque sequence within the effort "
+                                      "limits can beat, bracketed (trajectory optimisation; needs the oracle extra)")
+    p.add_argument("task", help="case1, case2, an env id or a task YAML file")
+    p.add_argument("--payload", type=_floats, default=[0.0], help="comma-separated payloads, kg (default: 0)")
+    p.add_argument("--t-u", type=_finite, default=0.1, help="errors are judged from this time, s (default: 0.1)")
+    p.add_argument("--t-end", type=_finite, default=0.4, help="... to this time, s (default: 0.4)")
+    p.add_argument("--command-delay", action="store_true", help="the plant applies each torque one step late")
+    p.add_argument("--no-cache", action="store_true", help="recompute instead of reading the disk cache")
+    p.add_argument("--out", help="also write the limits as JSON to this file")
+    p.set_defaults(func=cmd_oracle)
 
     p = sub.add_parser("tune", help="Optuna search of the PPC gains (SQLite study by default, resumable; "
                                     "PostgreSQL for many workers)")
