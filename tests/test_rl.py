@@ -79,6 +79,7 @@ def test_cost_penalty_wrapper_applies_and_updates_lambda_from_episode_costs():
     first_episode_cost = costs[:first].sum()
     assert lag.multiplier.history[0] == pytest.approx(2.0 + 0.01 * (first_episode_cost - 1.0))  # cost > budget: up
     assert lag.episodes == plain.episodes == 1 and lag.unsafe_episodes == 1
+    assert lag.bound_episodes == 0  # 0.3 s at 0 kg: the start-up leaves the domain but holds the bounds
     # one 0.3 s episode and the decisions of the next, 0.1 s each
     assert lag.sim_s == pytest.approx(0.3 + 0.1 * (5 - first), abs=0.002)
 
@@ -162,7 +163,9 @@ def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_pat
     record = json.loads((tmp_path / "training.json").read_text())
     returns, lengths = episode_log(tmp_path / "monitor")
     assert record["episodes"] == returns.size >= 1 and record["timesteps"] == 128
-    assert 0 <= record["unsafe_episodes"] <= record["episodes"]
+    assert 0 <= record["bound_episodes"] <= record["unsafe_episodes"] <= record["episodes"]
+    assert len(record["episode_costs"]) == record["episodes"]
+    assert record["unsafe_episodes"] == sum(c > 0 for c in record["episode_costs"])
     assert record["sim_s"] == pytest.approx(record["episodes"] * 1.0, abs=1.0)  # whole 1 s episodes, plus a part
     assert [row["timesteps"] for row in record["curve"]] == [64, 128]
     assert all(row["heldout_worst_error_ratio"] > 0 for row in record["curve"])

@@ -53,7 +53,8 @@ class VecCostPenalty(VecEnvWrapper):
 
     cost_scale defaults to the env's decision_interval. lambda is updated after every
     `update_episodes` finished episodes (all envs together); `lagrangian=False` keeps it at 0.
-    Counts: `episodes`, `unsafe_episodes` (episode cost > 0), `sim_s` (simulated seconds of all envs),
+    Counts: `episodes`, `unsafe_episodes` (episode cost > 0), `bound_episodes` (a bound broken after
+    t_u), `sim_s` (simulated seconds of all envs),
     `episode_costs` (every finished episode's cost, in order).
     """
 
@@ -69,7 +70,7 @@ class VecCostPenalty(VecEnvWrapper):
         self.cost_scale = float(cost_scale if cost_scale is not None else _decision_interval(venv))
         if not self.cost_scale > 0:
             raise ValueError(f"cost_scale must be > 0, got {self.cost_scale}")
-        self.episodes, self.unsafe_episodes, self.sim_s = 0, 0, 0.0
+        self.episodes, self.unsafe_episodes, self.bound_episodes, self.sim_s = 0, 0, 0, 0.0
         self.episode_costs: list[float] = []
         self._pending: list[float] = []
         self._running_cost = np.zeros(self.num_envs)
@@ -93,6 +94,7 @@ class VecCostPenalty(VecEnvWrapper):
             self.sim_s += max(0.0, t - self._last_t[i])
             self._last_t[i] = t
             if dones[i]:
+                self.bound_episodes += info.get("episode_cost_parts", {}).get("bound", 0) > 0
                 self._episode_ended(float(info.get("episode_cost", self._running_cost[i])))
                 self._running_cost[i], self._last_t[i] = 0.0, 0.0
         return obs, rewards.astype(np.float32), dones, infos

@@ -304,7 +304,8 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
               "payload_range": list(training_payload_range(config)), "eval_payloads": config["eval_payloads"],
               "progress_payloads": progress_payloads, "timesteps": int(model.num_timesteps), "wall_s": wall,
               "sim_s": penalty.sim_s, "eval_sim_s": evaluation.eval_sim_s, "episodes": penalty.episodes,
-              "unsafe_episodes": penalty.unsafe_episodes, "episode_costs": penalty.episode_costs,
+              "unsafe_episodes": penalty.unsafe_episodes, "bound_episodes": penalty.bound_episodes,
+              "episode_costs": penalty.episode_costs,
               "stopped_by": budget.reason or "n_timesteps",
               "lagrange_multiplier": penalty.multiplier.history, "best": dict(zip(("unsafe", "worst_error_ratio"),
                                                                                    evaluation.best_key)),
@@ -471,6 +472,7 @@ def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=()
     shipped = {"name": name, "command": command, **{k: record[k] for k in (
         "algo", "seed", "env_id", "payload_range", "eval_payloads", "timesteps", "wall_s", "sim_s", "eval_sim_s",
         "episodes", "unsafe_episodes", "stopped_by", "best", "schedule", "env_kwargs")},
+        "bound_episodes": record.get("bound_episodes"),
         "progress": progress_of(record, counted=False), "lagrange_multiplier_final":
         (record["lagrange_multiplier"] or [None])[-1],
         "held_out": {f"{p:g}": {k: r[k] for k in ("worst_error_ratio", "episode_cost", "cost_parts")}
@@ -513,7 +515,8 @@ class ShippedRL:
         _check_task(problem, config)
         return Tuned(policy=shipped.policy(config), env_kwargs=_policy_env_kwargs(config), sim_s=record["sim_s"],
                      wall_s=record["wall_s"], evaluations=record["episodes"],
-                     unsafe_evaluations=record["unsafe_episodes"], progress=[tuple(p) for p in record["progress"]],
+                     unsafe_evaluations=record["unsafe_episodes"], bound_evaluations=record.get("bound_episodes"),
+                     progress=[tuple(p) for p in record["progress"]],
                      notes=f"shipped {record['algo'].upper()} policy {name} seed {problem.seed} "
                            f"({record['command']}); cost of its training, not spent in this comparison")
 
@@ -545,7 +548,8 @@ class TrainRL:
         env.close()
         return Tuned(policy=policy, env_kwargs=_policy_env_kwargs(config), sim_s=record["sim_s"] + record["eval_sim_s"],
                      wall_s=time.perf_counter() - start, evaluations=record["episodes"],
-                     unsafe_evaluations=record["unsafe_episodes"], progress=progress_of(record),
+                     unsafe_evaluations=record["unsafe_episodes"], bound_evaluations=record["bound_episodes"],
+                     progress=progress_of(record),
                      notes=f"{config['algo'].upper()} trained here, stopped by {record['stopped_by']}")
 
 
