@@ -392,6 +392,8 @@ def cmd_train_rl(args) -> int:
                         ("--sim-budget", args.sim_budget)):
         if value is not None and not value > 0:
             raise ValueError(f"{flag} must be > 0, got {value}")
+    if args.seeds is not None and any(s != int(s) or s < 0 for s in args.seeds):
+        raise ValueError(f"--seeds must be whole numbers >= 0, got {args.seeds}")
     config = load_rl_config(args.config)
     for key, value in (("total_timesteps", args.timesteps), ("wall_budget_s", args.wall_budget),
                        ("sim_budget_s", args.sim_budget), ("seeds", args.seeds)):

@@ -198,7 +198,8 @@ def test_shipped_policy_runs_a_held_out_episode_as_recorded(seed):
     tuned = ShippedRL().tune(problem)
     record = ShippedPolicy("ppo_lag_case1", seed).record
     assert tuned.sim_s == record["sim_s"] and tuned.unsafe_evaluations == record["unsafe_episodes"]
-    config = load_rl_config("ppo_lag_case1")
+    config = ShippedPolicy("ppo_lag_case1", seed).config()
+    assert config["env_kwargs"]["payload_range"] == [0.0, 1.8]
     env = evaluation_env(config, 2.2, **tuned.env_kwargs, terminate_on_bound=False, terminate_on_domain_violation=False)
     outcome = run_episode(tuned.policy, env)
     assert outcome["sim_s"] == pytest.approx(10.0, abs=0.002)

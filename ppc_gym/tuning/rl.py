@@ -446,9 +446,18 @@ class ShippedPolicy:
         record = self.record
         return _algorithm(record["algo"]).load(policies_dir() / f"{self.name}_seed{self.seed}.zip", device="cpu")
 
+    def config(self) -> dict:
+        """The settings the policy was trained with: the shipped YAML's, with the env settings and the
+        schedule taken from the record (so a later edit of the YAML cannot change how the policy acts)."""
+        record, config = self.record, load_rl_config(self.name)
+        config["env_kwargs"] = dict(record["env_kwargs"])
+        config["env_wrapper"] = ([{"ppc_gym.tuning.rl_schedule.StartupSchedule": record["schedule"]}]
+                                 if record["schedule"] is not None else [])
+        return config
+
     def policy(self, config: dict | None = None):
         """obs -> action of the plain env of the record's settings."""
-        config = config or load_rl_config(self.name)
+        config = config or self.config()
         env = evaluation_env(config, 0.0)
         policy = policy_for(self.load(), config, env)
         env.close()
@@ -511,7 +520,7 @@ class ShippedRL:
             raise ValueError(f"the shipped policy {name} seed {problem.seed} was trained on payloads "
                              f"{record['payload_range'][0]:g}-{record['payload_range'][1]:g} kg, the problem's "
                              f"training payloads span {wanted[0]:g}-{wanted[1]:g} kg; train one with the rl-train tuner")
-        config = load_rl_config(name)
+        config = shipped.config()
         _check_task(problem, config)
         return Tuned(policy=shipped.policy(config), env_kwargs=_policy_env_kwargs(config), sim_s=record["sim_s"],
                      wall_s=record["wall_s"], evaluations=record["episodes"],

@@ -1,7 +1,11 @@
 # PPO-Lagrangian gain scheduling on Case 1 (free-space sinusoids) under payloads 0-1.8 kg.
 # The block named by the env id is rl-baselines3-zoo's hyperparameter format: rl-zoo3 trains with it as is,
 #   python -m rl_zoo3.train --algo ppo --env BaxterFreeSinePPC-v0 --gym-packages ppc_gym \
-#     --conf-file tuning/rl/ppo_lag_case1.yaml --vec-env subproc -n 100000 --eval-freq -1
+#     --conf-file tuning/rl/ppo_lag_case1.yaml --vec-env subproc -n 100000 --eval-freq 8000 --eval-episodes 1 \
+#     --n-eval-envs 1 --eval-env-kwargs decision_interval:20 payload_kg:2.1 terminate_on_bound:False \
+#     terminate_on_domain_violation:False
+# (checked with rl_zoo3 2.9.2 and -n 1024: trains, evaluates at the held-out 2.1 kg, saves best_model.zip;
+# its eval reward includes the Lagrangian penalty, as VecCostPenalty wraps its eval env too)
 # `ppc-gym train-rl --config ppo_lag_case1` reads the same block plus the `ppc_gym:` block below
 # (rl-zoo3 ignores it): algorithm, seeds, held-out evaluation payloads and budgets.
 BaxterFreeSinePPC-v0:
