@@ -53,6 +53,7 @@ class Settings:
     variants: tuple[str, ...] = tuple(VARIANTS)
     tune_variant: str = "ideal"  # the plant the tuners simulate while tuning
     jobs: int = 2  # processes for the evaluation runs
+    limit: bool = False  # add the physical limit (ppc_gym.oracle; minutes per payload, then cached)
 
     def __post_init__(self):
         from ppc_gym.plant.model import MAX_PAYLOAD_KG
@@ -368,6 +369,7 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
         for p in settings.train_payloads:
             ax.axvline(p, color="0.8", lw=4, zorder=0)
         ax.axhline(1.0, color="k", ls="--", lw=1, label="bound (|e| = w1)")
+        _draw_limit(ax, folder, variant)
         ax.set_title(f"{variant} plant")
         ax.set_xlabel("payload (kg); grey: training payloads")
         ax.set_yscale("log")
@@ -411,6 +413,20 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     return paths
 
 
+def _draw_limit(ax, folder: Path, variant: str) -> None:
+    """The physical limit (OUT/limit.json, when compare-tuners ran with limit on): the replayed
+    optimum as a black line over the band down to its lower bound."""
+    path = folder / "limit.json"
+    if not path.exists():
+        return
+    rows = sorted((r for r in json.loads(path.read_text()) if r["variant"] == variant), key=lambda r: r["payload_kg"])
+    if rows:
+        p = [r["payload_kg"] for r in rows]
+        ax.fill_between(p, [max(r["lower"], 1e-3) for r in rows], [r["upper"] for r in rows], color="k", alpha=0.12)
+        ax.plot(p, [max(r["upper"], 1e-3) for r in rows], "k-", lw=2,
+                label=f"physical limit, t in [{rows[0]['window_s'][0]:g}, {rows[0]['window_s'][1]:g}] s")
+
+
 # ----- the whole comparison -------------------------------------------------------------------------
 def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = True) -> list[dict]:
     """Tune, evaluate, and write the leaderboard; returns the leaderboard rows."""
@@ -427,12 +443,37 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
     evaluate_all(settings, task, tuned, out)
     rows = per_seed_rows(out)
     board = leaderboard(rows)
+    if settings.limit:
+        board += limit_board(settings, out)
     write_csv(rows, out / "per_seed.csv", ["seed" if f == "seeds" else f for f in LEADERBOARD_FIELDS
                                             if f not in ("worst_held_out_min", "worst_held_out_max")])
     write_csv(board, out / "leaderboard.csv", LEADERBOARD_FIELDS)
     write_text(out / "leaderboard.md", markdown(board, settings))
     if make_figures:
         figures(out, settings)
+    return board
+
+
+def limit_board(settings: Settings, out: Path) -> list[dict]:
+    """The physical limit per variant x payload (OUT/limit.json, drawn by `figures`) and one
+    leaderboard row per variant, tuner "limit": the start-up optimum replayed, an achievable worst
+    |e|/w1 over the oracle's window (figures a limit has no value for are NaN)."""
+    from ppc_gym.oracle import limit_rows
+
+    payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
+    rows = limit_rows(settings.task, payloads, settings.variants)
+    write_text(out / "limit.json", json.dumps(rows, indent=2))
+    board = []
+    for variant in settings.variants:
+        mine = [r for r in rows if r["variant"] == variant]
+        held = [r["upper"] for r in mine if r["payload_kg"] in settings.held_out_payloads]
+        train = [r["upper"] for r in mine if r["payload_kg"] in settings.train_payloads]
+        row = {f: float("nan") for f in LEADERBOARD_FIELDS}
+        row.update({"tuner": "limit", "variant": variant, "seeds": 1, "worst_held_out": max(held),
+                    "worst_held_out_min": max(held), "worst_held_out_max": max(held), "worst_train": max(train),
+                    "held_payloads": float(sum(r["upper"] < 1.0 for r in mine)), "payloads": len(mine),
+                    "contact": False})
+        board.append(row)
     return board
 
 

@@ -119,3 +119,38 @@ def test_bad_window_is_a_clear_error():
         oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.2, t_end=0.1)
     with pytest.raises(ValueError, match="t_end must lie within the reference"):
         oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.5)
+
+
+def test_comparison_carries_the_limit_row_and_draws_it(tmp_path, monkeypatch):
+    """compare-tuners with limit on: one "limit" leaderboard row per variant from the oracle's rows
+    (worst over held-out and training payloads apart), OUT/limit.json, and the line in the figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ppc_gym import comparison
+
+    uppers = {0.0: 0.01, 0.3: 0.05, 1.8: 0.4, 2.2: 0.5}
+
+    def fake_rows(task_name, payloads, variants):
+        assert task_name == "case1" and sorted(payloads) == sorted(uppers)
+        return [{"tuner": "limit", "variant": v, "payload_kg": p, "worst_error_ratio": uppers[p],
+                 "lower": uppers[p] / 2, "upper": uppers[p], "gap": uppers[p] / 2, "converged": True,
+                 "window_s": [0.1, 0.4], "noise_ignored": False} for v in variants for p in payloads]
+
+    monkeypatch.setattr(oracle, "limit_rows", fake_rows)
+    settings = comparison.Settings(task="case1", train_payloads=(0.0, 1.8), held_out_payloads=(0.3, 2.2),
+                                   variants=("ideal", "delay"), limit=True)
+    board = comparison.limit_board(settings, tmp_path)
+    assert [r["variant"] for r in board] == ["ideal", "delay"]
+    assert all(r["tuner"] == "limit" for r in board)
+    assert board[0]["worst_held_out"] == 0.5 and board[0]["worst_train"] == 0.4
+    assert set(comparison.LEADERBOARD_FIELDS) <= set(board[0])
+    assert "limit" in comparison.markdown(board, settings)
+    assert len(json.loads((tmp_path / "limit.json").read_text())) == 8
+    fig, ax = plt.subplots()
+    comparison._draw_limit(ax, tmp_path, "delay")
+    line = [ln for ln in ax.get_lines() if ln.get_label().startswith("physical limit")]
+    assert len(line) == 1 and list(line[0].get_ydata()) == [0.01, 0.05, 0.4, 0.5]
+    plt.close(fig)
