@@ -375,16 +375,17 @@ def learning_curve(seeds: list[tuple[int, list[dict], tuple]], path: Path) -> Pa
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 1, figsize=(6.5, 6))
-    for seed, curve, (returns, _) in seeds:
+    for index, (seed, curve, (returns, _)) in enumerate(seeds):
+        color = f"C{index}"  # one colour per seed in both panels
         if returns.size:
             window = max(1, len(returns) // 20)
             axes[0].plot(np.arange(window - 1, len(returns)), np.convolve(returns, np.ones(window) / window, "valid"),
-                         label=f"seed {seed} (mean of {window})")
+                         color=color, label=f"seed {seed} (mean of {window})")
         for name, style in (("heldout", "-o"), ("train", ":x")):
             key = f"{name}_worst_error_ratio"
             points = [(row["train_sim_s"], row[key]) for row in curve if key in row]
             if points:
-                axes[1].plot(*zip(*points), style, ms=3, label=f"seed {seed}, {name} payloads")
+                axes[1].plot(*zip(*points), style, color=color, ms=3, label=f"seed {seed}, {name} payloads")
     axes[0].set(xlabel="training episode", ylabel="episode return")
     axes[1].axhline(1.0, color="r", lw=0.8)
     axes[1].set(xlabel="simulated seconds of training", ylabel="worst |e|/w1 (deterministic)")
