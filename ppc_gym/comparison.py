@@ -46,7 +46,7 @@ class Settings:
 
     task: str
     tuners: tuple[str, ...] = DEFAULT_TUNERS
-    budget_sim_s: float = 1000.0
+    budget_sim_s: float = 3000.0  # about what the shipped RL policies trained on (median 2940 s)
     train_payloads: tuple[float, ...] = TRAIN_PAYLOADS
     held_out_payloads: tuple[float, ...] = HELD_OUT_PAYLOADS
     seeds: tuple[int, ...] = DEFAULT_SEEDS

@@ -187,3 +187,16 @@ def test_safety_tiers_put_the_bound_first_then_the_target_then_the_domain():
     assert safety_tier(attrs(0.5, domain=0.01)) == 1
     assert safety_tier(attrs(0.7, target=0.6)) == safety_tier(attrs(0.7, 0.01, target=0.6)) == 2
     assert safety_tier(attrs(1.0)) == safety_tier(attrs(0.5, halted=True)) == safety_tier({}) == 3
+
+
+def test_margin_objective_adds_the_worst_ratio_and_unknown_objectives_are_named(tmp_path):
+    from ppc_gym.tuning.optuna_tuner import load_search_space, score
+
+    results = {"rmste": [0.01, 0.02], "w1": [0.05, 0.05], "max_error_ratio": [0.4, 0.7], "halted": False}
+    assert score(results, 10.0) == pytest.approx(0.3)
+    assert score(results, 10.0, objective="margin") == pytest.approx(0.3 + 0.7)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(data_file("tuning", "search/ppc_default.yaml").read_text()
+                   .replace("objective: rmste", "objective: speed"))
+    with pytest.raises(ValueError, match=r"'objective' must be one of \['rmste', 'margin'\], got 'speed'"):
+        load_search_space(bad)

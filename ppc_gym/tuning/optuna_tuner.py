@@ -56,15 +56,25 @@ def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
     target = space.get("target_error_ratio", 1.0)
     if not (isinstance(target, (int, float)) and 0 < target <= 1):
         raise ValueError(f"{path}: 'target_error_ratio' must be a number in (0, 1], got {target!r}")
+    if space.get("objective", "rmste") not in OBJECTIVES:
+        raise ValueError(f"{path}: 'objective' must be one of {list(OBJECTIVES)}, got {space['objective']!r}")
     return space
 
 
-def score(results: dict, penalty: float, domain_excess: float = 0.0) -> float:
-    """Mean RMSTE/w1 plus `penalty` per unit of broken bound, per halt, and per unit of `domain_excess`
-    (the fraction of steps outside the law's domain; added only where the domain is not a constraint)."""
+# What a trial's score measures before the safety penalty: "rmste" (mean RMSTE/w1, accuracy) or
+# "margin" (that plus the worst max |e|/w1 after t_u: distance from the bounds counts as much as
+# accuracy, which keeps room for payloads the search never ran).
+OBJECTIVES = ("rmste", "margin")
+
+
+def score(results: dict, penalty: float, domain_excess: float = 0.0, objective: str = "rmste") -> float:
+    """Mean RMSTE/w1 (plus the worst max |e|/w1 for objective "margin"), plus `penalty` per unit of
+    broken bound, per halt, and per unit of `domain_excess` (the fraction of steps outside the law's
+    domain; added only where the domain is not a constraint)."""
     ratio = np.asarray(results["rmste"]) / np.asarray(results["w1"])
-    excess = max(0.0, max(results["max_error_ratio"]) - 1.0)
-    return float(ratio.mean() + penalty * (excess + (1.0 if results["halted"] else 0.0) + domain_excess))
+    worst = max(results["max_error_ratio"])
+    accuracy = ratio.mean() + (worst if objective == "margin" else 0.0)
+    return float(accuracy + penalty * (max(0.0, worst - 1.0) + (1.0 if results["halted"] else 0.0) + domain_excess))
 
 
 def gains_from_params(base: GainSet, params: dict, n: int, t_u: float, name: str) -> GainSet:
@@ -199,6 +209,7 @@ class Objective:
         self.t_u = float(space.get("t_u", self.base.values.get("t_u", 0.1)))
         self.penalty = float(space.get("violation_penalty", 10.0))
         self.target = float(space.get("target_error_ratio", 1.0))
+        self.objective = space.get("objective", "rmste")
         self.constrained, self.prune = constrained, prune
 
     def _cannot_win(self, best, worst: float, domain: float, halted: bool, value: float) -> bool:
@@ -231,7 +242,7 @@ class Objective:
                 worst, domain = max(worst, max(results["max_error_ratio"])), max(domain, fraction)
                 halted |= bool(results["halted"])
                 excess = 0.0 if self.constrained else fraction
-                value = max(value, score(results, self.penalty, excess))
+                value = max(value, score(results, self.penalty, excess, self.objective))
                 trial.report(value, step)
                 if self.prune and self._cannot_win(best, worst, domain, halted, value):
                     raise optuna.TrialPruned(f"worse than the best completed trial after {payload:g} kg")

@@ -145,7 +145,7 @@ class OptunaTPE:
     parallel = True  # the result is a plain gain set: the comparison may tune seeds in parallel processes
     sampler = "tpe"
     constrained = True
-    target_error_ratio = None  # None: the search space's (1, the bound itself)
+    objective = None  # None: the search space's ("rmste")
 
     def tune(self, problem: TuningProblem) -> Tuned:
         from ppc_gym.tuning.optuna_tuner import load_search_space, search
@@ -154,8 +154,8 @@ class OptunaTPE:
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # a line per trial drowns the comparison's output
         space = load_search_space(SEARCH_SPACES.get(problem.task.name, "ppc_default"))
-        if self.target_error_ratio is not None:
-            space = {**space, "target_error_ratio": self.target_error_ratio}
+        if self.objective is not None:
+            space = {**space, "objective": self.objective}
         start = time.perf_counter()
         study, best = search(problem.task, space, budget_sim_s=problem.budget_sim_s,
                              payloads=list(problem.train_payloads), plant_options=problem.plant_options,
@@ -174,11 +174,10 @@ class OptunaPlainTPE(OptunaTPE):
 
 @register("optuna-margin")
 class OptunaMarginTPE(OptunaTPE):
-    """Constrained TPE that counts a trial feasible only below 0.8 of every bound on the training
-    payloads: a 20 % margin kept for payloads it never ran (the held-out ones reach 2.2 kg, 22 %
-    past the paper's heaviest, 1.8 kg)."""
+    """Constrained TPE whose score adds the worst max |e|/w1 to the mean RMSTE/w1: it buys distance from
+    the bounds on the training payloads, room for payloads it never ran, with some accuracy."""
 
-    target_error_ratio = 0.8
+    objective = "margin"
 
 
 @register("optuna-cmaes")
