@@ -56,6 +56,9 @@ def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
     target = space.get("target_error_ratio", 1.0)
     if not (isinstance(target, (int, float)) and 0 < target <= 1):
         raise ValueError(f"{path}: 'target_error_ratio' must be a number in (0, 1], got {target!r}")
+    weight = space.get("saturation_weight", 0.0)
+    if not (isinstance(weight, (int, float)) and not isinstance(weight, bool) and 0 <= weight < 1e6):
+        raise ValueError(f"{path}: 'saturation_weight' must be a number >= 0, got {weight!r}")
     if space.get("objective", "rmste") not in OBJECTIVES:
         raise ValueError(f"{path}: 'objective' must be one of {list(OBJECTIVES)}, got {space['objective']!r}")
     return space
@@ -67,13 +70,16 @@ def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
 OBJECTIVES = ("rmste", "margin")
 
 
-def score(results: dict, penalty: float, domain_excess: float = 0.0, objective: str = "rmste") -> float:
-    """Mean RMSTE/w1 (plus the worst max |e|/w1 for objective "margin"), plus `penalty` per unit of
-    broken bound, per halt, and per unit of `domain_excess` (the fraction of steps outside the law's
-    domain; added only where the domain is not a constraint)."""
+def score(results: dict, penalty: float, domain_excess: float = 0.0, objective: str = "rmste",
+          saturation_weight: float = 0.0) -> float:
+    """Mean RMSTE/w1 (plus the worst max |e|/w1 for objective "margin") plus `saturation_weight` times
+    the largest fraction of steps a joint's torque was saturated, plus `penalty` per unit of broken
+    bound, per halt, and per unit of `domain_excess` (the fraction of steps outside the law's domain;
+    added only where the domain is not a constraint)."""
     ratio = np.asarray(results["rmste"]) / np.asarray(results["w1"])
     worst = max(results["max_error_ratio"])
     accuracy = ratio.mean() + (worst if objective == "margin" else 0.0)
+    accuracy += saturation_weight * max(results["saturation_fraction"])
     return float(accuracy + penalty * (max(0.0, worst - 1.0) + (1.0 if results["halted"] else 0.0) + domain_excess))
 
 
@@ -210,6 +216,7 @@ class Objective:
         self.penalty = float(space.get("violation_penalty", 10.0))
         self.target = float(space.get("target_error_ratio", 1.0))
         self.objective = space.get("objective", "rmste")
+        self.saturation_weight = float(space.get("saturation_weight", 0.0))
         self.constrained, self.prune = constrained, prune
 
     def _cannot_win(self, best, worst: float, domain: float, halted: bool, value: float) -> bool:
@@ -242,7 +249,7 @@ class Objective:
                 worst, domain = max(worst, max(results["max_error_ratio"])), max(domain, fraction)
                 halted |= bool(results["halted"])
                 excess = 0.0 if self.constrained else fraction
-                value = max(value, score(results, self.penalty, excess, self.objective))
+                value = max(value, score(results, self.penalty, excess, self.objective, self.saturation_weight))
                 trial.report(value, step)
                 if self.prune and self._cannot_win(best, worst, domain, halted, value):
                     raise optuna.TrialPruned(f"worse than the best completed trial after {payload:g} kg")

@@ -14,3 +14,5 @@ violation_penalty: 10.0      # added per unit of max |e|/w1 above 1 (a broken bo
 target_error_ratio: 1.0      # feasible (for TPE's constraint and the gains returned) only below this max |e|/w1
                              # after t_u: 1 is the bound itself, less keeps a margin for unseen payloads
 objective: rmste             # the score: mean RMSTE/w1 ("rmste"), or that plus the worst max |e|/w1 ("margin")
+saturation_weight: 0.1       # per unit of the largest fraction of steps a torque is saturated: without it the widened
+                             # space let the search pick gains that chatter at the torque limits (8-10 s of 10)
