@@ -79,7 +79,8 @@ def score(results: dict, penalty: float, domain_excess: float = 0.0, objective: 
     ratio = np.asarray(results["rmste"]) / np.asarray(results["w1"])
     worst = max(results["max_error_ratio"])
     accuracy = ratio.mean() + (worst if objective == "margin" else 0.0)
-    accuracy += saturation_weight * max(results["saturation_fraction"])
+    if saturation_weight:
+        accuracy += saturation_weight * max(results["saturation_fraction"])
     return float(accuracy + penalty * (max(0.0, worst - 1.0) + (1.0 if results["halted"] else 0.0) + domain_excess))
 
 
