@@ -81,6 +81,16 @@ def _names(text: str) -> list[str]:
     return names
 
 
+def _ints(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated whole numbers, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one whole number")
+    return values
+
+
 def table(results: dict) -> str:
     """The per-joint table printed after a run."""
     head = f"{'joint':>6} {'w1':>7} {'RMSTE':>8} {'max|e|':>8} {'max|e|/w1':>10} {'t out(s)':>8} {'sat':>6}"
@@ -432,6 +442,34 @@ def _algorithm_loader(config):
     return {"ppo": PPO, "sac": SAC}[config["algo"]]
 
 
+def cmd_compare_tuners(args) -> int:
+    from ppc_gym.comparison import DEFAULT_TUNERS, Settings, aims, compare_tuners, markdown
+    from ppc_gym.tasks import load_task
+
+    args.tuners_default = args.tuners is None
+    args.tuners = list(DEFAULT_TUNERS) if args.tuners is None else args.tuners
+
+    tuners = args.tuners
+    if args.tuners_default and "rl" in tuners:
+        from ppc_gym.tuning.rl import SHIPPED
+
+        if load_task(args.task).name not in SHIPPED:  # said, not silently dropped
+            tuners = [t for t in tuners if t != "rl"]
+            print(f"note: no RL policy is shipped for {args.task}; the default tuners leave 'rl' out "
+                  "(--tuners ...,rl-train trains one within the budget)", file=sys.stderr)
+    settings = Settings(task=args.task, tuners=tuple(tuners), budget_sim_s=args.budget,
+                        train_payloads=tuple(args.train_payloads), held_out_payloads=tuple(args.held_out),
+                        seeds=tuple(args.seeds), variants=tuple(args.variants), tune_variant=args.tune_variant,
+                        jobs=args.jobs)
+    out = output_dir(args, Path("runs") / f"tuners_{load_task(args.task).name}")
+    with atomic_dir(out) as tmp:  # the folder appears whole, or not at all
+        board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
+    print(markdown(board, settings))
+    print(aims(board, [v for v in ("ideal", "delay") if v in settings.variants]))
+    print(f"wrote {out}: leaderboard.csv, leaderboard.md, per_seed.csv, figures, tuners/ and runs/")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ppc-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -516,6 +554,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common_flags(p, "output folder (default: runs/rl_CONFIG)", plant=False,
                       seed_help="seed of the evaluation episodes")
     p.set_defaults(func=cmd_train_rl)
+
+    from ppc_gym.comparison import DEFAULT_SEEDS, DEFAULT_TUNERS, HELD_OUT_PAYLOADS, TRAIN_PAYLOADS, VARIANTS, Settings
+
+    p = sub.add_parser("compare-tuners", help="the paper's gains vs hand, Optuna and RL tuning, on held-out payloads")
+    p.add_argument("task", help="case1, case2, an env id or a task YAML file")
+    p.add_argument("--tuners", type=_names, default=None,
+                   help=f"comma-separated tuners (default: {','.join(DEFAULT_TUNERS)}; or module:Class)")
+    p.add_argument("--budget", type=float, default=Settings.budget_sim_s,
+                   help=f"simulated seconds each tuner may spend on the training payloads (default: {Settings.budget_sim_s:g})")
+    p.add_argument("--train-payloads", type=_floats, default=list(TRAIN_PAYLOADS), help="kg, the tuners' only payloads")
+    p.add_argument("--held-out", type=_floats, default=list(HELD_OUT_PAYLOADS), help="kg, never a training payload")
+    p.add_argument("--seeds", type=_ints, default=list(DEFAULT_SEEDS), help="seeds of the stochastic tuners")
+    p.add_argument("--variants", type=_names, default=list(VARIANTS), help=f"plant variants evaluated ({','.join(VARIANTS)})")
+    p.add_argument("--tune-variant", default="ideal", help="plant variant the tuners simulate (default: ideal)")
+    p.add_argument("--jobs", type=int, default=2, help="processes for the evaluation runs (default: 2)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--out", help="output folder (default: runs/tuners_TASK)")
+    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
+    p.set_defaults(func=cmd_compare_tuners)
     return parser
 
 

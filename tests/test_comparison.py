@@ -65,7 +65,7 @@ def test_unknown_tuner_is_named_with_the_choices():
 
 def test_a_tuner_over_its_budget_is_refused(tmp_path):
     settings = Settings(task="case1", tuners=("test-greedy",), seeds=(0,), variants=("ideal",),
-                        held_out_payloads=(1.2,), budget_sim_s=10.0, jobs=1)
+                        held_out_payloads=(1.2,), budget_sim_s=30.0, jobs=1)  # it spends 60 s: past a trial
     with pytest.raises(ValueError, match="over the budget"):
         compare_tuners(settings, tmp_path / "out", make_figures=False)
 
@@ -164,5 +164,27 @@ def test_optuna_spends_its_budget_on_the_training_payloads_only(tmp_path, monkey
     compare_tuners(settings, tmp_path / "out", make_figures=False)
     record = json.loads((tmp_path / "out" / "tuners" / "optuna_seed0" / "tuning.json").read_text())
     assert set(ran) <= {0.0, 1.8} and len(ran) >= 3
-    assert record["sim_s"] == pytest.approx(10.0 * len(ran), rel=1e-3) and record["sim_s"] <= 60.0 * 1.01
+    assert record["sim_s"] == pytest.approx(10.0 * len(ran), rel=1e-3) and record["sim_s"] <= 60.0 + 2 * 10.01
     assert record["evaluations"] >= 2 and record["progress"][-1][0] == pytest.approx(record["sim_s"])
+
+
+@pytest.mark.slow
+def test_readme_leaderboard_reruns_as_shipped(tmp_path):
+    """`ppc-gym compare-tuners case1` with the shipped settings (several minutes) gives the leaderboard the
+    README quotes, docs/results/tuners_case1/leaderboard.csv, figure for figure (wall times aside)."""
+    from ppc_gym.data import data_dir
+
+    shipped_dir = data_dir("tuning").parent / "docs" / "results" / "tuners_case1"
+    settings = json.loads((shipped_dir / "settings.json").read_text())
+    settings = Settings(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings.items()})
+    compare_tuners(settings, tmp_path / "out", make_figures=False)
+    with open(shipped_dir / "leaderboard.csv") as fh:
+        shipped = {(r["tuner"], r["variant"]): r for r in csv.DictReader(fh)}
+    with open(tmp_path / "out" / "leaderboard.csv") as fh:
+        rerun = {(r["tuner"], r["variant"]): r for r in csv.DictReader(fh)}
+    assert rerun.keys() == shipped.keys()
+    for key, row in shipped.items():
+        for field, value in row.items():
+            if field in ("tuning_wall_s",) or field in ("tuner", "variant", "contact"):
+                continue
+            assert float(rerun[key][field]) == pytest.approx(float(value), rel=1e-9, nan_ok=True), (key, field)
