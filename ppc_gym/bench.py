@@ -58,8 +58,8 @@ def closed_loop(task, repeat: int) -> dict:
         loop.run()
 
     run(fast)
-    tau = fast.arrays(keys=("tau",))["tau"]
     plant = fast.plant
+    tau = fast.arrays(keys=("tau",))["tau"] / plant.torque_per_ctrl  # as ctrl (joint torque / gear)
     m, d, adr = plant.model, plant.data, plant.actuators.astype(np.int64)
 
     def bare_c():
@@ -106,8 +106,8 @@ def env_figures(env_id: str, seconds: float, repeat: int) -> dict:
             loop.run_chunk(env.decision_interval, rule)
 
     chunks()
-    tau = loop.arrays(keys=("tau",))["tau"]
     p = env.plant
+    tau = loop.arrays(keys=("tau",))["tau"] / p.torque_per_ctrl  # as ctrl (joint torque / gear)
 
     def bare_c():
         p.reset(env.reference.q[0])

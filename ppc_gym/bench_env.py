@@ -48,8 +48,8 @@ def bench(env_id: str = "BaxterFreeSinePPC-v0", seconds: float = 10.0, repeat: i
         loop.run()
 
     t_loop = _best(closed_loop, repeat)
-    tau = loop.arrays(keys=("tau",))["tau"]
     plant, model, data = env.plant, env.plant.model, env.plant.data
+    tau = loop.arrays(keys=("tau",))["tau"] / plant.torque_per_ctrl  # as ctrl (joint torque / gear)
 
     def bare():
         plant.reset(env.reference.q[0])

@@ -21,6 +21,63 @@ def _as_slice(index: np.ndarray):
     return index
 
 
+ACCEPTED_ACTUATORS = ("<motor>, or <general> with gaintype 'fixed' (gain > 0), biastype 'none' and dyntype 'none' "
+                      "(torque = gear * gain * ctrl)")
+
+
+def _actuator_name(m: mujoco.MjModel, a: int) -> str:
+    return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"#{a}"
+
+
+def _check_torque_motor(m: mujoco.MjModel, a: int) -> None:
+    """A plain torque source: force = gain * ctrl, no bias (position/velocity servos have one),
+    no activation dynamics. Anything else applies its own feedback law on top of the PPC law."""
+    problems = []
+    if m.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE:
+        problems.append(f"dyntype {mujoco.mjtDyn(m.actuator_dyntype[a]).name[6:].lower()!r}")
+    if m.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_FIXED:
+        problems.append(f"gaintype {mujoco.mjtGain(m.actuator_gaintype[a]).name[7:].lower()!r}")
+    elif not m.actuator_gainprm[a, 0] > 0:
+        problems.append(f"gain {m.actuator_gainprm[a, 0]:g}")
+    if m.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE:
+        kind = ("a position servo (kp)" if m.actuator_biasprm[a, 1] != 0 else
+                "a velocity servo (kv)" if m.actuator_biasprm[a, 2] != 0 else "a bias force")
+        problems.append(f"biastype {mujoco.mjtBias(m.actuator_biastype[a]).name[7:].lower()!r}, {kind}")
+    if m.actuator_gear[a, 0] == 0:
+        problems.append("gear 0")
+    if problems:
+        joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0])
+        raise ValueError(f"actuator {_actuator_name(m, a)!r} on joint {joint!r} is not a torque motor "
+                         f"({'; '.join(problems)}); accepted: {ACCEPTED_ACTUATORS}. Leave its joint out "
+                         "with joints=[...] or make it a <motor>")
+
+
+def _torque_per_ctrl(m: mujoco.MjModel, a: int) -> float:
+    return float(m.actuator_gear[a, 0] * m.actuator_gainprm[a, 0])
+
+
+def _effort_limit(m: mujoco.MjModel, a: int, torque_per_ctrl: float) -> float:
+    """Largest |joint torque| the actuator can apply in both directions: ctrlrange x gear x gain,
+    forcerange x gear and the joint's actuatorfrcrange, each where MuJoCo limits it."""
+    low, high = -math.inf, math.inf
+    joint = m.actuator_trnid[a, 0]
+    ranges = [(m.actuator_ctrllimited[a], torque_per_ctrl * m.actuator_ctrlrange[a]),
+              (m.actuator_forcelimited[a], m.actuator_gear[a, 0] * m.actuator_forcerange[a]),
+              (m.jnt_actfrclimited[joint], m.jnt_actfrcrange[joint])]
+    for limited, bounds in ranges:
+        if limited:
+            low, high = max(low, float(bounds.min())), min(high, float(bounds.max()))
+    limit = min(-low, high)
+    name = _actuator_name(m, a)
+    if not math.isfinite(limit):
+        raise ValueError(f"actuator {name!r} has no effort limit: give it ctrlrange (or forcerange), or its joint "
+                         "actuatorfrcrange, so that the law knows the torque it can apply")
+    if not limit > 0:
+        raise ValueError(f"actuator {name!r} cannot apply torque of both signs: its limits allow joint torques in "
+                         f"[{low:g}, {high:g}] N m; the ranges must contain 0 inside them")
+    return limit
+
+
 @dataclass(frozen=True)
 class PlantOptions:
     """Fidelity options of the plant; the defaults are noise-free and undelayed."""
@@ -44,8 +101,12 @@ class Plant:
     """Closed-loop view of a MuJoCo arm: `step(tau)` applies a torque command for one physics step.
 
     Joints are the hinge joints driven by `motor` actuators (all of them by default, or the
-    names given). Commanded torques are clipped to each actuator's ctrlrange (the effort limit)
-    and `saturated` says which joints were clipped on the last step.
+    names given). Commands are joint torques (N m): the actuator's ctrl is tau / (gear * gain),
+    as MuJoCo applies gear * gain * ctrl. The effort limit of a joint is the symmetric part of the
+    torque range that the actuator's ctrlrange, forcerange and its joint's actuatorfrcrange allow
+    (each where limited); commands are clipped to it and `saturated` says which joints were
+    clipped on the last step. Actuators with their own feedback (position, velocity, any bias or
+    activation dynamics) are rejected: they would fight the law.
     """
 
     def __init__(self, model, joints: list[str] | None = None, options: PlantOptions | None = None,
@@ -59,8 +120,12 @@ class Plant:
         self.joint_names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.joint_ids]
         self.qpos_adr = self.model.jnt_qposadr[self.joint_ids].copy()
         self.dof_adr = self.model.jnt_dofadr[self.joint_ids].copy()
-        self.effort_limit = np.abs(self.model.actuator_ctrlrange[self.actuators]).min(axis=1)
+        # The law works in joint torque; MuJoCo applies torque = gear * gain * ctrl (a plain motor).
+        self.torque_per_ctrl = np.array([_torque_per_ctrl(self.model, a) for a in self.actuators])
+        self.effort_limit = np.array([_effort_limit(self.model, a, k) for a, k in
+                                      zip(self.actuators, self.torque_per_ctrl)])
         self._neg_effort_limit = -self.effort_limit
+        self._geared = bool(np.any(self.torque_per_ctrl != 1.0))  # else ctrl is the torque itself
         # Slices instead of index arrays where the addresses are consecutive (the usual case):
         # basic indexing is the cheaper numpy path at every step.
         self._qpos_idx, self._dof_idx, self._ctrl_idx = (_as_slice(a) for a in
@@ -87,15 +152,28 @@ class Plant:
         hinge_motors = [a for a in range(m.nu)
                         if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
                         and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_HINGE]
-        by_joint = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0]): a for a in hinge_motors}
+        by_joint: dict[str, list[int]] = {}
+        for a in hinge_motors:
+            by_joint.setdefault(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0]), []).append(a)
         if joints is None:
             if not hinge_motors:
                 raise ValueError("model has no hinge joint driven by an actuator")
-            return np.array(hinge_motors)
-        missing = [j for j in joints if j not in by_joint]
-        if missing:
-            raise ValueError(f"joints {missing} are not actuated hinge joints; actuated: {sorted(by_joint)}")
-        return np.array([by_joint[j] for j in joints])
+            joints = list(by_joint)
+        else:
+            joints = list(joints)
+            missing = [j for j in joints if j not in by_joint]
+            if missing:
+                raise ValueError(f"joints {missing} are not actuated hinge joints; actuated: {sorted(by_joint)}")
+            repeated = sorted({j for j in joints if joints.count(j) > 1})
+            if repeated:
+                raise ValueError(f"joints must name each joint once, got {repeated} more than once in {joints}")
+        shared = {j: [_actuator_name(m, a) for a in by_joint[j]] for j in joints if len(by_joint[j]) > 1}
+        if shared:
+            raise ValueError(f"each joint must be driven by one actuator; driven by several: {shared}")
+        actuators = [by_joint[j][0] for j in joints]
+        for a in actuators:
+            _check_torque_motor(m, a)
+        return np.array(actuators)
 
     def _robot_bodies(self) -> np.ndarray:
         """Bodies moved by the controlled joints (the arm and what it carries)."""
@@ -151,7 +229,7 @@ class Plant:
         np.not_equal(tau, tau_cmd, out=self.saturated)
         if self.options.command_delay:
             tau, self._tau_prev = self._tau_prev, tau
-        self.data.ctrl[self._ctrl_idx] = tau
+        self.data.ctrl[self._ctrl_idx] = tau / self.torque_per_ctrl if self._geared else tau
         mujoco.mj_step(self.model, self.data)
         self.contact = self._in_contact()
         return tau
