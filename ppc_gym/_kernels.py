@@ -60,12 +60,12 @@ def replay(m_addr, d_addr, ctrl, ctrl_adr, tau):
 @njit(cache=True, nogil=True)  # nogil: batches run one MjData per thread (ppc_gym.batch)
 def run_ppc(m_addr, d_addr, qpos, qvel, ctrl, qpos_adr, dof_adr, ctrl_adr,
             ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom,
-            t_ref, qd_ref, k0, k1, w1, w2, a, c, t_u, effort_limit, torque_per_ctrl, command_delay, tau_prev,
+            t_ref, qd_ref, k0, k1, w1, w2, a, c, t_u, effort_limit, torque_per_ctrl, substeps, command_delay, tau_prev,
             q_noise, dq_noise, saturated_now,
             rec_q, rec_dq, rec_tau, rec_tau_cmd, rec_sat, rec_viol, rec_contact, rec_l1, rec_l2,
             check_events, t_judge, stop_on_bound, stop_on_domain, halt_limit, counts):
-    """Physics steps k0..k1-1 of the PPC closed loop; returns (k, cause) with k the index after the
-    last step run. With check_events, steps are judged as the env judges them (counts per
+    """Control steps k0..k1-1 of the PPC closed loop (each `substeps` physics steps with the command
+    held); returns (k, cause) with k the index after the last step run. With check_events, steps are judged as the env judges them (counts per
     cause: bound, domain, contact, halt) and the loop stops after the first terminating one."""
     n = qpos_adr.size
     tau_cmd = np.empty(n)
@@ -121,8 +121,10 @@ def run_ppc(m_addr, d_addr, qpos, qvel, ctrl, qpos_adr, dof_adr, ctrl_adr,
                 tau[j] = tj
             rec_tau[k, j] = tau[j]
             ctrl[ctrl_adr[j]] = tau[j] / torque_per_ctrl[j]  # Plant.step: joint torque to ctrl
-        _mj_step(m_addr, d_addr)
-        contact = _in_contact(ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom)
+        contact = False
+        for _ in range(substeps):  # Plant.step: the command is held over the physics substeps
+            _mj_step(m_addr, d_addr)
+            contact = _in_contact(ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom) or contact
         rec_contact[k] = contact
         if check_events:
             cause = NONE

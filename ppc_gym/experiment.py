@@ -81,6 +81,7 @@ def results_from_trace(task: Task, trace: Trace, plant: Plant, controller, w1, l
         **trace_metrics(trace, w1, controller.t_u, duration),
         "domain_violation": trace.domain_violation.any(axis=0).tolist(),
         "params": {"controller": controller.params(), "plant": {**asdict(plant.options), "dt": plant.dt,
+                   "timestep_s": plant.physics_dt, "control_period_s": plant.dt, "substeps": plant.substeps,
                    "model": task.model, "effort_limit": plant.effort_limit.tolist(),
                    "armature": plant.model.dof_armature[plant.dof_adr].tolist()}},
     }

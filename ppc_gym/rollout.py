@@ -230,7 +230,7 @@ class ClosedLoop:
             m._address, d._address, d.qpos, d.qvel, d.ctrl, *self._adr,
             v.ncon, v.contact_ptr, v.arena_addr, v.arena, v.contact_stride, v.geom_offset, plant._robot_geom,
             self._t_ref, self._qd, k0, stop, ctrl.w1, ctrl.w2, ctrl.a, ctrl.c, ctrl.t_u, plant.effort_limit,
-            plant.torque_per_ctrl, plant.options.command_delay, plant._tau_prev, q_noise, dq_noise, plant.saturated,
+            plant.torque_per_ctrl, plant.substeps, plant.options.command_delay, plant._tau_prev, q_noise, dq_noise, plant.saturated,
             rec["q"], rec["dq"], rec["tau"], rec["tau_cmd"], rec["saturated"], rec["domain_violation"],
             rec["contact"], rec["lambda1"], rec["lambda2"],
             events is not None, 0.0 if events is None else float(events.t_u),

@@ -3,6 +3,7 @@ saturation at the effort limits, encoder measurements (optional noise and one-st
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import mujoco
@@ -19,6 +20,25 @@ def _as_slice(index: np.ndarray):
     if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
         return slice(int(index[0]), int(index[0]) + index.size)
     return index
+
+
+MAX_PHYSICS_STEP_S = 0.002  # s: coarser steps integrate the law's stiff feedback near its bounds poorly
+
+
+def _control_period(physics_dt: float, control_period_s: float | None) -> tuple[int, float]:
+    """(physics substeps per law update, control period in s); warns on a coarse physics step."""
+    if physics_dt > MAX_PHYSICS_STEP_S:
+        warnings.warn(f"the model's physics timestep is {physics_dt * 1e3:g} ms, coarser than "
+                      f"{MAX_PHYSICS_STEP_S * 1e3:g} ms: the PPC law's feedback stiffens near its bounds and a coarse "
+                      "step can leave the law's domain. Give PlantOptions(timestep_s=0.001, control_period_s=...) "
+                      "to simulate finer (the law may still update more slowly)", UserWarning, stacklevel=3)
+    if control_period_s is None:
+        return 1, physics_dt
+    substeps = round(control_period_s / physics_dt)
+    if substeps < 1 or abs(substeps * physics_dt - control_period_s) > 1e-9 * control_period_s:
+        raise ValueError(f"control_period_s must be a whole multiple (>= 1) of the physics timestep "
+                         f"{physics_dt:g} s, got {control_period_s!r}")
+    return int(substeps), float(control_period_s)
 
 
 ACCEPTED_ACTUATORS = ("<motor>, or <general> with gaintype 'fixed' (gain > 0), biastype 'none' and dyntype 'none' "
@@ -87,6 +107,8 @@ class PlantOptions:
     dq_noise_std: float = 0.0  # rad/s, encoder velocity noise
     command_delay: bool = False  # apply the previous step's command (one-step delay)
     armature: float | None = None  # kg m^2 rotor inertia per joint; None keeps the model's
+    timestep_s: float | None = None  # s, physics step; None keeps the model's <option timestep>
+    control_period_s: float | None = None  # s, law update period (a whole number of physics steps); None: one
 
     def __post_init__(self):
         from ppc_gym.checks import number
@@ -95,10 +117,18 @@ class PlantOptions:
         number(self.dq_noise_std, "dq_noise_std (rad/s)", low=0.0)
         if self.armature is not None:
             number(self.armature, "armature (kg m^2)", low=0.0)
+        for name in ("timestep_s", "control_period_s"):
+            if getattr(self, name) is not None:
+                number(getattr(self, name), f"{name} (s)", low=0.0, low_open=True)
 
 
 class Plant:
-    """Closed-loop view of a MuJoCo arm: `step(tau)` applies a torque command for one physics step.
+    """Closed-loop view of a MuJoCo arm: `step(tau)` applies a torque command for one control period.
+
+    The control period `dt` (the law's update period, the grid of references and traces) is
+    `substeps` physics steps of `physics_dt` (the model's timestep, or `PlantOptions.timestep_s`);
+    by default one. The command is held over the substeps and `contact` says whether any of them
+    touched. A physics step coarser than MAX_PHYSICS_STEP_S draws a warning.
 
     Joints are the hinge joints driven by `motor` actuators (all of them by default, or the
     names given). Commands are joint torques (N m): the actuator's ctrl is tau / (gear * gain),
@@ -114,7 +144,10 @@ class Plant:
         self.model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
         self.data = mujoco.MjData(self.model)
         self.options = options or PlantOptions()
-        self.dt = float(self.model.opt.timestep)
+        if self.options.timestep_s is not None:
+            self.model.opt.timestep = self.options.timestep_s
+        self.physics_dt = float(self.model.opt.timestep)
+        self.substeps, self.dt = _control_period(self.physics_dt, self.options.control_period_s)
         self.actuators = self._find_actuators(joints)
         self.joint_ids = self.model.actuator_trnid[self.actuators, 0].copy()
         self.joint_names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.joint_ids]
@@ -221,7 +254,8 @@ class Plant:
         return q, dq
 
     def step(self, tau_cmd) -> np.ndarray:
-        """Apply a torque command for one physics step; returns the torque actually applied."""
+        """Apply a joint-torque command for one control period (`substeps` physics steps); returns
+        the torque actually applied."""
         tau_cmd = np.asarray(tau_cmd, dtype=float)
         if not all(map(math.isfinite, tau_cmd.tolist())):  # a Python loop beats isfinite().all() at n ~ 7
             raise ValueError(f"torque command must be finite, got {tau_cmd}")
@@ -230,8 +264,15 @@ class Plant:
         if self.options.command_delay:
             tau, self._tau_prev = self._tau_prev, tau
         self.data.ctrl[self._ctrl_idx] = tau / self.torque_per_ctrl if self._geared else tau
-        mujoco.mj_step(self.model, self.data)
-        self.contact = self._in_contact()
+        if self.substeps == 1:
+            mujoco.mj_step(self.model, self.data)
+            self.contact = self._in_contact()
+            return tau
+        contact = False
+        for _ in range(self.substeps):  # zero-order hold: the command is held over the substeps
+            mujoco.mj_step(self.model, self.data)
+            contact = self._in_contact() or contact
+        self.contact = contact
         return tau
 
     def _in_contact(self) -> bool:
