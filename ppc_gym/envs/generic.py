@@ -48,6 +48,8 @@ def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
             raise ValueError(f"reference t must have shape (N,) with N >= 2, got {t.shape}")
         if np.any(np.diff(t) <= 0):
             raise ValueError(f"reference 't' must increase strictly, got {t.tolist()[:8]}{'...' if t.size > 8 else ''}")
+        if t[0] != 0.0:  # the run starts at t = 0 from rest at q_d(0): a later start would be read as 0
+            raise ValueError(f"reference 't' must start at 0 s (the run starts at t = 0 at q_d[0]), got t[0] = {float(t[0])!r}")
         spec = {"kind": "arrays", "t": t.tolist(), "q_d": q_d.tolist()}  # numbers checked by task_from_dict
         return spec, float(t[-1] - t[0]), {}
     if "start" in reference and "goal" in reference:
@@ -57,6 +59,25 @@ def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
                 raise ValueError(f"reference {key} needs {n} joint values, got {np.shape(extra[key])}")
         return {"kind": "planned"}, reference.get("duration_s", "auto"), extra
     raise ValueError(f"reference needs keys ('t', 'q_d') or ('start', 'goal'), got {sorted(reference)}")
+
+
+def _check_joint_range(plant: Plant, spec: dict, extra: dict) -> None:
+    """The reference's points (or start and goal) inside the range of every limited joint."""
+    limited = plant.model.jnt_limited[plant.joint_ids].astype(bool)
+    given = {"reference q_d": spec["q_d"]} if spec["kind"] == "arrays" else \
+        {f"reference {key}": [extra[key]] for key in ("start", "goal")}
+    for what, values in given.items():
+        try:
+            q = np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            continue  # not numbers: task_from_dict names the entries
+        if not np.isfinite(q).all():
+            continue  # task_from_dict names the non-finite entries
+        outside = limited & ((q < plant.q_lower).any(axis=0) | (q > plant.q_upper).any(axis=0))
+        for j in np.flatnonzero(outside):
+            raise ValueError(f"{what} leaves the range of joint {plant.joint_names[j]!r}: it spans "
+                             f"[{q[:, j].min():g}, {q[:, j].max():g}] rad, the joint allows "
+                             f"[{plant.q_lower[j]:g}, {plant.q_upper[j]:g}] rad")
 
 
 def _w1(w1, n: int, planned: bool):
@@ -73,8 +94,9 @@ def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCT
     """The Task of PPCTracking-v0: model, controlled joints, reference and bounds."""
     path = _model_path(model_xml)
     joints = list(joints) if joints is not None else actuated_hinges(path)
-    Plant(path, joints=joints)  # names every joint that is not an actuated hinge
+    plant = Plant(path, joints=joints)  # names every joint that is not an actuated hinge or not a motor
     spec, duration, extra = _reference_spec(reference, len(joints))
+    _check_joint_range(plant, spec, extra)
     planned = spec["kind"] == "planned"
     if planned:
         extra = {"scene": path, **extra}  # the model is its own scene: its non-arm geoms are the obstacles

@@ -35,8 +35,9 @@ def cost_info(counts: dict[str, int]) -> dict[str, float]:
 class PPCTrackingEnv(gym.Env):
     """Track a joint reference with the proposed PPC law; the agent sets the law's gains.
 
-    The law (SPEC 3) runs at every physics step; every `decision_interval` physics steps the
-    agent chooses a_j, c_j and w2_j for every joint. w1_j is the safety bound from the geometry
+    The law (SPEC 3) runs at every control step (`plant.dt`: one physics step unless
+    `PlantOptions(control_period_s=...)` sets physics substeps); every `decision_interval` control
+    steps the agent chooses a_j, c_j and w2_j for every joint. w1_j is the safety bound from the geometry
     and is not an action. With `decision="episode"` an episode is a single step: one gain set
     for the whole run (black-box tuners such as Optuna).
 
@@ -105,12 +106,15 @@ class PPCTrackingEnv(gym.Env):
     ## Arguments
 
     `task` (env id, case name or Task) or, for any arm, `model_xml`, `joints`, `reference`, `w1`
-    (see `ppc_gym.envs.generic`); `gravity_compensation`, `plant_options`; `decision_interval`
-    (physics steps, default 50), `decision` ("step" or "episode"); `a_range`, `c_range`,
+    (see `ppc_gym.envs.generic`); `gravity_compensation`, `plant_options` (also the physics `timestep_s`
+    and the law's `control_period_s`); `decision_interval` (control steps, default 50), `decision` ("step" or "episode"); `a_range`, `c_range`,
     `w2_range`; `t_u`; `initial_gains`; `payload_kg` or `payload_range` (sampled per episode from
     the env's RNG; `reset(options={"payload": kg})` overrides); `duration_s` (cut the reference);
     `speed_limit`; reward and termination settings above; `record_trace` (keep the full trace,
     `trace()`); `render_mode` ("rgb_array", "human"), `width`, `height`.
+
+    As Gymnasium's MuJoCo envs: `env.unwrapped.model` / `.data` (the plant's MjModel / MjData),
+    `.dt` (simulated seconds per env step) and `.frame_skip` (physics steps per env step).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
@@ -189,6 +193,32 @@ class PPCTrackingEnv(gym.Env):
         space = self.gain_space
         return {g: np.clip(vector(gains[g], f"initial_gains[{g!r}]", self.n, low=0.0, low_open=True, broadcast=True),
                            space.ranges[g][:, 0], space.ranges[g][:, 1]) for g in GAINS}
+
+    # ----- MuJoCo-env conventions (as gymnasium.envs.mujoco.MujocoEnv) ----------------------------
+    @property
+    def model(self):
+        """The plant's mujoco.MjModel."""
+        return self.plant.model
+
+    @property
+    def data(self):
+        """The plant's mujoco.MjData (the live simulation state)."""
+        return self.plant.data
+
+    @property
+    def frame_skip(self) -> int:
+        """Physics steps per env step: decision_interval x the plant's substeps per law update (the
+        whole reference with decision="episode"), so that dt = model.opt.timestep x frame_skip."""
+        return self._decision_steps * self.plant.substeps
+
+    @property
+    def dt(self) -> float:
+        """Simulated seconds per env step (the decision period): decision_interval x the control period."""
+        return self._decision_steps * self.plant.dt
+
+    @property
+    def _decision_steps(self) -> int:
+        return self.loop.steps if self.decision == "episode" else self.decision_interval
 
     # ----- gymnasium API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -1,0 +1,111 @@
+"""PPCTracking-v0 on arms that are not Baxter: geared actuators, the MuJoCo-env conventions
+(model, data, dt, frame_skip) and named errors for the generic env's inputs."""
+from pathlib import Path
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import ppc_gym  # noqa: F401  (registers the envs)
+from ppc_gym.plant.sim import PlantOptions
+
+ASSETS = Path(__file__).parent / "assets"
+GEARED = str(ASSETS / "geared_two_link.xml")
+THREE_LINK = str(ASSETS / "three_link_arm.xml")
+T = np.linspace(0.0, 2.0, 21)
+Q_GEARED = np.stack([0.3 + 0.3 * np.sin(np.pi * T), -0.4 + 0.2 * np.sin(np.pi * T)], axis=1)
+Q_THREE = np.stack([0.2 * np.sin(np.pi * T), 0.1 * np.sin(np.pi * T), np.zeros_like(T)], axis=1)
+
+
+def _make(model_xml=GEARED, reference=None, w1=(0.1, 0.1), **kwargs):
+    reference = {"t": T, "q_d": Q_GEARED} if reference is None else reference
+    return gym.make("PPCTracking-v0", model_xml=model_xml, reference=reference, w1=w1, **kwargs)
+
+
+def _run_zero_action(env):
+    env.reset(seed=0)
+    while True:
+        _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+        if terminated or truncated:
+            return terminated, info
+
+
+def test_geared_arm_tracks_with_the_zero_action_in_joint_torque():
+    env = _make(record_trace=True)
+    terminated, info = _run_zero_action(env)
+    assert not terminated and max(info["max_error_ratio"]) < 1.0
+    trace, plant = env.unwrapped.trace(), env.unwrapped.plant
+    np.testing.assert_array_equal(plant.effort_limit, [50.0, 30.0])
+    # the shoulder holds its link up with ~10-30 N m: joint torque, far past its ctrl range of +-1
+    assert 10.0 < np.abs(trace.tau[:, 0]).max() <= 50.0
+    np.testing.assert_allclose(plant.data.qfrc_actuator[plant.dof_adr], trace.tau[-1], rtol=1e-12, atol=1e-12)
+
+
+def test_mujoco_env_conventions_model_data_dt_frame_skip():
+    env = _make(decision_interval=20)
+    u = env.unwrapped
+    assert isinstance(u.model, mujoco.MjModel) and isinstance(u.data, mujoco.MjData)
+    assert u.model is u.plant.model and u.data is u.plant.data
+    assert u.frame_skip == 20 and u.dt == pytest.approx(0.02)
+    env.reset(seed=0)
+    env.step(np.zeros(6))
+    assert u.data.time == pytest.approx(u.dt)  # one env step advances the simulation by dt
+
+
+def test_dt_and_frame_skip_count_physics_substeps():
+    env = _make(decision_interval=10, plant_options=PlantOptions(control_period_s=0.004))
+    u = env.unwrapped
+    assert (u.frame_skip, u.plant.substeps) == (40, 4)
+    assert u.dt == pytest.approx(0.04) == pytest.approx(u.model.opt.timestep * u.frame_skip)
+    env.reset(seed=0)
+    env.step(np.zeros(6))
+    assert u.data.time == pytest.approx(u.dt)
+
+
+def test_episode_decisions_have_the_whole_reference_as_dt():
+    u = _make(decision="episode").unwrapped
+    assert u.frame_skip == u.loop.steps == 2001 and u.dt == pytest.approx(2.001)
+
+
+def test_w1_as_a_numpy_array_is_the_same_as_a_list():
+    as_array = _make(w1=np.array([0.1, 0.15])).unwrapped
+    as_list = _make(w1=[0.1, 0.15]).unwrapped
+    np.testing.assert_array_equal(as_array.w1, as_list.w1)
+    np.testing.assert_array_equal(_make(w1=np.float64(0.1)).unwrapped.w1, [0.1, 0.1])
+
+
+def _nan_q_d():
+    q_d = Q_GEARED.copy()
+    q_d[4, 1] = np.nan
+    return q_d
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"w1": [0.1, 0.1, 0.1]}, r"w1 \(rad\) must be a number or a list of 2 finite numbers.*shape \(3,\)"),
+    ({"reference": {"t": T, "q_d": _nan_q_d()}}, r"reference 'q_d' column 1 \(rad\).*nan.*entries \[4\]"),
+    ({"reference": {"t": T[::-1], "q_d": Q_GEARED}}, r"reference 't' must increase strictly, got \[2.0, 1.9"),
+    ({"reference": {"t": T + 0.5, "q_d": Q_GEARED}}, r"reference 't' must start at 0 s.*got t\[0\] = 0.5"),
+    ({"joints": ["shoulder", "shoulder"], "reference": {"t": T, "q_d": Q_GEARED}},
+     r"joints must name each joint once, got \['shoulder'\]"),
+    ({"reference": {"t": T, "q_d": Q_GEARED + [0.0, 3.0]}},
+     r"reference q_d leaves the range of joint 'elbow': it spans \[2.4, 2.8\] rad, the joint allows "
+     r"\[-2.5, 2.5\] rad"),
+])
+def test_bad_generic_inputs_name_the_argument_what_is_accepted_and_what_was_given(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        _make(**kwargs)
+
+
+def test_planned_start_or_goal_outside_the_joint_range_is_named():
+    with pytest.raises(ValueError, match=r"reference goal leaves the range of joint 'wrist'.*\[2.7, 2.7\]"):
+        gym.make("PPCTracking-v0", model_xml=THREE_LINK, reference={"start": [0, 0, 0], "goal": [0, 0, 2.7]},
+                 speed_limit=1.0)
+
+
+def test_a_position_servo_arm_is_rejected_by_the_env_naming_the_actuator():
+    with pytest.raises(ValueError, match="actuator 'elbow_servo' on joint 'elbow' is not a torque motor"):
+        _make(model_xml=str(ASSETS / "servo_two_link.xml"))
+    env = _make(model_xml=str(ASSETS / "servo_two_link.xml"), joints=["shoulder"], w1=0.1,
+                reference={"t": T, "q_d": Q_GEARED[:, :1]})
+    assert env.unwrapped.plant.joint_names == ["shoulder"]
