@@ -528,7 +528,8 @@ class ShippedRL:
                      unsafe_evaluations=record["unsafe_episodes"], bound_evaluations=record.get("bound_episodes"),
                      progress=[tuple(p) for p in record["progress"]],
                      notes=f"shipped {record['algo'].upper()} policy {name} seed {problem.seed} "
-                           f"({record['command']}); cost of its training, not spent in this comparison")
+                           f"({record['command']}); cost of its training, not spent in this comparison; "
+                           "its corrections start from the hand-tuned gain set, whose own runs come on top")
 
 
 @register("rl-train")
