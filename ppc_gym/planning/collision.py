@@ -47,6 +47,22 @@ def fcl_geometry(gtype: int, size: np.ndarray):
     raise ValueError(f"geom type {mujoco.mjtGeom(gtype).name} is not supported by the collision world")
 
 
+def support_extent(gtype: int, size: np.ndarray, u_local: np.ndarray) -> float:
+    """max over the shape of u . x (x from its centre, u a unit vector in the geom's frame): with
+    it the signed distance of a convex link to a half-space is exact and closed-form."""
+    if gtype == _GEOM.mjGEOM_SPHERE:
+        return float(size[0])
+    if gtype == _GEOM.mjGEOM_CAPSULE:
+        return float(size[0] + size[1] * abs(u_local[2]))
+    if gtype == _GEOM.mjGEOM_CYLINDER:
+        return float(size[1] * abs(u_local[2]) + size[0] * np.sqrt(max(0.0, 1.0 - u_local[2] ** 2)))
+    if gtype == _GEOM.mjGEOM_BOX:
+        return float(np.abs(u_local) @ size[:3])
+    if gtype == _GEOM.mjGEOM_ELLIPSOID:
+        return float(np.linalg.norm(size[:3] * u_local))
+    raise ValueError(f"geom type {mujoco.mjtGeom(gtype).name} is not supported against a plane")
+
+
 def geom_transform(gtype: int, pos: np.ndarray, mat: np.ndarray) -> fcl.Transform:
     R = np.asarray(mat, dtype=float).reshape(3, 3)
     p = np.asarray(pos, dtype=float)
@@ -94,11 +110,13 @@ class CollisionWorld:
         self.links = [self._geom_name(g) for g in self._link_geoms]
         self._link_shapes = [self._fcl_shape(g) for g in self._link_geoms]
         self._links = [fcl.CollisionObject(shape, fcl.Transform()) for shape in self._link_shapes]
+        # MuJoCo planes collide everywhere: exact half-spaces (name, geom, normal, offset), not FCL shapes
+        self._planes: list[tuple[str, int, np.ndarray, float]] = []
         if obstacles is None:
             obstacles = self._mjcf_obstacles(np.flatnonzero(~moving[self.model.geom_bodyid]))
-        if not obstacles:
+        if not obstacles and not self._planes:
             raise ValueError("collision world has no obstacles")
-        self.obstacle_names = [name for name, _, _ in obstacles]
+        self.obstacle_names = [name for name, _, _ in obstacles] + [p[0] for p in self._planes]
         # FCL results name the geometries, not the objects: keep geometry -> name
         self._obstacle_of = {id(shape): name for name, shape, _ in obstacles}
         self._obstacle_objects = [fcl.CollisionObject(shape, tf) for _, shape, tf in obstacles]
@@ -135,6 +153,10 @@ class CollisionWorld:
         for g in self._collidable(geoms):
             if not any(_collides_with(self.model, g, link) for link in self._link_geoms):
                 continue  # MuJoCo never checks this geom against the arm: neither do we
+            if self.model.geom_type[g] == _GEOM.mjGEOM_PLANE:
+                normal = self.data.geom_xmat[g].reshape(3, 3)[:, 2].copy()
+                self._planes.append((self._geom_name(g), int(g), normal, float(normal @ self.data.geom_xpos[g])))
+                continue
             tf = geom_transform(int(self.model.geom_type[g]), self.data.geom_xpos[g], self.data.geom_xmat[g])
             obstacles.append((self._geom_name(g), self._fcl_shape(g), tf))
         return obstacles
@@ -191,6 +213,25 @@ class CollisionWorld:
     # --- queries --------------------------------------------------------------------------------
     def _link_distance(self, i: int) -> tuple[float, str]:
         """Signed distance of link i to the nearest obstacle it may touch (negative: penetration depth)."""
+        fcl_distance = self._fcl_link_distance(i) if self._obstacle_objects else (np.inf, "?")
+        return min(fcl_distance, self._plane_distance(i))
+
+    def _plane_distance(self, i: int) -> tuple[float, str]:
+        """Signed distance of link i to the nearest half-space it may touch (exact, closed form)."""
+        best = (np.inf, "?")
+        if not self._planes:
+            return best
+        g = self._link_geoms[i]
+        R = self.data.geom_xmat[g].reshape(3, 3)
+        gtype, size, centre = int(self.model.geom_type[g]), self.model.geom_size[g], self.data.geom_xpos[g]
+        for name, _, normal, offset in self._planes:
+            if (self.links[i], name) in self._skip:
+                continue
+            d = float(normal @ centre) - offset - support_extent(gtype, size, R.T @ normal)
+            best = min(best, (d, name))
+        return best
+
+    def _fcl_link_distance(self, i: int) -> tuple[float, str]:
         data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
         self._obstacles_of_link[i].distance(self._links[i], data, fcl.defaultDistanceCallback)
         res = data.result
@@ -240,6 +281,8 @@ class CollisionWorld:
 
     def _touching(self, q) -> bool:
         self.pose(q)
+        if any(self._plane_distance(i)[0] < 0.0 for i in range(len(self.links))):
+            return True
         self._link_manager.update()
         data = fcl.CollisionData()
         self._link_manager.collide(self.manager, data, fcl.defaultCollisionCallback)
