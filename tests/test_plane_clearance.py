@@ -65,3 +65,31 @@ def test_env_clearance_next_to_a_plane_is_mujocos_distance(tmp_path):
     world = u.clearance.world
     expected = _mujoco_distance(u.model, mujoco.MjData(u.model), world, q_d[0])
     assert info["min_clearance_m"] == pytest.approx(expected, abs=1e-6)
+
+
+def _arm_on_a_height_field(tmp_path) -> str:
+    xml = ARM.read_text().replace(
+        '<geom name="floor" type="plane" size="2 2 0.05" pos="0 0 -0.2" rgba="0.8 0.8 0.8 1" contype="2" '
+        'conaffinity="1"/>',
+        '<geom name="terrain" type="hfield" hfield="terrain" pos="0 0 -0.2" contype="2" conaffinity="1"/>')
+    xml = xml.replace("<worldbody>", '<asset><hfield name="terrain" nrow="3" ncol="3" '
+                      'elevation="0 1 0 1 0 1 0 1 0" size="1 1 0.05 0.1"/></asset><worldbody>', 1)
+    assert 'name="terrain"' in xml
+    path = tmp_path / "hfield_arm.xml"
+    path.write_text(xml)
+    return str(path)
+
+
+def test_a_height_field_fails_only_where_clearance_or_planning_needs_it(tmp_path):
+    path = _arm_on_a_height_field(tmp_path)
+    t = np.linspace(0.0, 0.5, 6)
+    with pytest.warns(UserWarning, match="min_clearance_m is None for this scene: geom 'terrain' is a hfield"):
+        env = gym.make("PPCTracking-v0", model_xml=path, reference={"t": t, "q_d": np.zeros((6, 3))}, w1=0.2)
+    _, info = env.reset(seed=0)
+    assert info["min_clearance_m"] is None
+    _, _, terminated, _, _ = env.step(np.zeros(9))
+    assert not terminated
+    with pytest.raises(ValueError, match=r"geom 'terrain' is a hfield, which the collision world does not model "
+                                         r"\(it models box, capsule"):
+        gym.make("PPCTracking-v0", model_xml=path, reference={"start": [0, 0, 0], "goal": [0.3, 0.2, 0.1]},
+                 speed_limit=1.0)

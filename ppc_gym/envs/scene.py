@@ -1,6 +1,8 @@
 """What the env needs from the scene besides the plant: arm-to-scene clearance and a renderer."""
 from __future__ import annotations
 
+import warnings
+
 import mujoco
 import numpy as np
 
@@ -14,11 +16,14 @@ class Clearance:
     the planner and the run results (one definition of clearance). None for a scene without obstacles."""
 
     def __init__(self, plant: Plant, model_file):
-        from ppc_gym.planning.collision import CollisionWorld
+        from ppc_gym.planning.collision import CollisionWorld, UnsupportedGeom
 
         self.plant = plant
         try:
             self.world = CollisionWorld(model_file, plant.joint_names)
+        except UnsupportedGeom as exc:  # the run needs no clearance: report none rather than fail
+            warnings.warn(f"min_clearance_m is None for this scene: {exc}", UserWarning, stacklevel=3)
+            self.world = None
         except ValueError as exc:  # a model with nothing but the arm
             if "no obstacles" not in str(exc):
                 raise

@@ -18,6 +18,13 @@ _GEOM = mujoco.mjtGeom
 PLANE_THICKNESS = 0.1  # m: a plane becomes a slab this thick below its surface (FCL planes lack distances)
 
 
+SUPPORTED_GEOMS = "box, capsule, cylinder, sphere, ellipsoid and plane"
+
+
+class UnsupportedGeom(ValueError):
+    """A collidable geom the collision world cannot model; the message names it."""
+
+
 @dataclass(frozen=True)
 class Contact:
     """The closest (or penetrating) pair of a configuration: arm link, obstacle, signed distance."""
@@ -145,7 +152,13 @@ class CollisionWorld:
         return np.array([g for g in geoms if m.geom_contype[g] or m.geom_conaffinity[g]], dtype=int)
 
     def _fcl_shape(self, g: int):
-        return fcl_geometry(int(self.model.geom_type[g]), self.model.geom_size[g])
+        try:
+            return fcl_geometry(int(self.model.geom_type[g]), self.model.geom_size[g])
+        except ValueError:
+            kind = mujoco.mjtGeom(int(self.model.geom_type[g])).name[7:].lower()
+            raise UnsupportedGeom(f"geom {self._geom_name(g)!r} is a {kind}, which the collision world does not model "
+                                  f"(it models {SUPPORTED_GEOMS}); clearance and planning need every collidable "
+                                  "arm and scene geom modelled") from None
 
     def _mjcf_obstacles(self, geoms) -> list[tuple[str, object, fcl.Transform]]:
         mujoco.mj_kinematics(self.model, self.data)  # obstacles are static: pose them once
