@@ -4,12 +4,15 @@ effort limits can reach, bracketed from above and below.
 The arm starts at rest at q_d(0) while the reference is already at full speed, so every controller
 lags at first. Over a start-up window (default: judged from t_u = 0.1 s to 0.4 s) this module finds
 
-* an upper bound: a minimax trajectory optimisation solved to convergence by IPOPT (through
-  casadi), whose optimal torques are replayed through the project's `Plant`; the replayed worst
-  |e|/w1 is the reported upper bound (a torque sequence that achieves it exists: it was run);
-* a lower bound: each joint as a double integrator whose acceleration may take any value that the
-  torque box gives at the states sampled around the start-up (a relaxation: the true set of
-  accelerations lies inside the product of these intervals), one small LP per joint.
+* an upper bound: a minimax trajectory optimisation, IPOPT (through casadi, limited-memory Hessian)
+  then a trust-region SLP (HiGHS) that polishes its point and decides convergence (no decrease left
+  within the trust region); the optimal torques are replayed through the project's `Plant` and the
+  replayed worst |e|/w1 is the reported upper bound (a torque sequence that achieves it was run);
+* a lower bound: the torques linearised about the optimum, their box widened by the most the true
+  torques depart from that linearisation over a box of states around the start-up (sampled), one LP;
+  no start-up that stays in those boxes beats it. It is cheap and loose: the widening multiplies the
+  change of the inertia matrix across the box by the largest acceleration the torque box allows (a
+  wrist's, thousands of rad/s^2), so on Baxter it brackets the limit only from far below.
 
 The optimisation is direct collocation with the exact discrete dynamics: the variables are the
 normalised errors x_k = (q_k - q_d,k)/w1 at every physics step; velocities and accelerations follow
@@ -27,6 +30,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import logging
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -38,11 +42,12 @@ import numpy as np
 
 from ppc_gym.plant.sim import Plant, PlantOptions
 
+log = logging.getLogger(__name__)
 T_U = 0.1  # s: errors are judged from here (the tuners' t_u) ...
 T_END = 0.4  # s: ... to here
 ORACLE_FORMAT = 1  # bump when the computation changes, so that cached limits are recomputed
-IPOPT_TOL = 1e-6  # IPOPT's scaled NLP error; the SLP polish then converges to SLP_TOL
-MAX_ITER = 1500
+IPOPT_TOL = 1e-9  # IPOPT's scaled NLP error (reached on light payloads; heavy ones stop at MAX_ITER)
+MAX_ITER = 600  # IPOPT gets within ~1e-8 of the optimum by then on Case 1; the SLP polish finishes
 SLP_TOL = 1e-7  # merit decrease a converged linearisation may still predict within its trust region
 SLP_RADIUS = 0.01  # trust region of the polish, in units of w1 (x is |e|/w1 per joint and step)
 VIOLATION_TOL = 1e-9  # torque-box violation (relative to the effort limit) a converged point may have
@@ -53,7 +58,7 @@ LOWER_SAMPLES = 8  # random states per step over which the relaxation's slack is
 class Limit:
     """The bracketed limit of one start-up: lower <= true limit <= upper (upper: replayed)."""
 
-    lower: float  # worst |e|/w1 no torque sequence can beat (relaxation)
+    lower: float  # worst |e|/w1 no torque sequence staying in the relaxation's state boxes can beat
     upper: float  # worst |e|/w1 of the optimal torques replayed through the Plant
     solver_value: float  # chi at the optimiser's solution (before the replay)
     converged: bool  # IPOPT reported an optimal solution at its tolerance
@@ -234,7 +239,8 @@ def _torque_function(problem: StartupProblem):
     return Torque()
 
 
-def solve_upper(problem: StartupProblem, tol: float = IPOPT_TOL, max_iter: int = MAX_ITER) -> dict:
+def solve_upper(problem: StartupProblem, tol: float = IPOPT_TOL, max_iter: int = MAX_ITER,
+                x0: np.ndarray | None = None, mu_init: float = 0.1) -> dict:
     """min chi s.t. |x_kj| <= chi on the judged steps and |tau_kj| <= tau_max,j (IPOPT)."""
     ca = _casadi()
     torque = _torque_function(problem)
@@ -248,11 +254,11 @@ def solve_upper(problem: StartupProblem, tol: float = IPOPT_TOL, max_iter: int =
     if problem.delay:  # the first applied torque is the plant's zero "previous command"
         lbg[:problem.n] = ubg[:problem.n] = 0.0
     # start: the arm held still at q_d(0) (feasible unless the payload outweighs the actuators)
-    x0 = ((problem.q_d[:1] - problem.q_d[1:]) / problem.w1).ravel()
+    x0 = _hold_still(problem) if x0 is None else x0
     z0 = np.append(x0, np.abs(x0.reshape(problem.N, problem.n)[problem.judged - 1]).max())
     opts = {"ipopt": {"hessian_approximation": "limited-memory", "tol": tol, "constr_viol_tol": 1e-8,
                       "max_iter": int(max_iter), "print_level": 0, "bound_relax_factor": 0.0,
-                      "mu_strategy": "adaptive"},
+                      "mu_strategy": "adaptive", "mu_init": mu_init},
             "print_time": False}
     solver = ca.nlpsol("limit", "ipopt", {"x": z, "f": chi, "g": g}, opts)
     start = time.perf_counter()
@@ -352,118 +358,93 @@ def replay(plant: Plant, tau_cmd: np.ndarray, q_d: np.ndarray, w1: np.ndarray, p
     return e[judged].max(axis=0)
 
 
-# ----- lower bound: a linear relaxation with frozen inertia -------------------------------------------
-def _split_dynamics(problem: StartupProblem, q: np.ndarray, v: np.ndarray):
-    """f(q, v, a) = Ma(q) a + h(q, v) at one state: (Ma, h) from n + 1 discrete inverse dynamics."""
+# ----- lower bound: a linear relaxation around the optimum ---------------------------------------------
+def _split_dynamics(problem: StartupProblem, q: np.ndarray, v: np.ndarray, a: np.ndarray):
+    """f(q, v, a) = Ma(q) a + h(q, v) at one state: (Ma, f) from n + 1 discrete inverse dynamics."""
     m, d, n, dof = problem.model, problem.data, problem.n, problem.dof_adr
     d.qpos[problem.qpos_adr], d.qvel[dof] = q, v
     d.qacc[:] = 0.0
+    d.qacc[dof] = a
     mujoco.mj_inverse(m, d)
-    h = d.qfrc_inverse[dof].copy()
+    f = d.qfrc_inverse[dof].copy()
     Ma = np.empty((n, n))
     for i in range(n):
-        d.qacc[dof[i]] = 1.0
+        d.qacc[dof[i]] += 1.0
         mujoco.mj_inverse(m, d)
-        Ma[:, i] = d.qfrc_inverse[dof] - h
-        d.qacc[dof[i]] = 0.0
-    return Ma, h
+        Ma[:, i] = d.qfrc_inverse[dof] - f
+        d.qacc[dof[i]] -= 1.0
+    return Ma, f
 
 
-def _linear_h(problem: StartupProblem, q: np.ndarray, v: np.ndarray):
-    """dh/dq, dh/dv at one state (mjd_inverseFD, transposed back)."""
-    nv, sel = problem.model.nv, np.ix_(problem.dof_adr, problem.dof_adr)
-    d = problem.data
-    d.qpos[problem.qpos_adr], d.qvel[problem.dof_adr] = q, v
-    d.qacc[:] = 0.0
-    dq, dv = np.zeros((nv, nv)), np.zeros((nv, nv))
-    mujoco.mjd_inverseFD(problem.model, d, 1e-6, 0, dq, dv, None, None, None, None, None)
-    return dq.T[sel], dv.T[sel]
-
-
-def relaxation(problem: StartupProblem, x_opt: np.ndarray, bound: float, samples: int, seed: int = 0):
-    """Per step k, the dynamics linearised at the optimal state (q_k, v_k), f ~ Ma_k a + h_k + Hq dq
-    + Hv dv, and the most the true f departs from it over a box of states: sum_i |Ma(q) - Ma_k|_ji A_i
-    (A: the largest acceleration the box allows) plus the largest remainder of h. The box is
-    q_d,k +- bound * w1 on judged steps (where every start-up as good as `bound` must be), the optimal
-    q_k +- that on earlier ones, and the optimal v_k +- half a rad/s; `samples` random states per step."""
+def relaxation_slack(problem: StartupProblem, x_opt: np.ndarray, bound: float, samples: int,
+                     seed: int = 0) -> np.ndarray:
+    """(N, n): per step, the most the torque can depart from its linearisation at the optimum over a box
+    of states, sum_i |Ma(q) - Ma_k|_ji 2 A_i (A: the largest acceleration the torque box allows at the
+    optimum) plus the largest remainder at the optimal acceleration. The box is q_d,k +- bound w1 on
+    judged steps (where every start-up as good as `bound` is), the optimal q_k +- max(bound, 1) w1
+    before (an assumption: nothing bounds the error there) and the optimal v_k +- half a rad/s
+    (also an assumption); `samples` random states per step."""
     rng = np.random.default_rng(seed)
-    q = problem.positions(x_opt)[1:]
-    v = np.vstack([np.zeros((1, problem.n)), np.diff(q, axis=0)[:-1] / problem.dt])
-    q = q[:-1]  # states of steps 0..N-1
-    reach = bound * problem.w1
-    steps = []
+    qs = problem.positions(x_opt)  # q_{-1}..q_N
+    nv, sel = problem.model.nv, np.ix_(problem.dof_adr, problem.dof_adr)
+    dq, dv = np.zeros((nv, nv)), np.zeros((nv, nv))
+    judged, reach = set(problem.judged.tolist()), bound * problem.w1
+    reach_before = max(bound, 1.0) * problem.w1  # before t_u nothing bounds the error: a w1-wide box
+    slack, a_max = np.zeros((problem.N, problem.n)), np.zeros(problem.n)
+    parts = []
     for k in range(problem.N):
-        centre_q = problem.q_d[k] if k in set(problem.judged) else q[k]
-        Ma0, h0 = _split_dynamics(problem, q[k], v[k])
-        Hq, Hv = _linear_h(problem, q[k], v[k])
-        dMa, dh = np.zeros_like(Ma0), np.zeros(problem.n)
-        box_q = rng.uniform(centre_q - reach, centre_q + reach, (samples, problem.n))
-        box_q = np.clip(box_q, np.minimum(q[k], centre_q) - reach, np.maximum(q[k], centre_q) + reach)
-        box_v = rng.uniform(v[k] - 0.5, v[k] + 0.5, (samples, problem.n))
-        for qs, vs in zip(box_q, box_v):
-            Ma, h = _split_dynamics(problem, qs, vs)
+        problem._state(qs, k)
+        q, v = problem.data.qpos[problem.qpos_adr].copy(), problem.data.qvel[problem.dof_adr].copy()
+        a = problem.data.qacc[problem.dof_adr].copy()
+        mujoco.mjd_inverseFD(problem.model, problem.data, 1e-6, 0, dq, dv, None, None, None, None, None)
+        Fq, Fv = dq.T[sel], dv.T[sel]
+        Ma0, f0 = _split_dynamics(problem, q, v, a)
+        Minv = np.linalg.inv(Ma0)
+        a_max = np.maximum(a_max, np.abs(Minv @ (f0 - Ma0 @ a)) + np.abs(Minv) @ problem.tau_max)
+        centre = problem.q_d[k] if k in judged else q
+        dMa, rest = np.zeros_like(Ma0), np.zeros(problem.n)
+        r = reach if k in judged else reach_before
+        for qi, vi in zip(rng.uniform(centre - r, centre + r, (samples, problem.n)),
+                          rng.uniform(v - 0.5, v + 0.5, (samples, problem.n))):
+            Ma, f = _split_dynamics(problem, qi, vi, a)
             dMa = np.maximum(dMa, np.abs(Ma - Ma0))
-            dh = np.maximum(dh, np.abs(h - h0 - Hq @ (qs - q[k]) - Hv @ (vs - v[k])))
-        steps.append((Ma0, h0, Hq, Hv, q[k], v[k], dMa, dh))
-    return steps
+            rest = np.maximum(rest, np.abs(f - f0 - Fq @ (qi - q) - Fv @ (vi - v)))
+        parts.append((dMa, rest))
+    for k, (dMa, rest) in enumerate(parts):
+        slack[k] = dMa @ (2.0 * a_max) + rest
+    return slack
 
 
 def lower_bound(problem: StartupProblem, x_opt: np.ndarray, bound: float, samples: int = LOWER_SAMPLES,
                 seed: int = 0) -> float:
-    """min chi over every start-up whose dynamics stay within the relaxation (an LP, HiGHS): a bound
-    below the true limit for start-ups that stay in the relaxation's state boxes."""
+    """min chi over start-ups whose torques lie within their linearisation at the optimum widened by
+    the relaxation's slack, and whose states stay in its boxes (an LP, HiGHS): every start-up in the
+    boxes that keeps the torque box satisfies these constraints, so none does better than this."""
     import scipy.sparse as sp
     from scipy.optimize import Bounds, LinearConstraint, milp
 
-    n, N, dt = problem.n, problem.N, problem.dt
-    steps = relaxation(problem, x_opt, bound, samples, seed)
-    # variables: a_0..a_{N-1}, v_1..v_N, q_1..q_N (each N x n), chi
-    na = N * n
-    A_idx = lambda k: slice(k * n, (k + 1) * n)  # noqa: E731
-    V_idx = lambda k: slice(na + (k - 1) * n, na + k * n)  # v_k, k >= 1  # noqa: E731
-    Q_idx = lambda k: slice(2 * na + (k - 1) * n, 2 * na + k * n)  # noqa: E731
-    nvar = 3 * na + 1
-    rows, lo, hi = [], [], []
-    q0, eye = problem.q_d[0], np.eye(n)
-
-    def row_block(parts, lower, upper):
-        M = sp.lil_matrix((n, nvar))
-        for idx, block in parts:
-            M[:, idx] = block
-        rows.append(M.tocsr())
-        lo.append(lower)
-        hi.append(upper)
-
-    a_max = np.zeros(n)
-    for Ma0, h0, *_ in steps:  # the largest |a| the torque box allows near the optimal states
-        Minv = np.linalg.inv(Ma0)
-        a_max = np.maximum(a_max, np.abs(Minv @ h0) + np.abs(Minv) @ problem.tau_max)
-    for k, (Ma0, h0, Hq, Hv, qk, vk, dMa, dh) in enumerate(steps):
-        slack = dMa @ (2.0 * a_max) + dh  # twice a_max: the wider dynamics allow more than a_max
-        const = h0 - Hq @ qk - Hv @ vk
-        parts = [(A_idx(k), Ma0)]
-        if k >= 1:
-            parts += [(Q_idx(k), Hq), (V_idx(k), Hv)]
-        else:
-            const = const + Hq @ q0  # q_0 = q_d(0), v_0 = 0 are fixed
-        applied = np.zeros(n) if (problem.delay and k == 0) else problem.tau_max
-        row_block(parts, -applied - slack - const, applied + slack - const)
-        # kinematics: v_{k+1} = v_k + dt a_k; q_{k+1} = q_k + dt v_{k+1}
-        kin_v = [(V_idx(k + 1), eye), (A_idx(k), -dt * eye)] + ([(V_idx(k), -eye)] if k >= 1 else [])
-        row_block(kin_v, np.zeros(n), np.zeros(n))
-        kin_q = [(Q_idx(k + 1), eye), (V_idx(k + 1), -dt * eye)] + ([(Q_idx(k), -eye)] if k >= 1 else [])
-        row_block(kin_q, q0 if k == 0 else np.zeros(n), q0 if k == 0 else np.zeros(n))
-    for k in problem.judged:  # |q_k - q_d,k| <= chi w1
-        chi_col = sp.csr_matrix((problem.w1, (np.arange(n), np.full(n, nvar - 1))), shape=(n, nvar))
-        pick = sp.csr_matrix((np.ones(n), (np.arange(n), np.arange(Q_idx(k).start, Q_idx(k).stop))), shape=(n, nvar))
-        rows += [pick + chi_col, pick - chi_col]
-        lo += [problem.q_d[k], np.full(n, -np.inf)]
-        hi += [np.full(n, np.inf), problem.q_d[k]]
-    A = sp.vstack(rows).tocsr()
-    cost = np.zeros(nvar)
+    n, nx = problem.n, problem.nx
+    slack = (relaxation_slack(problem, x_opt, bound, samples, seed) / problem.tau_max).ravel()
+    g = (problem.torques(x_opt) / problem.tau_max).ravel()
+    J = sp.csr_matrix((problem.jacobian_values(x_opt), (problem._jac_rows, problem._jac_cols)), shape=(nx, nx))
+    lo, hi = -np.ones(nx), np.ones(nx)
+    if problem.delay:
+        lo[:n] = hi[:n] = 0.0
+    judged = ((problem.judged[:, None] - 1) * n + np.arange(n)[None, :]).ravel()
+    centre = x_opt.copy()
+    centre[judged] = 0.0  # the boxes: about q_d on judged steps, about the optimum before
+    pick = sp.csr_matrix((np.ones(judged.size), (np.arange(judged.size), judged)), shape=(judged.size, nx))
+    chi = sp.csr_matrix(np.ones((judged.size, 1)))
+    A = sp.vstack([sp.hstack([J, sp.csr_matrix((nx, 1))]), sp.hstack([pick, chi]), sp.hstack([-pick, chi])]).tocsr()
+    d_lo, d_hi = lo - slack - g, hi + slack - g  # the rows hold J d with d = x - x_opt
+    path = np.concatenate([-x_opt[judged], x_opt[judged]])
+    cost = np.zeros(nx + 1)
     cost[-1] = 1.0
-    bounds = Bounds(np.r_[np.full(3 * na, -np.inf), 0.0], np.full(nvar, np.inf))
-    res = milp(cost, constraints=[LinearConstraint(A, np.concatenate(lo), np.concatenate(hi))], bounds=bounds)
+    width = np.full(nx, max(bound, 1.0))
+    width[judged] = bound
+    box = Bounds(np.r_[centre - width - x_opt, 0.0], np.r_[centre + width - x_opt, np.inf])
+    res = milp(cost, constraints=[LinearConstraint(A, np.concatenate([d_lo, path]),
+                                                   np.concatenate([d_hi, np.full(path.size, np.inf)]))], bounds=box)
     if res.x is None:
         raise RuntimeError(f"lower-bound LP failed: {res.message}")
     return float(res.x[-1])
@@ -481,15 +462,23 @@ def limit_on_plant(make_plant: Callable[[], Plant], t: np.ndarray, q_d: np.ndarr
     problem = StartupProblem(plant, t, q_d, w1, t_u, t_end)
     start = time.perf_counter()
     ipopt = solve_upper(problem, tol=tol)
+    if ipopt["status"] not in ("Solve_Succeeded", "Maximum_Iterations_Exceeded"):
+        # IPOPT lost its way (restoration or infeasibility detected); again from where it stopped
+        ipopt = solve_upper(problem, tol=tol, x0=ipopt["x"], mu_init=1e-4)
+    log.info("IPOPT: chi %.6f, %s after %d it, %.1f s", ipopt["chi"], ipopt["status"], ipopt["iterations"],
+             ipopt["wall_s"])
     # IPOPT's limited-memory Hessian stalls short of its tolerance on heavy payloads; a trust-region
     # SLP from its point polishes it and decides convergence (no descent left within the region).
-    upper = solve_slp(problem, ipopt["x"], tol=SLP_TOL, radius=SLP_RADIUS, max_iter=20)
+    upper = solve_slp(problem, ipopt["x"], tol=SLP_TOL, radius=SLP_RADIUS, max_iter=40)
     tau_cmd = problem.commands(problem.torques(upper["x"]))
     fresh = make_plant()
     if noisy:  # the limit is the noise-free one: replay on the same plant without encoder noise
         fresh = Plant(fresh.model, fresh.joint_names, replace(fresh.options, q_noise_std=0.0, dq_noise_std=0.0))
     replayed = replay(fresh, tau_cmd, problem.q_d, problem.w1, payload_kg, problem.judged)
+    log.info("SLP: chi %.6f, %s after %d it, %.1f s; replayed %.6f", upper["chi"], upper["status"],
+             upper["iterations"], upper["wall_s"], replayed.max())
     lower = lower_bound(problem, upper["x"], float(replayed.max()))
+    log.info("lower bound %.6f after %.1f s in all", lower, time.perf_counter() - start)
     status = (f"IPOPT {ipopt['status']} after {ipopt['iterations']} it; "
               f"SLP {upper['status']} after {upper['iterations']} it")
     return Limit(lower=lower, upper=float(replayed.max()), solver_value=upper["chi"], converged=upper["converged"],
@@ -609,7 +598,7 @@ def limit_rows(task_name: str, payloads, variants, t_u: float = T_U, t_end: floa
 
 
 def format_limit(limit: Limit) -> str:
-    rel = limit.gap / limit.upper if limit.upper > 0 else math.nan
-    return (f"{limit.payload_kg:g} kg: {limit.lower:.4f} <= limit <= {limit.upper:.4f} (gap {limit.gap:.4f}, "
-            f"{rel:.0%}; solver {limit.solver_value:.4f}, {'converged' if limit.converged else 'NOT converged'}: "
+    rel = f", {limit.gap / limit.upper:.0%}" if limit.upper > 1e-3 else ""
+    return (f"{limit.payload_kg:g} kg: {limit.lower:.4g} <= limit <= {limit.upper:.4g} (gap {limit.gap:.3g}{rel}; "
+            f"solver {limit.solver_value:.4g}, {'converged' if limit.converged else 'NOT converged'}: "
             f"{limit.status}, {limit.wall_s:.1f} s)")
