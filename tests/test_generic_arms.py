@@ -109,3 +109,31 @@ def test_a_position_servo_arm_is_rejected_by_the_env_naming_the_actuator():
     env = _make(model_xml=str(ASSETS / "servo_two_link.xml"), joints=["shoulder"], w1=0.1,
                 reference={"t": T, "q_d": Q_GEARED[:, :1]})
     assert env.unwrapped.plant.joint_names == ["shoulder"]
+
+
+def _mujoco_clearance(model, qpos_adr, q, links, obstacles) -> float:
+    data = mujoco.MjData(model)
+    data.qpos[qpos_adr] = q
+    mujoco.mj_kinematics(model, data)
+    return min(mujoco.mj_geomDistance(model, data, a, b, 10.0, None) for a in links for b in obstacles)
+
+
+def test_mesh_link_arm_tracks_with_the_zero_action_and_its_clearance_is_mujocos():
+    t = np.linspace(0.0, 2.0, 21)
+    q_d = np.stack([1.0 + 0.3 * np.sin(np.pi * t), 0.6 + 0.3 * np.sin(np.pi * t)], axis=1)
+    env = gym.make("PPCTracking-v0", model_xml=str(ASSETS / "mesh_link_arm.xml"), reference={"t": t, "q_d": q_d},
+                   w1=0.1)
+    u = env.unwrapped
+    model = u.model
+    links = [g for g in range(model.ngeom) if model.geom_bodyid[g] >= 2]  # upper arm and the mesh forearm
+    obstacles = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name) for name in ("table", "block")]
+    assert model.geom_type[links[-1]] == mujoco.mjtGeom.mjGEOM_MESH
+    _, info = env.reset(seed=0)
+    assert info["min_clearance_m"] == pytest.approx(
+        _mujoco_clearance(model, u.plant.qpos_adr, q_d[0], links, obstacles), abs=1e-9)
+    terminated, info = _run_zero_action(env)
+    assert not terminated and max(info["max_error_ratio"]) < 1.0
+    q_end = u.data.qpos[u.plant.qpos_adr]
+    assert u.clearance.min_distance() == pytest.approx(
+        _mujoco_clearance(model, u.plant.qpos_adr, q_end, links, obstacles), abs=1e-9)
+    assert 0.0 < info["min_clearance_m"] < 0.3

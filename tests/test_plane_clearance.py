@@ -80,13 +80,21 @@ def _arm_on_a_height_field(tmp_path) -> str:
     return str(path)
 
 
-def test_a_height_field_fails_only_where_clearance_or_planning_needs_it(tmp_path):
+def test_a_height_field_fails_only_where_planning_needs_it(tmp_path):
+    """The env's clearance comes from MuJoCo's distances there; FCL's planning world names the geom."""
     path = _arm_on_a_height_field(tmp_path)
     t = np.linspace(0.0, 0.5, 6)
-    with pytest.warns(UserWarning, match="min_clearance_m is None for this scene: geom 'terrain' is a hfield"):
-        env = gym.make("PPCTracking-v0", model_xml=path, reference={"t": t, "q_d": np.zeros((6, 3))}, w1=0.2)
+    q_d = np.tile([2.2, 0.9, 0.0], (6, 1))  # the wrist close above the terrain
+    env = gym.make("PPCTracking-v0", model_xml=path, reference={"t": t, "q_d": q_d}, w1=0.2)
     _, info = env.reset(seed=0)
-    assert info["min_clearance_m"] is None
+    model = env.unwrapped.model
+    data = mujoco.MjData(model)
+    data.qpos[:] = q_d[0]
+    mujoco.mj_kinematics(model, data)
+    terrain = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "terrain")
+    links = [g for g in range(model.ngeom) if model.geom_bodyid[g] >= 2]
+    expected = min(mujoco.mj_geomDistance(model, data, g, terrain, 10.0, None) for g in links)
+    assert 0.0 < info["min_clearance_m"] == pytest.approx(expected, abs=1e-9)
     _, _, terminated, _, _ = env.step(np.zeros(9))
     assert not terminated
     with pytest.raises(ValueError, match=r"geom 'terrain' is a hfield, which the collision world does not model "

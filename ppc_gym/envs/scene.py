@@ -13,7 +13,9 @@ RENDER_CAMERA = "render"
 
 class Clearance:
     """Smallest arm-to-scene distance of the plant's current state, from the FCL collision world of
-    the planner and the run results (one definition of clearance). None for a scene without obstacles."""
+    the planner and the run results (one definition of clearance), or from MuJoCo's own distances
+    where the scene has geoms FCL's world does not model (meshes, height fields). None for a scene
+    without obstacles."""
 
     def __init__(self, plant: Plant, model_file):
         from ppc_gym.planning.collision import CollisionWorld, UnsupportedGeom
@@ -21,9 +23,8 @@ class Clearance:
         self.plant = plant
         try:
             self.world = CollisionWorld(model_file, plant.joint_names)
-        except UnsupportedGeom as exc:  # the run needs no clearance: report none rather than fail
-            warnings.warn(f"min_clearance_m is None for this scene: {exc}", UserWarning, stacklevel=3)
-            self.world = None
+        except UnsupportedGeom as exc:  # meshes, height fields: MuJoCo's own distances model them
+            self.world = _mujoco_world(model_file, plant.joint_names, exc)
         except ValueError as exc:  # a model with nothing but the arm
             if "no obstacles" not in str(exc):
                 raise
@@ -34,6 +35,18 @@ class Clearance:
             return None
         p = self.plant
         return self.world.min_distance(p.data.qpos[p.qpos_adr])
+
+
+def _mujoco_world(model_file, joints, reason: Exception):
+    """The MuJoCo-distance world (mj_geomDistance: meshes as their convex hulls, height fields), or
+    None with a warning where it is not available: a run needs no clearance, so it does not fail."""
+    from ppc_gym.planning.mj_collision import MujocoCollisionWorld
+
+    try:
+        return MujocoCollisionWorld(model_file, joints)
+    except (RuntimeError, ValueError) as exc:
+        warnings.warn(f"min_clearance_m is None for this scene: {reason} ({exc})", UserWarning, stacklevel=4)
+        return None
 
 
 class _Renderer:
