@@ -137,3 +137,20 @@ def test_mesh_link_arm_tracks_with_the_zero_action_and_its_clearance_is_mujocos(
     assert u.clearance.min_distance() == pytest.approx(
         _mujoco_clearance(model, u.plant.qpos_adr, q_end, links, obstacles), abs=1e-9)
     assert 0.0 < info["min_clearance_m"] < 0.3
+
+
+def test_mesh_link_arm_tracks_a_planned_reference_with_mujocos_distances():
+    reference = {"start": [0.6, 0.8], "goal": [1.0, 0.4], "planner": {"collision": "mujoco"}}
+    env = gym.make("PPCTracking-v0", model_xml=str(ASSETS / "mesh_link_arm.xml"), reference=reference,
+                   speed_limit=1.0)
+    ref = env.unwrapped.reference
+    np.testing.assert_allclose(ref.q[0], [0.6, 0.8], atol=1e-9)
+    np.testing.assert_allclose(ref.q[-1], [1.0, 0.4], atol=1e-6)
+    terminated, info = _run_zero_action(env)
+    assert not terminated and max(info["max_error_ratio"]) < 1.0 and info["min_clearance_m"] > 0.0
+
+
+def test_planning_with_fcl_names_the_mesh_it_cannot_model():
+    with pytest.raises(ValueError, match="geom 'forearm' is a mesh, which the collision world does not model"):
+        gym.make("PPCTracking-v0", model_xml=str(ASSETS / "mesh_link_arm.xml"),
+                 reference={"start": [0.6, 0.8], "goal": [1.0, 0.4]}, speed_limit=1.0)
