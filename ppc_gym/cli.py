@@ -460,7 +460,7 @@ def cmd_compare_tuners(args) -> int:
     settings = Settings(task=args.task, tuners=tuple(tuners), budget_sim_s=args.budget,
                         train_payloads=tuple(args.train_payloads), held_out_payloads=tuple(args.held_out),
                         seeds=tuple(args.seeds), variants=tuple(args.variants), tune_variant=args.tune_variant,
-                        jobs=args.jobs)
+                        jobs=args.jobs, limit=args.limit)
     out = output_dir(args, Path("runs") / f"tuners_{load_task(args.task).name}")
     with atomic_dir(out) as tmp:  # the folder appears whole, or not at all
         board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
@@ -570,6 +570,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tune-variant", default="ideal", help="plant variant the tuners simulate (default: ideal)")
     p.add_argument("--jobs", type=int, default=2, help="processes for the evaluation runs (default: 2)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--limit", action="store_true", help="add the physical limit (ppc-gym oracle) as a 'limit' row and "
+                                                         "in the figure; minutes per payload until cached")
     p.add_argument("--out", help="output folder (default: runs/tuners_TASK)")
     p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     p.set_defaults(func=cmd_compare_tuners)
