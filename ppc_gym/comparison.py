@@ -13,7 +13,6 @@ folder in the one result format; `leaderboard.csv` is computed from those folder
 from __future__ import annotations
 
 import json
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -475,7 +474,3 @@ def limit_board(settings: Settings, out: Path) -> list[dict]:
                     "contact": False})
         board.append(row)
     return board
-
-
-def default_jobs() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
