@@ -6,6 +6,7 @@ private MjData). Obstacles may instead come from a point cloud (see `ppc_gym.pla
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import fcl
@@ -100,7 +101,48 @@ def _excluded_body_pairs(model) -> set[tuple[int, int]]:
     return pairs
 
 
-class CollisionWorld:
+class SceneWorld:
+    """What both collision worlds (FCL here, MuJoCo's in mj_collision) read of a scene the same way:
+    joints and geoms by name, collidable geoms, and the configuration checks. Needs `model`,
+    `joints`, `lower`, `upper`."""
+
+    @classmethod
+    def from_task(cls, task, margin: float = 0.0):
+        """The world of a task's scene (task.extra["scene"], else its model) in its joints."""
+        scene = task.extra.get("scene") or task.model
+        return cls(scene, task.joints, margin=margin)
+
+    def _joint_id(self, name: str) -> int:
+        j = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if j < 0:
+            raise ValueError(f"joint {name!r} is not in the model")
+        return j
+
+    def _geom_name(self, g: int) -> str:
+        return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+
+    def _collidable(self, geoms) -> np.ndarray:
+        m = self.model
+        return np.array([g for g in geoms if m.geom_contype[g] or m.geom_conaffinity[g]], dtype=int)
+
+    def check_limits(self, q) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (len(self.joints),):
+            raise ValueError(f"configuration needs {len(self.joints)} entries ({self.joints}), got shape {q.shape}")
+        # FCL ends the process (segmentation fault) on a NaN pose; math.isfinite is cheaper than numpy at n ~ 7
+        if not all(map(math.isfinite, q.tolist())):
+            raise ValueError(f"configuration must be finite, got {q.tolist()} ({self.joints})")
+        return q
+
+    def out_of_limits(self, q, tol: float = 1e-9) -> list[str]:
+        """Names of the joints of q outside their range."""
+        q = self.check_limits(q)
+        bad = (q < self.lower - tol) | (q > self.upper + tol)
+        return [f"{self.joints[j]}={q[j]:.4f} not in [{self.lower[j]:.4f}, {self.upper[j]:.4f}]"
+                for j in np.flatnonzero(bad)]
+
+
+class CollisionWorld(SceneWorld):
     """Arm capsules against obstacles, in the joint coordinates of a task (`joints`)."""
 
     def __init__(self, model, joints: list[str], obstacles: list[tuple[str, object, fcl.Transform]] | None = None,
@@ -131,26 +173,7 @@ class CollisionWorld:
         self.manager = _manager(self._obstacle_objects)
         self._link_manager, self._pairwise_links = self._split_links()
 
-    @classmethod
-    def from_task(cls, task, margin: float = 0.0) -> "CollisionWorld":
-        """The world of a task's scene (task.extra["scene"], else its model) in its joints."""
-        scene = task.extra.get("scene") or task.model
-        return cls(scene, task.joints, margin=margin)
-
     # --- building -------------------------------------------------------------------------------
-    def _joint_id(self, name: str) -> int:
-        j = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
-        if j < 0:
-            raise ValueError(f"joint {name!r} is not in the model")
-        return j
-
-    def _geom_name(self, g: int) -> str:
-        return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
-
-    def _collidable(self, geoms) -> np.ndarray:
-        m = self.model
-        return np.array([g for g in geoms if m.geom_contype[g] or m.geom_conaffinity[g]], dtype=int)
-
     def _fcl_shape(self, g: int):
         try:
             return fcl_geometry(int(self.model.geom_type[g]), self.model.geom_size[g])
@@ -198,21 +221,6 @@ class CollisionWorld:
         return _manager(managed), pairwise
 
     # --- posing ---------------------------------------------------------------------------------
-    def check_limits(self, q) -> np.ndarray:
-        q = np.asarray(q, dtype=float)
-        if q.shape != (len(self.joints),):
-            raise ValueError(f"configuration needs {len(self.joints)} entries ({self.joints}), got shape {q.shape}")
-        if not np.all(np.isfinite(q)):  # FCL ends the process (segmentation fault) on a NaN pose
-            raise ValueError(f"configuration must be finite, got {q.tolist()} ({self.joints})")
-        return q
-
-    def out_of_limits(self, q, tol: float = 1e-9) -> list[str]:
-        """Names of the joints of q outside their range."""
-        q = self.check_limits(q)
-        bad = (q < self.lower - tol) | (q > self.upper + tol)
-        return [f"{self.joints[j]}={q[j]:.4f} not in [{self.lower[j]:.4f}, {self.upper[j]:.4f}]"
-                for j in np.flatnonzero(bad)]
-
     def pose(self, q) -> None:
         """Move the arm capsules to configuration q (forward kinematics only)."""
         self.data.qpos[self.qpos_adr] = self.check_limits(q)

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from ppc_gym import compiled
-from ppc_gym.planning.collision import Contact, _collides_with, _excluded_body_pairs
+from ppc_gym.planning.collision import Contact, SceneWorld, _collides_with, _excluded_body_pairs
 from ppc_gym.plant.model import load_model, robot_bodies
 
 FAR = 100.0  # m: distmax of the first pair; every scene here is far smaller
@@ -112,7 +112,7 @@ if compiled.kernels() is not None:  # numba imported and libmujoco's symbols loa
         return hits
 
 
-class MujocoCollisionWorld:
+class MujocoCollisionWorld(SceneWorld):
     """Arm geoms against obstacle geoms of a scene, in the joint coordinates `joints`, distances by
     MuJoCo. Pairs are those of CollisionWorld: every collidable arm geom against every obstacle
     geom that some arm geom may touch (contype/conaffinity), less <contact><exclude> body pairs."""
@@ -165,39 +165,7 @@ class MujocoCollisionWorld:
             lo[g], hi[g] = d.geom_xpos[g] - half, d.geom_xpos[g] + half
         return lo, hi
 
-    @classmethod
-    def from_task(cls, task, margin: float = 0.0) -> "MujocoCollisionWorld":
-        scene = task.extra.get("scene") or task.model
-        return cls(scene, task.joints, margin=margin)
-
-    def _joint_id(self, name: str) -> int:
-        j = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)
-        if j < 0:
-            raise ValueError(f"joint {name!r} is not in the model")
-        return j
-
-    def _geom_name(self, g: int) -> str:
-        return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
-
-    def _collidable(self, geoms) -> np.ndarray:
-        m = self.model
-        return np.array([g for g in geoms if m.geom_contype[g] or m.geom_conaffinity[g]], dtype=int)
-
     # --- the CollisionWorld interface --------------------------------------------------------------
-    def check_limits(self, q) -> np.ndarray:
-        q = np.asarray(q, dtype=float)
-        if q.shape != (len(self.joints),):
-            raise ValueError(f"configuration needs {len(self.joints)} entries ({self.joints}), got shape {q.shape}")
-        if not all(map(math.isfinite, q.tolist())):  # cheaper than np.isfinite at n ~ 7
-            raise ValueError(f"configuration must be finite, got {q.tolist()} ({self.joints})")
-        return q
-
-    def out_of_limits(self, q, tol: float = 1e-9) -> list[str]:
-        q = self.check_limits(q)
-        bad = (q < self.lower - tol) | (q > self.upper + tol)
-        return [f"{self.joints[j]}={q[j]:.4f} not in [{self.lower[j]:.4f}, {self.upper[j]:.4f}]"
-                for j in np.flatnonzero(bad)]
-
     def pose(self, q) -> None:
         """Arm at configuration q (forward kinematics only)."""
         self.data.qpos[self.qpos_adr] = self.check_limits(q)
