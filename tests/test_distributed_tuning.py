@@ -11,13 +11,12 @@ import urllib.request
 
 import optuna
 import pytest
-import yaml
 
 from ppc_gym.cli import main
-from ppc_gym.data import data_file
 from ppc_gym.tasks import load_task
 from ppc_gym.tuning.local_postgres import free_port, missing_reason, throwaway_server
 from ppc_gym.tuning.optuna_tuner import load_search_space, open_storage, open_study, trial_counts
+from test_tuning import small_space  # tests/ is on the path, as for battery.py
 
 WORKER = [sys.executable, "-m", "ppc_gym.cli", "tune-worker"]
 
@@ -29,14 +28,6 @@ def postgres_url():
         pytest.skip(reason)
     with throwaway_server() as url:
         yield url
-
-
-def small_space(tmp_path, payloads=(0.0,)):
-    space = tmp_path / "space.yaml"
-    body = yaml.safe_load(data_file("tuning", "search/ppc_default.yaml").read_text())
-    body["payloads"] = list(payloads)
-    space.write_text(yaml.safe_dump(body))
-    return space
 
 
 def load(url, name):
