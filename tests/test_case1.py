@@ -38,7 +38,7 @@ def test_case1_keeps_every_joint_inside_its_bound_after_t_u(case1):
 
 def test_case1_saturates_only_in_the_start_up_transient(case1):
     # The paper's gains meet a reference that starts at full speed with the arm at rest: S0 and S1
-    # hit their effort limits in the first ~0.7 s (README, "Start-up"); after that, never.
+    # hit their effort limits in the first ~0.7 s (docs/case1.md, "Start-up"); after that, never.
     _, results, trace = case1
     assert not trace.saturated[trace.t >= 1.0].any()
     assert not trace.domain_violation[trace.t >= 1.0].any()

@@ -51,7 +51,7 @@ def test_every_summary_number_equals_the_one_recomputed_from_its_trace(compariso
 
 def test_compare_tells_the_story_of_case1(comparison):
     # Simulated Case 1: the proposed law stays inside its bounds without payload, though its start-up
-    # transient takes lambda2 out of the domain (README, "Start-up"): the outcome says so.
+    # transient takes lambda2 out of the domain (docs/case1.md, "Start-up"): the outcome says so.
     ppc = read_run(comparison / "ppc_0kg")[0]
     assert max(ppc["max_error_ratio"]) < 1 and not ppc["halted"]
     assert outcome(ppc) == "domain-left" and outcome(read_run(comparison / "pid_0kg")[0]) == "out-of-bounds"

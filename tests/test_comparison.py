@@ -171,7 +171,7 @@ def test_optuna_spends_its_budget_on_the_training_payloads_only(tmp_path, monkey
 @pytest.mark.slow
 def test_readme_leaderboard_reruns_as_shipped(tmp_path):
     """`ppc-gym compare-tuners case1` with the shipped settings (several minutes) gives the leaderboard the
-    README quotes, docs/results/tuners_case1/leaderboard.csv, figure for figure (wall times aside)."""
+    docs/tuners.md quotes, docs/results/tuners_case1/leaderboard.csv, figure for figure (wall times aside)."""
     from ppc_gym.data import data_dir
 
     shipped_dir = data_dir("tuning").parent / "docs" / "results" / "tuners_case1"

@@ -1,5 +1,6 @@
-"""The README's numbers, recomputed: each test reruns what the README quotes and checks the figures it
-prints, to the digits printed. A change that moves them must update the README too."""
+"""The documentation's numbers, recomputed: each test reruns what docs/case1.md, docs/shelf.md and
+docs/envs.md quote (the README links there) and checks the figures they print, to the digits printed.
+A change that moves them must update those pages too."""
 import numpy as np
 import pytest
 
@@ -66,11 +67,12 @@ def test_rl_run_as_reported(tmp_path):
 
 
 def test_readme_env_example_prints_what_the_readme_says(capsys):
+    """The example of docs/envs.md (the RL practitioner's start from the README) prints what the page says."""
     import re
     from pathlib import Path
 
-    readme = (Path(__file__).parents[1] / "README.md").read_text()
-    code = re.search(r"```python\n(.*?)```", readme, re.S).group(1)
-    claimed = re.search(r"prints `([^`]+)`", readme[readme.index(code):]).group(1)
-    exec(compile(code, "README.md", "exec"), {})
+    page = (Path(__file__).parents[1] / "docs" / "envs.md").read_text()
+    code = re.search(r"```python\n(.*?)```", page, re.S).group(1)
+    claimed = re.search(r"prints `([^`]+)`", page[page.index(code):]).group(1)
+    exec(compile(code, "docs/envs.md", "exec"), {})
     assert capsys.readouterr().out.strip() == claimed
