@@ -37,8 +37,8 @@ def test_geared_arm_tracks_with_the_zero_action_in_joint_torque():
     assert not terminated and max(info["max_error_ratio"]) < 1.0
     trace, plant = env.unwrapped.trace(), env.unwrapped.plant
     np.testing.assert_array_equal(plant.effort_limit, [50.0, 30.0])
-    # the shoulder holds its link up with ~10-30 N m: joint torque, far past its ctrl range of +-1
-    assert 10.0 < np.abs(trace.tau[:, 0]).max() <= 50.0
+    # the shoulder swings its links with a few N m: joint torque, past its ctrl range of +-1
+    assert 2.0 < np.abs(trace.tau[:, 0]).max() <= 50.0
     np.testing.assert_allclose(plant.data.qfrc_actuator[plant.dof_adr], trace.tau[-1], rtol=1e-12, atol=1e-12)
 
 

@@ -7,6 +7,7 @@ import mujoco
 import numpy as np
 
 from ppc_gym.checks import vector
+from ppc_gym.envs.gains import DEFAULT_RANGES
 from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
 from ppc_gym.tasks import W1_MIN, Task, task_from_dict
@@ -106,3 +107,46 @@ def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCT
         raw["speed_limit"] = vector(speed_limit, "speed_limit (rad/s)", len(joints), low=0.0, low_open=True,
                                     broadcast=True).tolist()
     return task_from_dict(raw, f"{env_id} kwargs")
+
+
+# ----- default gains that fit the arm (docs/arms.md, "Default gains") ----------------------------------
+TORQUE_FRACTION = 1.0  # rho: the linearised law spends rho * effort limit at |e| = w1
+DAMPING_RATIO = 1.0  # zeta of the linearised joint: no overshoot toward the bound
+STEP_FRACTION = 0.1  # kappa: omega * control period, well inside the sampled loop's stability limit
+RANGE_FACTORS = {g: (high / low) ** 0.5 for g, (low, high) in DEFAULT_RANGES.items()}  # as wide as Baxter's
+
+
+def joint_inertia(plant: Plant, q0) -> tuple[np.ndarray, np.ndarray]:
+    """(M_jj, 1 / (M^-1)_jj) of the controlled joints at pose q0 (kg m^2, armature included): the
+    inertia each joint feels with the others held, and with the others free (the smaller)."""
+    model = plant.model
+    data = mujoco.MjData(model)
+    data.qpos[plant.qpos_adr] = q0
+    mujoco.mj_forward(model, data)
+    mass = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, mass)
+    held = np.diag(mass)[plant.dof_adr]
+    free = 1.0 / np.diag(np.linalg.inv(mass))[plant.dof_adr]
+    return held, free
+
+
+def arm_gains(plant: Plant, w1, q0) -> dict[str, np.ndarray]:
+    """The law's gains (a, c, w2 per joint) that fit this arm, from its effort limits, its inertia at
+    q0, the bounds w1 and the control period, by linearising the law about e = 0:
+    tau ~ -K_d (dq + a' e), K_d = pi c / (2 w2^2), a' = pi a / (2 w1), so K_p = K_d a'."""
+    w1 = np.asarray(w1, dtype=float)
+    held, free = joint_inertia(plant, q0)
+    stiffness = TORQUE_FRACTION * plant.effort_limit / w1  # K_p: rho * tau_max at |e| = w1
+    # the sampled loop: K_d h / (free inertia) <= 2 zeta kappa, the others moving with the joint
+    omega = np.minimum(np.sqrt(stiffness / held), STEP_FRACTION * free / (held * plant.dt))
+    damping = 2.0 * DAMPING_RATIO * held * omega  # K_d
+    a = omega / (2.0 * DAMPING_RATIO) * 2.0 * w1 / np.pi  # a' = K_p / K_d = omega / (2 zeta)
+    w2 = np.pi * plant.effort_limit / (4.0 * damping)  # the law's torque is tau_max at |lambda2| = w2 / 2
+    c = 2.0 * damping * w2 ** 2 / np.pi
+    return {"a": a, "c": c, "w2": w2}
+
+
+def arm_ranges(gains: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Action ranges centred (on the log scale) on the given gains, as wide as DEFAULT_RANGES: the
+    zero action is these gains."""
+    return {g: np.stack([v / RANGE_FACTORS[g], v * RANGE_FACTORS[g]], axis=1) for g, v in gains.items()}

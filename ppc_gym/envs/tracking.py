@@ -11,6 +11,7 @@ from gymnasium import spaces
 from ppc_gym.checks import flag, number, vector
 from ppc_gym.control import ProposedPPC
 from ppc_gym.envs.gains import GAINS, GainSpace, chi_at
+from ppc_gym.envs.generic import arm_gains, arm_ranges
 from ppc_gym.envs.scene import Clearance
 from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
@@ -44,7 +45,9 @@ class PPCTrackingEnv(gym.Env):
     ## Action space
 
     `Box(-1, 1, (3n,), float32)`, mapped on log scales to the ranges `a_range`, `c_range`,
-    `w2_range` (a (low, high) pair or one per joint): x = -1 is low, x = 1 is high.
+    `w2_range` (a (low, high) pair or one per joint): x = -1 is low, x = 1 is high. The ranges below
+    are those of tasks with a gain set (Baxter's); on any other arm the ranges are as wide but centred on
+    gains fitted to the arm (`ppc_gym.envs.generic.arm_gains`, docs/arms.md), which the zero action sets.
 
     | index | gain | default range | meaning |
     |---|---|---|---|
@@ -141,8 +144,12 @@ class PPCTrackingEnv(gym.Env):
         self._check_settings(decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode,
                              width, height)
         self.decision_interval, self.decision = int(decision_interval), decision
-        self.gain_space = GainSpace(n, a_range, c_range, w2_range)
-        defaults = _task_gains(self.task)
+        # a task with a gain set (Baxter's) keeps it and DEFAULT_RANGES; any other arm gets gains fitted to it
+        fitted = None if "ppc" in self.task.gains else arm_gains(self.plant, self.w1, self.reference.q[0])
+        given = {"a": a_range, "c": c_range, "w2": w2_range}
+        ranges = given if fitted is None else {g: arm_ranges(fitted)[g] if given[g] is None else given[g] for g in GAINS}
+        self.gain_space = GainSpace(n, ranges["a"], ranges["c"], ranges["w2"])
+        defaults = _task_gains(self.task) if fitted is None else dict(fitted)
         self.t_u = number(t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U), "t_u (s)", low=0.0,
                           low_open=True)
         self.initial_gains = self._initial_gains(initial_gains or defaults)
@@ -426,9 +433,7 @@ def _resolve_task(task, model_xml, joints, reference, w1, speed_limit) -> Task:
 
 
 def _task_gains(task: Task) -> dict:
-    """The task's default PPC gains (a, c, w2, t_u) when it names a gain set, else the middle of the ranges."""
-    if "ppc" not in task.gains:
-        return {"a": 10.0, "c": 30.0, "w2": 3.0}
+    """The PPC gains (a, c, w2, t_u) of the task's gain set."""
     from ppc_gym.tuning.gains import load_gain_set
 
     values = load_gain_set(task.gains["ppc"]).values
