@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import math
 import os
+from types import FunctionType
 
 import llvmlite.binding as _llvm
 import mujoco
 import numpy as np
 from numba import njit, types
 
-from ppc_gym.compiled import BOUND, CONTACT, DOMAIN, HALF_PI, HALT, NONE, NONFINITE, RATIO_MAX
+from ppc_gym.compiled import BOUND, CONTACT, DOMAIN, HALT, NONE, NONFINITE
+from ppc_gym.control import law as _law_source
 
 
 def _load_libmujoco() -> bool:
@@ -28,6 +30,23 @@ def _load_libmujoco() -> bool:
 
 if not _load_libmujoco():
     raise ImportError("no libmujoco library next to the mujoco bindings")
+
+
+
+def _compile_law() -> dict:
+    """numba.njit applied to the law's own functions (ppc_gym.control.law), each compiled in a namespace
+    where the law functions it calls are the compiled ones: one source for the Python and compiled loops.
+    (numba's cache checks only the source file of the function it loads: after editing law.py, delete
+    the __pycache__ entries of this module and of law.py.)"""
+    namespace = dict(vars(_law_source))
+    for name in _law_source.NUMBA_ORDER:
+        source = getattr(_law_source, name)
+        namespace[name] = njit(cache=True, nogil=True)(FunctionType(source.__code__, namespace, name, source.__defaults__))
+    return {name: namespace[name] for name in _law_source.NUMBA_ORDER}
+
+
+LAW = _compile_law()  # the compiled law functions by name (tests/test_compiled.py holds them equal to law's)
+alpha, joint_law = LAW["alpha"], LAW["joint_law"]
 
 # By symbol name, so that numba can cache the compiled loop (a ctypes pointer would be baked in).
 _mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
@@ -72,7 +91,7 @@ def run_ppc(m_addr, d_addr, qpos, qvel, ctrl, qpos_adr, dof_adr, ctrl_adr,
     tau = np.empty(n)
     for k in range(k0, k1):
         t = t_ref[k]
-        al = 0.5 - 0.5 * math.cos(math.pi * t / t_u) if t < t_u else 1.0
+        al = alpha(t, t_u)
         violated = False
         for j in range(n):
             qj = qpos[qpos_adr[j]]
@@ -83,28 +102,13 @@ def run_ppc(m_addr, d_addr, qpos, qvel, ctrl, qpos_adr, dof_adr, ctrl_adr,
                 dqj += dq_noise[k - k0, j]
             rec_q[k, j] = qj
             rec_dq[k, j] = dqj
-            l1 = al * (qj - qd_ref[k, j])
-            r1 = l1 / w1[j]
-            out1 = abs(r1) >= RATIO_MAX
-            if out1:
-                r1 = RATIO_MAX if r1 > 0 else -RATIO_MAX
-            chi = math.tan(HALF_PI * r1)
-            l2 = al * dqj + a[j] * chi
-            r2 = l2 / w2[j]
-            out2 = abs(r2) >= RATIO_MAX
-            if out2:
-                r2 = RATIO_MAX if r2 > 0 else -RATIO_MAX
-            half_angle = HALF_PI * r2
-            cos = math.cos(half_angle)
-            beta = 1.0 / (w2[j] * cos * cos)
-            delta = math.tan(half_angle)
-            tj = -c[j] * beta * delta
+            tj, l1, l2, outside = joint_law(al, qj - qd_ref[k, j], dqj, w1[j], w2[j], a[j], c[j])
             tau_cmd[j] = tj
             rec_tau_cmd[k, j] = tj
             rec_l1[k, j] = l1
             rec_l2[k, j] = l2
-            rec_viol[k, j] = out1 or out2
-            violated = violated or out1 or out2
+            rec_viol[k, j] = outside
+            violated = violated or outside
         for j in range(n):
             if not math.isfinite(tau_cmd[j]):
                 return k, NONFINITE  # Plant.step raises; the caller does so from here

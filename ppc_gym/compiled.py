@@ -22,17 +22,13 @@ ends the process; the arm models here stay far from such limits.
 from __future__ import annotations
 
 import ctypes
-import math
 from functools import lru_cache
 
 import mujoco
 import numpy as np
 
-from ppc_gym.control.base import RATIO_MAX
-
 # Event codes returned by `run_ppc` (the first step that ends a chunk) and their names.
 NONE, BOUND, DOMAIN, CONTACT, HALT, NONFINITE = 0, 1, 2, 3, 4, 5
-HALF_PI = 0.5 * math.pi
 CAUSES = {NONE: None, BOUND: "bound", DOMAIN: "domain", CONTACT: "contact", HALT: "halt", NONFINITE: "nonfinite"}
 
 # A box (4 contacts, one island) then spheres landing one by one: ncon differs from every other

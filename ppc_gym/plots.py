@@ -10,6 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ppc_gym.atomic import save_figure  # noqa: E402
+from ppc_gym.control.law import alpha_curve  # noqa: E402
 
 COLORS = {"ppc": "tab:blue", "pid": "tab:red", "funnel": "tab:green"}
 
@@ -37,7 +38,7 @@ def errors_with_bounds(runs: list[tuple[dict, dict]], path: str | Path, joints: 
         t_u = max((r["t_u"] or 0.0) for r, _ in runs)
         if t_u > 0:  # before t_u the law bounds alpha*e, so the raw error may reach w1/alpha
             t = np.linspace(1e-3, t_u, 100)
-            loose = np.minimum(w1 / (0.5 - 0.5 * np.cos(np.pi * t / t_u)), 10 * w1)
+            loose = np.minimum(w1 / alpha_curve(t, t_u), 10 * w1)
             ax.fill_between(t, -loose, loose, color="0.95", zorder=0, label="±w1/α (t < t_u)" if j == joints[0] else None)
         for results, a in runs:
             kind = results.get("controller_kind", results["controller"])

@@ -11,7 +11,7 @@ from ppc_gym.plant import Plant
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.rollout import ClosedLoop, EventRule
 from ppc_gym.tasks import load_task
-from ppc_gym.tuning.gains import build_controller
+from ppc_gym.control.gain_sets import build_controller
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba or the mjData layout probe unavailable")
 
@@ -56,20 +56,41 @@ def test_compiled_trace_equals_python_trace_bit_for_bit(case, payload, options):
     assert np.abs(traces[0]["tau"]).max() > 1.0  # the law did work: the comparison is not of zeros
 
 
+def test_compiled_law_functions_equal_the_law_module_bit_for_bit():
+    """numba.njit of ppc_gym.control.law's functions (the compiled loop's law) returns exactly what the
+    Python functions return: inside, on the edge of and far outside the domain, before and after t_u."""
+    from ppc_gym import _kernels
+    from ppc_gym.control import law
+
+    rng = np.random.default_rng(4)
+    for _ in range(2000):
+        t, t_u = rng.uniform(0, 0.3), rng.choice([0.05, 0.1, 0.2])
+        w1, w2, a, c = rng.uniform(0.01, 0.2), rng.uniform(0.5, 5.0), rng.uniform(1, 100), rng.uniform(1, 300)
+        e, dq = rng.normal(0, w1), rng.normal(0, 2 * w2)  # |e| past w1 and |lambda2| past w2 in part
+        al = law.alpha(t, t_u)
+        assert _kernels.alpha(t, t_u) == al
+        assert _kernels.LAW["chi"](al * e, w1) == law.chi(al * e, w1)
+        assert _kernels.LAW["torque"](dq, w2, c) == law.torque(dq, w2, c)
+        assert _kernels.joint_law(al, e, dq, w1, w2, a, c) == law.joint_law(al, e, dq, w1, w2, a, c)
+    assert _kernels.LAW["guard"](1.5) == law.guard(1.5) == (law.RATIO_MAX, True)
+
+
 def test_compiled_loop_follows_the_reference_law_ppc_law():
-    """Every recorded step of the compiled loop is ppc_law (the numpy statement of SPEC 3) at the
-    measured state, to 1e-12 relative."""
+    """Every recorded step of the compiled loop is ppc_law (the law of docs/method.md over all joints)
+    at the measured state, bit for bit."""
     from ppc_gym.control import ppc_law
 
     loop = _loop(load_task("case1"), PlantOptions(dq_noise_std=1e-2), True, duration_s=2.0)
     loop.reset(payload_kg=1.8, seed=1)
     loop.run()
     rec, law, ref = loop.arrays(), loop.controller, loop.reference
+    assert rec["domain_violation"].any()  # the start-up leaves the domain: the guard is compared too
     for k in range(0, loop.steps, 7):
         tau, lambda1, lambda2, violation = ppc_law(ref.t[k], rec["q"][k], rec["dq"][k], ref.q[k], law.w1, law.w2,
                                                    law.a, law.c, law.t_u)
-        np.testing.assert_allclose(rec["tau_cmd"][k], tau, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(rec["lambda2"][k], lambda2, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(rec["tau_cmd"][k], tau)
+        np.testing.assert_array_equal(rec["lambda1"][k], lambda1)
+        np.testing.assert_array_equal(rec["lambda2"][k], lambda2)
         np.testing.assert_array_equal(rec["domain_violation"][k], violation)
 
 

@@ -3,9 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# Largest |ratio| of a transformed error to its bound that the laws evaluate: tan and log stay
-# finite (tan(pi/2 * RATIO_MAX) ~ 6.4e3) and the torque saturates at the plant instead.
-RATIO_MAX = 0.9999
+from ppc_gym.control.law import RATIO_MAX  # the largest |ratio| the laws evaluate (PPC's and the funnel's)
 
 
 def per_joint(value, n: int, name: str) -> np.ndarray:

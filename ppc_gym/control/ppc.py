@@ -1,49 +1,23 @@
-"""The proposed model-free PPC law (Li, Gao, Zhang, Symmetry 2026, section 4), signs as in SPEC 3.
+"""The proposed model-free PPC law (Li, Gao, Zhang, Symmetry 2026, section 4) as a controller.
 
-    alpha   = 1/2 - 1/2 cos(pi t / t_u)  (t < t_u), 1 after
-    lambda1 = alpha e,            e = q - q_d
-    chi     = tan(pi lambda1 / (2 w1))
-    theta   = -a chi
-    lambda2 = alpha dq - theta
-    beta    = 1 / (w2 cos^2(pi lambda2 / (2 w2)))
-    delta   = tan(pi lambda2 / (2 w2))
-    tau     = -c beta delta
+The law itself, with its signs, is `ppc_gym.control.law` (docs/method.md, "The proposed law"); this module
+holds its state between steps and its gains.
 """
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 
-from ppc_gym.control.base import RATIO_MAX, Controller, positive
+from ppc_gym.control import law
+from ppc_gym.control.base import Controller, positive
+from ppc_gym.control.law import DEFAULT_T_U
+from ppc_gym.settings import GainFile, Positive, PositivePerJoint
 
-
-def alpha(t, t_u: float):
-    """Error tuning function: 0 at t = 0, rising smoothly to 1 at t = t_u and 1 after."""
-    t = np.asarray(t, dtype=float)
-    return np.where(t < t_u, 0.5 - 0.5 * np.cos(np.pi * np.minimum(t, t_u) / t_u), 1.0)
-
-
-HALF_PI = 0.5 * math.pi
-
-
-def ppc_law(t: float, q, dq, q_d, w1, w2, a, c, t_u: float):
-    """The law over arrays of joints: (tau, lambda1, lambda2, domain_violation).
-
-    The plain statement of SPEC 3 with its domain guard (ratios held inside +-RATIO_MAX).
-    `ProposedPPC.__call__` computes the same per joint in floats, which is 3x faster on 7 joints;
-    the tests hold the two equal.
-    """
-    al = float(alpha(t, t_u))
-    lambda1 = al * (np.asarray(q, float) - q_d)
-    r1 = lambda1 / w1
-    chi = np.tan(HALF_PI * np.clip(r1, -RATIO_MAX, RATIO_MAX))
-    lambda2 = al * np.asarray(dq, float) + a * chi
-    r2 = lambda2 / w2
-    half_angle = HALF_PI * np.clip(r2, -RATIO_MAX, RATIO_MAX)
-    beta = 1.0 / (w2 * np.cos(half_angle) ** 2)
-    tau = -c * beta * np.tan(half_angle)
-    return tau, lambda1, lambda2, (np.abs(r1) >= RATIO_MAX) | (np.abs(r2) >= RATIO_MAX)
+# The public names of the law over arrays (the notebooks and tests import them from here).
+alpha = law.alpha_curve
+ppc_law = law.law_over_joints
 
 
 def _floats(x) -> list:
@@ -60,7 +34,21 @@ class ProposedPPC(Controller):
 
     name = "ppc"
 
-    def __init__(self, w1, w2, a, c, t_u: float = 1.0, n: int | None = None):
+    class Gains(GainFile):
+        """A PPC gain set: w2, a, c per joint (a list, or one number for every joint) and t_u."""
+
+        controller: Literal["ppc"]
+        w2: PositivePerJoint
+        a: PositivePerJoint
+        c: PositivePerJoint
+        t_u: Positive = DEFAULT_T_U
+
+    @classmethod
+    def from_gains(cls, gains: dict, n: int, w1, dt: float, effort_limit=None) -> "ProposedPPC":
+        """The law for n joints from a gain set's values; w1 is the task's."""
+        return cls(w1=w1, n=n, **gains)
+
+    def __init__(self, w1, w2, a, c, t_u: float = DEFAULT_T_U, n: int | None = None):
         n = n if n is not None else int(np.size(w1))
         super().__init__(n)
         self.w1 = positive(w1, n, "w1")
@@ -70,9 +58,9 @@ class ProposedPPC(Controller):
         self._t_u = float(t_u)
         self._reset_state()
 
-    # The hot path (__call__) is `ppc_law` transcribed per joint in floats, and keeps lambda1,
-    # lambda2 and the domain flags as Python lists (a loop over 7 floats costs ~13 us where the
-    # ~20 numpy calls of ppc_law on 7-vectors cost ~35 us); the attributes hand them out as arrays.
+    # __call__ runs law.joint_law per joint in floats and keeps lambda1, lambda2 and the domain flags
+    # as Python lists (a loop over 7 floats is faster than numpy calls on 7-vectors); the attributes
+    # hand them out as arrays.
     @property
     def lambda1(self) -> np.ndarray:
         return np.array(self._lambda1)
@@ -113,39 +101,25 @@ class ProposedPPC(Controller):
         self._reset_state()
 
     def alpha(self, t: float) -> float:
-        return 0.5 - 0.5 * math.cos(math.pi * t / self._t_u) if t < self._t_u else 1.0
+        return law.alpha(t, self._t_u)
 
     def transformed_errors(self, t: float, q, dq, q_d) -> tuple[np.ndarray, np.ndarray]:
-        """(lambda1, lambda2) for a state, without the domain guard."""
+        """(lambda1, lambda2) for a state (chi guarded as in the law, so both stay finite)."""
         al = self.alpha(t)
-        lambda1 = al * (np.asarray(q) - q_d)
-        chi = np.tan((0.5 * np.pi) * lambda1 / self.w1)
-        return lambda1, al * np.asarray(dq) + self.a * chi
+        lambda1 = al * (np.asarray(q, float) - q_d)
+        return lambda1, law.lambda2(al * np.asarray(dq, float), self.a, law.chis(lambda1, self.w1))
 
     def __call__(self, t, q, dq, q_d, dq_d=None) -> np.ndarray:
         al = self.alpha(t)
-        lambda1, lambda2, violation, tau = [], [], [], []
+        joint_law = law.joint_law
+        tau, lambda1, lambda2, violation = [], [], [], []
         for qj, q_dj, dqj, w1j, w2j, aj, cj in zip(_floats(q), _floats(q_d), _floats(dq), self.w1.tolist(),
                                                      self.w2.tolist(), self.a.tolist(), self.c.tolist()):
-            l1 = al * (qj - q_dj)
-            r1 = l1 / w1j
-            out1 = abs(r1) >= RATIO_MAX  # the guard of base.guard, inlined: this loop is the hot path
-            if out1:
-                r1 = RATIO_MAX if r1 > 0 else -RATIO_MAX
-            chi = math.tan(HALF_PI * r1)
-            l2 = al * dqj + aj * chi
-            r2 = l2 / w2j
-            out2 = abs(r2) >= RATIO_MAX
-            if out2:
-                r2 = RATIO_MAX if r2 > 0 else -RATIO_MAX
-            half_angle = HALF_PI * r2
-            cos = math.cos(half_angle)
-            beta = 1.0 / (w2j * cos * cos)
-            delta = math.tan(half_angle)
-            tau.append(-cj * beta * delta)
+            tj, l1, l2, outside = joint_law(al, qj - q_dj, dqj, w1j, w2j, aj, cj)
+            tau.append(tj)
             lambda1.append(l1)
             lambda2.append(l2)
-            violation.append(out1 or out2)
+            violation.append(outside)
         self._lambda1, self._lambda2, self._violation = lambda1, lambda2, violation
         self.violated = True in violation
         return np.array(tau)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ppc_gym.control.base import RATIO_MAX
+from ppc_gym.control.law import chis as chi_at  # chi per joint, guarded (the env's name)
+from ppc_gym.control.law import lambda2
 
 GAINS = ("a", "c", "w2")
 DEFAULT_RANGES = {"a": (1.0, 100.0), "c": (1.0, 300.0), "w2": (0.5, 20.0)}
@@ -70,7 +71,7 @@ class GainSpace:
         top; the law then flags the violation itself.
         """
         x = np.array(x, dtype=float).reshape(3, self.n)
-        need = np.abs(alpha_dq + self.value("a", x[0]) * chi) / margin
+        need = np.abs(lambda2(alpha_dq, self.value("a", x[0]), chi)) / margin
         changed = need > self.value("w2", x[2])  # all joints at once: most actions need no projection
         for j in np.flatnonzero(changed):
             x[0, j], x[2, j] = self._nearest(j, x[0, j], x[2, j], alpha_dq[j], chi[j], margin)
@@ -78,7 +79,7 @@ class GainSpace:
 
     def _needed_w2_coord(self, j: int, xa, alpha_dq: float, chi: float, margin: float) -> np.ndarray:
         a = np.exp(self._log_low["a"][j] + 0.5 * (np.asarray(xa) + 1.0) * self._log_span["a"][j])
-        need = np.abs(alpha_dq + a * chi) / margin
+        need = np.abs(lambda2(alpha_dq, a, chi)) / margin
         with np.errstate(divide="ignore"):
             return 2.0 * (np.log(need) - self._log_low["w2"][j]) / self._log_span["w2"][j] - 1.0
 
@@ -100,6 +101,4 @@ class GainSpace:
         return best
 
 
-def chi_at(lambda1: np.ndarray, w1: np.ndarray) -> np.ndarray:
-    """chi = tan(pi lambda1 / (2 w1)) with the law's guard, so that it stays finite."""
-    return np.tan(0.5 * np.pi * np.clip(lambda1 / w1, -RATIO_MAX, RATIO_MAX))
+__all__ = ["GAINS", "GainSpace", "chi_at"]
