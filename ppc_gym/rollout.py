@@ -251,6 +251,11 @@ class ClosedLoop:
         """The record of the last step for key (one of KEYS)."""
         return self._rec[key][self.k - 1]
 
+    def records(self, key: str) -> np.ndarray:
+        """The whole preallocated record of key (one of KEYS), live: rows 0..k-1 are the steps run so
+        far, later rows are stale. No copy: for compiled readers such as the env's accounting."""
+        return self._rec[key]
+
     def arrays(self, start: int = 0, stop: int | None = None, keys=KEYS) -> dict[str, np.ndarray]:
         """Records of steps start..stop-1 as arrays (N, n), or (N,) for contact (copies)."""
         stop = self.k if stop is None else min(stop, self.k)

@@ -9,6 +9,9 @@ import numpy as np
 from ppc_gym.plant import Plant
 
 RENDER_CAMERA = "render"
+# m: running_min skips a link only when its bound clears the minimum by this much, well above FCL's
+# distance error (FCL and MuJoCo's distances agree to 8e-6 m on the shelf)
+SKIP_MARGIN_M = 1e-4
 
 
 class Clearance:
@@ -29,12 +32,89 @@ class Clearance:
             if "no obstacles" not in str(exc):
                 raise
             self.world = None
+        self._reach = _reach_bounds(self.world)
+        self._ref_q = self._ref_d = self._ref_x = self._ref_r = None  # per link: its last FCL query
 
     def min_distance(self) -> float | None:
         if self.world is None:
             return None
         p = self.plant
         return self.world.min_distance(p.data.qpos[p.qpos_adr])
+
+    def running_min(self, current: float | None) -> float | None:
+        """min(current, the clearance now), the same number as with min_distance(), with FCL asked
+        only about the links that may come closer than `current`. A link's distance falls at most as
+        far as its points move (distances are 1-Lipschitz in motion), so link i is skipped when
+        d_i(q_i) less that motion since q_i, its last FCL configuration, stays above current: first
+        with reach[i] . |q - q_i| (reach: a point's largest distance from each joint's axis), then
+        with the motion forward kinematics gives (_moved)."""
+        if self.world is None or self._reach is None:
+            now = self.min_distance()
+            return now if current is None or now is None else min(current, now)
+        q, world = self.plant.data.qpos[self.plant.qpos_adr], self.world
+        if self._ref_q is None or current is None or not current > 0.0:
+            ask = np.ones(len(world.links), dtype=bool)
+        else:
+            floor = current + SKIP_MARGIN_M  # "not above" rather than "below": NaN asks FCL (which rejects it)
+            ask = ~(self._ref_d - (self._reach * np.abs(q - self._ref_q)).sum(axis=1) > floor)
+            if ask.any():
+                ask &= ~(self._ref_d - self._moved(q) > floor)
+            if not ask.any():
+                return current
+        world.pose(q)
+        if self._ref_q is None:
+            links = len(world.links)
+            self._ref_q, self._ref_d = np.zeros((links, q.size)), np.zeros(links)
+            self._ref_x, self._ref_r = np.zeros((links, 3)), np.zeros((links, 9))
+        now = np.inf
+        for i in np.flatnonzero(ask).tolist():
+            d = world._link_distance(i)[0]
+            now = min(now, d)
+            g = world._link_geoms[i]
+            self._ref_q[i], self._ref_x[i], self._ref_r[i] = q, world.data.geom_xpos[g], world.data.geom_xmat[g]
+            self._ref_d[i] = d if d >= 0.0 else -np.inf  # a penetration depth is only a lower bound: no skip
+        now = float(now)  # with every link asked, as world.min_distance(q)
+        return now if current is None else min(current, now)
+
+    def _moved(self, q) -> np.ndarray:
+        """Per link, the farthest any of its points moved since its last FCL configuration: a point
+        c + R u (|u| <= rbound) moves at most |dc| + ||dR||_F rbound."""
+        world, links = self.world, self.world._link_geoms
+        world.data.qpos[world.qpos_adr] = q
+        mujoco.mj_kinematics(world.model, world.data)
+        return (np.linalg.norm(world.data.geom_xpos[links] - self._ref_x, axis=1)
+                + np.linalg.norm(world.data.geom_xmat[links] - self._ref_r, axis=1) * world.model.geom_rbound[links])
+
+
+def _reach_bounds(world) -> np.ndarray | None:
+    """reach[i, j]: an upper bound, over every configuration, of the distance of link geom i's points
+    from joint j's axis (0 where joint j does not move it): the sum of the distances between the
+    hinge anchors down the chain, then to the geom's centre, plus its bounding radius. None where the
+    bound is not derived (not an FCL world, or a chain with a joint other than a hinge)."""
+    from ppc_gym.planning.collision import CollisionWorld
+
+    if not isinstance(world, CollisionWorld):
+        return None
+    m = world.model
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)  # distances between rigidly joined points are the same in every pose
+    column = {int(j): c for c, j in enumerate(world.joint_ids)}
+    reach = np.zeros((len(world._link_geoms), len(world.joint_ids)))
+    for i, g in enumerate(world._link_geoms):
+        hinges, body = [], int(m.geom_bodyid[g])
+        while body > 0:  # the joints above the geom, nearest first
+            for jnt in range(m.body_jntadr[body] + m.body_jntnum[body] - 1, m.body_jntadr[body] - 1, -1):
+                if m.jnt_type[jnt] != mujoco.mjtJoint.mjJNT_HINGE:
+                    return None
+                hinges.append(jnt)
+            body = int(m.body_parentid[body])
+        length, point = float(m.geom_rbound[g]), d.geom_xpos[g]
+        for jnt in hinges:
+            length += float(np.linalg.norm(point - d.xanchor[jnt]))
+            point = d.xanchor[jnt]
+            if jnt in column:
+                reach[i, column[jnt]] = length
+    return reach
 
 
 def _mujoco_world(model_file, joints, reason: Exception):

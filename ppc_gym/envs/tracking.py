@@ -36,7 +36,7 @@ def cost_info(counts: dict[str, int]) -> dict[str, float]:
 class PPCTrackingEnv(gym.Env):
     """Track a joint reference with the proposed PPC law; the agent sets the law's gains.
 
-    The law (SPEC 3) runs at every control step (`plant.dt`: one physics step unless
+    The law (docs/method.md, "The proposed law") runs at every control step (`plant.dt`: one physics step unless
     `PlantOptions(control_period_s=...)` sets physics substeps); every `decision_interval` control
     steps the agent chooses a_j, c_j and w2_j for every joint. w1_j is the safety bound from the geometry
     and is not an action. With `decision="episode"` an episode is a single step: one gain set
@@ -170,6 +170,13 @@ class PPCTrackingEnv(gym.Env):
         self.render_mode, self._width, self._height, self._renderer = render_mode, int(width), int(height), None
         self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / (self.decision_interval * self.plant.dt)))}
         self._stats = None
+        # fast: per-step accounting compiled and FCL clearance skipped where a bound allows it; False
+        # takes the plain numpy path, which gives the same numbers (the tests compare the two)
+        self._kernels = _accounting_kernels()
+        self.fast = self._kernels is not None
+        self._rates = np.empty(self.loop.steps)  # the cost rate of each physics step of a decision
+        self._events = EventRule(t_u=self.t_u, stop_on_bound=self.terminate_on_bound,
+                                 stop_on_domain=self.terminate_on_domain_violation, halt_limit=self.halt_limit)
 
     # ----- settings -------------------------------------------------------------------------------
     @staticmethod
@@ -250,14 +257,17 @@ class PPCTrackingEnv(gym.Env):
             raise RuntimeError("the episode is over: call reset()")
         x, clipped = self._validated(action)
         x, projected = self._admissible(x)
-        self._gains = self.gain_space.to_gains(x)
-        self.law.set_gains(**self._gains)
+        self._gains = g = self.gain_space.to_gains(x)
+        # as law.set_gains(**g) without its checks (16 us a decision): to_gains gives finite, positive
+        # float arrays of n entries by construction, which set_gains would keep as they are
+        self.law.a, self.law.c, self.law.w2 = g["a"], g["c"], g["w2"]
         k0 = self.loop.k
         steps = self.loop.steps - k0 if self.decision == "episode" else self.decision_interval
         cause, counts = self._run(steps)
         reward = self._account(k0, cause)
         obs = self._observation()
-        if cause is None and not np.all(np.isfinite(obs)):
+        finite = bool(np.isfinite(obs).all())
+        if cause is None and not finite:
             cause, counts["unstable"] = "unstable", 1
             reward -= self.violation_penalty
         terminated = cause is not None
@@ -268,7 +278,7 @@ class PPCTrackingEnv(gym.Env):
         if self._stats.over:  # episode totals, as safe-RL loggers read them
             info["episode_cost"] = self._stats.cost_total
             info["episode_cost_parts"] = dict(self._stats.cost_parts)
-        return np.nan_to_num(obs, nan=0.0), reward, terminated, truncated, info
+        return (obs if finite else np.nan_to_num(obs, nan=0.0)), reward, terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:
@@ -314,12 +324,27 @@ class PPCTrackingEnv(gym.Env):
         """Physics steps until the decision ends or a termination cause; returns the cause and the
         number of unsafe physics steps per cause (COST_PARTS), counted whether or not they terminate
         (the compiled loop judges every step; see ppc_gym.rollout.EventRule)."""
-        events = EventRule(t_u=self.t_u, stop_on_bound=self.terminate_on_bound,
-                           stop_on_domain=self.terminate_on_domain_violation, halt_limit=self.halt_limit)
-        return self.loop.run_chunk(steps, events)
+        return self.loop.run_chunk(steps, self._events)
 
     def _account(self, k0: int, cause: str | None) -> float:
-        """Reward of the physics steps k0..k, and the running episode figures."""
+        """Reward of the physics steps k0..k, and the running episode figures: compiled when `fast`,
+        else `_account_numpy`, the plain statement (the same numbers; tests/test_env_speed.py)."""
+        if not self.fast:
+            return self._account_numpy(k0, cause)
+        k1, s, loop = self.loop.k, self._stats, self.loop
+        total, saturated = self._kernels.account(
+            loop.records("q"), loop.records("tau"), loop.records("saturated"), self.reference.q, self.reference.t,
+            k0, k1, self.w1, self.plant.effort_limit, self.effort_weight, self.t_u,
+            s.sum_sq, s.max_ratio, s.saturated_steps, self._rates)
+        s.count += k1 - k0
+        s.saturated_last = bool(saturated)
+        s.min_clearance = self.clearance.running_min(s.min_clearance)
+        reward = -float(total) / self.decision_interval
+        if cause is not None:
+            reward -= self.violation_penalty
+        return reward
+
+    def _account_numpy(self, k0: int, cause: str | None) -> float:
         k1 = self.loop.k
         rec = self.loop.arrays(k0, k1, keys=("q", "tau", "saturated"))
         ratio = (rec["q"] - self.reference.q[k0:k1]) / self.w1
@@ -416,6 +441,15 @@ class _EpisodeStats:
 
     def saturation_fraction(self) -> list[float]:
         return (self.saturated_steps / self.count if self.count else self.saturated_steps).tolist()
+
+
+def _accounting_kernels():
+    """ppc_gym.envs._accounting (numba), or None where numba is missing."""
+    try:
+        from ppc_gym.envs import _accounting
+    except ImportError:
+        return None
+    return _accounting
 
 
 def _resolve_task(task, model_xml, joints, reference, w1, speed_limit) -> Task:

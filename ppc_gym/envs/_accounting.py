@@ -1,0 +1,114 @@
+"""The env's per-physics-step accounting of a decision compiled with numba: reward, and the running
+RMSTE, max |e|/w1 and saturation sums (`PPCTrackingEnv._account` without its ~30 numpy calls).
+
+It gives the numbers of the numpy statement in `PPCTrackingEnv._account_numpy` bit for bit: the
+sums follow numpy's own orders (pairwise along a contiguous row, as `np.sum` and `np.mean` do; row
+after row down a column, as `np.sum(axis=0)` does), and no fast-math. tests/test_env_speed.py holds
+the two paths equal. Imported on first use, as ppc_gym._kernels (numba's import costs ~0.5 s).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_BLOCK = 128  # numpy's PW_BLOCKSIZE: below it, 8 partial sums; above it, halves
+
+
+@njit(cache=True, nogil=True)
+def _block_sum(a, start, n):
+    """numpy's pairwise_sum for n <= PW_BLOCKSIZE: a plain loop below 8, else 8 partial sums."""
+    if n < 8:
+        res = 0.0
+        for i in range(start, start + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
+    r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
+    i = 8
+    while i < n - n % 8:
+        p = start + i
+        r0 += a[p]
+        r1 += a[p + 1]
+        r2 += a[p + 2]
+        r3 += a[p + 3]
+        r4 += a[p + 4]
+        r5 += a[p + 5]
+        r6 += a[p + 6]
+        r7 += a[p + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[start + i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True)
+def pairwise_sum(a, start, n):
+    """np.sum(a[start:start + n]) for a contiguous float64 array, in numpy's order: blocks of at most
+    PW_BLOCKSIZE, halves added as numpy's recursion adds them (walked with a stack here: numba's
+    cache mishandles recursive functions)."""
+    if n <= _BLOCK:
+        return _block_sum(a, start, n)
+    starts, sizes, stage = np.empty(64, np.int64), np.empty(64, np.int64), np.empty(64, np.int64)
+    values = np.empty(64)
+    top, depth = 0, 0  # top: entries on the call stack; depth: partial sums on the value stack
+    starts[0], sizes[0], stage[0] = start, n, 0
+    top = 1
+    while top:
+        i = top - 1
+        size = sizes[i]
+        half = size // 2
+        half -= half % 8
+        if stage[i] == 0 and size <= _BLOCK:
+            values[depth] = _block_sum(a, starts[i], size)
+            depth += 1
+            top -= 1
+        elif stage[i] < 2:  # call the left half, then the right half
+            stage[i] += 1
+            starts[top] = starts[i] if stage[i] == 1 else starts[i] + half
+            sizes[top] = half if stage[i] == 1 else size - half
+            stage[top] = 0
+            top += 1
+        else:  # both halves done: left + right
+            depth -= 1
+            values[depth - 1] = values[depth - 1] + values[depth]
+            top -= 1
+    return values[0]
+
+
+@njit(cache=True, nogil=True)
+def account(q, tau, saturated, q_d, t, k0, k1, w1, effort_limit, effort_weight, t_u,
+            sum_sq, max_ratio, saturated_steps, rates):
+    """Physics steps k0..k1-1 of the records: returns (sum of the cost rates, any joint saturated);
+    adds to sum_sq (e^2 per joint), saturated_steps, and raises max_ratio (|e|/w1 for t >= t_u) in
+    place. rates: scratch of at least k1 - k0 entries."""
+    n = w1.size
+    ratio_sq = np.empty(n)
+    effort_sq = np.empty(n)
+    chunk_sq = np.zeros(n)
+    chunk_max = np.full(n, -1.0)  # -1: no step judged yet
+    any_saturated = False
+    for k in range(k0, k1):
+        judged = t[k] >= t_u
+        for j in range(n):
+            ratio = (q[k, j] - q_d[k, j]) / w1[j]
+            ratio_sq[j] = ratio * ratio
+            effort = tau[k, j] / effort_limit[j]
+            effort_sq[j] = effort * effort
+            e = ratio * w1[j]
+            chunk_sq[j] += e * e
+            if judged:
+                size = abs(ratio)
+                if size > chunk_max[j] or size != size:
+                    chunk_max[j] = size
+            if saturated[k, j]:
+                saturated_steps[j] += 1.0
+                any_saturated = True
+        rates[k - k0] = pairwise_sum(ratio_sq, 0, n) / n + effort_weight * (pairwise_sum(effort_sq, 0, n) / n)
+    for j in range(n):
+        sum_sq[j] += chunk_sq[j]
+        if chunk_max[j] >= 0.0 or chunk_max[j] != chunk_max[j]:  # np.maximum: NaN wins
+            if chunk_max[j] > max_ratio[j] or chunk_max[j] != chunk_max[j]:
+                max_ratio[j] = chunk_max[j]
+    return pairwise_sum(rates, 0, k1 - k0), any_saturated

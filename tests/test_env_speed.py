@@ -1,0 +1,124 @@
+"""The env's fast path gives the numbers of its plain one: the compiled per-step accounting and the
+clearance that asks FCL only about links that may come closer, against the numpy statement and FCL
+at every decision (env.fast = False). Speed itself is measured by `python -m ppc_gym.bench`."""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ppc_gym  # noqa: F401  (registers the ids)
+
+_accounting = pytest.importorskip("ppc_gym.envs._accounting")
+
+EPISODES = {  # id, kwargs, action noise (None: uniform in [-1.3, 1.3], so some are clipped or projected)
+    "case1_uniform": ("BaxterFreeSinePPC-v0", {"duration_s": 1.5, "terminate_on_domain_violation": False,
+                                               "terminate_on_bound": False}, None),
+    "case1_near_gains": ("BaxterFreeSinePPC-v0", {"duration_s": 2.0, "terminate_on_domain_violation": False,
+                                                  "halt_limit": 0.5, "effort_weight": 0.3}, 0.1),
+    "case1_terminates": ("BaxterFreeSinePPC-v0", {"duration_s": 1.0}, None),
+    "shelf_interval_17": ("BaxterShelfPPC-v0", {"duration_s": 2.0, "decision_interval": 17,
+                                                "terminate_on_domain_violation": False,
+                                                "terminate_on_bound": False, "payload_range": (0.0, 2.0)}, None),
+    "shelf_one_decision": ("BaxterShelfPPC-v0", {"decision": "episode", "duration_s": 3.0}, 0.05),
+}
+
+
+def _episode(env_id: str, kwargs: dict, noise, fast: bool, seed: int = 3) -> list[tuple]:
+    env = gym.make(env_id, **kwargs).unwrapped
+    env.fast = fast
+    rng = np.random.default_rng(seed)
+    base = env.gains_to_action(**env.initial_gains)
+    obs, info = env.reset(seed=seed)
+    steps, done = [(obs, 0.0, False, False, info)], False
+    while not done:
+        action = rng.uniform(-1.3, 1.3, base.shape) if noise is None else base + rng.normal(0.0, noise, base.shape)
+        obs, reward, terminated, truncated, info = env.step(action)
+        steps.append((obs, reward, terminated, truncated, info))
+        done = terminated or truncated
+    return steps
+
+
+def _assert_same(fast, plain, where: str) -> None:
+    """Equal to 1e-12 relative for floats (they are in fact bit-identical), exactly for the rest."""
+    if isinstance(plain, dict):
+        assert fast.keys() == plain.keys(), where
+        for key in plain:
+            _assert_same(fast[key], plain[key], f"{where}[{key!r}]")
+    elif isinstance(plain, tuple):  # a step: (obs, reward, terminated, truncated, info)
+        assert isinstance(fast, tuple) and len(fast) == len(plain), where
+        for i, (f, p) in enumerate(zip(fast, plain)):
+            _assert_same(f, p, f"{where}[{i}]")
+    elif isinstance(plain, (list, tuple, np.ndarray)) and np.asarray(plain).dtype.kind in "fc":
+        np.testing.assert_allclose(np.asarray(fast), np.asarray(plain), rtol=1e-12, atol=0.0, err_msg=where)
+        assert np.asarray(fast).dtype == np.asarray(plain).dtype, where
+    elif isinstance(plain, (list, tuple, np.ndarray)):
+        assert np.array_equal(np.asarray(fast), np.asarray(plain)), where
+    elif isinstance(plain, float):
+        assert fast == pytest.approx(plain, rel=1e-12, abs=0.0), where
+    else:
+        assert fast == plain, where
+
+
+@pytest.mark.parametrize("name", sorted(EPISODES))
+def test_fast_path_gives_the_plain_paths_rewards_observations_costs_and_infos(name):
+    env_id, kwargs, noise = EPISODES[name]
+    fast, plain = _episode(env_id, kwargs, noise, True), _episode(env_id, kwargs, noise, False)
+    assert len(fast) == len(plain)
+    for i, (f, p) in enumerate(zip(fast, plain)):
+        _assert_same(f, p, f"{name} step {i}")
+    assert any(s[4]["cost"] for s in plain) or name == "shelf_one_decision"  # costs were counted, not all 0
+
+
+def test_clearance_skipping_links_gives_the_running_minimum_of_fcl_distances():
+    """Random walks of small and large joint steps on the shelf: running_min equals the running
+    minimum of world.min_distance at every configuration, while asking FCL about fewer links."""
+    env = gym.make("BaxterShelfPPC-v0").unwrapped
+    clearance, plant = env.clearance, env.plant
+    rng = np.random.default_rng(0)
+    low, high = clearance.world.lower, clearance.world.upper
+    asked, counting = [], [False]
+    original = clearance.world._link_distance
+    clearance.world._link_distance = lambda i: (asked.append(i) if counting[0] else None) or original(i)
+    asked_at = {}
+    for step in (0.002, 0.02, 0.2):
+        asked.clear()
+        q, current, expected = env.reference.q[0].copy(), None, None
+        for _ in range(60):
+            q = np.clip(q + rng.normal(0.0, step, q.size), low, high)
+            plant.data.qpos[plant.qpos_adr] = q
+            now = clearance.world.min_distance(q)
+            expected = now if expected is None else min(expected, now)
+            counting[0] = True
+            current = clearance.running_min(current)
+            counting[0] = False
+            assert current == expected
+        asked_at[step] = len(asked) / (60 * len(clearance.world.links))
+    assert asked_at[0.002] < 0.3, asked_at  # small moves (a decision's) ask about few links
+
+
+def test_link_distance_falls_no_faster_than_its_reach_and_forward_kinematics_bounds():
+    """The two bounds running_min skips links with hold on random configuration pairs."""
+    env = gym.make("BaxterShelfPPC-v0").unwrapped
+    clearance = env.clearance
+    world = clearance.world
+    rng = np.random.default_rng(1)
+    for _ in range(100):
+        q1 = rng.uniform(world.lower, world.upper)
+        q2 = np.clip(q1 + rng.normal(0.0, 0.1, q1.size), world.lower, world.upper)
+        d1, d2 = (np.array(list(world.link_distances(q).values())) for q in (q1, q2))
+        world.pose(q1)
+        clearance._ref_x = world.data.geom_xpos[world._link_geoms].copy()
+        clearance._ref_r = world.data.geom_xmat[world._link_geoms].copy()
+        moved = clearance._moved(q2)
+        free = d1 > 0
+        assert np.all(d2[free] >= d1[free] - moved[free] - 1e-6)
+        assert np.all(d2[free] >= d1[free] - (clearance._reach @ np.abs(q2 - q1))[free] - 1e-6)
+
+
+@pytest.mark.parametrize("n", [1, 5, 7, 8, 9, 17, 50, 127, 128, 129, 300, 1000, 10001])
+def test_pairwise_sum_is_numpys_sum(n):
+    rng = np.random.default_rng(n)
+    a = rng.normal(size=2 * n) * 10.0 ** rng.uniform(-6, 6, size=2 * n)
+    assert _accounting.pairwise_sum(a, 0, n) == np.sum(a[:n])
+    assert _accounting.pairwise_sum(a, n, n) == np.sum(a[n:])
