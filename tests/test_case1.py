@@ -9,7 +9,7 @@ from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.results import TRACE_KEYS, read_run, recompute
 from ppc_gym.tasks import load_task
 
-SPEC8_KEYS = {"task", "controller", "payload_kg", "seed", "dt", "duration_s", "t_u", "joints", "w1", "rmste",
+RUN_FORMAT_KEYS = {"task", "controller", "payload_kg", "seed", "dt", "duration_s", "t_u", "joints", "w1", "rmste",
               "max_abs_error", "max_error_ratio", "time_outside_bounds_s", "saturation_fraction", "collision",
               "min_clearance_m", "halted", "completed", "params", "version"}
 
@@ -60,7 +60,7 @@ def test_run_folder_has_the_spec_format_and_its_numbers_recompute(tmp_path, case
     task = load_task("case1")
     results, _ = run_and_write(task, resolve_gains(task, "pid"), tmp_path / "pid", label="pid")
     saved, arrays = read_run(tmp_path / "pid")
-    assert SPEC8_KEYS <= set(saved)
+    assert RUN_FORMAT_KEYS <= set(saved)
     assert set(TRACE_KEYS) <= set(arrays)
     assert saved["controller"] == "pid" and saved["t_u"] is None
     assert len(saved["joints"]) == len(saved["rmste"]) == 7

@@ -41,7 +41,7 @@ def test_stretched_arm_needs_more_than_s1_effort_without_compensation():
     plant = Plant("free_space.xml", options=PlantOptions(gravity_compensation=False))
     plant.reset(np.zeros(7))
     s1_gravity = plant.data.qfrc_bias[plant.dof_adr[1]]
-    assert abs(s1_gravity) > 50.0  # SPEC 2: about 53 N m, beyond the 50 N m limit
+    assert abs(s1_gravity) > 50.0  # docs/method.md, "The plant": about 53 N m, beyond the 50 N m limit
 
 
 def test_zero_command_holds_a_pose(plant):

@@ -1,0 +1,43 @@
+"""The documentation holds together: every relative link of the README and docs/ pages reaches a file (and
+its section, for a #anchor), and no file cites the unshipped specification ("SPEC n") instead of docs/method.md."""
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+PAGES = [ROOT / "README.md", ROOT / "notebooks" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+
+
+def anchors(page: Path) -> set[str]:
+    """GitHub's anchors of a page's headings: lower case, punctuation dropped, spaces to hyphens."""
+    headings = re.findall(r"^#+ (.+)$", page.read_text(), re.M)
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in headings}
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_relative_links_reach_a_file_and_section(page):
+    broken = []
+    for target in LINK.findall(page.read_text()):
+        if re.match(r"[a-z]+:", target):  # http(s), mailto: not checked offline
+            continue
+        path, _, anchor = target.partition("#")
+        dest = (page.parent / path).resolve() if path else page
+        if not dest.exists():
+            broken.append(f"{target} (no file {dest.relative_to(ROOT) if ROOT in dest.parents else dest})")
+        elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+            broken.append(f"{target} (no section #{anchor} in {dest.name})")
+    assert not broken, f"{page.relative_to(ROOT)}: broken links {broken}"
+
+
+def test_no_file_cites_the_unshipped_spec():
+    cited = []
+    for path in [*ROOT.glob("ppc_gym/**/*.py"), *ROOT.glob("tests/*.py"), *ROOT.glob("**/*.md"),
+                 *ROOT.glob("envs/*.yaml"), *ROOT.glob("tuning/**/*.yaml"), *ROOT.glob("notebooks/**/*.ipynb")]:
+        if ".venv" in path.parts or path == Path(__file__):
+            continue
+        for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            if re.search(r"\bSPEC\s*(section\s*)?\d", line):
+                cited.append(f"{path.relative_to(ROOT)}:{n}")
+    assert not cited, f"cite docs/method.md's sections instead of the unshipped SPEC: {cited}"
