@@ -122,3 +122,18 @@ def test_pairwise_sum_is_numpys_sum(n):
     a = rng.normal(size=2 * n) * 10.0 ** rng.uniform(-6, 6, size=2 * n)
     assert _accounting.pairwise_sum(a, 0, n) == np.sum(a[:n])
     assert _accounting.pairwise_sum(a, n, n) == np.sum(a[n:])
+
+
+def test_to_action_of_stacked_gains_is_the_per_gain_coordinate():
+    """GainSpace.to_action works on the three gains as one array; _coord per gain is its statement."""
+    from ppc_gym.envs.gains import GAINS, GainSpace
+
+    rng = np.random.default_rng(0)
+    for n in (1, 3, 7):
+        space = GainSpace(n, a_range=(0.5, 50.0), w2_range=[(0.1 + j, 9.0 + j) for j in range(n)])
+        for _ in range(200):
+            gains = {g: np.exp(rng.uniform(-3.0, 7.0, n)) for g in GAINS}  # inside and outside the ranges
+            gains["c"] = float(gains["c"][0])  # a scalar for every joint
+            statement = np.concatenate([space._coord(g, np.clip(np.broadcast_to(gains[g], (n,)), *space.ranges[g].T))
+                                        for g in GAINS])
+            assert np.array_equal(space.to_action(gains), statement)

@@ -44,13 +44,22 @@ class GainSpace:
         return {g: self.value(g, x[i]) for i, g in enumerate(GAINS)}
 
     def to_action(self, gains: dict) -> np.ndarray:
-        """The action of the given gains (each clipped into its range)."""
-        parts = []
-        for g in GAINS:
-            value = np.clip(np.broadcast_to(np.asarray(gains[g], dtype=float), (self.n,)),
-                            self.ranges[g][:, 0], self.ranges[g][:, 1])
-            parts.append(self._coord(g, value))
-        return np.concatenate(parts)
+        """The action of the given gains (each clipped into its range). The three gains go as one
+        (3, n) array (the env calls this every decision, and a numpy call costs about a microsecond);
+        elementwise the same operations as `_coord`."""
+        low, high, log_low, log_span = self._stacked
+        value = np.clip(np.stack([np.broadcast_to(np.asarray(gains[g], dtype=float), (self.n,)) for g in GAINS]),
+                        low, high)
+        return np.clip(2.0 * (np.log(value) - log_low) / log_span - 1.0, -1.0, 1.0).reshape(-1)
+
+    @property
+    def _stacked(self) -> tuple[np.ndarray, ...]:
+        """(low, high, log low, log span), each (3, n) in the order of GAINS."""
+        if getattr(self, "_stacked_cache", None) is None:
+            self._stacked_cache = tuple(np.stack([column[g] for g in GAINS]) for column in (
+                {g: r[:, 0] for g, r in self.ranges.items()}, {g: r[:, 1] for g, r in self.ranges.items()},
+                self._log_low, self._log_span))
+        return self._stacked_cache
 
     def value(self, g: str, x) -> np.ndarray:
         """Gain g (per joint) at action coordinates x."""
