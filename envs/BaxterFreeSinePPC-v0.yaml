@@ -1,4 +1,4 @@
-# Case 1 of the paper: free space, sinusoids on all seven joints, 10 s (SPEC section 6).
+# Case 1 of the paper: free space, sinusoids on all seven joints, 10 s (docs/method.md, "The paper's cases").
 id: BaxterFreeSinePPC-v0
 case: case1
 description: Baxter's right arm tracks sinusoids on all seven joints in free space.
@@ -14,6 +14,7 @@ reference:
   offset: [-0.27, -1.05, -0.001, 0.49, -0.08, -0.06, 0.03]
 w1: [0.05, 0.05, 0.05, 0.05, 0.075, 0.05, 0.075]
 payload_kg: 0.0
+max_payload_kg: 2.2   # Baxter's rated payload
 gains:
   ppc: ppc_paper_case1
   pid: pid_paper

@@ -1,5 +1,5 @@
 # A faster variant of the shelf task (Cases 2 and 3 of the paper), for the tuner comparison:
-# one, folding upper and lower arm back out of the shelf and in again (SPEC section 6).
+# one, folding upper and lower arm back out of the shelf and in again (docs/method.md, "The paper's cases").
 # Case 3 is this task with a 1.8 kg payload (ppc_gym.tasks.CASES).
 # start / goal: joint configurations found once by inverse kinematics (hand 0.74 m out from the
 # S0 axis at z = 0.47 m, and 0.66 m out at z = 0.12 m, hand horizontal, clearance 44 / 72 mm).
@@ -38,6 +38,7 @@ reference:
   kind: planned
 w1: search
 payload_kg: 0.0
+max_payload_kg: 2.2   # Baxter's rated payload
 gains:
   ppc: ppc_paper_case2
   pid: pid_paper

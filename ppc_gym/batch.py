@@ -10,10 +10,9 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 
 from ppc_gym.experiment import make_plant, run_on_plant
-from ppc_gym.plant.model import MAX_PAYLOAD_KG
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.tasks import Task
-from ppc_gym.tuning.gains import GainSet
+from ppc_gym.control.gain_sets import GainSet
 
 
 def evaluate_many(task: Task, gain_sets, payloads, plant_options: PlantOptions | None = None, seed: int = 0,
@@ -28,8 +27,7 @@ def evaluate_many(task: Task, gain_sets, payloads, plant_options: PlantOptions |
         raise ValueError("payloads must be a non-empty sequence of masses in kg, got none")
     if int(workers) != workers or workers < 1:
         raise ValueError(f"workers must be a whole number >= 1, got {workers}")
-    if not all(0.0 <= p <= MAX_PAYLOAD_KG for p in payloads):
-        raise ValueError(f"payloads must lie in [0, {MAX_PAYLOAD_KG}] kg, got {payloads}")
+    payloads = [task.payload(p, "payloads entry") for p in payloads]
     probe = make_plant(task, plant_options, seed)
     task.reference(probe.dt), task.w1(probe.dt)  # plan once, before threads share the task
 

@@ -40,7 +40,7 @@ def _interleaved(fns: dict, repeat: int) -> dict:
 def _loop(task, compiled: bool, options=None):
     from ppc_gym.experiment import make_plant, resolve_gains
     from ppc_gym.rollout import ClosedLoop
-    from ppc_gym.tuning.gains import build_controller
+    from ppc_gym.control.gain_sets import build_controller
 
     plant = make_plant(task, options, 0)
     law = build_controller(resolve_gains(task, "ppc"), plant.n, task.w1(plant.dt), plant.dt, plant.effort_limit)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 
 import numpy as np
 
@@ -20,7 +19,7 @@ from ppc_gym.planning.bounds import (
     per_joint_limits,
 )
 from ppc_gym.planning.collision import CollisionWorld
-from ppc_gym.planning.planner import PlannerSettings, _plan
+from ppc_gym.planning.planner import plan_in_process
 from ppc_gym.tasks import load_task
 
 
@@ -28,14 +27,14 @@ def planning_times(task, seeds: int, algorithm: str | None) -> list[float]:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    settings = PlannerSettings.from_dict(task.extra.get("planner"))
+    settings = task.planner
     if algorithm:
-        settings = replace(settings, algorithm=algorithm)
+        settings = settings.model_copy(update={"algorithm": algorithm})
     times = []
     for seed in range(seeds):
-        s = replace(settings, seed=seed)
+        s = settings.model_copy(update={"seed": seed})
         with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
-            result = pool.submit(_plan, task.extra["scene"], task.joints, task.extra["start"],
+            result = pool.submit(plan_in_process, task.extra["scene"], task.joints, task.extra["start"],
                                  task.extra["goal"], s).result()
         times.append(result.planning_time_s)
         print(f"  seed {seed}: {result.planning_time_s:.2f} s, {len(result.cache)} states checked, "
@@ -63,12 +62,11 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     task = load_task(args.task)
 
-    print(f"1. planning on {task.extra['scene']} ({args.algorithm or task.extra['planner']['algorithm']}):")
+    print(f"1. planning on {task.extra['scene']} ({args.algorithm or task.planner.algorithm}):")
     times = planning_times(task, args.seeds, args.algorithm)
     print(f"   median {np.median(times):.2f} s, min {min(times):.2f}, max {max(times):.2f} over {len(times)} seeds")
 
-    plan = _plan(task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"],
-                 PlannerSettings.from_dict(task.extra.get("planner")))
+    plan = plan_in_process(task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"], task.planner)
     world = CollisionWorld.from_task(task)
     cq, cd = plan.cache.arrays()
     q_c, d_c = closest_configurations(cq, cd, plan.path, 1, 0.05)[0]

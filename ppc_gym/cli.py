@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import signal
 import sys
@@ -11,12 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ppc_gym.atomic import atomic_dir, atomic_write, check_writable, is_leftover
-
-CSV_FIELDS = ("task", "controller", "payload_kg", "seed", "joint", "w1", "rmste", "max_abs_error",
-              "max_error_ratio", "time_outside_bounds_s", "saturation_fraction", "collision",
-              "min_clearance_m", "halted", "completed", "run_dir")
-
+from ppc_gym.atomic import atomic_dir, check_writable, is_leftover
+from ppc_gym.results import outcome
+from ppc_gym.runs import compare, run_one
 
 def _finite(text: str) -> float:
     """A float flag: NaN and inf are usage errors (they would reach the plant and the results)."""
@@ -145,34 +141,6 @@ def _add_common_flags(p, out_help: str, plant: bool = True, seed_help: str | Non
         p.add_argument("--dq-noise", type=_finite, default=0.0, help="encoder velocity noise, rad/s (std)")
 
 
-def _run_one(task, controller, gains, payload, seed, out, figures=True, progress=True, options=None):
-    from ppc_gym import plots
-    from ppc_gym.experiment import resolve_gains, run_and_write
-
-    gain_set = resolve_gains(task, controller, gains)
-    label = controller if gains is None and controller in task.gains else gain_set.name
-    with atomic_dir(out) as tmp:  # the folder appears complete, figures included, or not at all
-        results, trace = _run_into(task, gain_set, tmp, payload, seed, progress, label, options, figures)
-    return results
-
-
-def _run_into(task, gain_set, out, payload, seed, progress, label, options, figures):
-    from ppc_gym import plots
-    from ppc_gym.experiment import run_and_write
-
-    results, trace = run_and_write(task, gain_set, out, payload_kg=payload, seed=seed, progress=progress,
-                                   label=label, plant_options=options)
-    if figures:
-        arrays = trace.arrays()
-        plots.errors_with_bounds([(results, arrays)], Path(out) / "errors.png")
-        plots.reference_vs_actual(results, arrays, Path(out) / "tracking.png")
-        if task.extra.get("scene"):  # the arm in the shelf (paper's Figure 10) and the hand path (6c)
-            from ppc_gym.planning.figures import shelf_figures
-
-            shelf_figures(task, out, run_q=trace.q)
-    return results, trace
-
-
 def cmd_run(args) -> int:
     from ppc_gym.tasks import load_task
 
@@ -181,41 +149,10 @@ def cmd_run(args) -> int:
     controller = args.controller or ("ppc" if args.gains is None else None)
     name = controller or Path(args.gains).stem
     out = output_dir(args, Path("runs") / task.name / f"{name}_{payload:g}kg_seed{args.seed}")
-    results = _run_one(task, controller, args.gains, payload, args.seed, out, options=plant_options(args))
+    results = run_one(task, controller, args.gains, payload, args.seed, out, options=plant_options(args))
     print(table(results))
     print(f"wrote {out}: results.json, trace.npz, " + ", ".join(sorted(p.name for p in out.glob("*.png"))))
     return 0
-
-
-def write_summary(rows: list[tuple[dict, Path]], path: Path) -> Path:
-    with atomic_write(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
-        writer.writeheader()
-        for results, run_dir in rows:
-            for j, joint in enumerate(results["joints"]):
-                writer.writerow({
-                    "task": results["task"], "controller": results["controller"], "payload_kg": results["payload_kg"],
-                    "seed": results["seed"], "joint": joint, "w1": results["w1"][j], "rmste": results["rmste"][j],
-                    "max_abs_error": results["max_abs_error"][j], "max_error_ratio": results["max_error_ratio"][j],
-                    "time_outside_bounds_s": results["time_outside_bounds_s"][j],
-                    "saturation_fraction": results["saturation_fraction"][j], "collision": results["collision"],
-                    "min_clearance_m": results["min_clearance_m"], "halted": results["halted"],
-                    "completed": results["completed"], "run_dir": str(run_dir)})
-    return path
-
-
-def outcome(results: dict) -> str:
-    """One word for how a run went, the worst first."""
-    if results["halted"]:
-        return "halted"
-    if results["collision"]:
-        return "collision"
-    if max(results["max_error_ratio"]) >= 1:
-        return "out-of-bounds"
-    if not results["completed"]:
-        return "incomplete"
-    # inside the bounds, but the law left its domain on the way (its guarantee did not hold throughout)
-    return "domain-left" if any(results.get("domain_violation", [])) else "ok"
 
 
 def compare_table(rows: list[dict]) -> str:
@@ -227,51 +164,6 @@ def compare_table(rows: list[dict]) -> str:
                      + f"  {max(r['max_error_ratio']):11.3f} {max(r['saturation_fraction']):4.2f}"
                      + f"  {'yes' if r['collision'] else 'no':>4}  {outcome(r)}")
     return "\n".join(lines)
-
-
-def compare(task_name: str, controllers: list[str], payloads: list[float] | None, out: Path, seed: int = 0,
-            figures: bool = True, extra_rows: list[tuple[dict, Path]] = (), options=None) -> list[dict]:
-    """One run folder per controller x payload, summary.csv and overlay figures; returns the results.
-    `extra_rows` (results, run folder) made elsewhere, e.g. by the RL tuner, join the summary."""
-    from tqdm import tqdm
-
-    from ppc_gym.experiment import resolve_gains
-    from ppc_gym.plant.model import MAX_PAYLOAD_KG
-    from ppc_gym.tasks import load_task
-
-    task = load_task(task_name)
-    payloads = [task.payload_kg] if not payloads else payloads
-    for name in controllers:  # fail before any run when a name or a payload is wrong
-        resolve_gains(task, name)
-    bad = [p for p in payloads if not 0.0 <= p <= MAX_PAYLOAD_KG]
-    if bad:
-        raise ValueError(f"payload mass must lie in [0, {MAX_PAYLOAD_KG}] kg, got {bad}")
-    rows = []
-    jobs = [(c, p) for p in payloads for c in controllers]
-    for name, payload in tqdm(jobs, desc=f"compare {task.name}", unit="run"):
-        run_dir = out / f"{Path(name).stem}_{payload:g}kg"
-        results = _run_one(task, name, None, payload, seed, run_dir, figures=False, progress=False, options=options)
-        rows.append((results, run_dir))
-    rows += list(extra_rows)
-    summarize(rows, out, task.name, figures)
-    return [r for r, _ in rows]
-
-
-def summarize(rows: list[tuple[dict, Path]], out: Path, task_name: str, figures: bool = True) -> None:
-    """summary.csv over the runs, overlay error figures per payload, and the sweep figure."""
-    from ppc_gym import plots
-    from ppc_gym.results import read_run
-
-    write_summary(rows, out / "summary.csv")
-    if not figures:
-        return
-    payloads = sorted({r["payload_kg"] for r, _ in rows})
-    for payload in payloads:
-        runs = [read_run(d) for r, d in rows if r["payload_kg"] == payload]
-        plots.errors_with_bounds(runs, out / f"errors_{payload:g}kg.png",
-                                 title=f"{task_name}, payload {payload:g} kg: errors inside ±w1")
-    if len(payloads) > 2:
-        plots.sweep_figure([r for r, _ in rows], out / "payload_sweep.png", rows[0][0]["joints"])
 
 
 def cmd_compare(args) -> int:

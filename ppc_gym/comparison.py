@@ -55,12 +55,12 @@ class Settings:
     limit: bool = False  # add the physical limit (ppc_gym.oracle; minutes per payload, then cached)
 
     def __post_init__(self):
-        from ppc_gym.plant.model import MAX_PAYLOAD_KG
-
+        task = load_task(self.task)
         for name, values in (("train_payloads", self.train_payloads), ("held_out_payloads", self.held_out_payloads)):
-            bad = [p for p in values if not (np.isfinite(p) and 0.0 <= p <= MAX_PAYLOAD_KG)]
-            if not values or bad:
-                raise ValueError(f"{name} must be payloads in [0, {MAX_PAYLOAD_KG}] kg, got {list(values)}")
+            if not values:
+                raise ValueError(f"{name} must name at least one payload (kg), got none")
+            for p in values:
+                task.payload(p, f"{name} entry")
         seen = sorted(set(self.train_payloads) & set(self.held_out_payloads))
         if seen:
             raise ValueError(f"held_out_payloads must differ from every training payload; both hold {seen} kg")
@@ -94,7 +94,7 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
     for key, job in problems.items():
         if key not in results:
             results[key] = _tune_one(job)
-    one_trial = (task.duration_s or 0.0) * len(settings.train_payloads) * 1.001  # a run is duration + dt long
+    one_trial = task.duration() * len(settings.train_payloads) * 1.001  # a run is duration + dt long
     for key, (name, problem) in problems.items():
         tuned = results[key]
         if tuned.sim_s > settings.budget_sim_s + one_trial and name not in SHIPPED_TUNERS:

@@ -1,12 +1,13 @@
-"""Reading settings: named YAML files shipped in tuning/, and settings dataclasses from dicts."""
+"""Reading YAML settings files: by path, or by name among those shipped in tuning/ (their models are
+in ppc_gym.settings and beside the code each one configures)."""
 from __future__ import annotations
 
-from dataclasses import fields
 from pathlib import Path
 
 import yaml
 
 from ppc_gym.data import data_dir, data_file
+from ppc_gym.settings import SettingsError
 
 
 def shipped_yaml(subdir: str, name_or_path: str | Path, what: str) -> tuple[Path, dict]:
@@ -22,7 +23,7 @@ def shipped_yaml(subdir: str, name_or_path: str | Path, what: str) -> tuple[Path
         path = data_file("tuning", Path(subdir) / f"{name_or_path}.yaml")
     raw = read_yaml(path)
     if not isinstance(raw, dict):
-        raise ValueError(f"{path}: expected a mapping of keys to values")
+        raise SettingsError(str(path), None, f"a mapping of keys to values (a {what} file)", raw)
     return path, raw
 
 
@@ -35,36 +36,3 @@ def read_yaml(path: Path):
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ValueError(f"{path}: not valid YAML ({where}{problem})") from None
-
-
-def settings_from_dict(cls, raw: dict | None, what: str):
-    """A settings dataclass from a mapping; an unknown key is an error that lists the known ones."""
-    if raw is not None and not isinstance(raw, dict):
-        raise ValueError(f"{what} settings must be a mapping of setting to value, got {raw!r}")
-    raw = dict(raw or {})
-    known = sorted(f.name for f in fields(cls))
-    unknown = sorted(set(raw) - set(known))
-    if unknown:
-        raise ValueError(f"unknown {what} setting(s) {unknown}; known: {known}")
-    for f in fields(cls):
-        if f.name in raw:
-            _check_setting(raw[f.name], str(f.type), f"{what} setting {f.name!r}")
-    return cls(**raw)
-
-
-def _check_setting(value, kind: str, name: str) -> None:
-    """A number setting is a finite real (YAML's true or .nan is none); a switch is a boolean."""
-    from ppc_gym.checks import flag, number
-
-    optional = kind.endswith("| None")
-    kind = kind.removesuffix("| None").strip()
-    if value is None and optional:
-        return
-    if kind in ("float", "int"):
-        x = number(value, name)
-        if kind == "int" and x != int(x):
-            raise ValueError(f"{name} must be a whole number, got {value!r}")
-    elif kind == "bool":
-        flag(value, name)
-    elif kind == "str" and not isinstance(value, str):
-        raise ValueError(f"{name} must be a string, got {value!r}")

@@ -9,10 +9,10 @@ import numpy as np
 
 from ppc_gym.plant import Plant
 from ppc_gym.plant.sim import PlantOptions
-from ppc_gym.results import trace_metrics, write_run
+from ppc_gym.results import outcome, trace_metrics, write_run
 from ppc_gym.rollout import Trace, rollout
 from ppc_gym.tasks import Task
-from ppc_gym.tuning.gains import GainSet, build_controller, load_gain_set
+from ppc_gym.control.gain_sets import GainSet, build_controller, load_gain_set
 
 
 def resolve_gains(task: Task, controller: str | None = None, gains: str | Path | None = None) -> GainSet:
@@ -39,7 +39,7 @@ def make_plant(task: Task, options: PlantOptions | None = None, seed: int | None
 def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int = 0,
         plant_options: PlantOptions | None = None, progress: bool = False,
         clearance_every: int = 10, label: str | None = None) -> tuple[dict, Trace]:
-    """Simulate one run; returns (results dict of SPEC 8, trace). `label` names the controller in
+    """Simulate one run; returns (results dict of docs/method.md's run format, trace). `label` names the controller in
     the results (default: the gain set's name)."""
     payload = task.payload_kg if payload_kg is None else float(payload_kg)
     return run_on_plant(task, make_plant(task, plant_options, seed), gains, payload, seed, progress,
@@ -49,7 +49,7 @@ def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int =
 def run_on_plant(task: Task, plant: Plant, gains: GainSet, payload_kg: float, seed: int = 0, progress: bool = False,
                  clearance_every: int = 10, label: str | None = None) -> tuple[dict, Trace]:
     """`run` on a plant made by make_plant (reset here), so that batches reuse one plant."""
-    payload = float(payload_kg)
+    payload = task.payload(payload_kg, "payload mass")
     reference = task.reference(plant.dt)
     w1 = task.w1(plant.dt)
     controller = build_controller(gains, plant.n, w1, plant.dt, effort_limit=plant.effort_limit)
@@ -63,10 +63,10 @@ def run_on_plant(task: Task, plant: Plant, gains: GainSet, payload_kg: float, se
 
 def results_from_trace(task: Task, trace: Trace, plant: Plant, controller, w1, label: str, payload_kg: float,
                        seed: int, duration_s: float | None = None) -> dict:
-    """The results dict of SPEC 8 for a finished trace (also used by the env-based tuners);
+    """The results dict (docs/method.md, "The run format") for a finished trace (also used by the env-based tuners);
     `duration_s` is the reference's length when it differs from the task's (an env's cut one)."""
-    duration = task.duration_s if duration_s is None else float(duration_s)
-    return {
+    duration = task.duration(plant.dt) if duration_s is None else float(duration_s)
+    results = {
         "task": task.name,
         "env_id": task.id,
         "controller": label,
@@ -85,6 +85,8 @@ def results_from_trace(task: Task, trace: Trace, plant: Plant, controller, w1, l
                    "model": task.model, "effort_limit": plant.effort_limit.tolist(),
                    "armature": plant.model.dof_armature[plant.dof_adr].tolist()}},
     }
+    results["outcome"] = outcome(results)
+    return results
 
 
 def clearance_along(task: Task, trace: Trace, every: int = 10) -> np.ndarray | None:

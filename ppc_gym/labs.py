@@ -22,9 +22,8 @@ import numpy as np
 
 from ppc_gym.envs.gains import DEFAULT_RANGES, GAINS
 from ppc_gym.experiment import resolve_gains, run
-from ppc_gym.plant.model import MAX_PAYLOAD_KG
 from ppc_gym.tasks import Task, load_task
-from ppc_gym.tuning.gains import GainSet
+from ppc_gym.control.gain_sets import GainSet
 
 QUICK_ENV = "PPC_GYM_LAB_QUICK"
 QUICK_DURATION_S = 3.0  # quick settings cut timed tasks to their start, where the labs' questions live
@@ -110,9 +109,7 @@ def hand_tuning_run(task: Task | str, a, c, w2, payload_kg: float, plant_options
     """One run of the proposed law with the gains given by hand: (results dict, trace), the
     format of `ppc_gym.experiment.run`."""
     task = _task(task)
-    payload = float(payload_kg)
-    if not (math.isfinite(payload) and 0.0 <= payload <= MAX_PAYLOAD_KG):
-        raise ValueError(f"payload_kg must lie in [0, {MAX_PAYLOAD_KG}] kg, got {payload_kg!r}")
+    payload = task.payload(payload_kg)
     gains = ppc_gain_set(task, a, c, w2, t_u=t_u, base=base)
     return run(task, gains, payload_kg=payload, plant_options=plant_options, label="hand")
 
@@ -198,7 +195,7 @@ class HandTuningLab:
         self.history: list[dict] = []
         self.results, self.trace = None, None
         self.sliders = {g: [self._slider(widgets, g, j) for j in range(self.task.n)] for g in GAINS}
-        self.payload = widgets.FloatSlider(value=payload_kg, min=0.0, max=MAX_PAYLOAD_KG, step=0.1,
+        self.payload = widgets.FloatSlider(value=payload_kg, min=0.0, max=self.task.max_payload_kg, step=0.1,
                                            description="payload kg", continuous_update=False)
         self.image = widgets.Image(format="png")
         self.text = widgets.HTML()

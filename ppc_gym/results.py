@@ -1,4 +1,4 @@
-"""One result format for every run (SPEC 8): DIR/results.json and DIR/trace.npz."""
+"""One result format for every run (docs/method.md, "The run format"): DIR/results.json and DIR/trace.npz."""
 from __future__ import annotations
 
 import hashlib
@@ -36,6 +36,23 @@ def metrics(t, e, w1, saturated, contact, t_u: float | None, duration_s: float,
         "completed": bool(not halted and t.size and t[-1] >= duration_s - 0.5 * dt),
         "duration_s": float(t[-1]) if t.size else 0.0,
     }
+
+
+def outcome(results: dict) -> str:
+    """One word for how a run went, the worst first: halted, collision, out-of-bounds, incomplete,
+    domain-left (inside the bounds, but the law left its domain on the way, so its guarantee did
+    not hold throughout) or ok. Stored in results.json; computed for files written before it was."""
+    if "outcome" in results:
+        return results["outcome"]
+    if results["halted"]:
+        return "halted"
+    if results["collision"]:
+        return "collision"
+    if max(results["max_error_ratio"]) >= 1:
+        return "out-of-bounds"
+    if not results["completed"]:
+        return "incomplete"
+    return "domain-left" if any(results.get("domain_violation", [])) else "ok"
 
 
 def trace_metrics(trace, w1, t_u, duration_s) -> dict:

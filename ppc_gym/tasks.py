@@ -1,21 +1,28 @@
 """Tasks: the declarative definitions in envs/ (one YAML file per env id) turned into objects.
 
-Data flows one way: scene -> plan -> bounds -> controller -> results. A task knows its model,
-joints, reference, error bounds w1 and default gain sets; `ppc_gym.experiment` runs it.
+Data flows one way: scene -> plan -> bounds -> controller -> results. A `Task` is what its file
+declares (model, joints, reference, error bounds w1, default gain sets); `Task.resolve(dt)` gives
+the `ResolvedTask` at one control period: the reference and w1, planned and searched for a
+planned task (ppc_gym.planning.pipeline). `ppc_gym.experiment` runs it.
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field
 
-from ppc_gym.checks import number, vector
+from ppc_gym.checks import number
 from ppc_gym.config import read_yaml
 from ppc_gym.data import data_dir
+from ppc_gym.planning.pipeline import plan_task
+from ppc_gym.planning.settings import BoundsSettings, PlannerSettings, TrajectorySettings
 from ppc_gym.planning.trajectory import Reference, from_arrays, sinusoid
-from ppc_gym.plant.model import MAX_PAYLOAD_KG
+from ppc_gym.settings import Described, NonNegative, Positive, Settings, SettingsError
 
 W1_MIN = 1e-6  # rad: a tighter error bound is no bound a simulation can keep (and (e/w1)^2 overflows)
 CASES = {"case1": ("BaxterFreeSinePPC-v0", 0.0), "case2": ("BaxterShelfPPC-v0", 0.0),
@@ -28,7 +35,7 @@ class Task:
     model: str
     joints: list
     labels: list
-    duration_s: float | None  # None: "auto", the planned reference's duration (set once planned)
+    duration_s: float | None  # None: "auto", the planned reference's duration (see ResolvedTask)
     reference_spec: dict
     w1_spec: object  # list of floats, or "search" (Monte Carlo bounds from the scene)
     payload_kg: float = 0.0
@@ -36,8 +43,14 @@ class Task:
     speed_limit: list | None = None
     description: str = ""
     case: str | None = None
-    extra: dict = field(default_factory=dict)  # planner / bounds / trajectory settings, start / goal
+    extra: dict = field(default_factory=dict)  # scene, start, goal of a planned reference
     case_gains: dict = field(default_factory=dict)  # case -> {controller: gain set}, over `gains`
+    max_payload_kg: float = math.inf  # the arm's rated payload (Baxter's is in its task files)
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    bounds: BoundsSettings = field(default_factory=BoundsSettings)
+    trajectory: TrajectorySettings = field(default_factory=TrajectorySettings)
+    # dt -> ResolvedTask: planning takes seconds, so a task resolves once per control period
+    _resolved: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def name(self) -> str:
@@ -47,123 +60,160 @@ class Task:
     def n(self) -> int:
         return len(self.joints)
 
+    def payload(self, mass_kg, name: str = "payload_kg") -> float:
+        """A payload mass this task's arm may carry, in [0, max_payload_kg] kg; a ValueError names `name`."""
+        return number(mass_kg, f"{name} (kg, the task's max_payload_kg is {self.max_payload_kg:g})", 0.0,
+                      self.max_payload_kg)
+
+    def resolve(self, dt: float = 1e-3) -> ResolvedTask:
+        """The task at control period dt (planned and bounded once, then cached)."""
+        if dt not in self._resolved:
+            self._resolved[dt] = _resolve(self, dt)
+        return self._resolved[dt]
+
     def reference(self, dt: float) -> Reference:
-        return self._plan(dt)["reference"]
+        return self.resolve(dt).reference
 
     def w1(self, dt: float = 1e-3) -> np.ndarray:
-        if isinstance(self.w1_spec, str):
-            return self._plan(dt)["w1"]
-        return np.asarray(self.w1_spec, dtype=float)
+        return self.resolve(dt).w1
+
+    def duration(self, dt: float = 1e-3) -> float:
+        """The declared duration, or the planned reference's for duration_s 'auto'."""
+        return self.resolve(dt).duration_s
 
     def planning_report(self, dt: float = 1e-3) -> dict | None:
-        return self._plan(dt).get("report")
-
-    def _plan(self, dt: float) -> dict:
-        cache = self.__dict__.setdefault("_plans", {})
-        if dt not in cache:
-            cache[dt] = self._build(dt)
-            if self.duration_s is None:  # "auto": the task lasts as long as its reference
-                object.__setattr__(self, "duration_s", cache[dt]["reference"].duration)
-        return cache[dt]
-
-    def _build(self, dt: float) -> dict:
-        spec = self.reference_spec
-        kind = spec.get("kind")
-        if kind == "sinusoid":
-            if self.duration_s is None:
-                raise ValueError(f"task {self.id}: duration_s 'auto' needs a planned reference")
-            ref = sinusoid(spec["amplitude"], spec["period_s"], spec["offset"], self.duration_s, dt)
-            return {"reference": ref}
-        if kind == "arrays":
-            return {"reference": from_arrays(spec["t"], spec["q_d"], dt)}
-        if kind == "planned":
-            from ppc_gym.planning.pipeline import plan_task
-
-            return plan_task(self, dt)
-        raise ValueError(f"task {self.id}: reference kind must be sinusoid, arrays or planned, got {kind!r}")
+        return self.resolve(dt).report
 
 
+@dataclass(frozen=True)
+class ResolvedTask:
+    """A task at one control period: what planning (or the declared reference) produced."""
 
-REQUIRED = ("id", "model", "joints", "duration_s", "reference", "w1")
-KNOWN = set(REQUIRED) | {"labels", "payload_kg", "gains", "speed_limit", "description", "case",
-                         "start", "goal", "planner", "bounds", "scene", "trajectory"}
+    task: Task
+    dt: float
+    reference: Reference
+    w1: np.ndarray
+    report: dict | None = None  # the planning report of a planned task
+
+    @property
+    def duration_s(self) -> float:
+        return self.reference.duration if self.task.duration_s is None else self.task.duration_s
+
+
+def _resolve(task: Task, dt: float) -> ResolvedTask:
+    spec = task.reference_spec
+    if spec["kind"] == "planned":
+        plan = plan_task(task, dt)
+        w1 = plan["w1"] if task.w1_spec == "search" else np.asarray(task.w1_spec, dtype=float)
+        return ResolvedTask(task, dt, plan["reference"], w1, plan["report"])
+    if task.w1_spec == "search":
+        raise ValueError(f"task {task.id}: w1 'search' needs a planned reference (a scene to search in)")
+    if spec["kind"] == "sinusoid":
+        ref = sinusoid(spec["amplitude"], spec["period_s"], spec["offset"], task.duration_s, dt)
+    else:
+        ref = from_arrays(spec["t"], spec["q_d"], dt)
+    return ResolvedTask(task, dt, ref, np.asarray(task.w1_spec, dtype=float))
+
+
+# ----- the task file ------------------------------------------------------------------------------
+Numbers = Annotated[float, Field()] | list[float]  # one per joint, or one for every joint
+PositiveNumbers = Positive | list[Positive]
+
+
+class SinusoidReference(Settings):
+    kind: Literal["sinusoid"]
+    amplitude: Numbers  # rad
+    period_s: PositiveNumbers
+    offset: Numbers  # rad
+
+
+class ArraysReference(Settings):
+    kind: Literal["arrays"]
+    t: list[float]  # s, strictly increasing
+    q_d: list[list[float]]  # rad, one row per time, one column per joint
+
+
+class PlannedReference(Settings):
+    kind: Literal["planned"]  # scene, start, goal, planner, bounds, trajectory are keys of the task
+
+
+class TaskFile(Settings):
+    """A task file of envs/ (or the generic env's kwargs): the keys and their types."""
+
+    id: str
+    model: str  # MJCF file, in assets/ or a path
+    joints: Annotated[list[str], Field(min_length=1)]
+    labels: list[str] | None = None  # the joints' names in tables and figures
+    duration_s: Positive | Literal["auto"]  # auto: the planned reference's duration
+    reference: Annotated[SinusoidReference | ArraysReference | PlannedReference, Field(discriminator="kind")]
+    w1: list[Annotated[float, Field(ge=W1_MIN)]] | Literal["search"]  # rad, per joint
+    payload_kg: NonNegative = 0.0
+    max_payload_kg: NonNegative | None = None  # the arm's rated payload; none: no limit but >= 0
+    gains: dict[str, str] = {}  # controller -> gain set (name or file)
+    speed_limit: list[Positive] | None = None  # rad/s per joint
+    description: str = ""
+    case: str | None = None
+    scene: str | None = None  # MJCF file of the obstacles, for planning and clearance
+    start: list[float] | None = None  # rad per joint, a planned reference's ends
+    goal: list[float] | None = None
+    planner: PlannerSettings = PlannerSettings()
+    bounds: BoundsSettings = BoundsSettings()
+    trajectory: TrajectorySettings = TrajectorySettings()
+
+
 CASE_GAINS = re.compile(r"gains_(case\d+)$")  # e.g. gains_case3: per-case gain sets over `gains`
 
 
 def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
-    missing = [k for k in REQUIRED if k not in raw]
-    if missing:
-        raise ValueError(f"{source}: missing key(s) {missing}")
-    unknown = sorted(k for k in set(raw) - KNOWN if not CASE_GAINS.match(k))
-    if unknown:
-        raise ValueError(f"{source}: unknown key(s) {unknown}; known: {sorted(KNOWN)}")
-    joints = list(raw["joints"])
-    labels = list(raw.get("labels", joints))
-    if len(labels) != len(joints):
-        raise ValueError(f"{source}: 'labels' has {len(labels)} entries, 'joints' {len(joints)}")
-    w1 = raw["w1"]
-    if not isinstance(w1, str):
-        w1 = _checked(vector, source, w1, "'w1' (rad, one per joint)", len(joints), low=W1_MIN).tolist()
-    elif w1 != "search":
-        raise ValueError(f"{source}: 'w1' must be a list or 'search', got {w1!r}")
-    extra = {k: raw[k] for k in ("start", "goal", "planner", "bounds", "scene", "trajectory") if k in raw}
-    case_gains = {CASE_GAINS.match(k).group(1): dict(v) for k, v in raw.items() if CASE_GAINS.match(k)}
-    if not isinstance(raw["reference"], dict):
-        raise ValueError(f"{source}: 'reference' must be a mapping with a 'kind', got {raw['reference']!r}")
-    duration = raw["duration_s"]
-    if duration == "auto":
-        if raw["reference"].get("kind") != "planned":
-            raise ValueError(f"{source}: duration_s 'auto' needs reference kind 'planned'")
-        duration = None
-    else:
-        duration = _checked(number, source, duration, "'duration_s' (s, or 'auto')", low=0.0, low_open=True)
-    _check_reference(raw["reference"], len(joints), source)
-    for key in ("start", "goal"):  # before any collision check: NaN in FCL is a segmentation fault
-        if key in extra:
-            extra[key] = _checked(vector, source, extra[key], f"{key!r} (rad, one per joint)", len(joints)).tolist()
-    speed_limit = raw.get("speed_limit")
-    if speed_limit is not None:
-        speed_limit = _checked(vector, source, speed_limit, "'speed_limit' (rad/s, one per joint)", len(joints),
-                               low=0.0, low_open=True).tolist()
-    payload = _checked(number, source, raw.get("payload_kg", 0.0), "'payload_kg' (kg)", low=0.0, high=MAX_PAYLOAD_KG)
-    return Task(id=raw["id"], model=raw["model"], joints=joints, labels=labels,
-                duration_s=duration, reference_spec=dict(raw["reference"]), w1_spec=w1,
-                payload_kg=payload, gains=dict(raw.get("gains", {})),
-                speed_limit=speed_limit, description=raw.get("description", ""),
-                case=raw.get("case"), extra=extra, case_gains=case_gains)
+    if not isinstance(raw, dict):
+        raise SettingsError(source, None, "a mapping of keys to values (a task file)", raw)
+    case_gains = {CASE_GAINS.match(k).group(1): v for k, v in raw.items() if isinstance(k, str) and CASE_GAINS.match(k)}
+    bad = [k for k, v in case_gains.items() if not (isinstance(v, dict) and all(isinstance(g, str) for g in v.values()))]
+    if bad:
+        raise SettingsError(source, f"gains_{bad[0]}", "a mapping of controller to gain set", case_gains[bad[0]])
+    f = TaskFile.from_dict({k: v for k, v in raw.items() if not (isinstance(k, str) and CASE_GAINS.match(k))}, source)
+    _check_shapes(f, source)
+    payload_limit = math.inf if f.max_payload_kg is None else f.max_payload_kg
+    if f.payload_kg > payload_limit:
+        raise SettingsError(source, "payload_kg", f"a mass in [0, {payload_limit:g}] kg (max_payload_kg)", f.payload_kg)
+    extra = {k: getattr(f, k) for k in ("scene", "start", "goal") if getattr(f, k) is not None}
+    return Task(id=f.id, model=f.model, joints=list(f.joints), labels=list(f.labels or f.joints),
+                duration_s=None if f.duration_s == "auto" else f.duration_s,
+                reference_spec=f.reference.model_dump(), w1_spec=f.w1, payload_kg=f.payload_kg,
+                gains=dict(f.gains), speed_limit=f.speed_limit, description=f.description, case=f.case,
+                extra=extra, case_gains=case_gains, max_payload_kg=payload_limit,
+                planner=f.planner, bounds=f.bounds, trajectory=f.trajectory)
 
 
-def _checked(check, source: str, value, name: str, *args, **kwargs):
-    """check(value, name, ...), its error prefixed with the file or kwargs it came from."""
-    try:
-        return check(value, name, *args, **kwargs)
-    except ValueError as exc:
-        raise ValueError(f"{source}: {exc}") from None
-
-
-def _check_reference(spec: dict, n: int, source: str) -> None:
-    """The numbers of a sinusoid or arrays reference (a planned one is checked by the planner)."""
-    kind = spec.get("kind")
-    if kind == "sinusoid":
-        for key in ("amplitude", "period_s", "offset"):
-            if key not in spec:
-                raise ValueError(f"{source}: a sinusoid reference needs {key!r}")
-        _checked(vector, source, spec["amplitude"], "reference 'amplitude' (rad)", n, broadcast=True)
-        _checked(vector, source, spec["period_s"], "reference 'period_s' (s)", n, low=0.0, low_open=True,
-                 broadcast=True)
-        _checked(vector, source, spec["offset"], "reference 'offset' (rad)", n, broadcast=True)
-    elif kind == "arrays":
-        t = _checked(vector, source, spec.get("t"), "reference 't' (s)")
-        q_d = np.asarray(spec.get("q_d"), dtype=object)
-        if q_d.ndim != 2 or q_d.shape != (t.size, n):
-            raise ValueError(f"{source}: reference 'q_d' must have shape ({t.size}, {n}), got {q_d.shape}")
-        for j in range(n):
-            _checked(vector, source, q_d[:, j].tolist(), f"reference 'q_d' column {j} (rad)", t.size)
+def _check_shapes(f: TaskFile, source: str) -> None:
+    """What the types alone do not say: one entry per joint, times that increase, 'auto' and 'search'
+    only where a reference is planned."""
+    n = len(f.joints)
+    per_joint = {"labels": f.labels, "w1": None if f.w1 == "search" else f.w1, "speed_limit": f.speed_limit,
+                 "start": f.start, "goal": f.goal}
+    ref = f.reference
+    if ref.kind == "sinusoid":
+        per_joint.update({f"reference.{k}": getattr(ref, k) for k in ("amplitude", "period_s", "offset")})
+    for key, value in per_joint.items():
+        if isinstance(value, list) and len(value) != n:
+            raise SettingsError(source, key, f"{n} entries (one per joint: {list(f.joints)})", value)
+    planned = ref.kind == "planned"
+    if f.duration_s == "auto" and not planned:
+        raise SettingsError(source, "duration_s", "a duration in s ('auto' needs reference kind 'planned')", "auto")
+    if f.w1 == "search" and not planned:
+        raise SettingsError(source, "w1", "a list of bounds ('search' needs reference kind 'planned')", "search")
+    if planned:
+        for key in ("scene", "start", "goal"):
+            if getattr(f, key) is None:
+                raise SettingsError(source, key, f"a value: a planned reference needs {key!r}", None)
+    if ref.kind == "arrays":
+        t = np.asarray(ref.t)
         if t.size < 2 or np.any(np.diff(t) <= 0):
-            raise ValueError(f"{source}: reference 't' must hold at least 2 strictly increasing times, "
-                             f"got {t.tolist()[:10]}{'...' if t.size > 10 else ''}")
-    elif kind != "planned":
-        raise ValueError(f"{source}: reference kind must be sinusoid, arrays or planned, got {kind!r}")
+            raise SettingsError(source, "reference.t", "at least 2 strictly increasing times", ref.t[:10])
+        rows = sorted({len(row) for row in ref.q_d})
+        if len(ref.q_d) != t.size or rows != [n]:
+            raise SettingsError(source, "reference.q_d", f"{t.size} rows (one per time) of {n} entries (one per "
+                                f"joint)", Described(f"{len(ref.q_d)} rows of {rows[0] if len(rows) == 1 else rows} entries"))
 
 
 def task_files() -> dict[str, Path]:
@@ -182,7 +232,7 @@ def load_task(name: str) -> Task:
         raise ValueError(f"unknown task {name!r}; expected one of {sorted(CASES)} or {sorted(files)}")
     raw = read_yaml(path)
     if not isinstance(raw, dict):
-        raise ValueError(f"{path}: a task file is a mapping")
+        raise SettingsError(str(path), None, "a mapping of keys to values (a task file)", raw)
     if raw.get("generic"):
         raise ValueError(f"{raw.get('id', name)} is the generic env and has no task of its own: use "
                          f"gym.make({raw.get('id', name)!r}, model_xml=..., reference=..., w1=...)")

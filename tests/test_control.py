@@ -1,8 +1,9 @@
-"""The laws of SPEC 3 and 4: identities, signs, symmetry, domain guards, PID terms, safety halt."""
+"""The laws of docs/method.md ("The proposed law", "The baselines"): identities, signs, symmetry, domain guards,
+PID terms, safety halt."""
 import numpy as np
 import pytest
 
-from ppc_gym.control import PID, ProposedPPC, TwoFunnelPPC, alpha, make_controller, ppc_law
+from ppc_gym.control import PID, ProposedPPC, TwoFunnelPPC, alpha, controller_class, ppc_law
 from ppc_gym.control.base import RATIO_MAX
 
 W1 = np.array([0.05, 0.05, 0.075])
@@ -102,7 +103,7 @@ def test_bad_parameters_are_refused_with_their_name():
     with pytest.raises(ValueError, match="t_u"):
         ProposedPPC(W1, W2, A, C, t_u=0.0)
     with pytest.raises(ValueError, match="unknown controller"):
-        make_controller("lqr")
+        controller_class("lqr")
 
 
 def test_pid_terms_and_sign():

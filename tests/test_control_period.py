@@ -15,13 +15,13 @@ from ppc_gym.planning.trajectory import from_arrays
 from ppc_gym.plant import Plant
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.rollout import ClosedLoop
-from ppc_gym.tuning.gains import GainSet
+from ppc_gym.control.gain_sets import GainSet
 
 GEARED = str(Path(__file__).parent / "assets" / "geared_two_link.xml")
 
 
 def _coarse_model(timestep: float) -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_string(f"""<mujoco><option timestep="{timestep}"/><worldbody><body pos="0 0 1">
+    return mujoco.MjModel.from_xml_string(f"""<mujoco><option timestep="{timestep}"/><worldbody><body pos="0 0 1" gravcomp="1">
       <joint name="j" type="hinge" axis="0 1 0" range="-2 2" damping="0.1"/>
       <geom type="capsule" fromto="0 0 0 0 0 0.3" size="0.03" mass="1"/></body></worldbody>
       <actuator><motor joint="j" ctrlrange="-5 5"/></actuator></mujoco>""")
@@ -33,8 +33,11 @@ def test_one_plant_step_holds_the_command_over_its_physics_substeps():
     plant.reset([0.3, -0.4])
     plant.step([10.0, -4.0])
     # the same by hand: five mj_steps with the ctrl that gives those joint torques
-    model = mujoco.MjModel.from_xml_path(GEARED)
-    model.body_gravcomp[:] = plant.model.body_gravcomp
+    spec = mujoco.MjSpec.from_file(GEARED)  # gravcomp set before compiling: MuJoCo ignores it set later
+    for body, gravcomp in zip(spec.bodies, plant.model.body_gravcomp):
+        body.gravcomp = gravcomp
+    model = spec.compile()
+    assert model.ngravcomp == 2
     data = mujoco.MjData(model)
     data.qpos[:] = [0.3, -0.4]
     data.ctrl[:] = [10.0 / 50, -4.0 / 20]

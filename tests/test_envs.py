@@ -185,7 +185,7 @@ def test_env_projects_an_action_that_would_leave_the_domain():
 def test_constant_paper_gains_reproduce_experiment_run_bit_for_bit():
     from ppc_gym.experiment import run
     from ppc_gym.tasks import load_task
-    from ppc_gym.tuning.gains import GainSet
+    from ppc_gym.control.gain_sets import GainSet
 
     env = gym.make("BaxterFreeSinePPC-v0", decision="episode", record_trace=True,
                    terminate_on_domain_violation=False)

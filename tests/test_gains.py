@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ppc_gym.tuning.gains import build_controller, list_gain_sets, load_gain_set
+from ppc_gym.control.gain_sets import build_controller, list_gain_sets, load_gain_set
 
 W1 = np.full(7, 0.05)
 
@@ -35,11 +35,12 @@ def test_a_user_file_works(tmp_path):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("controller: lqr\n", "controller"),
-    ("controller: ppc\nw2: 3\na: 5\n", r"missing key\(s\) \['c'\]"),
-    ("controller: ppc\nw2: 3\na: 5\nc: 5\nkp: 1\n", "unknown key.*kp"),
-    ("controller: ppc\nw2: 3\na: [5, 5]\nc: 5\n", "'a' needs 7 entries"),
-    ("controller: ppc\nw2: 3\na: 5\nc: -5\n", "c must be > 0"),
+    ("controller: lqr\n", r"bad.yaml: key 'controller': expected one of \['funnel', 'pid', 'ppc'\], given 'lqr'"),
+    ("controller: ppc\nw2: 3\n", r"bad.yaml: missing keys \['a', 'c'\]"),
+    ("controller: ppc\nw2: 3\na: 5\n", r"bad.yaml: missing key 'c'"),
+    ("controller: ppc\nw2: 3\na: 5\nc: 5\nkp: 1\n", "bad.yaml: unknown key 'kp'; known: .*'t_u'"),
+    ("controller: ppc\nw2: 3\na: [5, 5]\nc: 5\n", r"bad.yaml: key 'a': expected 7 entries \(one per joint\), given \[5.0, 5.0\]"),
+    ("controller: ppc\nw2: 3\na: 5\nc: -5\n", "bad.yaml: key 'c': expected a number greater than 0, given -5"),
     ("controller: ppc\nw2: 3\na: 5\nc: 5\nt_u: soon\n", "t_u"),
     ("controller: pid\nP: 1\nI: x\nD: 1\n", "'I'"),
     ("[1, 2", "not valid YAML"),

@@ -87,11 +87,11 @@ def test_both_worlds_plan_the_same_rrtconnect_path_and_give_the_same_boxes(shelf
 
 def test_collision_setting_is_validated_and_keyed():
     task = load_task("case2")
-    explicit_fcl = replace(task, extra={**task.extra, "planner": {**task.extra["planner"], "collision": "fcl"}})
-    mujoco = replace(task, extra={**task.extra, "planner": {**task.extra["planner"], "collision": "mujoco"}})
+    explicit_fcl = replace(task, planner=task.planner.model_copy(update={"collision": "fcl"}))
+    mujoco = replace(task, planner=task.planner.model_copy(update={"collision": "mujoco"}))
     assert cache_key(explicit_fcl, 1e-3) == cache_key(task, 1e-3)  # shipped entries stay valid
     assert cache_key(mujoco, 1e-3) != cache_key(task, 1e-3)  # other results: another entry
-    with pytest.raises(ValueError, match="planner.collision must be 'fcl' or 'mujoco', got 'bullet'"):
-        PlannerSettings.from_dict({"collision": "bullet"})
+    with pytest.raises(ValueError, match="planner: key 'collision': expected 'fcl' or 'mujoco', given 'bullet'"):
+        PlannerSettings.from_dict({"collision": "bullet"}, "planner")
     with pytest.raises(ValueError, match="collision backend must be 'fcl' or 'mujoco', got 'ode'"):
         collision_world("ode", task.extra["scene"], task.joints)

@@ -141,9 +141,9 @@ def case2_small(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:  # a private cache, for this module only
         mp.setenv("PPC_GYM_CACHE", str(tmp_path_factory.mktemp("cache")))
         task = load_task("case2")
-        extra = {**task.extra, "bounds": {**task.extra["bounds"], "samples": 200, "certify_points": 10,
-                                          "certify_samples": 10, "configurations": 2}}
-        task = replace(task, extra=extra)
+        bounds = task.bounds.model_copy(update={"samples": 200, "certify_points": 10, "certify_samples": 10,
+                                                "configurations": 2})
+        task = replace(task, bounds=bounds)
         yield task, plan_task(task, 1e-3)
 
 
@@ -161,7 +161,7 @@ def test_case2_pipeline_small_budget(case2_small):
     assert np.abs(np.diff(ref.dq, axis=0)).max() / ref.dt <= 2.0 * 1.05  # acceleration limit
     world = CollisionWorld.from_task(task)
     path = np.asarray(report["planner"]["waypoints"])
-    assert world.min_distances(interpolate(path, 0.01)).min() >= task.extra["planner"]["margin"]
+    assert world.min_distances(interpolate(path, 0.01)).min() >= task.planner.margin
     assert world.min_distances(ref.q[::20]).min() > 0
     assert report["clearance"] == pytest.approx(world.min_distance(report["q_c"]), abs=1e-9)
     assert report["samples"] == 400

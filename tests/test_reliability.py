@@ -336,7 +336,7 @@ GAIN_VALUE = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.intege
 def test_any_gain_file_gives_finite_gains_or_an_error_naming_the_file_or_key(tmp_path, values, drop):
     import yaml
 
-    from ppc_gym.tuning.gains import build_controller, load_gain_set
+    from ppc_gym.control.gain_sets import build_controller, load_gain_set
 
     path = tmp_path / "g.yaml"
     path.write_text(yaml.safe_dump({"controller": "ppc", **{k: v for k, v in values.items() if k not in drop}}))

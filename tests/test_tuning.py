@@ -7,7 +7,7 @@ import yaml
 
 from ppc_gym.cli import main
 from ppc_gym.data import data_file
-from ppc_gym.tuning.gains import load_gain_set
+from ppc_gym.control.gain_sets import load_gain_set
 from ppc_gym.tasks import load_task
 from ppc_gym.tuning.optuna_tuner import (
     Budget,
@@ -37,9 +37,16 @@ def test_search_space_errors_name_the_key(tmp_path):
     bad.write_text("controller: ppc\nbase: ppc_paper_case1\na: [5, 1]\nc: [1, 2]\nw2: [1, 2]\npayloads: [0]\n")
     with pytest.raises(ValueError, match="'a'"):
         load_search_space(bad)
-    bad.write_text("controller: ppc\nbase: ppc_paper_case1\na: [1, 5]\nc: [1, 2]\nw2: [1, 2]\npayloads: [0]\n"
-                   "target_error_ratio: 1.5\n")
-    with pytest.raises(ValueError, match="'target_error_ratio' must be a number in \\(0, 1\\], got 1.5"):
+    good = "controller: ppc\nbase: ppc_paper_case1\na: [1, 5]\nc: [1, 2]\nw2: [1, 2]\npayloads: [0]\n"
+    bad.write_text(good)
+    with pytest.raises(ValueError, match="space.yaml: missing key 'violation_penalty'"):
+        load_search_space(bad)
+    bad.write_text(good + "violation_penalty: 10\ntarget_error_ratio: 1.5\n")
+    with pytest.raises(ValueError, match="space.yaml: key 'target_error_ratio': expected a number less than or equal "
+                                         "to 1, given 1.5"):
+        load_search_space(bad)
+    bad.write_text(good + "violation_penalty: 10\nsampler: tpe\n")
+    with pytest.raises(ValueError, match="space.yaml: unknown key 'sampler'; known: .*'violation_penalty'"):
         load_search_space(bad)
     assert load_search_space("ppc_default")["payloads"] == [0.0, 1.8]
 

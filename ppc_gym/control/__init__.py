@@ -9,12 +9,15 @@ from ppc_gym.control.funnel import TwoFunnelPPC
 from ppc_gym.control.pid import PID
 from ppc_gym.control.ppc import ProposedPPC, alpha, ppc_law
 
-__all__ = ["Controller", "ProposedPPC", "PID", "TwoFunnelPPC", "alpha", "make_controller", "ppc_law"]
+# Every controller by the name its gain files give in `controller:`; each class declares its gain
+# schema (`Gains`) and how a gain set builds it (`from_gains`).
+CONTROLLERS = {cls.name: cls for cls in (ProposedPPC, PID, TwoFunnelPPC)}
+
+__all__ = ["CONTROLLERS", "Controller", "ProposedPPC", "PID", "TwoFunnelPPC", "alpha", "controller_class", "ppc_law"]
 
 
-def make_controller(kind: str, **params) -> Controller:
-    """Controller by name: `ppc`, `pid` or `funnel`, with its parameters as keywords."""
-    classes = {"ppc": ProposedPPC, "pid": PID, "funnel": TwoFunnelPPC}
-    if kind not in classes:
-        raise ValueError(f"unknown controller {kind!r}; expected one of {sorted(classes)}")
-    return classes[kind](**params)
+def controller_class(kind: str) -> type[Controller]:
+    """The controller class of a name: `ppc`, `pid` or `funnel`."""
+    if kind not in CONTROLLERS:
+        raise ValueError(f"unknown controller {kind!r}; expected one of {sorted(CONTROLLERS)}")
+    return CONTROLLERS[kind]

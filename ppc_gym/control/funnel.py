@@ -1,4 +1,5 @@
-"""Two-funnel prescribed-performance law (Karayiannidis et al.; the paper's "Yiannis's PPC", SPEC 4).
+"""Two-funnel prescribed-performance law (Karayiannidis et al.; the paper's "Yiannis's PPC").
+See docs/method.md, "The baselines".
 
     rho_q = (rho_q0 - rho_qinf) exp(-l_q t) + rho_qinf
     xi_q  = e / rho_q,                 eps_q = ln((1 + xi_q) / (1 - xi_q))
@@ -11,9 +12,12 @@ as the error nears its funnel. The robot's safety halt stops the run when |e_j| 
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from ppc_gym.control.base import Controller, guard, per_joint, positive
+from ppc_gym.settings import GainFile, PerJoint, PositivePerJoint
 
 
 def _log_transform(xi: np.ndarray, scaled: bool) -> np.ndarray:
@@ -23,6 +27,24 @@ def _log_transform(xi: np.ndarray, scaled: bool) -> np.ndarray:
 
 class TwoFunnelPPC(Controller):
     name = "funnel"
+
+    class Gains(GainFile):
+        """A two-funnel gain set, per joint (a list, or one number for every joint); rho_q "w1"
+        makes the position funnel the task's safety bound."""
+
+        controller: Literal["funnel"]
+        K_q: PositivePerJoint
+        K_y: PositivePerJoint
+        rho_q: PositivePerJoint | Literal["w1"]
+        rho_y: PositivePerJoint
+        rho_q_inf: PositivePerJoint | Literal["w1"] | None = None
+        l_q: PerJoint = 0.0
+        halt_limit: PositivePerJoint = 0.9
+        scaled: bool = False
+
+    @classmethod
+    def from_gains(cls, gains: dict, n: int, w1, dt: float, effort_limit=None) -> "TwoFunnelPPC":
+        return cls(n=n, **gains)
 
     def __init__(self, K_q, K_y, rho_q, rho_y, rho_q_inf=None, l_q=0.0, scaled: bool = False,
                  halt_limit=0.9, n: int | None = None):

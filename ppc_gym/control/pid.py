@@ -1,9 +1,12 @@
-"""Joint-space PID in torque (SPEC 4): tau = P e_c + I int(e_c) dt + D de_c, e_c = q_d - q."""
+"""Joint-space PID in torque (docs/method.md, "The baselines"): tau = P e_c + I int(e_c) dt + D de_c, e_c = q_d - q."""
 from __future__ import annotations
+
+from typing import Literal
 
 import numpy as np
 
 from ppc_gym.control.base import Controller, per_joint
+from ppc_gym.settings import GainFile, PerJoint
 
 
 class PID(Controller):
@@ -11,6 +14,20 @@ class PID(Controller):
     clamped to +-tau_limit (off by default: the paper's PID has none)."""
 
     name = "pid"
+
+    class Gains(GainFile):
+        """A PID gain set: P, I, D per joint (a list, or one number for every joint), anti_windup."""
+
+        controller: Literal["pid"]
+        P: PerJoint
+        I: PerJoint
+        D: PerJoint
+        anti_windup: bool = False
+
+    @classmethod
+    def from_gains(cls, gains: dict, n: int, w1, dt: float, effort_limit=None) -> "PID":
+        """PID for n joints at step dt; anti-windup clamps at the plant's effort limit."""
+        return cls(dt=dt, tau_limit=effort_limit, n=n, **gains)
 
     def __init__(self, P, I, D, dt: float = 1e-3, anti_windup: bool = False, tau_limit=None, n: int | None = None):
         n = n if n is not None else int(np.size(P))

@@ -10,6 +10,7 @@ from ppc_gym.checks import vector
 from ppc_gym.envs.gains import DEFAULT_RANGES
 from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
+from ppc_gym.plant.model import has_payload_body
 from ppc_gym.tasks import W1_MIN, Task, task_from_dict
 
 
@@ -103,6 +104,8 @@ def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCT
         extra = {"scene": path, **extra}  # the model is its own scene: its non-arm geoms are the obstacles
     raw = {"id": env_id, "model": path, "joints": joints, "duration_s": duration, "reference": spec,
            "w1": _w1(w1, len(joints), planned), **extra}
+    if not has_payload_body(plant.model):  # an arm without a payload body carries none (no rated payload otherwise)
+        raw["max_payload_kg"] = 0.0
     if speed_limit is not None:
         raw["speed_limit"] = vector(speed_limit, "speed_limit (rad/s)", len(joints), low=0.0, low_open=True,
                                     broadcast=True).tolist()

@@ -15,7 +15,6 @@ from ppc_gym.envs.generic import arm_gains, arm_ranges
 from ppc_gym.envs.scene import Clearance
 from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
-from ppc_gym.plant.model import MAX_PAYLOAD_KG
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.rollout import EVENTS, ClosedLoop, EventRule
 from ppc_gym.tasks import Task, load_task
@@ -402,7 +401,7 @@ class PPCTrackingEnv(gym.Env):
                 return self.payload_kg
             low, high = self.payload_range
             return float(self.np_random.uniform(low, high))
-        return number(payload, "reset option 'payload' (kg)", 0.0, MAX_PAYLOAD_KG)
+        return self.task.payload(payload, "reset option 'payload'")
 
 
 class _EpisodeStats:
@@ -468,7 +467,7 @@ def _resolve_task(task, model_xml, joints, reference, w1, speed_limit) -> Task:
 
 def _task_gains(task: Task) -> dict:
     """The PPC gains (a, c, w2, t_u) of the task's gain set."""
-    from ppc_gym.tuning.gains import load_gain_set
+    from ppc_gym.control.gain_sets import load_gain_set
 
     values = load_gain_set(task.gains["ppc"]).values
     return {k: values[k] for k in ("a", "c", "w2", "t_u") if k in values}
@@ -494,11 +493,12 @@ def _payload_settings(task: Task, payload_kg, payload_range):
     if payload_kg is not None and payload_range is not None:
         raise ValueError("give payload_kg or payload_range, not both")
     if payload_range is not None:
-        low, high = vector(payload_range, "payload_range (kg, low and high)", 2, 0.0, MAX_PAYLOAD_KG)
+        low, high = vector(payload_range, "payload_range (kg, low and high)", 2, 0.0, task.max_payload_kg)
         if not low <= high:
-            raise ValueError(f"payload_range must satisfy 0 <= low <= high <= {MAX_PAYLOAD_KG} kg, got {payload_range}")
+            raise ValueError(f"payload_range must satisfy 0 <= low <= high <= {task.max_payload_kg:g} kg, "
+                             f"got {payload_range}")
         return task.payload_kg, (float(low), float(high))
-    payload = task.payload_kg if payload_kg is None else number(payload_kg, "payload_kg", 0.0, MAX_PAYLOAD_KG)
+    payload = task.payload_kg if payload_kg is None else task.payload(payload_kg)
     return payload, None
 
 

@@ -1,4 +1,4 @@
-"""Monte Carlo search of the error bounds w1 (SPEC 5, the paper's section 3.2), plus a check
+"""Monte Carlo search of the error bounds w1 (docs/method.md, "The bound search"; the paper's section 3.2), plus a check
 of the resulting tube along the whole trajectory (beyond the paper).
 
   1. q_c: the path configuration with the smallest clearance, from the planner's cache.
@@ -15,35 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ppc_gym.config import settings_from_dict
 from ppc_gym.planning.collision import CollisionWorld
+from ppc_gym.planning.settings import BoundsSettings
 from ppc_gym.plant.model import robot_bodies
-
-
-@dataclass(frozen=True)
-class BoundsSettings:
-    d_min: float = 0.0  # m: clearance the whole box must keep
-    samples: int | None = 2000  # Monte Carlo budget per configuration (reproducible); None: use time
-    time_s: float = 5.0  # wall-time budget per configuration when samples is None (the paper's)
-    configurations: int = 3  # q_c and its nearest low-clearance neighbours on the path
-    neighbour_spacing: float = 0.05  # rad: the extra configurations are at least this far apart
-    w_max: float = 0.5  # rad: cap of a per-joint bound where nothing is hit within the limits
-    min_step: float = 1e-3  # rad: smallest ray step of the per-joint search
-    tol: float = 1e-4  # rad: bisection tolerance
-    certify_points: int = 50  # trajectory points at which the tube is sampled
-    certify_samples: int = 40  # samples per point
-    certify_shrink: bool = True  # shrink the box until a certification round is collision-free
-    certify_rounds: int = 10
-    seed: int = 0
-
-    @classmethod
-    def from_dict(cls, raw: dict | None) -> "BoundsSettings":
-        s = settings_from_dict(cls, raw, "bounds")
-        if s.d_min < 0 or s.time_s <= 0 or s.configurations < 1 or s.w_max <= 0:
-            raise ValueError(f"bounds need d_min >= 0, time_s > 0, configurations >= 1, w_max > 0: {s}")
-        if s.samples is not None and s.samples < 0:
-            raise ValueError(f"bounds.samples must be >= 0 or null, got {s.samples}")
-        return s
 
 
 # --- 1. closest configurations ---------------------------------------------------------------
@@ -177,7 +151,7 @@ def shrink_to_exclude(w: np.ndarray, dq: np.ndarray) -> np.ndarray:
 def monte_carlo_box(world: CollisionWorld, q_c, e_m, s: BoundsSettings, rng: np.random.Generator,
                     clearance: float = float("nan")) -> BoxSearch:
     """Sample dq uniformly in the box prod[-w, w], w starting at e_m; every colliding sample
-    shrinks the box (SPEC 5.3). Budget: s.samples draws, or s.time_s of wall time."""
+    shrinks the box (docs/method.md, "The bound search", step 3). Budget: s.samples draws, or s.time_s of wall time."""
     q_c, w = np.asarray(q_c, dtype=float), np.asarray(e_m, dtype=float).copy()
     t0 = time.perf_counter()
     history, rejected, samples = [(0.0, 0, w.tolist())], [], 0

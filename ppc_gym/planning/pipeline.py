@@ -1,4 +1,4 @@
-"""Scene -> plan -> trajectory -> bounds for a task with `reference: {kind: planned}` (SPEC 1).
+"""Scene -> plan -> trajectory -> bounds for a task with `reference: {kind: planned}` (docs/method.md, "The pipeline").
 
 `plan_task(task, dt)` returns {"reference": Reference, "w1": array, "report": dict} and caches
 it on disk (npz + json) under ~/.cache/ppc_gym or $PPC_GYM_CACHE, keyed by a hash of everything
@@ -16,27 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ppc_gym.config import settings_from_dict
 from ppc_gym.data import data_file
+from ppc_gym.planning.settings import TrajectorySettings
 from ppc_gym.planning.trajectory import Reference, time_parameterise
 
 CACHE_VERSION = 1  # bump when the pipeline's algorithm changes what it returns
-
-
-@dataclass(frozen=True)
-class TrajectorySettings:
-    accel_limit: float = 2.0  # rad/s^2, every joint (the paper gives none)
-    speed_scale: float = 1.0  # fraction of the task's speed_limit the trajectory may use
-    hold_s: float = 1.0  # rest at the goal after the motion
-    check_margin: float | None = None  # m: q_d must keep this clearance (default: planner margin / 2)
-    max_refinements: int = 6
-
-    @classmethod
-    def from_dict(cls, raw: dict | None) -> "TrajectorySettings":
-        s = settings_from_dict(cls, raw, "trajectory")
-        if s.accel_limit <= 0 or not 0 < s.speed_scale <= 1 or s.hold_s < 0:
-            raise ValueError(f"trajectory needs accel_limit > 0, 0 < speed_scale <= 1, hold_s >= 0: {s}")
-        return s
 
 
 def cache_dir() -> Path:
@@ -58,15 +42,8 @@ def scene_files(scene: str | Path) -> list[Path]:
 
 
 def _settings(task):
-    from ppc_gym.planning.bounds import BoundsSettings
-    from ppc_gym.planning.planner import PlannerSettings
-
-    extra = task.extra
-    for key in ("scene", "start", "goal"):
-        if key not in extra:
-            raise ValueError(f"task {task.id}: a planned reference needs {key!r}")
-    return (PlannerSettings.from_dict(extra.get("planner")), BoundsSettings.from_dict(extra.get("bounds")),
-            TrajectorySettings.from_dict(extra.get("trajectory")))
+    """The task's planner, bounds and trajectory settings (checked when the task was read)."""
+    return task.planner, task.bounds, task.trajectory
 
 
 def _speed_limit(task) -> np.ndarray:
@@ -86,7 +63,7 @@ def cache_key(task, dt: float) -> str:
         "joints": list(task.joints),
         "start": np.asarray(task.extra["start"], float).tolist(),
         "goal": np.asarray(task.extra["goal"], float).tolist(),
-        "planner": _planner_key(planner), "bounds": asdict(bounds), "trajectory": asdict(traj),
+        "planner": _planner_key(planner), "bounds": bounds.model_dump(), "trajectory": traj.model_dump(),
         "speed_limit": _speed_limit(task).tolist(), "dt": float(dt),
     }
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
@@ -95,7 +72,7 @@ def cache_key(task, dt: float) -> str:
 def _planner_key(planner) -> dict:
     """The planner settings in the key; the default FCL world is left out so that the keys (and
     the cached results) of entries made before the setting existed stay valid."""
-    key = asdict(planner)
+    key = planner.model_dump()
     if key.get("collision") == "fcl":
         del key["collision"]
     return key
@@ -127,7 +104,7 @@ def compute(task, dt: float) -> dict:
     from tqdm import tqdm
 
     from ppc_gym.planning.bounds import certify_tube, search_bounds
-    from ppc_gym.planning.mj_collision import collision_world
+    from ppc_gym.planning.mj_collision import NO_OBSTACLES_NOTE, collision_world
     from ppc_gym.planning.planner import plan_reproducibly
 
     planner_s, bounds_s, traj_s = _settings(task)
@@ -152,20 +129,33 @@ def compute(task, dt: float) -> dict:
     stages.close()
     w1 = cert.w if bounds_s.certify_shrink else w_search
     report = {
-        "planner": {**asdict(planner_s), "planning_time_s": plan.planning_time_s, "states_checked": len(plan.cache),
+        "planner": {**planner_s.model_dump(), "planning_time_s": plan.planning_time_s, "states_checked": len(plan.cache),
                     "raw_waypoints": plan.raw_waypoints, "waypoints": plan.path.tolist(),
                     "path_min_clearance_m": plan.path_clearance(world)},
-        "trajectory": {**asdict(traj_s), "duration_s": reference.duration, "spline_waypoints": len(waypoints),
+        "trajectory": {**traj_s.model_dump(), "duration_s": reference.duration, "spline_waypoints": len(waypoints),
                        "min_clearance_m": traj_clearance,
                        "max_abs_dq": np.abs(reference.dq).max(axis=0).tolist()},
-        "bounds": {**asdict(bounds_s), "w_search": w_search.tolist(), "w1": w1.tolist(),
+        "bounds": {**bounds_s.model_dump(), "w_search": w_search.tolist(), "w1": w1.tolist(),
                    "configurations": [_search_report(b) for b in searches],
                    "certificate": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
                                    for k, v in asdict(cert).items()}},
         "q_c": searches[0].q_c.tolist(), "clearance": searches[0].clearance, "e_m": searches[0].e_m.tolist(),
         "samples": int(sum(b.samples for b in searches)), "rejections": int(sum(b.rejections for b in searches)),
     }
+    if not world.obstacle_names:  # every clearance is inf, which JSON has no number for: None, and why
+        report = {**_finite_or_none(report), "note": NO_OBSTACLES_NOTE}
     return {"reference": reference, "w1": w1, "report": report}
+
+
+def _finite_or_none(value):
+    """The report with every non-finite number replaced by None."""
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
 
 
 def _search_report(b) -> dict:

@@ -1,7 +1,7 @@
 """Joint-space planning with OMPL (RRT by default) on the FCL collision world.
 
-Every state the planner checks has its clearance computed once and cached (SPEC 5.1): the
-Monte Carlo bounds take their closest configuration q_c from that cache, with no new checks.
+Every state the planner checks has its clearance computed once and cached (docs/method.md, "The bound search",
+step 1): the Monte Carlo bounds take their closest configuration q_c from that cache, with no new checks.
 """
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from ppc_gym.config import settings_from_dict
 from ppc_gym.planning.collision import CollisionWorld
+from ppc_gym.planning.settings import PlannerSettings
 
 PLANNERS = {"rrt": og.RRT, "rrtconnect": og.RRTConnect, "rrtstar": og.RRTstar}
 
@@ -44,32 +44,6 @@ class ClearanceCache:
 
     def __len__(self) -> int:
         return len(self.d)
-
-
-@dataclass(frozen=True)
-class PlannerSettings:
-    algorithm: str = "rrt"
-    time_limit_s: float = 10.0
-    margin: float = 0.02  # m: clearance every planned state must keep
-    resolution: float = 0.005  # fraction of the space's extent between motion checks (OMPL's unit)
-    range: float = 0.0  # RRT step length, rad; 0 lets OMPL choose
-    goal_bias: float = 0.05
-    simplify_s: float = 2.0  # time for path simplification; 0 skips it
-    seed: int = 0
-    # the collision world of planning, bounds and certificate: "fcl" (the exact reference, the
-    # shipped tasks' choice) or "mujoco" (mj_geomDistance, ~20x faster; boxes agree to ~3e-6 rad)
-    collision: str = "fcl"
-
-    @classmethod
-    def from_dict(cls, raw: dict | None) -> "PlannerSettings":
-        settings = settings_from_dict(cls, raw, "planner")
-        if settings.algorithm.lower() not in PLANNERS:
-            raise ValueError(f"planner algorithm must be one of {sorted(PLANNERS)}, got {settings.algorithm!r}")
-        if settings.collision not in ("fcl", "mujoco"):
-            raise ValueError(f"planner.collision must be 'fcl' or 'mujoco', got {settings.collision!r}")
-        if settings.time_limit_s <= 0 or settings.resolution <= 0 or settings.margin < 0:
-            raise ValueError(f"planner needs time_limit_s > 0, resolution > 0, margin >= 0: {settings}")
-        return settings
 
 
 @dataclass
@@ -197,15 +171,16 @@ def plan_reproducibly(scene, joints, start, goal, settings: PlannerSettings) -> 
     """Plan with settings.seed honoured: in this process the first time, later in a fresh
     (spawned) process, since OMPL's seed can be set only before its first random number."""
     if not _RNG_STARTED:
-        return _plan(scene, joints, start, goal, settings)  # Planner.plan seeds OMPL
+        return plan_in_process(scene, joints, start, goal, settings)  # Planner.plan seeds OMPL
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
-        return pool.submit(_plan, scene, joints, start, goal, settings).result()
+        return pool.submit(plan_in_process, scene, joints, start, goal, settings).result()
 
 
-def _plan(scene, joints, start, goal, settings: PlannerSettings) -> PlanResult:
+def plan_in_process(scene, joints, start, goal, settings: PlannerSettings) -> PlanResult:
+    """Plan in this process (settings.seed holds only in a process whose OMPL has drawn no number yet)."""
     from ppc_gym.planning.mj_collision import collision_world
 
     world = collision_world(settings.collision, scene, joints)

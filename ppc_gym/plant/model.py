@@ -1,6 +1,7 @@
 """Loading MJCF models and changing the payload at the hand."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import mujoco
@@ -10,7 +11,6 @@ from ppc_gym.data import data_file
 
 PAYLOAD_BODY = "payload"
 PAYLOAD_RADIUS = 0.04  # m: the payload is a solid sphere of this radius
-MAX_PAYLOAD_KG = 2.2  # Baxter's rated payload
 
 
 def load_model(path: str | Path) -> mujoco.MjModel:
@@ -32,12 +32,17 @@ def payload_inertia(mass_kg: float, radius: float = PAYLOAD_RADIUS) -> np.ndarra
     return np.full(3, 0.4 * mass_kg * radius**2)
 
 
-def set_payload(model: mujoco.MjModel, data: mujoco.MjData, mass_kg: float,
-                max_kg: float = MAX_PAYLOAD_KG) -> None:
-    """Give the payload body `mass_kg` with a consistent inertia and update derived constants."""
+def has_payload_body(model: mujoco.MjModel) -> bool:
+    """Whether the model can carry a payload (it has a body named PAYLOAD_BODY)."""
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY) >= 0
+
+
+def set_payload(model: mujoco.MjModel, data: mujoco.MjData, mass_kg: float, max_kg: float = math.inf) -> None:
+    """Give the payload body `mass_kg` with a consistent inertia and update derived constants (an
+    arm's rated payload, `max_kg`, is its task's `max_payload_kg`)."""
     mass_kg = float(mass_kg)
     if not np.isfinite(mass_kg) or not 0.0 <= mass_kg <= max_kg:
-        raise ValueError(f"payload mass must lie in [0, {max_kg}] kg, got {mass_kg}")
+        raise ValueError(f"payload mass must lie in [0, {max_kg:g}] kg, got {mass_kg}")
     body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
     if body < 0:
         if mass_kg > 0:

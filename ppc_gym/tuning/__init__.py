@@ -1,5 +1,5 @@
 """Tuning: gain sets as data, and the tuners (Optuna, RL) that search them."""
-from ppc_gym.tuning.gains import (
+from ppc_gym.control.gain_sets import (
     GainSet,
     build_controller,
     list_gain_sets,

@@ -25,16 +25,19 @@ import warnings
 import zlib
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
 import yaml
+from pydantic import AfterValidator, Field
 
 from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
 from ppc_gym.experiment import run
 from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.settings import NonNegative, Positive, Settings
 from ppc_gym.tasks import Task, load_task
-from ppc_gym.tuning.gains import GainSet, load_gain_set
+from ppc_gym.control.gain_sets import GainSet, load_gain_set
 
 PPC_KEYS = ("a", "c", "w2")
 SAMPLERS = ("tpe", "cmaes")
@@ -44,30 +47,44 @@ DEFAULT_HEARTBEAT_S = 10
 MAX_RETRY = 3  # a trial whose worker died is rerun at most this often
 
 
-def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
-    path, space = shipped_yaml("search", name_or_path, "search space")
-    for key in (*PPC_KEYS, "base", "payloads"):
-        if key not in space:
-            raise ValueError(f"{path}: missing key {key!r}")
-    for key in PPC_KEYS:
-        low, high = space[key]
-        if not 0 < low < high:
-            raise ValueError(f"{path}: {key!r} must be [low, high] with 0 < low < high, got {space[key]}")
-    target = space.get("target_error_ratio", 1.0)
-    if not (isinstance(target, (int, float)) and 0 < target <= 1):
-        raise ValueError(f"{path}: 'target_error_ratio' must be a number in (0, 1], got {target!r}")
-    weight = space.get("saturation_weight", 0.0)
-    if not (isinstance(weight, (int, float)) and not isinstance(weight, bool) and 0 <= weight < 1e6):
-        raise ValueError(f"{path}: 'saturation_weight' must be a number >= 0, got {weight!r}")
-    if space.get("objective", "rmste") not in OBJECTIVES:
-        raise ValueError(f"{path}: 'objective' must be one of {list(OBJECTIVES)}, got {space['objective']!r}")
-    return space
-
-
 # What a trial's score measures before the safety penalty: "rmste" (mean RMSTE/w1, accuracy) or
 # "margin" (that plus the worst max |e|/w1 after t_u: distance from the bounds counts as much as
 # accuracy, which keeps room for payloads the search never ran).
 OBJECTIVES = ("rmste", "margin")
+
+
+def _low_high(bounds: list[float]) -> list[float]:
+    if not bounds[0] < bounds[1]:
+        raise ValueError("[low, high] with 0 < low < high")
+    return bounds
+
+
+GainRange = Annotated[list[Positive], Field(min_length=2, max_length=2), AfterValidator(_low_high)]
+
+
+class SearchSpace(Settings):
+    """A search-space file of tuning/search/: log-uniform ranges of the law's gains per joint (w1 is
+    never searched: it is the safety bound from the geometry) and how a trial is scored."""
+
+    controller: Literal["ppc"]
+    base: str  # the gain set whose values seed the first trial (the paper's)
+    t_u: Positive | None = None  # default: the base set's
+    a: GainRange
+    c: GainRange
+    w2: GainRange
+    payloads: Annotated[list[NonNegative], Field(min_length=1)]  # every trial runs these, heaviest first
+    violation_penalty: NonNegative  # per unit of broken bound and per halt (see `score`)
+    target_error_ratio: Annotated[float, Field(gt=0, le=1)] = 1.0  # feasible below this max |e|/w1
+    objective: Literal[OBJECTIVES] = "rmste"
+    saturation_weight: Annotated[float, Field(ge=0, lt=1e6)] = 0.0
+
+
+def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
+    """The space as a mapping (stored with the study, so that joining workers read the same)."""
+    path, raw = shipped_yaml("search", name_or_path, "search space")
+    return SearchSpace.from_dict(raw, str(path)).model_dump(exclude_none=True)
+
+
 
 
 def score(results: dict, penalty: float, domain_excess: float = 0.0, objective: str = "rmste",
@@ -212,12 +229,11 @@ class Objective:
                  constrained: bool, prune: bool):
         self.task, self.space, self.plant_options, self.budget, self.worker = task, space, plant_options, budget, worker
         self.payloads = sorted((float(p) for p in payloads), reverse=True)
-        self.base = load_gain_set(space["base"])
-        self.t_u = float(space.get("t_u", self.base.values.get("t_u", 0.1)))
-        self.penalty = float(space.get("violation_penalty", 10.0))
-        self.target = float(space.get("target_error_ratio", 1.0))
-        self.objective = space.get("objective", "rmste")
-        self.saturation_weight = float(space.get("saturation_weight", 0.0))
+        checked = SearchSpace.from_dict(space, "search space")
+        self.base = load_gain_set(checked.base)
+        self.t_u = checked.t_u if checked.t_u is not None else float(self.base.values.get("t_u", 0.1))
+        self.penalty, self.target = checked.violation_penalty, checked.target_error_ratio
+        self.objective, self.saturation_weight = checked.objective, checked.saturation_weight
         self.constrained, self.prune = constrained, prune
 
     def _cannot_win(self, best, worst: float, domain: float, halted: bool, value: float) -> bool:

@@ -68,7 +68,7 @@ def schedule_settings(env: gym.Env, schedule_s: float | None = 1.0, scale: float
     if base_gains is None:
         base = core.gain_space.to_action(core.initial_gains)
     else:
-        from ppc_gym.tuning.gains import load_gain_set
+        from ppc_gym.control.gain_sets import load_gain_set
 
         values = load_gain_set(base_gains).values
         base = core.gain_space.to_action({g: values[g] for g in ("a", "c", "w2")})

@@ -27,7 +27,7 @@ from typing import Callable, Protocol
 
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.tasks import Task
-from ppc_gym.tuning.gains import GainSet, load_gain_set
+from ppc_gym.control.gain_sets import GainSet, load_gain_set
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,7 @@ class Tuned:
     gains: GainSet | None = None
     policy: Callable | None = None  # obs -> action of the task's env, called at every decision
     env_kwargs: dict = field(default_factory=dict)  # env settings the policy expects (decision_interval, ...)
+    wrap_env: Callable | None = None  # env -> env the policy acts through (e.g. RL's start-up DomainGuard)
     sim_s: float = 0.0  # simulated seconds spent tuning (on the training payloads)
     wall_s: float = 0.0
     evaluations: int = 0  # trials or episodes run while tuning
@@ -134,7 +135,7 @@ class Hand:
         runs = gains.provenance.get("runs", 0)
         return Tuned(gains=gains, evaluations=runs, unsafe_evaluations=gains.provenance.get("unsafe_runs", 0),
                      bound_evaluations=gains.provenance.get("bound_broken_runs"),
-                     sim_s=runs * (problem.task.duration_s or 0.0), notes=gains.provenance.get("procedure", ""))
+                     sim_s=runs * problem.task.duration(), notes=gains.provenance.get("procedure", ""))
 
 
 @register("optuna")

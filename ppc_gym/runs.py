@@ -1,0 +1,103 @@
+"""Run folders on disk: one run with its figures, a comparison of controllers x payloads with
+summary.csv and overlay figures. The library behind `ppc-gym run / compare / sweep`, the tuners'
+final evaluations and the tests (the CLI only parses flags and prints)."""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from ppc_gym.atomic import atomic_dir, atomic_write
+
+CSV_FIELDS = ("task", "controller", "payload_kg", "seed", "joint", "w1", "rmste", "max_abs_error",
+              "max_error_ratio", "time_outside_bounds_s", "saturation_fraction", "collision",
+              "min_clearance_m", "halted", "completed", "run_dir")
+
+
+def run_one(task, controller, gains, payload, seed, out, figures=True, progress=True, options=None) -> dict:
+    """One run folder (results.json, trace.npz, figures), written whole or not at all; `controller`
+    names the task's default gain set for it, or `gains` a gain-set file or name."""
+    from ppc_gym.experiment import resolve_gains
+
+    gain_set = resolve_gains(task, controller, gains)
+    label = controller if gains is None and controller in task.gains else gain_set.name
+    with atomic_dir(out) as tmp:  # the folder appears complete, figures included, or not at all
+        results = _run_into(task, gain_set, tmp, payload, seed, progress, label, options, figures)
+    return results
+
+
+def _run_into(task, gain_set, out, payload, seed, progress, label, options, figures) -> dict:
+    from ppc_gym import plots
+    from ppc_gym.experiment import run_and_write
+
+    results, trace = run_and_write(task, gain_set, out, payload_kg=payload, seed=seed, progress=progress,
+                                   label=label, plant_options=options)
+    if figures:
+        arrays = trace.arrays()
+        plots.errors_with_bounds([(results, arrays)], Path(out) / "errors.png")
+        plots.reference_vs_actual(results, arrays, Path(out) / "tracking.png")
+        if task.extra.get("scene"):  # the arm in the shelf (paper's Figure 10) and the hand path (6c)
+            from ppc_gym.planning.figures import shelf_figures
+
+            shelf_figures(task, out, run_q=trace.q)
+    return results
+
+
+def compare(task_name: str, controllers: list[str], payloads: list[float] | None, out: Path, seed: int = 0,
+            figures: bool = True, extra_rows: list[tuple[dict, Path]] = (), options=None) -> list[dict]:
+    """One run folder per controller x payload, summary.csv and overlay figures; returns the results.
+    `extra_rows` (results, run folder) made elsewhere, e.g. by the RL tuner, join the summary."""
+    from tqdm import tqdm
+
+    from ppc_gym.experiment import resolve_gains
+    from ppc_gym.tasks import load_task
+
+    task = load_task(task_name)
+    payloads = [task.payload_kg] if not payloads else payloads
+    for name in controllers:  # fail before any run when a name or a payload is wrong
+        resolve_gains(task, name)
+    for payload in payloads:
+        task.payload(payload, "payload mass")
+    rows = []
+    jobs = [(c, p) for p in payloads for c in controllers]
+    for name, payload in tqdm(jobs, desc=f"compare {task.name}", unit="run"):
+        run_dir = out / f"{Path(name).stem}_{payload:g}kg"
+        results = run_one(task, name, None, payload, seed, run_dir, figures=False, progress=False, options=options)
+        rows.append((results, run_dir))
+    rows += list(extra_rows)
+    summarize(rows, out, task.name, figures)
+    return [r for r, _ in rows]
+
+
+def summarize(rows: list[tuple[dict, Path]], out: Path, task_name: str, figures: bool = True) -> None:
+    """summary.csv over the runs, overlay error figures per payload, and the sweep figure."""
+    from ppc_gym import plots
+    from ppc_gym.results import read_run
+
+    write_summary(rows, out / "summary.csv")
+    if not figures:
+        return
+    payloads = sorted({r["payload_kg"] for r, _ in rows})
+    for payload in payloads:
+        runs = [read_run(d) for r, d in rows if r["payload_kg"] == payload]
+        plots.errors_with_bounds(runs, out / f"errors_{payload:g}kg.png",
+                                 title=f"{task_name}, payload {payload:g} kg: errors inside ±w1")
+    if len(payloads) > 2:
+        plots.sweep_figure([r for r, _ in rows], out / "payload_sweep.png", rows[0][0]["joints"])
+
+
+def write_summary(rows: list[tuple[dict, Path]], path: Path) -> Path:
+    """summary.csv: one row per run and joint."""
+    with atomic_write(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        for results, run_dir in rows:
+            for j, joint in enumerate(results["joints"]):
+                writer.writerow({
+                    "task": results["task"], "controller": results["controller"], "payload_kg": results["payload_kg"],
+                    "seed": results["seed"], "joint": joint, "w1": results["w1"][j], "rmste": results["rmste"][j],
+                    "max_abs_error": results["max_abs_error"][j], "max_error_ratio": results["max_error_ratio"][j],
+                    "time_outside_bounds_s": results["time_outside_bounds_s"][j],
+                    "saturation_fraction": results["saturation_fraction"][j], "collision": results["collision"],
+                    "min_clearance_m": results["min_clearance_m"], "halted": results["halted"],
+                    "completed": results["completed"], "run_dir": str(run_dir)})
+    return path
