@@ -14,7 +14,7 @@ import ppc_gym  # noqa: E402, F401
 from ppc_gym.comparison import HELD_OUT_PAYLOADS  # noqa: E402
 from ppc_gym.results import read_run, recompute  # noqa: E402
 from ppc_gym.tasks import load_task  # noqa: E402
-from ppc_gym.tuning.gains import load_gain_set  # noqa: E402
+from ppc_gym.control.gain_sets import load_gain_set  # noqa: E402
 from ppc_gym.tuning.lagrangian import LagrangeMultiplier, VecCostPenalty  # noqa: E402
 from ppc_gym.tuning.rl import (  # noqa: E402
     ShippedPolicy,
@@ -146,7 +146,7 @@ def test_settings_errors_name_the_key(tmp_path):
     with pytest.raises(ValueError, match="n_timesteps"):
         load_rl_config(path)
     path.write_text("BaxterShelfPPC-v0:\n  n_envs: 1\n  n_timesteps: 10\nppc_gym:\n  algo: dqn\n")
-    with pytest.raises(ValueError, match="algo must be one of"):
+    with pytest.raises(ValueError, match="rl.yaml: key 'ppc_gym.algo': expected 'ppo' or 'sac', given 'dqn'"):
         load_rl_config(path)
 
 

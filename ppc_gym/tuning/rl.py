@@ -19,21 +19,39 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
 import gymnasium as gym
 import numpy as np
+from pydantic import Field
 
 from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
 from ppc_gym.data import data_dir
 from ppc_gym.experiment import clearance_along, results_from_trace
 from ppc_gym.results import write_run
+from ppc_gym.settings import Count, NonNegative, NonNegativeInt, Positive, Settings
 from ppc_gym.tuning.tuners import Tuned, TuningProblem, register
 
 ALGORITHMS = ("ppo", "sac")
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "env_kwargs", "env_wrapper", "vec_env_wrapper", "callback")
-PPC_GYM_DEFAULTS = {"algo": "ppo", "seeds": [0], "eval_payloads": [], "eval_freq": 10000, "checkpoint_freq": 50000,
-                    "wall_budget_s": None, "sim_budget_s": None, "progress_payloads": None}
+
+
+class PPCGymSettings(Settings):
+    """A settings file's `ppc_gym:` block: what rl-zoo3 does not know."""
+
+    algo: Literal[ALGORITHMS] = "ppo"
+    seeds: Annotated[list[NonNegativeInt], Field(min_length=1)] = [0]
+    eval_payloads: list[NonNegative] = []  # kg, held out from training
+    eval_freq: Count = 10000  # decisions between evaluations
+    checkpoint_freq: Count = 50000
+    wall_budget_s: Positive | None = None  # per seed
+    sim_budget_s: Positive | None = None  # simulated seconds of training episodes
+    progress_payloads: list[NonNegative] | None = None
+
+
+class _RLFileBlocks(Settings):
+    ppc_gym: PPCGymSettings = PPCGymSettings()
 
 
 # ----- settings -----------------------------------------------------------------------------------
@@ -50,21 +68,15 @@ def load_rl_config(name_or_path: str | Path = "ppo_lag_case1") -> dict:
     missing = [k for k in ("n_envs", "n_timesteps") if k not in zoo]
     if missing:
         raise ValueError(f"{path}: missing key(s) {missing} in the {env_ids[0]} block")
-    extra = {**PPC_GYM_DEFAULTS, **(raw.get("ppc_gym") or {})}
-    unknown = sorted(set(extra) - set(PPC_GYM_DEFAULTS))
-    if unknown:
-        raise ValueError(f"{path}: unknown ppc_gym setting(s) {unknown}; known: {sorted(PPC_GYM_DEFAULTS)}")
-    if extra["algo"] not in ALGORITHMS:
-        raise ValueError(f"{path}: algo must be one of {ALGORITHMS}, got {extra['algo']!r}")
-    seeds = [int(s) for s in extra["seeds"]]
-    if not seeds:
-        raise ValueError(f"{path}: seeds must name at least one seed")
+    extra = _RLFileBlocks.from_dict({"ppc_gym": raw.get("ppc_gym") or {}}, str(path)).ppc_gym.model_dump()
+    seeds = extra["seeds"]
     return {"path": str(path), "env_id": env_ids[0], "algo": extra["algo"], "n_envs": int(zoo["n_envs"]),
             "total_timesteps": int(float(zoo["n_timesteps"])), "policy": zoo.get("policy", "MlpPolicy"),
             "hyperparams": {k: v for k, v in zoo.items() if k not in ZOO_KEYS},
             "env_kwargs": dict(zoo.get("env_kwargs") or {}), "env_wrapper": zoo.get("env_wrapper") or [],
             "vec_env_wrapper": zoo.get("vec_env_wrapper") or [], "callback": zoo.get("callback") or [],
-            **{k: extra[k] for k in PPC_GYM_DEFAULTS if k not in ("algo", "seeds")}, "seeds": seeds, "seed": seeds[0]}
+            **{k: extra[k] for k in PPCGymSettings.model_fields if k not in ("algo", "seeds")}, "seeds": seeds,
+            "seed": seeds[0]}
 
 
 def _class_specs(entries) -> list[tuple[type, dict]]:
