@@ -150,7 +150,20 @@ def test_mesh_link_arm_tracks_a_planned_reference_with_mujocos_distances():
     assert not terminated and max(info["max_error_ratio"]) < 1.0 and info["min_clearance_m"] > 0.0
 
 
-def test_planning_with_fcl_names_the_mesh_it_cannot_model():
-    with pytest.raises(ValueError, match="geom 'forearm' is a mesh, which the collision world does not model"):
-        gym.make("PPCTracking-v0", model_xml=str(ASSETS / "mesh_link_arm.xml"),
-                 reference={"start": [0.6, 0.8], "goal": [1.0, 0.4]}, speed_limit=1.0)
+def test_the_fcl_world_models_a_mesh_link_as_mujoco_does_its_convex_hull():
+    from ppc_gym.planning.collision import CollisionWorld
+
+    world = CollisionWorld(str(ASSETS / "mesh_link_arm.xml"), ["shoulder", "elbow"])
+    model = world.model
+    forearm = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "forearm")
+    obstacles = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name) for name in ("table", "block")]
+    qpos_adr = world.qpos_adr
+    rng = np.random.default_rng(0)
+    gaps = []
+    for q in rng.uniform(-2.5, 2.5, (400, 2)):
+        expected = _mujoco_clearance(model, qpos_adr, q, [forearm], obstacles)
+        got = world.link_distances(q)["forearm"]
+        assert (got < 0) == (expected < 0)  # touching or not, as MuJoCo says
+        if expected > 0:  # separated: the distance itself (a penetration depth is only bounded by FCL)
+            gaps.append(abs(got - expected))
+    assert len(gaps) > 300 and max(gaps) < 1e-5

@@ -19,7 +19,7 @@ _GEOM = mujoco.mjtGeom
 PLANE_THICKNESS = 0.1  # m: a plane becomes a slab this thick below its surface (FCL planes lack distances)
 
 
-SUPPORTED_GEOMS = "box, capsule, cylinder, sphere, ellipsoid and plane"
+SUPPORTED_GEOMS = "box, capsule, cylinder, sphere, ellipsoid, plane and mesh"
 
 
 class UnsupportedGeom(ValueError):
@@ -35,8 +35,37 @@ class Contact:
     distance: float
 
 
-def fcl_geometry(gtype: int, size: np.ndarray):
-    """The FCL shape of a MuJoCo geom (MuJoCo sizes are half-lengths; FCL takes full lengths)."""
+def mesh_hull(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, triangles) of the convex hull of a mesh's vertices: MuJoCo collides a mesh geom as
+    its convex hull, so FCL must see the hull too (a concave mesh would give other distances)."""
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(vertices)
+    used = np.unique(hull.simplices)
+    renumber = np.full(len(vertices), -1)
+    renumber[used] = np.arange(used.size)
+    return np.asarray(vertices[used], dtype=float), renumber[hull.simplices].astype(np.int32)
+
+
+def geom_vertices(model, g: int) -> np.ndarray | None:
+    """The vertices of a mesh geom in its own frame (MuJoCo stores them so), else None."""
+    if model.geom_type[g] != _GEOM.mjGEOM_MESH:
+        return None
+    mesh = model.geom_dataid[g]
+    start = model.mesh_vertadr[mesh]
+    return np.asarray(model.mesh_vert[start:start + model.mesh_vertnum[mesh]], dtype=float)
+
+
+def fcl_geometry(gtype: int, size: np.ndarray, vertices: np.ndarray | None = None):
+    """The FCL shape of a MuJoCo geom (MuJoCo sizes are half-lengths; FCL takes full lengths); a mesh
+    (given its vertices) is a BVH of its convex hull's triangles."""
+    if gtype == _GEOM.mjGEOM_MESH and vertices is not None:
+        points, triangles = mesh_hull(vertices)
+        model = fcl.BVHModel()
+        model.beginModel(len(points), len(triangles))
+        model.addSubModel(points, triangles)
+        model.endModel()
+        return model
     if gtype == _GEOM.mjGEOM_BOX:
         return fcl.Box(*(2.0 * size[:3]))
     if gtype == _GEOM.mjGEOM_CAPSULE:
@@ -55,9 +84,12 @@ def fcl_geometry(gtype: int, size: np.ndarray):
     raise ValueError(f"geom type {mujoco.mjtGeom(gtype).name} is not supported by the collision world")
 
 
-def support_extent(gtype: int, size: np.ndarray, u_local: np.ndarray) -> float:
+def support_extent(gtype: int, size: np.ndarray, u_local: np.ndarray, vertices: np.ndarray | None = None) -> float:
     """max over the shape of u . x (x from its centre, u a unit vector in the geom's frame): with
-    it the signed distance of a convex link to a half-space is exact and closed-form."""
+    it the signed distance of a convex link to a half-space is exact and closed-form. A mesh (its
+    convex hull, given the vertices) reaches furthest at a vertex."""
+    if gtype == _GEOM.mjGEOM_MESH and vertices is not None:
+        return float(np.max(vertices @ u_local))
     if gtype == _GEOM.mjGEOM_SPHERE:
         return float(size[0])
     if gtype == _GEOM.mjGEOM_CAPSULE:
@@ -146,7 +178,7 @@ class CollisionWorld(SceneWorld):
     """Arm capsules against obstacles, in the joint coordinates of a task (`joints`)."""
 
     def __init__(self, model, joints: list[str], obstacles: list[tuple[str, object, fcl.Transform]] | None = None,
-                 margin: float = 0.0):
+                 margin: float = 0.0, allow_empty: bool = False):
         self.model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
         self.data = mujoco.MjData(self.model)
         self.joints = list(joints)
@@ -158,12 +190,13 @@ class CollisionWorld(SceneWorld):
         self._link_geoms = self._collidable(np.flatnonzero(moving[self.model.geom_bodyid]))
         self.links = [self._geom_name(g) for g in self._link_geoms]
         self._link_shapes = [self._fcl_shape(g) for g in self._link_geoms]
+        self._link_vertices = [geom_vertices(self.model, g) for g in self._link_geoms]  # meshes, for planes
         self._links = [fcl.CollisionObject(shape, fcl.Transform()) for shape in self._link_shapes]
         # MuJoCo planes collide everywhere: exact half-spaces (name, geom, normal, offset), not FCL shapes
         self._planes: list[tuple[str, int, np.ndarray, float]] = []
         if obstacles is None:
             obstacles = self._mjcf_obstacles(np.flatnonzero(~moving[self.model.geom_bodyid]))
-        if not obstacles and not self._planes:
+        if not obstacles and not self._planes and not allow_empty:  # allow_empty: every distance is inf
             raise ValueError("collision world has no obstacles")
         self.obstacle_names = [name for name, _, _ in obstacles] + [p[0] for p in self._planes]
         # FCL results name the geometries, not the objects: keep geometry -> name
@@ -176,7 +209,7 @@ class CollisionWorld(SceneWorld):
     # --- building -------------------------------------------------------------------------------
     def _fcl_shape(self, g: int):
         try:
-            return fcl_geometry(int(self.model.geom_type[g]), self.model.geom_size[g])
+            return fcl_geometry(int(self.model.geom_type[g]), self.model.geom_size[g], geom_vertices(self.model, g))
         except ValueError:
             kind = mujoco.mjtGeom(int(self.model.geom_type[g])).name[7:].lower()
             raise UnsupportedGeom(f"geom {self._geom_name(g)!r} is a {kind}, which the collision world does not model "
@@ -245,10 +278,12 @@ class CollisionWorld(SceneWorld):
         g = self._link_geoms[i]
         R = self.data.geom_xmat[g].reshape(3, 3)
         gtype, size, centre = int(self.model.geom_type[g]), self.model.geom_size[g], self.data.geom_xpos[g]
+        vertices = self._link_vertices[i]
         for name, _, normal, offset in self._planes:
             if (self.links[i], name) in self._skip:
                 continue
-            d = float(normal @ centre) - offset - support_extent(gtype, size, R.T @ normal)
+            # the shape's point deepest toward the plane is the furthest along -normal
+            d = float(normal @ centre) - offset - support_extent(gtype, size, -(R.T @ normal), vertices)
             best = min(best, (d, name))
         return best
 

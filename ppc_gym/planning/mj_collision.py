@@ -10,6 +10,7 @@ only up to the smallest one found so far (`distmax`), so far pairs cost a boundi
 from __future__ import annotations
 
 import math
+import warnings
 
 import mujoco
 import numpy as np
@@ -117,7 +118,7 @@ class MujocoCollisionWorld(SceneWorld):
     MuJoCo. Pairs are those of CollisionWorld: every collidable arm geom against every obstacle
     geom that some arm geom may touch (contype/conaffinity), less <contact><exclude> body pairs."""
 
-    def __init__(self, model, joints: list[str], margin: float = 0.0):
+    def __init__(self, model, joints: list[str], margin: float = 0.0, allow_empty: bool = False):
         if not compiled.available():
             raise RuntimeError("MujocoCollisionWorld needs numba (the compiled pair loop)")
         self.model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
@@ -133,7 +134,7 @@ class MujocoCollisionWorld(SceneWorld):
         self.links = [self._geom_name(g) for g in self._link_geoms]
         obstacles = [g for g in self._collidable(np.flatnonzero(~moving[m.geom_bodyid]))
                      if any(_collides_with(m, g, link) for link in self._link_geoms)]
-        if not obstacles:
+        if not obstacles and not allow_empty:  # allow_empty: no pair, every distance is inf
             raise ValueError("collision world has no obstacles")
         self._obstacle_geoms = np.array(obstacles, dtype=int)
         self.obstacle_names = [self._geom_name(g) for g in obstacles]
@@ -173,6 +174,8 @@ class MujocoCollisionWorld(SceneWorld):
 
     def _run(self, Q: np.ndarray, below: float) -> np.ndarray:
         Q = np.ascontiguousarray(Q, dtype=float)
+        if not self._geom1.size:  # no obstacle: the compiled loops would index an empty pair list
+            return np.full(len(Q), np.inf)
         out = self._out if len(Q) == 1 else np.empty(len(Q))
         _min_distances(self.model._address, self.data._address, self.data.qpos, self.qpos_adr, self.data.geom_xpos,
                        self._rbound, self._lo, self._hi, Q,
@@ -224,16 +227,28 @@ class MujocoCollisionWorld(SceneWorld):
         self.pose(q)
         dists = [mujoco.mj_geomDistance(self.model, self.data, int(g1), int(g2), FAR, None)
                  for g1, g2 in zip(self._geom1, self._geom2)]
+        if not dists:
+            return Contact(self.links[0] if self.links else "?", "?", np.inf)
         p = int(np.argmin(dists))
         return Contact(self._geom_name(int(self._geom1[p])), self._geom_name(int(self._geom2[p])), float(dists[p]))
 
 
+NO_OBSTACLES_NOTE = ("the scene has no obstacle that the arm may touch: planning checks the joint limits only "
+                     "(the collision world holds arm-scene pairs, not self-collision), every clearance is inf, and "
+                     "the searched w1 is each joint's room to its limits, capped at bounds.w_max")
+
+
 def collision_world(backend: str, scene, joints, margin: float = 0.0):
-    """The collision world of a backend: "fcl" (exact reference) or "mujoco"."""
+    """The collision world of a backend: "fcl" (exact reference) or "mujoco". A scene without
+    obstacles gives a world whose distances are all inf, with a warning (NO_OBSTACLES_NOTE)."""
     if backend == "fcl":
         from ppc_gym.planning.collision import CollisionWorld
 
-        return CollisionWorld(scene, joints, margin=margin)
-    if backend == "mujoco":
-        return MujocoCollisionWorld(scene, joints, margin=margin)
-    raise ValueError(f"collision backend must be 'fcl' or 'mujoco', got {backend!r}")
+        world = CollisionWorld(scene, joints, margin=margin, allow_empty=True)
+    elif backend == "mujoco":
+        world = MujocoCollisionWorld(scene, joints, margin=margin, allow_empty=True)
+    else:
+        raise ValueError(f"collision backend must be 'fcl' or 'mujoco', got {backend!r}")
+    if not world.obstacle_names:
+        warnings.warn(f"{scene}: {NO_OBSTACLES_NOTE}", stacklevel=2)
+    return world
