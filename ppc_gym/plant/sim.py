@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ppc_gym.data import data_file
 from ppc_gym.plant.model import PAYLOAD_BODY, load_model, robot_bodies, set_payload
 
 # np.clip's Python wrapper costs more than the clipping of a 7-vector; the ufunc gives the same values.
@@ -122,6 +123,22 @@ class PlantOptions:
                 number(getattr(self, name), f"{name} (s)", low=0.0, low_open=True)
 
 
+def _with_gravcomp(model: mujoco.MjModel, source) -> mujoco.MjModel:
+    """The model recompiled with body gravcomp switched on: MuJoCo applies body_gravcomp only in a
+    model compiled with some gravcomp body (ngravcomp > 0), so setting it later on a model whose MJCF
+    has none (most arms but Baxter's) would silently compensate nothing. _apply_options then sets the
+    exact bodies."""
+    if isinstance(source, mujoco.MjModel):
+        warnings.warn("the given MjModel was compiled without gravcomp bodies, so MuJoCo applies no gravity "
+                      "compensation to it; pass the MJCF path, or set gravcomp on its arm bodies", stacklevel=3)
+        return model
+    spec = mujoco.MjSpec.from_file(str(data_file("assets", source)))
+    for body in spec.bodies:
+        if body.name != "world":
+            body.gravcomp = 1.0
+    return spec.compile()
+
+
 class Plant:
     """Closed-loop view of a MuJoCo arm: `step(tau)` applies a torque command for one control period.
 
@@ -141,9 +158,11 @@ class Plant:
 
     def __init__(self, model, joints: list[str] | None = None, options: PlantOptions | None = None,
                  seed: int | None = None):
-        self.model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
-        self.data = mujoco.MjData(self.model)
         self.options = options or PlantOptions()
+        self.model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
+        if self.options.gravity_compensation and self.model.ngravcomp == 0:
+            self.model = _with_gravcomp(self.model, model)
+        self.data = mujoco.MjData(self.model)
         if self.options.timestep_s is not None:
             self.model.opt.timestep = self.options.timestep_s
         self.physics_dt = float(self.model.opt.timestep)
