@@ -250,6 +250,13 @@ class PPCTrackingEnv(gym.Env):
         return self._observation(), self._info(False, np.zeros(self.n, bool), dict.fromkeys(COST_PARTS, 0), None)
 
     def step(self, action):
+        decision = self._begin_step(action)
+        return self._end_step(decision, *self._run(decision[2]))
+
+    # A step in three parts, so that a vector env (ppc_gym.envs.vector) runs the physics of many
+    # envs' decisions together: the action's gains, the physics steps (_run), the accounting.
+    def _begin_step(self, action) -> tuple[bool, np.ndarray, int, int]:
+        """Check and apply the action; returns (clipped, projected, physics steps to run, first step)."""
         if self._stats is None:
             raise RuntimeError("call reset() before step()")
         if self.loop.k >= self.loop.steps or self._stats.over:
@@ -262,7 +269,11 @@ class PPCTrackingEnv(gym.Env):
         self.law.a, self.law.c, self.law.w2 = g["a"], g["c"], g["w2"]
         k0 = self.loop.k
         steps = self.loop.steps - k0 if self.decision == "episode" else self.decision_interval
-        cause, counts = self._run(steps)
+        return clipped, projected, steps, k0
+
+    def _end_step(self, decision: tuple, cause: str | None, counts: dict[str, int]):
+        """The step's (obs, reward, terminated, truncated, info) after its physics steps ran."""
+        clipped, projected, _, k0 = decision
         reward = self._account(k0, cause)
         obs = self._observation()
         finite = bool(np.isfinite(obs).all())

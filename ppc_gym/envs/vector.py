@@ -1,0 +1,87 @@
+"""N copies of a PPC env as one Stable-Baselines3 VecEnv whose physics run on worker threads.
+
+`PPCVecEnv` is SB3's `DummyVecEnv` (same reset, auto-reset, `terminal_observation`,
+`TimeLimit.truncated`, get_attr/set_attr/env_method) with one change in `step_wait`: each env's step
+is split in three (`PPCTrackingEnv._begin_step`, `_run`, `_end_step`) and the middle part, the
+decision's physics steps in the compiled closed loop (which releases the GIL around mj_step), runs
+for all N envs on `workers` threads. Each env keeps its own MjModel/MjData, RNG and episode, so the
+results are those of N single envs stepped one after the other (tests/test_vector_env.py).
+
+    from ppc_gym.envs.vector import make_ppc_vec_env
+    venv = make_ppc_vec_env("BaxterFreeSinePPC-v0", n_envs=8, workers=2, seed=0)
+
+`python -m ppc_gym.bench` measures it against DummyVecEnv and SubprocVecEnv.
+"""
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from ppc_gym.envs.tracking import PPCTrackingEnv
+
+
+class PPCVecEnv(DummyVecEnv):
+    """DummyVecEnv over PPC envs (`env_fns`: callables returning them, gym.make-wrapped or not)
+    whose decisions' physics run on `workers` threads (1: in this thread, one env after another)."""
+
+    def __init__(self, env_fns, workers: int = 1):
+        if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+            raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
+        super().__init__(env_fns)
+        self._ppc = [env.unwrapped for env in self.envs]
+        bad = sorted({type(env).__name__ for env in self._ppc if not isinstance(env, PPCTrackingEnv)})
+        if bad:
+            self.close()
+            raise ValueError(f"PPCVecEnv takes PPC envs (PPCTrackingEnv, e.g. gym.make('BaxterFreeSinePPC-v0')), "
+                             f"got {bad}")
+        self.workers = min(int(workers), self.num_envs)
+        self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
+
+    def step_wait(self):
+        envs = self._ppc
+        decisions = [env._begin_step(action) for env, action in zip(envs, self.actions)]
+        outcomes = self._physics(decisions)
+        for i, env in enumerate(envs):
+            obs, self.buf_rews[i], terminated, truncated, self.buf_infos[i] = env._end_step(decisions[i], *outcomes[i])
+            self.buf_dones[i] = terminated or truncated
+            self.buf_infos[i]["TimeLimit.truncated"] = truncated and not terminated  # as DummyVecEnv
+            if self.buf_dones[i]:
+                self.buf_infos[i]["terminal_observation"] = obs
+                obs, self.reset_infos[i] = self.envs[i].reset()
+            self._save_obs(i, obs)
+        # each info is a new dict every step, so a list copy stands for DummyVecEnv's deepcopy
+        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
+
+    def _physics(self, decisions) -> list[tuple]:
+        """(cause, counts) of every env's decision, its physics run on the worker threads."""
+        envs = self._ppc
+        if self._pool is None:
+            return [env._run(decision[2]) for env, decision in zip(envs, decisions)]
+
+        def share(w: int) -> list[tuple[int, tuple]]:
+            return [(i, envs[i]._run(decisions[i][2])) for i in range(w, len(envs), self.workers)]
+
+        done = dict(pair for part in self._pool.map(share, range(self.workers)) for pair in part)
+        return [done[i] for i in range(len(envs))]
+
+    def close(self) -> None:
+        if getattr(self, "_pool", None) is not None:
+            self._pool.shutdown()
+            self._pool = None
+        super().close()
+
+
+def make_ppc_vec_env(env_id: str, n_envs: int, *, workers: int = 1, seed: int | None = None,
+                     env_kwargs: dict | None = None) -> PPCVecEnv:
+    """n_envs copies of gym.make(env_id, **env_kwargs) in a PPCVecEnv, seeded seed, seed + 1, ...
+    as SB3's make_vec_env seeds them."""
+    if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
+        raise ValueError(f"n_envs must be a whole number >= 1, got {n_envs!r}")
+    kwargs = dict(env_kwargs or {})
+    venv = PPCVecEnv([lambda: gym.make(env_id, **kwargs) for _ in range(int(n_envs))], workers=workers)
+    if seed is not None:
+        venv.seed(seed)
+    return venv
