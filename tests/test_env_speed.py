@@ -78,8 +78,8 @@ def test_clearance_skipping_links_gives_the_running_minimum_of_fcl_distances():
     rng = np.random.default_rng(0)
     low, high = clearance.world.lower, clearance.world.upper
     asked, counting = [], [False]
-    original = clearance.world._link_distance
-    clearance.world._link_distance = lambda i: (asked.append(i) if counting[0] else None) or original(i)
+    original = clearance.world.link_distance
+    clearance.world.link_distance = lambda i: (asked.append(i) if counting[0] else None) or original(i)
     asked_at = {}
     for step in (0.002, 0.02, 0.2):
         asked.clear()
@@ -108,8 +108,8 @@ def test_link_distance_falls_no_faster_than_its_reach_and_forward_kinematics_bou
         q2 = np.clip(q1 + rng.normal(0.0, 0.1, q1.size), world.lower, world.upper)
         d1, d2 = (np.array(list(world.link_distances(q).values())) for q in (q1, q2))
         world.pose(q1)
-        clearance._ref_x = world.data.geom_xpos[world._link_geoms].copy()
-        clearance._ref_r = world.data.geom_xmat[world._link_geoms].copy()
+        clearance._ref_x = world.data.geom_xpos[world.link_geoms].copy()
+        clearance._ref_r = world.data.geom_xmat[world.link_geoms].copy()
         moved = clearance._moved(q2)
         free = d1 > 0
         assert np.all(d2[free] >= d1[free] - moved[free] - 1e-6)

@@ -35,7 +35,7 @@ def _mujoco_distance(model, data, world, q) -> float:
     data.qpos[:] = q
     mujoco.mj_kinematics(model, data)
     floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-    return min(mujoco.mj_geomDistance(model, data, int(g), floor, 10.0, None) for g in world._link_geoms)
+    return min(mujoco.mj_geomDistance(model, data, int(g), floor, 10.0, None) for g in world.link_geoms)
 
 
 @pytest.mark.parametrize("wrist", sorted(LINK_SHAPES))

@@ -94,7 +94,7 @@ def test_fcl_world_agrees_with_mujoco_geometry():
         d.qpos[world.qpos_adr] = q
         mujoco.mj_kinematics(m, d)
         dist = world.link_distances(q)
-        for link, g in zip(world.links, world._link_geoms):
+        for link, g in zip(world.links, world.link_geoms):
             pairs = [o for o, name in zip(obstacles, world.obstacle_names) if (link, name) not in world._skip
                      and m.geom_type[o] != mujoco.mjtGeom.mjGEOM_PLANE]
             ref = min(mujoco.mj_geomDistance(m, d, g, o, 10.0, None) for o in pairs)

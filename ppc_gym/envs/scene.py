@@ -7,6 +7,7 @@ import mujoco
 import numpy as np
 
 from ppc_gym.plant import Plant
+from ppc_gym.plant.model import robot_bodies
 
 RENDER_CAMERA = "render"
 # m: running_min skips a link only when its bound clears the minimum by this much, well above FCL's
@@ -68,9 +69,9 @@ class Clearance:
             self._ref_x, self._ref_r = np.zeros((links, 3)), np.zeros((links, 9))
         now = np.inf
         for i in np.flatnonzero(ask).tolist():
-            d = world._link_distance(i)[0]
+            d = world.link_distance(i)[0]
             now = min(now, d)
-            g = world._link_geoms[i]
+            g = world.link_geoms[i]
             self._ref_q[i], self._ref_x[i], self._ref_r[i] = q, world.data.geom_xpos[g], world.data.geom_xmat[g]
             self._ref_d[i] = d if d >= 0.0 else -np.inf  # a penetration depth is only a lower bound: no skip
         now = float(now)  # with every link asked, as world.min_distance(q)
@@ -79,7 +80,7 @@ class Clearance:
     def _moved(self, q) -> np.ndarray:
         """Per link, the farthest any of its points moved since its last FCL configuration: a point
         c + R u (|u| <= rbound) moves at most |dc| + ||dR||_F rbound."""
-        world, links = self.world, self.world._link_geoms
+        world, links = self.world, self.world.link_geoms
         world.data.qpos[world.qpos_adr] = q
         mujoco.mj_kinematics(world.model, world.data)
         return (np.linalg.norm(world.data.geom_xpos[links] - self._ref_x, axis=1)
@@ -99,8 +100,8 @@ def _reach_bounds(world) -> np.ndarray | None:
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)  # distances between rigidly joined points are the same in every pose
     column = {int(j): c for c, j in enumerate(world.joint_ids)}
-    reach = np.zeros((len(world._link_geoms), len(world.joint_ids)))
-    for i, g in enumerate(world._link_geoms):
+    reach = np.zeros((len(world.link_geoms), len(world.joint_ids)))
+    for i, g in enumerate(world.link_geoms):
         hinges, body = [], int(m.geom_bodyid[g])
         while body > 0:  # the joints above the geom, nearest first
             for jnt in range(m.body_jntadr[body] + m.body_jntnum[body] - 1, m.body_jntadr[body] - 1, -1):
@@ -167,7 +168,7 @@ class _Renderer:
 
 
 def _framing_camera(model, data, plant: Plant) -> mujoco.MjvCamera:
-    bodies = np.flatnonzero(plant._robot_bodies())
+    bodies = np.flatnonzero(robot_bodies(plant.model, plant.joint_ids))
     mujoco.mj_kinematics(model, data)
     base = data.xpos[bodies[0]].copy()
     reach = float(np.linalg.norm(data.xpos[bodies] - base, axis=1).max()) + 0.1

@@ -62,7 +62,7 @@ def lever_arms(world: CollisionWorld, q) -> np.ndarray:
     for j, jid in enumerate(world.joint_ids):
         anchor, axis = d.xanchor[jid], d.xaxis[jid]
         moved = robot_bodies(m, [jid])
-        for g in world._link_geoms:
+        for g in world.link_geoms:
             if not moved[m.geom_bodyid[g]]:
                 continue
             half = d.geom_xmat[g].reshape(3, 3)[:, 2] * m.geom_size[g, 1]

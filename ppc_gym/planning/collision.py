@@ -187,10 +187,10 @@ class CollisionWorld(SceneWorld):
         self.lower, self.upper = self.model.jnt_range[self.joint_ids].T.copy()
         self.margin = float(margin)
         moving = robot_bodies(self.model, self.joint_ids)
-        self._link_geoms = self._collidable(np.flatnonzero(moving[self.model.geom_bodyid]))
-        self.links = [self._geom_name(g) for g in self._link_geoms]
-        self._link_shapes = [self._fcl_shape(g) for g in self._link_geoms]
-        self._link_vertices = [geom_vertices(self.model, g) for g in self._link_geoms]  # meshes, for planes
+        self.link_geoms = self._collidable(np.flatnonzero(moving[self.model.geom_bodyid]))
+        self.links = [self._geom_name(g) for g in self.link_geoms]
+        self._link_shapes = [self._fcl_shape(g) for g in self.link_geoms]
+        self._link_vertices = [geom_vertices(self.model, g) for g in self.link_geoms]  # meshes, for planes
         self._links = [fcl.CollisionObject(shape, fcl.Transform()) for shape in self._link_shapes]
         # MuJoCo planes collide everywhere: exact half-spaces (name, geom, normal, offset), not FCL shapes
         self._planes: list[tuple[str, int, np.ndarray, float]] = []
@@ -220,7 +220,7 @@ class CollisionWorld(SceneWorld):
         mujoco.mj_kinematics(self.model, self.data)  # obstacles are static: pose them once
         obstacles = []
         for g in self._collidable(geoms):
-            if not any(_collides_with(self.model, g, link) for link in self._link_geoms):
+            if not any(_collides_with(self.model, g, link) for link in self.link_geoms):
                 continue  # MuJoCo never checks this geom against the arm: neither do we
             if self.model.geom_type[g] == _GEOM.mjGEOM_PLANE:
                 normal = self.data.geom_xmat[g].reshape(3, 3)[:, 2].copy()
@@ -234,7 +234,7 @@ class CollisionWorld(SceneWorld):
         """(link, obstacle) pairs MuJoCo excludes; only MJCF obstacles can be excluded by name."""
         m, skip = self.model, set()
         excluded = _excluded_body_pairs(m)
-        for link_g, link in zip(self._link_geoms, self.links):
+        for link_g, link in zip(self.link_geoms, self.links):
             for name in self.obstacle_names:
                 g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
                 if g >= 0 and (m.geom_bodyid[link_g], m.geom_bodyid[g]) in excluded:
@@ -258,14 +258,14 @@ class CollisionWorld(SceneWorld):
         """Move the arm capsules to configuration q (forward kinematics only)."""
         self.data.qpos[self.qpos_adr] = self.check_limits(q)
         mujoco.mj_kinematics(self.model, self.data)
-        rotations = self.data.geom_xmat[self._link_geoms].reshape(-1, 3, 3)
-        positions = self.data.geom_xpos[self._link_geoms]
+        rotations = self.data.geom_xmat[self.link_geoms].reshape(-1, 3, 3)
+        positions = self.data.geom_xpos[self.link_geoms]
         for obj, R, p in zip(self._links, rotations, positions):  # cheaper than a new fcl.Transform each
             obj.setRotation(R)
             obj.setTranslation(p)
 
     # --- queries --------------------------------------------------------------------------------
-    def _link_distance(self, i: int) -> tuple[float, str]:
+    def link_distance(self, i: int) -> tuple[float, str]:
         """Signed distance of link i to the nearest obstacle it may touch (negative: penetration depth)."""
         fcl_distance = self._fcl_link_distance(i) if self._obstacle_objects else (np.inf, "?")
         return min(fcl_distance, self._plane_distance(i))
@@ -275,7 +275,7 @@ class CollisionWorld(SceneWorld):
         best = (np.inf, "?")
         if not self._planes:
             return best
-        g = self._link_geoms[i]
+        g = self.link_geoms[i]
         R = self.data.geom_xmat[g].reshape(3, 3)
         gtype, size, centre = int(self.model.geom_type[g]), self.model.geom_size[g], self.data.geom_xpos[g]
         vertices = self._link_vertices[i]
@@ -297,7 +297,7 @@ class CollisionWorld(SceneWorld):
     def link_distances(self, q) -> dict[str, float]:
         """Signed distance of every arm link to the nearest obstacle, m."""
         self.pose(q)
-        return {link: self._link_distance(i)[0] for i, link in enumerate(self.links)}
+        return {link: self.link_distance(i)[0] for i, link in enumerate(self.links)}
 
     def closest(self, q) -> Contact:
         """The link and obstacle that come closest at q, and their signed distance."""
@@ -308,7 +308,7 @@ class CollisionWorld(SceneWorld):
     def _closest_pair(self):
         best = (np.inf, -1, "?")
         for i in range(len(self.links)):
-            d, name = self._link_distance(i)
+            d, name = self.link_distance(i)
             if d < best[0]:
                 best = (d, i, name)
         return best
@@ -321,7 +321,7 @@ class CollisionWorld(SceneWorld):
         Each link is queried on its own: a manager-against-manager query was up to 1 mm off.
         """
         self.pose(q)
-        return float(min(self._link_distance(i)[0] for i in range(len(self.links))))
+        return float(min(self.link_distance(i)[0] for i in range(len(self.links))))
 
     def min_distances(self, Q) -> np.ndarray:
         """min_distance for every row of Q, shape (N, n) -> (N,)."""

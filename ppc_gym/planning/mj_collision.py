@@ -130,16 +130,16 @@ class MujocoCollisionWorld(SceneWorld):
         self.lower, self.upper = m.jnt_range[self.joint_ids].T.copy()
         self.margin = float(margin)
         moving = robot_bodies(m, self.joint_ids)
-        self._link_geoms = self._collidable(np.flatnonzero(moving[m.geom_bodyid]))
-        self.links = [self._geom_name(g) for g in self._link_geoms]
+        self.link_geoms = self._collidable(np.flatnonzero(moving[m.geom_bodyid]))
+        self.links = [self._geom_name(g) for g in self.link_geoms]
         obstacles = [g for g in self._collidable(np.flatnonzero(~moving[m.geom_bodyid]))
-                     if any(_collides_with(m, g, link) for link in self._link_geoms)]
+                     if any(_collides_with(m, g, link) for link in self.link_geoms)]
         if not obstacles and not allow_empty:  # allow_empty: no pair, every distance is inf
             raise ValueError("collision world has no obstacles")
         self._obstacle_geoms = np.array(obstacles, dtype=int)
         self.obstacle_names = [self._geom_name(g) for g in obstacles]
         excluded = _excluded_body_pairs(m)
-        pairs = [(link, g) for link in self._link_geoms for g in obstacles
+        pairs = [(link, g) for link in self.link_geoms for g in obstacles
                  if (m.geom_bodyid[link], m.geom_bodyid[g]) not in excluded]
         self._geom1 = np.array([p[0] for p in pairs], dtype=np.intc)
         self._geom2 = np.array([p[1] for p in pairs], dtype=np.intc)
