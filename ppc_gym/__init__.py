@@ -3,15 +3,15 @@
     import gymnasium as gym, ppc_gym
     env = gym.make("BaxterShelfPPC-v0")
 """
-import os
+from importlib.metadata import PackageNotFoundError, version
 
-# MuJoCo picks its OpenGL backend when first imported; without a display only EGL renders
-# (figures, rgb_array frames, the depth camera). An explicit MUJOCO_GL always wins.
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
+try:  # the one place the version is written is pyproject.toml; the installed metadata carries it
+    __version__ = version("ppc_gym")
+except PackageNotFoundError:  # a source tree on sys.path without an installed distribution
+    __version__ = "0+unknown"
 
-__version__ = "0.1.0"
-
+# Rendering without a display needs MUJOCO_GL=egl (or osmesa) set before Python starts: importing
+# ppc_gym does not set it (see ppc_gym.plant.render).
 from ppc_gym.envs.registration import register_envs  # noqa: E402
 
 register_envs()

@@ -30,3 +30,34 @@ def test_installed_package_reads_its_data_outside_the_checkout(tmp_path):
                          env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin", "MUJOCO_GL": "egl"})
     assert out.returncode == 0, out.stderr
     assert out.stdout.split()[:2] == ["BaxterFreeSinePPC-v0", "7"]
+
+
+def test_version_comes_from_the_package_metadata():
+    import tomllib
+    from importlib.metadata import version
+
+    import ppc_gym
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert ppc_gym.__version__ == version("ppc_gym") == declared
+
+
+def _headless(code: str) -> subprocess.CompletedProcess:
+    """Run code in a fresh interpreter with neither a display nor MUJOCO_GL."""
+    env = {k: v for k, v in __import__("os").environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "PYOPENGL_PLATFORM")}
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT)
+
+
+def test_import_leaves_the_environment_alone():
+    out = _headless("import os, ppc_gym; print(os.environ.get('MUJOCO_GL'), os.environ.get('PYOPENGL_PLATFORM'))")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["None", "None"]
+
+
+def test_rendering_without_a_backend_says_what_to_set():
+    out = _headless("import gymnasium as gym, ppc_gym\n"
+                    "env = gym.make('BaxterFreeSinePPC-v0', render_mode='rgb_array')\n"
+                    "env.reset(seed=0)\n"
+                    "try:\n    env.render()\nexcept RuntimeError as exc:\n    print('ERROR', exc)\n")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("ERROR") and "MUJOCO_GL=egl" in out.stdout and "MUJOCO_GL=unset" in out.stdout

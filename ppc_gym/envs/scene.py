@@ -8,6 +8,7 @@ import numpy as np
 
 from ppc_gym.plant import Plant
 from ppc_gym.plant.model import robot_bodies
+from ppc_gym.plant.render import offscreen_renderer
 
 RENDER_CAMERA = "render"
 # m: running_min skips a link only when its bound clears the minimum by this much, well above FCL's
@@ -156,7 +157,7 @@ class _Renderer:
             height, width = self._size
             self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
             self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
-            self._offscreen = mujoco.Renderer(self.model, height=height, width=width)
+            self._offscreen = offscreen_renderer(self.model, height, width)
         self._offscreen.update_scene(self.data, camera=self._offscreen_camera)
         return self._offscreen.render()
 

@@ -1,4 +1,4 @@
-"""Figures of the shelf cases, rendered headless (MUJOCO_GL=egl): the arm in the shelf at a few
+"""Figures of the shelf cases, rendered offscreen (headless: MUJOCO_GL=egl): the arm in the shelf at a few
 instants (the paper's Figure 10) and the end-effector path in the shelf (Figure 6c)."""
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from ppc_gym.plant.model import load_model
+from ppc_gym.plant.render import offscreen_renderer
 
 SIDE_VIEW = {"lookat": (0.42, -0.62, 0.25), "distance": 2.3, "azimuth": 45.0, "elevation": -12.0}
 SEE_THROUGH = ("side_left", "side_right")  # the side facing the camera hides the arm: draw it faint
@@ -69,7 +70,7 @@ def render_instants(scene, joints, t, Q, instants, path: str | Path, view: dict 
     import matplotlib.pyplot as plt
 
     model, data = _scene(scene)
-    renderer = mujoco.Renderer(model, size[1], size[0])
+    renderer = offscreen_renderer(model, size[1], size[0])
     cam = _camera(view or SIDE_VIEW)
     cols = min(3, len(instants))
     rows = int(np.ceil(len(instants) / cols))
@@ -97,7 +98,7 @@ def render_hand_path(scene, joints, Q, path: str | Path, Q_actual=None, view: di
     import matplotlib.pyplot as plt
 
     model, data = _scene(scene)
-    renderer = mujoco.Renderer(model, size[1], size[0])
+    renderer = offscreen_renderer(model, size[1], size[0])
     cam = _camera(view or SIDE_VIEW)
     hand = hand_positions(scene, joints, Q[:: max(1, len(Q) // 300)])
     images = []

@@ -9,6 +9,7 @@ import numpy as np
 
 from ppc_gym.planning.collision import CollisionWorld
 from ppc_gym.plant.model import load_model, robot_bodies
+from ppc_gym.plant.render import offscreen_renderer
 
 
 def depth_points(scene, joints, q=None, camera: str = "depth", width: int = 320, height: int = 240,
@@ -24,7 +25,7 @@ def depth_points(scene, joints, q=None, camera: str = "depth", width: int = 320,
     if q is not None:
         data.qpos[model.jnt_qposadr[jids]] = q
     mujoco.mj_forward(model, data)
-    renderer = mujoco.Renderer(model, height, width)
+    renderer = offscreen_renderer(model, height, width)
     renderer.update_scene(data, camera=cam)
     renderer.enable_depth_rendering()
     depth = renderer.render().copy()

@@ -12,8 +12,11 @@ import numpy as np
 from ppc_gym.data import data_file
 from ppc_gym.plant.model import PAYLOAD_BODY, load_model, robot_bodies, set_payload
 
-# np.clip's Python wrapper costs more than the clipping of a 7-vector; the ufunc gives the same values.
-_clip = np._core.umath.clip if hasattr(np, "_core") else np.core.umath.clip
+
+def _clip(x, low, high):
+    """np.clip's values (NaN and -0.0 included) through public ufuncs: np.clip's Python wrapper costs
+    more than the clipping of a 7-vector."""
+    return np.minimum(np.maximum(x, low), high)
 
 
 def _as_slice(index: np.ndarray):
