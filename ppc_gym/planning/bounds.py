@@ -234,7 +234,7 @@ def certify_tube(world: CollisionWorld, Q, w, s: BoundsSettings, rng: np.random.
     idx = np.unique(np.linspace(0, len(Q) - 1, max(1, s.certify_points)).round().astype(int))
     w = np.asarray(w, dtype=float).copy()
     fractions, total, collisions = [], 0, 0
-    for rounds in range(1, s.certify_rounds + 1):
+    for rounds in range(1, s.certify_rounds + 1):  # noqa: B007 (the last round's number is returned)
         hits = 0
         if hasattr(world, "shrink_box"):  # the compiled loop over the round, same draws and order
             U = rng.random((len(idx) * s.certify_samples, len(w)))
