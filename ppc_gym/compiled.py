@@ -2,9 +2,10 @@
 delay, mj_step and recording, all in one machine-code loop over preallocated arrays.
 
 The loop calls libmujoco's `mj_step` directly (the library the Python bindings load), so a
-physics step costs what it costs in C and the loop around it a few percent. It transcribes
-`ProposedPPC.__call__` and `Plant.step` operation for operation (same order, no fast-math), so
-its trace equals the Python loop's bit for bit; tests/test_compiled.py holds the two equal.
+physics step costs what it costs in C and the loop around it a few percent. Its law is
+ppc_gym.control.law compiled (the functions `ProposedPPC` calls), and it transcribes `Plant.step`
+operation for operation (same order, no fast-math), so its trace equals the Python loop's bit for
+bit; tests/test_compiled.py holds the two equal.
 
 Contacts are read from mjData in place: the offsets of `ncon` and of the `contact` pointer in the
 mjData struct are found at start-up on a probe model (by matching the values the Python bindings
