@@ -7,7 +7,8 @@ Every figure of issue 10 as a ratio measured in this run, with its aim beside it
   3. batched physics steps/s per core (evaluate_many, N gain sets), and 2 threads / 1;
   4. an Optuna-like trial on Case 1 (two payloads x 10 s) through evaluate_many;
   5. bound search + certificate on the shelf task, MuJoCo world against FCL, same box;
-  6. RRTConnect on the shelf, MuJoCo validity (median over seeds) against FCL, same path.
+  6. RRTConnect on the shelf, MuJoCo validity (median over seeds) against FCL, same path;
+  7. the vector env (PPCVecEnv) against SB3's DummyVecEnv and SubprocVecEnv, and bare.
 
 Best of `--repeat` for the short figures; times vary with the machine's load, ratios much less.
 """
@@ -136,6 +137,69 @@ def batch_figures(task, n: int, seconds: float) -> dict:
     return out
 
 
+def thread_figures(task, n: int, seconds: float, repeat: int) -> dict:
+    """Figure 3b: n compiled closed loops (one plant each, the whole run in one compiled call) on one
+    thread and on two: what the GIL leaves of the physics' parallelism, with no Python per run."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    short = replace(task, duration_s=seconds)
+    loops = [_loop(short, True) for _ in range(n)]
+
+    def run(share):
+        for loop in share:
+            loop.reset(seed=0)
+            loop.run()
+
+    pool = ThreadPoolExecutor(2)
+
+    def two():
+        list(pool.map(run, (loops[0::2], loops[1::2])))
+
+    run(loops)  # compile outside the timing
+    best = _interleaved({1: lambda: run(loops), 2: two}, repeat)
+    cpu = {}  # CPU seconds the process got per wall second: above 1 only where two cores were free to it
+    for threads, fn in ((1, lambda: run(loops)), (2, two)):
+        wall, clock = time.perf_counter(), time.process_time()
+        fn()
+        cpu[threads] = (time.process_time() - clock) / (time.perf_counter() - wall)
+    pool.shutdown()
+    return {"n": n, "steps": sum(loop.steps for loop in loops), "cpu": cpu, **best}
+
+
+def vector_figures(env_id: str, n_envs: int, steps: int, repeat: int) -> dict:
+    """Figure 7: env steps/s of n_envs copies as PPCVecEnv (1 and 2 worker threads), SB3's DummyVecEnv
+    and SubprocVecEnv (one process per env), the same actions (the task's gains), auto-reset; and
+    the time of the same physics steps bare, in C."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    import ppc_gym  # noqa: F401
+    from ppc_gym.envs.vector import PPCVecEnv
+
+    kwargs = {"terminate_on_domain_violation": False}
+    fns = [lambda: gym.make(f"ppc_gym:{env_id}", **kwargs) for _ in range(n_envs)]  # a subprocess imports ppc_gym
+    probe = gym.make(env_id, **kwargs).unwrapped
+    actions = np.tile(probe.gains_to_action(**probe.initial_gains), (n_envs, 1))
+    venvs = {"ppc_1": PPCVecEnv(fns, workers=1), "ppc_2": PPCVecEnv(fns, workers=2), "dummy": DummyVecEnv(fns),
+             "subproc": SubprocVecEnv(fns)}
+
+    def stepping(venv):
+        def go():
+            venv.reset()
+            for _ in range(steps):
+                venv.step(actions)
+        return go
+
+    for venv in venvs.values():
+        stepping(venv)()  # compile and warm up outside the timing
+    best = _interleaved({name: stepping(venv) for name, venv in venvs.items()}, repeat)
+    for venv in venvs.values():
+        venv.close()
+    e = env_figures(env_id, steps * probe.dt, 1)  # bare stepping of one env's physics steps, in C
+    return {"n_envs": n_envs, "steps": steps, "bare": e["bare_c"] * n_envs * steps * probe.frame_skip / e["steps"],
+            **best}
+
+
 def trial_figures(task, repeat: int) -> dict:
     """Figure 4: an Optuna trial's evaluation on Case 1: the paper's gains at 0 and 1.8 kg, 10 s
     each, through evaluate_many; and the same two runs through the Python loop."""
@@ -212,6 +276,7 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=64, help="gain sets of the batched figure")
     p.add_argument("--batch-seconds", type=float, default=2.0, help="simulated seconds per batched run")
     p.add_argument("--seeds", type=int, default=3, help="planning seeds (MuJoCo validity)")
+    p.add_argument("--vec-envs", type=int, default=8, help="env copies of the vector-env figure")
     p.add_argument("--quick", action="store_true", help="skip the FCL references (bounds, planning)")
     args = p.parse_args(argv)
     case1, shelf = load_task("case1"), load_task("case2")
@@ -238,6 +303,11 @@ def main(argv=None) -> int:
           f"on 1 thread (aim >= 100k per core); 2 threads {two:,.0f}/s = {two / one:.2f}x of 1 "
           "(aim >= 1.8x; cores shared)")
 
+    th = thread_figures(case1, 8, args.batch_seconds, args.repeat)
+    print(f"   compiled loops alone, {th['n']} runs x {args.batch_seconds:g} s: 1 thread {th['steps'] / th[1]:,.0f} "
+          f"physics steps/s, 2 threads {th[1] / th[2]:.2f}x of 1 (aim >= 1.8x); CPU s per wall s the process got: "
+          f"{th['cpu'][1]:.2f} on 1 thread, {th['cpu'][2]:.2f} on 2 (2.0 = two free cores)")
+
     t = trial_figures(case1, args.repeat)
     print(f"4. Case 1 trial (2 payloads x 10 s) through evaluate_many: {t['trial']:.3f} s (aim <= 0.25 s); "
           f"the Python loop's two runs alone {t['python_loops']:.3f} s ({t['python_loops'] / t['trial']:.1f}x)")
@@ -256,6 +326,12 @@ def main(argv=None) -> int:
         line += (f"; FCL seed 0 {pl['fcl0']:.2f} s ({pl['fcl0'] / pl['mujoco'][0]:.0f}x of MuJoCo's), "
                  f"same path: {pl['same_path']}")
     print(line)
+
+    v = vector_figures("BaxterFreeSinePPC-v0", args.vec_envs, 100, max(2, args.repeat // 2))
+    print(f"7. vector env, {v['n_envs']} copies x {v['steps']} steps: PPCVecEnv {v['ppc_1'] / v['bare']:.2f}x bare in C "
+          f"on 1 thread, {v['ppc_2'] / v['bare']:.2f}x on 2; DummyVecEnv {v['dummy'] / v['bare']:.2f}x, "
+          f"SubprocVecEnv {v['subproc'] / v['bare']:.2f}x; PPCVecEnv (2 threads) is {v['dummy'] / v['ppc_2']:.2f}x as "
+          f"fast as DummyVecEnv, {v['subproc'] / v['ppc_2']:.2f}x as SubprocVecEnv")
     return 0
 
 
