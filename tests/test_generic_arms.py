@@ -83,7 +83,7 @@ def _nan_q_d():
 
 @pytest.mark.parametrize("kwargs,match", [
     ({"w1": [0.1, 0.1, 0.1]}, r"w1 \(rad\) must be a number or a list of 2 finite numbers.*shape \(3,\)"),
-    ({"reference": {"t": T, "q_d": _nan_q_d()}}, r"reference 'q_d' column 1 \(rad\).*nan.*entries \[4\]"),
+    ({"reference": {"t": T, "q_d": _nan_q_d()}}, r"PPCTracking-v0 kwargs: key 'reference.q_d' entry \(4, 1\): expected a finite number, given nan"),
     ({"reference": {"t": T[::-1], "q_d": Q_GEARED}}, r"reference 't' must increase strictly, got \[2.0, 1.9"),
     ({"reference": {"t": T + 0.5, "q_d": Q_GEARED}}, r"reference 't' must start at 0 s.*got t\[0\] = 0.5"),
     ({"joints": ["shoulder", "shoulder"], "reference": {"t": T, "q_d": Q_GEARED}},
@@ -167,3 +167,19 @@ def test_the_fcl_world_models_a_mesh_link_as_mujoco_does_its_convex_hull():
         if expected > 0:  # separated: the distance itself (a penetration depth is only bounded by FCL)
             gaps.append(abs(got - expected))
     assert len(gaps) > 300 and max(gaps) < 1e-5
+
+
+def test_the_bound_search_lever_of_a_mesh_link_reaches_its_farthest_vertex():
+    # the ray steps of the bound search are clearance / lever: a short lever could step over an obstacle
+    from ppc_gym.planning.bounds import lever_arms
+    from ppc_gym.planning.collision import CollisionWorld, geom_vertices
+
+    world = CollisionWorld(str(ASSETS / "mesh_link_arm.xml"), ["shoulder", "elbow"])
+    levers = lever_arms(world, [0.6, 0.8])
+    model, data = world.model, world.data
+    forearm = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "forearm")
+    points = data.geom_xpos[forearm] + geom_vertices(model, forearm) @ data.geom_xmat[forearm].reshape(3, 3).T
+    for j, joint in enumerate(world.joint_ids):
+        r = points - data.xanchor[joint]
+        farthest = np.linalg.norm(r - np.outer(r @ data.xaxis[joint], data.xaxis[joint]), axis=1).max()
+        assert levers[j] >= farthest

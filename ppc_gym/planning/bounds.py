@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from ppc_gym.planning.collision import CollisionWorld
@@ -48,6 +49,9 @@ def closest_configurations(cache_q, cache_d, path, count: int, spacing: float) -
     return chosen
 
 
+_SEGMENT_GEOMS = (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_SPHERE)
+
+
 # --- 2. per-joint limits ---------------------------------------------------------------------
 def lever_arms(world: CollisionWorld, q) -> np.ndarray:
     """Per joint, the largest distance from its axis to any point of the links it moves, m.
@@ -65,10 +69,13 @@ def lever_arms(world: CollisionWorld, q) -> np.ndarray:
         for g in world.link_geoms:
             if not moved[m.geom_bodyid[g]]:
                 continue
-            half = d.geom_xmat[g].reshape(3, 3)[:, 2] * m.geom_size[g, 1]
+            if m.geom_type[g] in _SEGMENT_GEOMS:  # a segment along z, swept by a radius
+                half, radius = d.geom_xmat[g].reshape(3, 3)[:, 2] * m.geom_size[g, 1], m.geom_size[g, 0]
+            else:  # box, ellipsoid, mesh: every point lies within geom_rbound of the centre
+                half, radius = np.zeros(3), m.geom_rbound[g]
             for end in (d.geom_xpos[g] + half, d.geom_xpos[g] - half):
                 r = end - anchor
-                levers[j] = max(levers[j], np.linalg.norm(r - (r @ axis) * axis) + m.geom_size[g, 0])
+                levers[j] = max(levers[j], np.linalg.norm(r - (r @ axis) * axis) + radius)
     return np.maximum(levers, 1e-3)
 
 
