@@ -343,11 +343,12 @@ def cmd_compare_tuners(args) -> int:
 
     tuners = args.tuners
     if args.tuners_default and "rl" in tuners:
-        from ppc_gym.tuning.rl import SHIPPED
+        from ppc_gym.comparison import VARIANTS
+        from ppc_gym.tuning.rl import shipped_name
 
-        if load_task(args.task).name not in SHIPPED:  # said, not silently dropped
-            tuners = [t for t in tuners if t != "rl"]
-            print(f"note: no RL policy is shipped for {args.task}; the default tuners leave 'rl' out "
+        if args.tune_variant in VARIANTS and shipped_name(load_task(args.task).name, VARIANTS[args.tune_variant]) is None:
+            tuners = [t for t in tuners if t != "rl"]  # said, not silently dropped
+            print(f"note: no RL policy is shipped for {args.task} tuned on the {args.tune_variant} plant; the default tuners leave 'rl' out "
                   "(--tuners ...,rl-train trains one within the budget)", file=sys.stderr)
     settings = Settings(task=args.task, tuners=tuple(tuners), budget_sim_s=args.budget,
                         train_payloads=tuple(args.train_payloads), held_out_payloads=tuple(args.held_out),

@@ -35,7 +35,7 @@ VARIANTS = {
 }
 TRAIN_PAYLOADS = (0.0, 1.8)  # the paper's two payloads
 HELD_OUT_PAYLOADS = (0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2)  # spread over 0-2.2 kg, none a training one
-DEFAULT_TUNERS = ("paper", "hand", "optuna", "optuna-plain", "optuna-margin", "rl")
+DEFAULT_TUNERS = ("paper", "hand", "hand-guard", "optuna", "optuna-plain", "optuna-margin", "rl")
 DEFAULT_SEEDS = (0, 1, 2)
 
 
@@ -115,7 +115,7 @@ def _tune_one(job: tuple[str, TuningProblem]) -> Tuned:
 
 # A search may finish the trial under way (one run per training payload) when its budget runs out;
 # the leaderboard shows what each tuner spent.
-SHIPPED_TUNERS = {"hand", "rl"}  # report the cost of work done before the comparison, not within it
+SHIPPED_TUNERS = {"hand", "hand-guard", "rl"}  # report the cost of work done before the comparison, not within it
 
 
 def write_tuning_record(folder: Path, name: str, seed: int, tuned: Tuned) -> None:
@@ -161,6 +161,8 @@ def policy_run(task: Task, tuned: Tuned, payload: float, options: PlantOptions, 
               "terminate_on_domain_violation": False, "terminate_on_bound": False}
     kwargs.pop("payload_range", None)
     env = gym.make(f"ppc_gym:{task.id}", **kwargs)
+    if tuned.wrap_env is not None:
+        env = tuned.wrap_env(env)
     core = env.unwrapped
     obs, _ = env.reset(seed=seed)
     done = False

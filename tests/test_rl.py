@@ -28,7 +28,7 @@ from ppc_gym.tuning.rl import (  # noqa: E402
     run_episode,
     train,
 )
-from ppc_gym.tuning.rl_schedule import ScheduledPolicy, StartupSchedule, schedule_settings  # noqa: E402
+from ppc_gym.tuning.rl_schedule import DomainGuard, ScheduledPolicy, StartupSchedule, schedule_settings  # noqa: E402
 from ppc_gym.tuning.tuners import TuningProblem  # noqa: E402
 
 CASE1 = "BaxterFreeSinePPC-v0"
@@ -122,6 +122,63 @@ def test_schedule_with_zero_correction_holds_the_base_gains_as_the_plain_env_pol
     assert abs(cost - plain_cost) <= 0.02 * plain_cost  # after the start-up the projection rarely acts
 
 
+# ----- the domain guard -----------------------------------------------------------------------------------
+def _hand_run(env, payload: float):
+    """Decisions, return and cost parts of the hand-tuned Case 1 set held through one episode."""
+    hand = load_gain_set("ppc_hand_case1").values
+    action = env.unwrapped.gain_space.to_action({g: hand[g] for g in ("a", "c", "w2")})
+    env.reset(seed=0, options={"payload": payload})
+    decisions, ret, done = 0, 0.0, False
+    while not done:
+        _, reward, terminated, truncated, info = env.step(action)
+        decisions, ret, done = decisions + 1, ret + reward, terminated or truncated
+    return decisions, ret, info["episode_cost_parts"]
+
+
+def _case1(decision_interval: int):
+    return gym.make(CASE1, decision_interval=decision_interval, duration_s=0.8, payload_range=(0.0, 2.2),
+                    terminate_on_domain_violation=False, terminate_on_bound=False)
+
+
+def test_domain_guard_keeps_the_hand_set_inside_the_domain_through_the_start_up():
+    """Projected at decisions only (20 ms), the hand-tuned set leaves the law's domain in the start-up
+    at 2.2 kg; projected at every control step (the guard) it never does, with gains in their ranges."""
+    _, _, plain = _hand_run(_case1(20), 2.2)
+    decisions, _, guarded = _hand_run(DomainGuard(_case1(20), guard_s=0.8), 2.2)
+    assert plain["domain"] > 50
+    assert guarded == {"bound": 0, "domain": 0, "contact": 0, "halt": 0}
+    assert decisions == 41  # still one agent decision per 20 ms (801 control steps: 40 decisions and 1 step)
+
+
+def test_guarded_decision_is_its_control_steps_with_the_decision_reward_scale():
+    """A guarded decision runs the same physics as stepping the env one control step at a time with the same
+    action: the same costs, and the decision's reward is the mean of its control steps' rewards (the
+    scale of an unguarded decision)."""
+    decisions, ret, parts = _hand_run(DomainGuard(_case1(20), guard_s=0.8), 1.8)
+    steps, step_ret, step_parts = _hand_run(_case1(1), 1.8)
+    assert steps == 801 and decisions == 41 and step_parts == parts
+    assert ret == pytest.approx(step_ret / 20, rel=1e-9)
+    with pytest.raises(ValueError, match="guard_s"):
+        DomainGuard(_case1(20), guard_s=0.0)
+
+
+def test_hand_guard_tuner_runs_the_hand_set_inside_the_domain_in_the_comparison():
+    """compare-tuners' "hand-guard" row: the hand set through the guard (Tuned.wrap_env in policy_run) keeps
+    every step of a 2.2 kg run inside the domain and tracks as the hand set does."""
+    from ppc_gym.comparison import policy_run
+    from ppc_gym.experiment import run
+    from ppc_gym.plant.sim import PlantOptions
+    from ppc_gym.tuning.tuners import make_tuner
+
+    task = load_task("case1")
+    tuned = make_tuner("hand-guard").tune(TuningProblem(task=task, train_payloads=(0.0, 1.8), budget_sim_s=600.0))
+    guarded, _ = policy_run(task, tuned, 2.2, PlantOptions(), 0, "hand-guard_seed0")
+    plain, _ = run(task, load_gain_set("ppc_hand_case1"), payload_kg=2.2)
+    assert not any(guarded["domain_violation"]) and any(plain["domain_violation"])
+    assert max(guarded["max_error_ratio"]) == pytest.approx(max(plain["max_error_ratio"]), abs=0.01)
+    assert tuned.sim_s == 240.0 and tuned.evaluations == 24  # the hand set's cost
+
+
 # ----- held-out split ------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", ["ppo_lag_case1", "ppo_case1", "sac_lag_case1"])
 def test_case1_settings_evaluate_on_held_out_payloads_only(name):
@@ -150,6 +207,37 @@ def test_settings_errors_name_the_key(tmp_path):
         load_rl_config(path)
 
 
+def test_model_selection_setting_is_checked_and_plant_options_come_from_the_file(tmp_path):
+    from ppc_gym.plant.sim import PlantOptions
+    from ppc_gym.tuning.rl import env_kwargs_from_file, env_kwargs_to_file
+
+    assert load_rl_config("ppo_lag_case1")["select_on"] == "train"  # fair to the constant tuners
+    config = load_rl_config("ppo_lag_shelf_delay")
+    assert config["env_kwargs"]["plant_options"] == PlantOptions(command_delay=True)
+    assert env_kwargs_from_file(env_kwargs_to_file(config["env_kwargs"])) == config["env_kwargs"]
+    path = tmp_path / "rl.yaml"
+    path.write_text("BaxterShelfPPC-v0:\n  n_envs: 1\n  n_timesteps: 10\nppc_gym:\n  select_on: test\n")
+    with pytest.raises(ValueError, match="select_on"):
+        load_rl_config(path)
+    path.write_text("BaxterShelfPPC-v0:\n  n_envs: 1\n  n_timesteps: 10\n  env_kwargs:\n"
+                    "    plant_options: {delay: true}\n")
+    with pytest.raises(ValueError, match="plant_options must name PlantOptions fields"):
+        load_rl_config(path)
+
+
+def test_shipped_policies_are_found_by_task_and_tuning_plant():
+    from ppc_gym.plant.sim import PlantOptions
+    from ppc_gym.tuning.rl import shipped_name
+
+    assert shipped_name("case1", None) == shipped_name("case1", PlantOptions()) == "ppo_lag_case1"
+    assert shipped_name("case2", PlantOptions(command_delay=True)) == "ppo_lag_shelf_delay"
+    assert shipped_name("case2", None) is None and shipped_name("case1", PlantOptions(q_noise_std=1e-3)) is None
+    problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=600.0,
+                            plant_options=PlantOptions(command_delay=True))
+    with pytest.raises(ValueError, match="no RL policy is shipped for task case1 tuned on the delay plant"):
+        ShippedRL().tune(problem)
+
+
 # ----- a short training run --------------------------------------------------------------------------------
 def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_path):
     config = load_rl_config("ppo_lag_case1")
@@ -166,6 +254,8 @@ def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_pat
     assert 0 <= record["bound_episodes"] <= record["unsafe_episodes"] <= record["episodes"]
     assert len(record["episode_costs"]) == record["episodes"]
     assert record["unsafe_episodes"] == sum(c > 0 for c in record["episode_costs"])
+    assert record["bound_episodes"] == sum(b > 0 for b in record["episode_bound_steps"])
+    assert all(0 <= b <= c for b, c in zip(record["episode_bound_steps"], record["episode_costs"]))
     assert record["sim_s"] == pytest.approx(record["episodes"] * 1.0, abs=1.0)  # whole 1 s episodes, plus a part
     assert [row["timesteps"] for row in record["curve"]] == [64, 128]
     assert all(row["heldout_worst_error_ratio"] > 0 for row in record["curve"])
@@ -201,10 +291,11 @@ def test_shipped_policy_runs_a_held_out_episode_as_recorded(seed):
     config = ShippedPolicy("ppo_lag_case1", seed).config()
     assert config["env_kwargs"]["payload_range"] == [0.0, 1.8]
     env = evaluation_env(config, 2.2, **tuned.env_kwargs, terminate_on_bound=False, terminate_on_domain_violation=False)
+    assert isinstance(env, DomainGuard) and tuned.wrap_env is not None  # the policy acts through the guard
     outcome = run_episode(tuned.policy, env)
     assert outcome["sim_s"] == pytest.approx(10.0, abs=0.002)
     assert outcome["worst_error_ratio"] == pytest.approx(record["held_out"]["2.2"]["worst_error_ratio"], rel=1e-6)
-    assert outcome["episode_cost"] == record["held_out"]["2.2"]["episode_cost"]
+    assert outcome["episode_cost"] == record["held_out"]["2.2"]["episode_cost"] == 0  # never outside the domain
 
 
 def test_shipped_policy_refuses_other_training_payloads():

@@ -55,7 +55,8 @@ class VecCostPenalty(VecEnvWrapper):
     `update_episodes` finished episodes (all envs together); `lagrangian=False` keeps it at 0.
     Counts: `episodes`, `unsafe_episodes` (episode cost > 0), `bound_episodes` (a bound broken after
     t_u), `sim_s` (simulated seconds of all envs),
-    `episode_costs` (every finished episode's cost, in order).
+    `episode_costs` (every finished episode's cost, in order) and `episode_bound_steps` (its physics steps
+    that broke a bound after t_u), so that "unsafe" can be judged afterwards against any budget.
     """
 
     def __init__(self, venv: VecEnv, budget: float = 0.0, lr: float = 0.01, initial: float = 0.0,
@@ -72,6 +73,7 @@ class VecCostPenalty(VecEnvWrapper):
             raise ValueError(f"cost_scale must be > 0, got {self.cost_scale}")
         self.episodes, self.unsafe_episodes, self.bound_episodes, self.sim_s = 0, 0, 0, 0.0
         self.episode_costs: list[float] = []
+        self.episode_bound_steps: list[int] = []
         self._pending: list[float] = []
         self._running_cost = np.zeros(self.num_envs)
         self._last_t = np.zeros(self.num_envs)
@@ -94,7 +96,9 @@ class VecCostPenalty(VecEnvWrapper):
             self.sim_s += max(0.0, t - self._last_t[i])
             self._last_t[i] = t
             if dones[i]:
-                self.bound_episodes += info.get("episode_cost_parts", {}).get("bound", 0) > 0
+                bound_steps = int(info.get("episode_cost_parts", {}).get("bound", 0))
+                self.bound_episodes += bound_steps > 0
+                self.episode_bound_steps.append(bound_steps)
                 self._episode_ended(float(info.get("episode_cost", self._running_cost[i])))
                 self._running_cost[i], self._last_t[i] = 0.0, 0.0
         return obs, rewards.astype(np.float32), dones, infos

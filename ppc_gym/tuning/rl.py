@@ -30,11 +30,14 @@ from ppc_gym.config import shipped_yaml
 from ppc_gym.data import data_dir
 from ppc_gym.experiment import clearance_along, results_from_trace
 from ppc_gym.results import write_run
-from ppc_gym.settings import Count, NonNegative, NonNegativeInt, Positive, Settings
+from ppc_gym.settings import Count, NonNegative, NonNegativeInt, Positive, Settings, SettingsError
 from ppc_gym.tuning.tuners import Tuned, TuningProblem, register
 
 ALGORITHMS = ("ppo", "sac")
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "env_kwargs", "env_wrapper", "vec_env_wrapper", "callback")
+# Which evaluation picks best_model.zip: "train" (the training payloads, the only ones the constant-gain
+# tuners of the comparison may run: a fair model selection) or "heldout" (eval_payloads).
+SELECT_ON = ("train", "heldout")
 
 
 class PPCGymSettings(Settings):
@@ -48,6 +51,7 @@ class PPCGymSettings(Settings):
     wall_budget_s: Positive | None = None  # per seed
     sim_budget_s: Positive | None = None  # simulated seconds of training episodes
     progress_payloads: list[NonNegative] | None = None
+    select_on: Literal[SELECT_ON] = "train"
 
 
 class _RLFileBlocks(Settings):
@@ -69,14 +73,41 @@ def load_rl_config(name_or_path: str | Path = "ppo_lag_case1") -> dict:
     if missing:
         raise ValueError(f"{path}: missing key(s) {missing} in the {env_ids[0]} block")
     extra = _RLFileBlocks.from_dict({"ppc_gym": raw.get("ppc_gym") or {}}, str(path)).ppc_gym.model_dump()
+    if extra["select_on"] == "heldout" and not extra["eval_payloads"]:
+        raise SettingsError(str(path), "ppc_gym.select_on", "'train' where no eval_payloads are given", "heldout")
     seeds = extra["seeds"]
     return {"path": str(path), "env_id": env_ids[0], "algo": extra["algo"], "n_envs": int(zoo["n_envs"]),
             "total_timesteps": int(float(zoo["n_timesteps"])), "policy": zoo.get("policy", "MlpPolicy"),
             "hyperparams": {k: v for k, v in zoo.items() if k not in ZOO_KEYS},
-            "env_kwargs": dict(zoo.get("env_kwargs") or {}), "env_wrapper": zoo.get("env_wrapper") or [],
+            "env_kwargs": env_kwargs_from_file(zoo.get("env_kwargs"), path), "env_wrapper": zoo.get("env_wrapper") or [],
             "vec_env_wrapper": zoo.get("vec_env_wrapper") or [], "callback": zoo.get("callback") or [],
             **{k: extra[k] for k in PPCGymSettings.model_fields if k not in ("algo", "seeds")}, "seeds": seeds,
             "seed": seeds[0]}
+
+
+def env_kwargs_from_file(kwargs: dict | None, source="the RL settings") -> dict:
+    """env_kwargs as gym.make takes them: a `plant_options` mapping (e.g. {command_delay: true}, as a YAML
+    file or a training record holds it) becomes a PlantOptions."""
+    from ppc_gym.plant.sim import PlantOptions
+
+    kwargs = dict(kwargs or {})
+    options = kwargs.get("plant_options")
+    if isinstance(options, dict):
+        try:
+            kwargs["plant_options"] = PlantOptions(**options)
+        except TypeError as exc:
+            raise ValueError(f"{source}: plant_options must name PlantOptions fields "
+                             f"({sorted(PlantOptions.__dataclass_fields__)}), got {options} ({exc})") from None
+    return kwargs
+
+
+def env_kwargs_to_file(kwargs: dict) -> dict:
+    """The inverse of env_kwargs_from_file, for JSON records."""
+    from dataclasses import asdict
+
+    options = kwargs.get("plant_options")
+    return {**kwargs, "plant_options": asdict(options)} if options is not None and not isinstance(options, dict) \
+        else dict(kwargs)
 
 
 def _class_specs(entries) -> list[tuple[type, dict]]:
@@ -100,6 +131,25 @@ def schedule_kwargs(config: dict) -> dict | None:
         if issubclass(cls, StartupSchedule):
             return kwargs
     return None
+
+
+def guard_kwargs(config: dict) -> dict | None:
+    """The DomainGuard wrapper's settings in the config (the projection at every control step of the
+    start-up), or None."""
+    from ppc_gym.tuning.rl_schedule import DomainGuard
+
+    for cls, kwargs in _class_specs(config["env_wrapper"]):
+        if issubclass(cls, DomainGuard):
+            return kwargs
+    return None
+
+
+def guarded(env: gym.Env, config: dict) -> gym.Env:
+    """env inside the config's DomainGuard, if it has one (training and evaluation run the same guard)."""
+    from ppc_gym.tuning.rl_schedule import DomainGuard
+
+    kwargs = guard_kwargs(config)
+    return env if kwargs is None else DomainGuard(env, **kwargs)
 
 
 def training_payload_range(config: dict) -> tuple[float, float]:
@@ -161,7 +211,8 @@ def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None
 def evaluation_env(config: dict, payload_kg: float, record_trace: bool = False, **overrides) -> gym.Env:
     """The plain env (no wrapper) at a fixed payload over the whole reference, as `compare-tuners` runs it."""
     kwargs = {k: v for k, v in config["env_kwargs"].items() if k not in ("payload_range", "payload_kg", "duration_s")}
-    return gym.make(_env_id(config), payload_kg=payload_kg, record_trace=record_trace, **{**kwargs, **overrides})
+    return guarded(gym.make(_env_id(config), payload_kg=payload_kg, record_trace=record_trace,
+                            **{**kwargs, **overrides}), config)
 
 
 def policy_for(model, config: dict, env: gym.Env):
@@ -239,7 +290,7 @@ def _callbacks():
                     self.logger.record(f"{name}/episode_cost", scored["episode_cost"])
             row["eval_sim_s"] = self.eval_sim_s
             self.curve.append(row)
-            select = "heldout" if self.eval_payloads else "train"
+            select = self.config.get("select_on", "train") if self.eval_payloads else "train"
             key = (row[f"{select}_episode_cost"] > 0, row[f"{select}_worst_error_ratio"])
             if self.best_key is None or key < self.best_key:
                 self.best_key = key
@@ -317,11 +368,13 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
               "progress_payloads": progress_payloads, "timesteps": int(model.num_timesteps), "wall_s": wall,
               "sim_s": penalty.sim_s, "eval_sim_s": evaluation.eval_sim_s, "episodes": penalty.episodes,
               "unsafe_episodes": penalty.unsafe_episodes, "bound_episodes": penalty.bound_episodes,
-              "episode_costs": penalty.episode_costs,
+              "episode_costs": penalty.episode_costs, "episode_bound_steps": penalty.episode_bound_steps,
               "stopped_by": budget.reason or "n_timesteps",
               "lagrange_multiplier": penalty.multiplier.history, "best": dict(zip(("unsafe", "worst_error_ratio"),
                                                                                    evaluation.best_key)),
-              "curve": evaluation.curve, "schedule": schedule_kwargs(config), "env_kwargs": config["env_kwargs"]}
+              "curve": evaluation.curve, "schedule": schedule_kwargs(config), "guard": guard_kwargs(config),
+              "select_on": config.get("select_on", "train") if config["eval_payloads"] else "train",
+              "env_kwargs": env_kwargs_to_file(config["env_kwargs"])}
     write_text(out / "training.json", json.dumps(record, indent=2, default=_json_value))
     learning_curve([(seed, evaluation.curve, episode_log(out / "monitor"))], out / "learning_curve.png")
     return model
@@ -432,7 +485,24 @@ def evaluate(model, config: dict, payload_kg: float, out: Path, seed: int = 0, l
 
 
 # ----- shipped policies and the tuners of the comparison ---------------------------------------------------
-SHIPPED = {"case1": "ppo_lag_case1"}  # task name -> settings whose policies are shipped in tuning/rl/policies/
+# (task name, plant variant tuned on) -> settings whose policies are shipped in tuning/rl/policies/
+SHIPPED = {("case1", "ideal"): "ppo_lag_case1", ("case2", "delay"): "ppo_lag_shelf_delay"}
+
+
+def plant_variant(options) -> str:
+    """'ideal', 'delay' (the one-step command delay) or 'custom', for PlantOptions or their record."""
+    from ppc_gym.plant.sim import PlantOptions
+
+    if isinstance(options, dict):
+        options = PlantOptions(**options)
+    if options is None or options == PlantOptions():
+        return "ideal"
+    return "delay" if options == PlantOptions(command_delay=True) else "custom"
+
+
+def shipped_name(task_name: str, plant_options=None) -> str | None:
+    """The settings name of the policies shipped for a task tuned on a plant, or None."""
+    return SHIPPED.get((task_name, plant_variant(plant_options)))
 
 
 def policies_dir() -> Path:
@@ -463,9 +533,11 @@ class ShippedPolicy:
         """The settings the policy was trained with: the shipped YAML's, with the env settings and the
         schedule taken from the record (so a later edit of the YAML cannot change how the policy acts)."""
         record, config = self.record, load_rl_config(self.name)
-        config["env_kwargs"] = dict(record["env_kwargs"])
-        config["env_wrapper"] = ([{"ppc_gym.tuning.rl_schedule.StartupSchedule": record["schedule"]}]
-                                 if record["schedule"] is not None else [])
+        config["env_kwargs"] = env_kwargs_from_file(record["env_kwargs"], f"the record of {self.name}")
+        config["env_wrapper"] = (
+            ([{"ppc_gym.tuning.rl_schedule.DomainGuard": record["guard"]}] if record.get("guard") else [])
+            + ([{"ppc_gym.tuning.rl_schedule.StartupSchedule": record["schedule"]}]
+               if record["schedule"] is not None else []))
         return config
 
     def policy(self, config: dict | None = None):
@@ -494,6 +566,8 @@ def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=()
     shipped = {"name": name, "command": command, **{k: record[k] for k in (
         "algo", "seed", "env_id", "payload_range", "eval_payloads", "timesteps", "wall_s", "sim_s", "eval_sim_s",
         "episodes", "unsafe_episodes", "stopped_by", "best", "schedule", "env_kwargs")},
+        "select_on": record.get("select_on", "heldout" if record["eval_payloads"] else "train"),
+        "guard": guard_kwargs(config),
         "bound_episodes": record.get("bound_episodes"),
         "progress": progress_of(record, counted=False), "lagrange_multiplier_final":
         (record["lagrange_multiplier"] or [None])[-1],
@@ -510,6 +584,16 @@ def _policy_env_kwargs(config: dict) -> dict:
     return {k: v for k, v in config["env_kwargs"].items() if k not in skip}
 
 
+def _guard_of(config: dict):
+    """env -> env: the DomainGuard the policy trained with (None without one)."""
+    import functools
+
+    from ppc_gym.tuning.rl_schedule import DomainGuard
+
+    kwargs = guard_kwargs(config)
+    return None if kwargs is None else functools.partial(DomainGuard, **kwargs)
+
+
 def _check_task(problem: TuningProblem, config: dict) -> None:
     if problem.task.id != config["env_id"]:
         raise ValueError(f"RL settings {config['path']} train {config['env_id']}, the problem's task is {problem.task.id}")
@@ -523,9 +607,10 @@ class ShippedRL:
     stochastic = True
 
     def tune(self, problem: TuningProblem) -> Tuned:
-        name = SHIPPED.get(problem.task.name)
+        name = shipped_name(problem.task.name, problem.plant_options)
         if name is None:
-            raise ValueError(f"no RL policy is shipped for task {problem.task.name}; shipped for {sorted(SHIPPED)}")
+            raise ValueError(f"no RL policy is shipped for task {problem.task.name} tuned on the "
+                             f"{plant_variant(problem.plant_options)} plant; shipped for (task, plant) {sorted(SHIPPED)}")
         shipped = ShippedPolicy(name, problem.seed)
         record = shipped.record
         wanted = [min(problem.train_payloads), max(problem.train_payloads)]
@@ -535,7 +620,8 @@ class ShippedRL:
                              f"training payloads span {wanted[0]:g}-{wanted[1]:g} kg; train one with the rl-train tuner")
         config = shipped.config()
         _check_task(problem, config)
-        return Tuned(policy=shipped.policy(config), env_kwargs=_policy_env_kwargs(config), sim_s=record["sim_s"],
+        return Tuned(policy=shipped.policy(config), env_kwargs=_policy_env_kwargs(config),
+                     wrap_env=_guard_of(config), sim_s=record["sim_s"],
                      wall_s=record["wall_s"], evaluations=record["episodes"],
                      unsafe_evaluations=record["unsafe_episodes"], bound_evaluations=record.get("bound_episodes"),
                      progress=[tuple(p) for p in record["progress"]],
@@ -554,7 +640,7 @@ class TrainRL:
     settings = "ppo_lag_case1"
 
     def tune(self, problem: TuningProblem) -> Tuned:
-        config = load_rl_config(SHIPPED.get(problem.task.name, self.settings))
+        config = load_rl_config(shipped_name(problem.task.name, problem.plant_options) or self.settings)
         _check_task(problem, config)
         if problem.plant_options is not None:
             config["env_kwargs"]["plant_options"] = problem.plant_options
@@ -569,7 +655,8 @@ class TrainRL:
         env = evaluation_env(config, 0.0)
         policy = policy_for(best, config, env)
         env.close()
-        return Tuned(policy=policy, env_kwargs=_policy_env_kwargs(config), sim_s=record["sim_s"] + record["eval_sim_s"],
+        return Tuned(policy=policy, env_kwargs=_policy_env_kwargs(config), wrap_env=_guard_of(config),
+                     sim_s=record["sim_s"] + record["eval_sim_s"],
                      wall_s=time.perf_counter() - start, evaluations=record["episodes"],
                      unsafe_evaluations=record["unsafe_episodes"], bound_evaluations=record["bound_episodes"],
                      progress=progress_of(record),

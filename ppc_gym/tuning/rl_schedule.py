@@ -121,6 +121,53 @@ class StartupSchedule(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+class DomainGuard(gym.Wrapper):
+    """The env's projection at every control step of the first `guard_s` seconds, not only at decisions.
+
+    Why: in the Case 1 start-up the torque saturates and lambda2 leaves its domain within ~6 ms of
+    crossing the margin (S0 at 0 kg: lambda2/w2 -0.35 -> -1.03 between t = 24 and 30 ms), faster than any
+    decision of 20 ms. With the projection of the action (raise w2 / lower a just enough, docs/envs.md) re-applied
+    at every control step, the hand-tuned set keeps every step inside the domain at 0-2.2 kg with gains
+    in their ranges (docs/rl.md). One step of this wrapper is still one decision of the agent (the same
+    action, the same reward scale and summed costs); after `guard_s` it is the plain env's step.
+    """
+
+    def __init__(self, env: gym.Env, guard_s: float = 1.0):
+        super().__init__(env)
+        if not guard_s > 0:
+            raise ValueError(f"guard_s must be > 0 seconds, got {guard_s}")
+        self.guard_s = float(guard_s)
+
+    def step(self, action):
+        core = self.env.unwrapped
+        interval = core.decision_interval
+        t = float(core.reference.t[min(core.loop.k, core.loop.steps - 1)])
+        if core.decision == "episode" or interval == 1 or t >= self.guard_s - 1e-9:
+            return self.env.step(action)
+        core.decision_interval = 1
+        try:
+            return self._substeps(action, interval, core.violation_penalty)
+        finally:
+            core.decision_interval = interval
+
+    def _substeps(self, action, interval: int, penalty: float):
+        reward, cost, projected, clipped = 0.0, {}, None, False
+        for _ in range(interval):
+            obs, r, terminated, truncated, info = self.env.step(action)
+            reward += r
+            for key in info:
+                if key == "cost" or key.startswith("cost_"):
+                    cost[key] = cost.get(key, 0.0) + info[key]
+            projected = info["projected"] if projected is None else projected | info["projected"]
+            clipped = clipped or info["action_clipped"]
+            if terminated or truncated:
+                break
+        # a step of 1 control step pays its rate in full; a decision pays the mean rate, the penalty once
+        ended_by_cause = terminated and info.get("terminated_by") is not None
+        reward = (reward + penalty * ended_by_cause) / interval - penalty * ended_by_cause
+        return obs, reward, terminated, truncated, {**info, **cost, "projected": projected, "action_clipped": clipped}
+
+
 class ScheduledPolicy:
     """obs -> action of the plain env, from an SB3 model trained on StartupSchedule."""
 

@@ -138,6 +138,37 @@ class Hand:
                      sim_s=runs * problem.task.duration(), notes=gains.provenance.get("procedure", ""))
 
 
+@register("hand-guard")
+class HandGuarded:
+    """The hand-tuned set through the env's projection at every control step of the run (the RL policies'
+    DomainGuard, ppc_gym.tuning.rl_schedule): what the guard alone buys, with no learning. Its cost is the
+    hand set's."""
+
+    stochastic = False
+    # seconds guarded per task: Case 1's unsafe steps all fall in its start-up (the first 0.73 s at 2.2 kg,
+    # docs/rl.md), as for the RL policies; elsewhere the whole run
+    guard_s = {"case1": 0.8}
+
+    def tune(self, problem: TuningProblem) -> Tuned:
+        import functools
+
+        import gymnasium as gym
+        import numpy as np
+
+        from ppc_gym.tuning.rl_schedule import DomainGuard
+
+        hand = Hand().tune(problem)
+        env = gym.make(f"ppc_gym:{problem.task.id}")
+        action = env.unwrapped.gain_space.to_action({g: hand.gains.values[g] for g in ("a", "c", "w2")})
+        guard_s = self.guard_s.get(problem.task.name, float(env.unwrapped.reference.duration))
+        env.close()
+        return Tuned(policy=lambda obs: np.array(action), env_kwargs={"decision_interval": 20},
+                     wrap_env=functools.partial(DomainGuard, guard_s=guard_s), sim_s=hand.sim_s,
+                     evaluations=hand.evaluations, unsafe_evaluations=hand.unsafe_evaluations,
+                     bound_evaluations=hand.bound_evaluations,
+                     notes=f"{hand.gains.name} held, projected into the law's domain at every control step")
+
+
 @register("optuna")
 class OptunaTPE:
     """Optuna's TPE, constrained (a broken bound or a left domain is infeasible), per-payload pruning."""

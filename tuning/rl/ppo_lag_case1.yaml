@@ -50,7 +50,9 @@ ppc_gym:
   # held-out payloads of the EvalCallback: outside the training range (above 1.8 kg) and none of the
   # comparison's held-out set (0.3 ... 2.2 kg), so picking the best model does not look at the final test
   eval_payloads: [1.9, 2.1]
+  select_on: train                # best_model.zip picked on the training payloads 0 and 1.8 kg, as a constant
+                                  # tuner may; 1.9/2.1 kg are only logged (the held-out curve)
   eval_freq: 8000                 # decisions between evaluations
-  checkpoint_freq: 50000
-  wall_budget_s: 600              # per seed
-  sim_budget_s: null
+  checkpoint_freq: 4000            # decisions between checkpoints (scored afterwards for the time-to-result curve)
+  wall_budget_s: null
+  sim_budget_s: 2000              # simulated seconds of training episodes per seed: reproducible (same seed, same policy)

@@ -44,7 +44,9 @@ ppc_gym:
   algo: sac
   seeds: [0, 1, 2]
   eval_payloads: [1.9, 2.1]     # held out: above the training range, none of the comparison's held-out set
+  select_on: train                # best_model.zip picked on the training payloads 0 and 1.8 kg, as a constant
+                                  # tuner may; 1.9/2.1 kg are only logged (the held-out curve)
   eval_freq: 5000
-  checkpoint_freq: 25000
-  wall_budget_s: 600
-  sim_budget_s: null
+  checkpoint_freq: 4000            # decisions between checkpoints (scored afterwards for the time-to-result curve)
+  wall_budget_s: null
+  sim_budget_s: 2000              # simulated seconds of training episodes per seed: reproducible (same seed, same policy)
