@@ -223,12 +223,11 @@ def bounds_figures(task, with_fcl: bool) -> dict:
     MuJoCo validity (the same path as FCL's, tests/test_mj_collision.py)."""
     from ppc_gym.planning.bounds import certify_tube, search_bounds
     from ppc_gym.planning.mj_collision import collision_world
-    from ppc_gym.planning.pipeline import _settings
     from ppc_gym.planning.planner import plan_reproducibly
 
-    planner_s, bounds_s, _ = _settings(task)
+    bounds_s = task.bounds
     plan = plan_reproducibly(task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"],
-                             replace(planner_s, collision="mujoco"))
+                             task.planner.model_copy(update={"collision": "mujoco"}))
     cache_q, cache_d = plan.cache.arrays()
     reference = task.reference(1e-3)
     out = {}
@@ -256,13 +255,12 @@ def _plan_in_fresh_process(task, settings):
 def planning_figures(task, seeds: int, with_fcl: bool) -> dict:
     """Figure 6: RRTConnect planning times with MuJoCo validity over seeds (each in a fresh
     process, so that OMPL's seed holds), and FCL's for seed 0 with its path."""
-    from ppc_gym.planning.pipeline import _settings
-
-    settings = replace(_settings(task)[0], algorithm="rrtconnect")
-    mj = [_plan_in_fresh_process(task, replace(settings, collision="mujoco", seed=s)) for s in range(seeds)]
+    settings = task.planner.model_copy(update={"algorithm": "rrtconnect"})
+    mj = [_plan_in_fresh_process(task, settings.model_copy(update={"collision": "mujoco", "seed": s}))
+          for s in range(seeds)]
     out = {"mujoco": [p.planning_time_s for p in mj], "states": [len(p.cache) for p in mj]}
     if with_fcl:
-        ref = _plan_in_fresh_process(task, replace(settings, collision="fcl", seed=0))
+        ref = _plan_in_fresh_process(task, settings.model_copy(update={"collision": "fcl", "seed": 0}))
         out["fcl0"] = ref.planning_time_s
         out["same_path"] = ref.path.shape == mj[0].path.shape and bool(np.array_equal(ref.path, mj[0].path))
     return out

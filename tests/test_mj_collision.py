@@ -8,7 +8,7 @@ from ppc_gym import compiled
 from ppc_gym.planning.bounds import BoundsSettings, certify_tube, monte_carlo_box, search_bounds
 from ppc_gym.planning.collision import CollisionWorld
 from ppc_gym.planning.mj_collision import MujocoCollisionWorld, collision_world
-from ppc_gym.planning.pipeline import _settings, cache_key
+from ppc_gym.planning.pipeline import cache_key
 from ppc_gym.planning.planner import PlannerSettings, plan_reproducibly
 from ppc_gym.tasks import load_task
 
@@ -66,11 +66,11 @@ def test_compiled_monte_carlo_equals_its_python_loop(shelf):
 
 def test_both_worlds_plan_the_same_rrtconnect_path_and_give_the_same_boxes(shelf):
     task, fcl_world, mj_world = shelf
-    planner_s, bounds_s, _ = _settings(task)
+    planner_s, bounds_s = task.planner, task.bounds
     assert planner_s.algorithm == "rrtconnect" and planner_s.collision == "fcl"
     args = (task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"])
     plan_fcl = plan_reproducibly(*args, planner_s)
-    plan_mj = plan_reproducibly(*args, replace(planner_s, collision="mujoco"))
+    plan_mj = plan_reproducibly(*args, planner_s.model_copy(update={"collision": "mujoco"}))
     np.testing.assert_array_equal(plan_mj.path, plan_fcl.path)
     assert len(plan_mj.cache) == len(plan_fcl.cache)
     cache_q, cache_d = plan_fcl.cache.arrays()

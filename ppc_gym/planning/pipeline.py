@@ -41,11 +41,6 @@ def scene_files(scene: str | Path) -> list[Path]:
     return files
 
 
-def _settings(task):
-    """The task's planner, bounds and trajectory settings (checked when the task was read)."""
-    return task.planner, task.bounds, task.trajectory
-
-
 def _speed_limit(task) -> np.ndarray:
     if task.speed_limit is None:
         raise ValueError(f"task {task.id}: a planned reference needs 'speed_limit' (rad/s per joint)")
@@ -56,7 +51,7 @@ def _speed_limit(task) -> np.ndarray:
 
 
 def cache_key(task, dt: float) -> str:
-    planner, bounds, traj = _settings(task)
+    planner, bounds, traj = task.planner, task.bounds, task.trajectory
     blob = {
         "version": CACHE_VERSION,
         "scene": [hashlib.sha256(f.read_bytes()).hexdigest() for f in scene_files(task.extra["scene"])],
@@ -107,7 +102,7 @@ def compute(task, dt: float) -> dict:
     from ppc_gym.planning.mj_collision import NO_OBSTACLES_NOTE, collision_world
     from ppc_gym.planning.planner import plan_reproducibly
 
-    planner_s, bounds_s, traj_s = _settings(task)
+    planner_s, bounds_s, traj_s = task.planner, task.bounds, task.trajectory
     world = collision_world(planner_s.collision, task.extra["scene"], task.joints)
     # the first use of a task takes tens of seconds; later ones read the cache
     stages = tqdm(total=4, desc=f"planning {task.id} (cached afterwards)", unit="stage", leave=False)
