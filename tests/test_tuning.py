@@ -205,5 +205,5 @@ def test_margin_objective_adds_the_worst_ratio_and_unknown_objectives_are_named(
     bad = tmp_path / "bad.yaml"
     bad.write_text(data_file("tuning", "search/ppc_default.yaml").read_text()
                    .replace("objective: rmste", "objective: speed"))
-    with pytest.raises(ValueError, match=r"'objective' must be one of \['rmste', 'margin'\], got 'speed'"):
+    with pytest.raises(ValueError, match=r"bad.yaml: key 'objective': expected 'rmste' or 'margin', given 'speed'"):
         load_search_space(bad)
