@@ -124,8 +124,9 @@ def test_pairwise_sum_is_numpys_sum(n):
     assert _accounting.pairwise_sum(a, n, n) == np.sum(a[n:])
 
 
-def test_to_action_of_stacked_gains_is_the_per_gain_coordinate():
-    """GainSpace.to_action works on the three gains as one array; _coord per gain is its statement."""
+def test_to_action_and_to_gains_of_stacked_gains_are_the_per_gain_statements():
+    """GainSpace.to_action and to_gains work on the three gains as one array; _coord and value per
+    gain are their statements."""
     from ppc_gym.envs.gains import GAINS, GainSpace
 
     rng = np.random.default_rng(0)
@@ -137,3 +138,6 @@ def test_to_action_of_stacked_gains_is_the_per_gain_coordinate():
             statement = np.concatenate([space._coord(g, np.clip(np.broadcast_to(gains[g], (n,)), *space.ranges[g].T))
                                         for g in GAINS])
             assert np.array_equal(space.to_action(gains), statement)
+            x = rng.uniform(-1.0, 1.0, 3 * n)
+            for i, (g, value) in enumerate(space.to_gains(x).items()):
+                assert np.array_equal(value, space.value(g, x[i * n:(i + 1) * n]))

@@ -1,5 +1,6 @@
-"""The env's per-physics-step accounting of a decision compiled with numba: reward, and the running
-RMSTE, max |e|/w1 and saturation sums (`PPCTrackingEnv._account` without its ~30 numpy calls).
+"""The env's per-decision work compiled with numba: the per-physics-step accounting (reward, and
+the running RMSTE, max |e|/w1 and saturation sums: `PPCTrackingEnv._account` without its ~30 numpy
+calls), and the transformed errors and the observation (by the law's own compiled functions).
 
 It gives the numbers of the numpy statement in `PPCTrackingEnv._account_numpy` bit for bit: the
 sums follow numpy's own orders (pairwise along a contiguous row, as `np.sum` and `np.mean` do; row
@@ -10,6 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from ppc_gym._kernels import LAW  # the law's own functions (ppc_gym.control.law), compiled
+
+_alpha, _chi, _lambda2 = LAW["alpha"], LAW["chi"], LAW["lambda2"]
 
 _BLOCK = 128  # numpy's PW_BLOCKSIZE: below it, 8 partial sums; above it, halves
 
@@ -112,3 +117,38 @@ def account(q, tau, saturated, q_d, t, k0, k1, w1, effort_limit, effort_weight, 
             if chunk_max[j] > max_ratio[j] or chunk_max[j] != chunk_max[j]:
                 max_ratio[j] = chunk_max[j]
     return pairwise_sum(rates, 0, k1 - k0), any_saturated
+
+
+# Cached as ppc_gym._kernels.run_ppc is, with its caveat: numba's cache checks only this file, so
+# after an edit of law.py delete this module's __pycache__ entries too (tests/test_env_speed.py,
+# fast against plain, fails on a stale one).
+@njit(cache=True, nogil=True)
+def transformed(q, dq, q_d, w1, a, t, t_u, alpha_dq, chi, lambda2):
+    """ProposedPPC.transformed_errors at time t, into alpha_dq (alpha dq), chi and lambda2 per
+    joint, by the law's functions; returns alpha(t)."""
+    al = _alpha(t, t_u)
+    for j in range(q.size):
+        chi[j] = _chi(al * (q[j] - q_d[j]), w1[j])[0]
+        alpha_dq[j] = al * dq[j]
+        lambda2[j] = _lambda2(alpha_dq[j], a[j], chi[j])
+    return al
+
+
+@njit(cache=True, nogil=True)
+def _clipped(value, limit):
+    return -limit if value < -limit else (limit if value > limit else value)  # NaN stays NaN, as np.clip
+
+
+@njit(cache=True, nogil=True)
+def observation(q, dq, q_d, dq_d, w1, w2, lambda2, speed, coords, phase, al, limit, out):
+    """PPCTrackingEnv._observation_numpy into out (float32): the rows of its table, clipped to +-limit."""
+    n = q.size
+    for j in range(n):
+        out[j] = _clipped((q[j] - q_d[j]) / w1[j], limit)
+        out[n + j] = _clipped(lambda2[j] / w2[j], limit)
+        out[2 * n + j] = _clipped(dq[j] / speed[j], limit)
+        out[3 * n + j] = _clipped(dq_d[j] / speed[j], limit)
+    for i in range(3 * n):
+        out[4 * n + i] = _clipped(coords[i], limit)
+    out[7 * n] = _clipped(phase, limit)
+    out[7 * n + 1] = _clipped(al, limit)

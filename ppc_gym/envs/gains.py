@@ -40,16 +40,22 @@ class GainSpace:
         self._log_span = {g: np.log(r[:, 1]) - np.log(r[:, 0]) for g, r in self.ranges.items()}
 
     def to_gains(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """The gains of action x: `value` of each gain, computed for the three as one (3, n) array."""
         x = np.asarray(x, dtype=float).reshape(3, self.n)
-        return {g: self.value(g, x[i]) for i, g in enumerate(GAINS)}
+        _, _, log_low, log_span = self._stacked
+        gains = np.exp(log_low + 0.5 * (x + 1.0) * log_span)
+        return {g: gains[i].copy() for i, g in enumerate(GAINS)}
 
     def to_action(self, gains: dict) -> np.ndarray:
         """The action of the given gains (each clipped into its range). The three gains go as one
         (3, n) array (the env calls this every decision, and a numpy call costs about a microsecond);
         elementwise the same operations as `_coord`."""
         low, high, log_low, log_span = self._stacked
-        value = np.clip(np.stack([np.broadcast_to(np.asarray(gains[g], dtype=float), (self.n,)) for g in GAINS]),
-                        low, high)
+        rows = [np.asarray(gains[g], dtype=float) for g in GAINS]
+        if all(row.shape == (self.n,) for row in rows):  # the env's case; broadcast_to costs ~6 us a call
+            value = np.clip(np.array(rows), low, high)
+        else:
+            value = np.clip(np.stack([np.broadcast_to(row, (self.n,)) for row in rows]), low, high)
         return np.clip(2.0 * (np.log(value) - log_low) / log_span - 1.0, -1.0, 1.0).reshape(-1)
 
     @property

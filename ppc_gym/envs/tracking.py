@@ -315,15 +315,18 @@ class PPCTrackingEnv(gym.Env):
         x = raw.astype(float)
         if x.shape != (3 * self.n,):
             raise ValueError(f"action must have shape ({3 * self.n},) (a, c, w2 per joint), got {x.shape}")
-        bad = np.flatnonzero(~np.isfinite(x))
-        if bad.size:
+        if not np.isfinite(x).all():
+            bad = np.flatnonzero(~np.isfinite(x))
             raise ValueError(f"action entries {bad.tolist()} are not finite ({x[bad].tolist()}); "
                              "actions must be finite numbers (values outside [-1, 1] are clipped)")
-        clipped = bool(np.any(np.abs(x) > 1.0))
+        clipped = bool((np.abs(x) > 1.0).any())
         return np.clip(x, -1.0, 1.0), clipped
 
     def _admissible(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Project the action so that the new gains keep |lambda2| within the margin at once."""
+        if self.fast:
+            _, alpha_dq, chi, _ = self._transformed()
+            return self.gain_space.project(x, alpha_dq, chi, self.domain_margin)
         k = min(self.loop.k, self.loop.steps - 1)
         q, dq = self._state()
         al = self.law.alpha(float(self.reference.t[k]))
@@ -373,7 +376,31 @@ class PPCTrackingEnv(gym.Env):
         p = self.plant
         return p.data.qpos[p.qpos_adr].copy(), p.data.qvel[p.dof_adr].copy()
 
+    def _transformed(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """(alpha, alpha dq, chi, lambda2) of the true state now, by the law's compiled functions."""
+        k = min(self.loop.k, self.loop.steps - 1)
+        q, dq = self._state()
+        alpha_dq, chi, lambda2 = np.empty(self.n), np.empty(self.n), np.empty(self.n)
+        al = self._kernels.transformed(q, dq, self.reference.q[k], self.w1, self.law.a, float(self.reference.t[k]),
+                                       self.t_u, alpha_dq, chi, lambda2)
+        return al, alpha_dq, chi, lambda2
+
     def _observation(self) -> np.ndarray:
+        """The observation (the table above): compiled when `fast`, else `_observation_numpy`."""
+        if not self.fast:
+            return self._observation_numpy()
+        k = min(self.loop.k, self.loop.steps - 1)
+        t = float(self.reference.t[k])
+        al, _, _, lambda2 = self._transformed()
+        p = self.plant
+        obs = np.empty(7 * self.n + 2, dtype=np.float32)
+        self._kernels.observation(p.data.qpos[p.qpos_adr], p.data.qvel[p.dof_adr], self.reference.q[k],
+                                  self.reference.dq[k], self.w1, self.law.w2, lambda2, self.speed_scale,
+                                  self.gain_space.to_action(self._gains), t / max(self.reference.duration, 1e-12),
+                                  al, OBS_CLIP, obs)
+        return obs
+
+    def _observation_numpy(self) -> np.ndarray:
         k = min(self.loop.k, self.loop.steps - 1)
         t = float(self.reference.t[k])
         q, dq = self._state()
