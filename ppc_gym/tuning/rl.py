@@ -52,6 +52,9 @@ class PPCGymSettings(Settings):
     sim_budget_s: Positive | None = None  # simulated seconds of training episodes
     progress_payloads: list[NonNegative] | None = None
     select_on: Literal[SELECT_ON] = "train"
+    # s: evaluations (the EvalCallback's, the shipped record's, compare-tuners') run the policy through the
+    # DomainGuard for this long, training does not (a DomainGuard in env_wrapper guards both)
+    eval_guard_s: Positive | None = None
 
 
 class _RLFileBlocks(Settings):
@@ -134,18 +137,24 @@ def schedule_kwargs(config: dict) -> dict | None:
 
 
 def guard_kwargs(config: dict) -> dict | None:
-    """The DomainGuard wrapper's settings in the config (the projection at every control step of the
-    start-up), or None."""
+    """The settings of the DomainGuard the policy is evaluated through (the projection at every control
+    step of the start-up): env_wrapper's (guarded training too), else eval_guard_s's, else None."""
     from ppc_gym.tuning.rl_schedule import DomainGuard
 
     for cls, kwargs in _class_specs(config["env_wrapper"]):
         if issubclass(cls, DomainGuard):
             return kwargs
-    return None
+    return None if config.get("eval_guard_s") is None else {"guard_s": float(config["eval_guard_s"])}
+
+
+def _domain_guard():
+    from ppc_gym.tuning.rl_schedule import DomainGuard
+
+    return DomainGuard
 
 
 def guarded(env: gym.Env, config: dict) -> gym.Env:
-    """env inside the config's DomainGuard, if it has one (training and evaluation run the same guard)."""
+    """env inside the DomainGuard the config evaluates through, if any."""
     from ppc_gym.tuning.rl_schedule import DomainGuard
 
     kwargs = guard_kwargs(config)
@@ -373,6 +382,7 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
               "lagrange_multiplier": penalty.multiplier.history, "best": dict(zip(("unsafe", "worst_error_ratio"),
                                                                                    evaluation.best_key)),
               "curve": evaluation.curve, "schedule": schedule_kwargs(config), "guard": guard_kwargs(config),
+              "guard_in_training": any(issubclass(cls, _domain_guard()) for cls, _ in _class_specs(config["env_wrapper"])),
               "select_on": config.get("select_on", "train") if config["eval_payloads"] else "train",
               "env_kwargs": env_kwargs_to_file(config["env_kwargs"])}
     write_text(out / "training.json", json.dumps(record, indent=2, default=_json_value))
@@ -567,7 +577,7 @@ def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=()
         "algo", "seed", "env_id", "payload_range", "eval_payloads", "timesteps", "wall_s", "sim_s", "eval_sim_s",
         "episodes", "unsafe_episodes", "stopped_by", "best", "schedule", "env_kwargs")},
         "select_on": record.get("select_on", "heldout" if record["eval_payloads"] else "train"),
-        "guard": guard_kwargs(config),
+        "guard": guard_kwargs(config), "guard_in_training": record.get("guard_in_training"),
         "bound_episodes": record.get("bound_episodes"),
         "progress": progress_of(record, counted=False), "lagrange_multiplier_final":
         (record["lagrange_multiplier"] or [None])[-1],

@@ -52,6 +52,7 @@ ppc_gym:
   eval_payloads: [1.9, 2.1]
   select_on: train                # best_model.zip picked on the training payloads 0 and 1.8 kg, as a constant
                                   # tuner may; 1.9/2.1 kg are only logged (the held-out curve)
+  eval_guard_s: 0.8               # evaluations run through the DomainGuard for the start-up (training does not)
   eval_freq: 8000                 # decisions between evaluations
   checkpoint_freq: 4000            # decisions between checkpoints (scored afterwards for the time-to-result curve)
   wall_budget_s: null

@@ -1,8 +1,8 @@
 # PPO-Lagrangian gain scheduling on the shelf task (Cases 2 and 3) with the one-step command delay, under
 # payloads 0-1.8 kg: the plant on which the hand-tuned shelf gains chatter at S1's torque limit and leave
 # the law's domain (313 physics steps at 1.8 kg). The policy corrects the hand-tuned shelf set through the
-# whole run, through the DomainGuard (the projection at every control step, which alone keeps the hand set
-# inside the law's domain on this plant). `ppc-gym train-rl --config ppo_lag_shelf_delay` reads this file; the shipped policy
+# whole run; it is evaluated through the DomainGuard (the projection at every control step, which alone keeps
+# the hand set inside the law's domain on this plant), trained without it (4x cheaper). `ppc-gym train-rl --config ppo_lag_shelf_delay` reads this file; the shipped policy
 # (tuning/rl/policies/ppo_lag_shelf_delay_seed0.*) is what `ppc-gym compare-tuners case2 --tune-variant
 # delay` runs as its "rl" tuner. rl-zoo3 reads the BaxterShelfPPC-v0 block too, but cannot pass
 # plant_options (a PlantOptions object) through gym.make's keyword arguments from YAML.
@@ -28,8 +28,6 @@ BaxterShelfPPC-v0:
     terminate_on_domain_violation: false   # unsafe steps are the Lagrangian's cost, not the end of the episode
     terminate_on_bound: false
   env_wrapper:
-    - ppc_gym.tuning.rl_schedule.DomainGuard:
-        guard_s: 10.0             # the env's projection at every control step of the whole run (6.1 s)
     - ppc_gym.tuning.rl_schedule.StartupSchedule:
         base_gains: ppc_hand_case2  # corrections start from the hand-tuned shelf set
         schedule_s: null          # the chatter lasts the whole run: the policy decides throughout
@@ -49,7 +47,8 @@ ppc_gym:
   seeds: [0]
   eval_payloads: [1.9, 2.1]       # logged as the held-out curve; none of the comparison's held-out set
   select_on: train                # best_model.zip picked on the training payloads 0 and 1.8 kg (fair to the constant tuners)
+  eval_guard_s: 10.0              # evaluations run through the DomainGuard for the whole run (6.1 s)
   eval_freq: 4000
   checkpoint_freq: 50000
   wall_budget_s: null
-  sim_budget_s: 3000              # simulated seconds of training episodes: reproducible (same seed, same policy)
+  sim_budget_s: 1500              # simulated seconds of training episodes: reproducible (same seed, same policy)
