@@ -80,12 +80,14 @@ class Clearance:
 
     def _moved(self, q) -> np.ndarray:
         """Per link, the farthest any of its points moved since its last FCL configuration: a point
-        c + R u (|u| <= rbound) moves at most |dc| + ||dR||_F rbound."""
+        c + R u (|u| <= rbound) moves at most |dc| + ||R - R_ref||_2 rbound, and for rotations
+        ||R - R_ref||_2 = 2 sin(theta / 2) = sqrt(3 - trace(R_ref^T R)), theta the angle between them."""
         world, links = self.world, self.world.link_geoms
         world.data.qpos[world.qpos_adr] = q
         mujoco.mj_kinematics(world.model, world.data)
-        return (np.linalg.norm(world.data.geom_xpos[links] - self._ref_x, axis=1)
-                + np.linalg.norm(world.data.geom_xmat[links] - self._ref_r, axis=1) * world.model.geom_rbound[links])
+        x, r = world.data.geom_xpos[links], world.data.geom_xmat[links]
+        turn = np.sqrt(np.maximum(3.0 - np.einsum("ij,ij->i", r, self._ref_r), 0.0))
+        return np.linalg.norm(x - self._ref_x, axis=1) + turn * world.model.geom_rbound[links]
 
 
 def _reach_bounds(world) -> np.ndarray | None:
