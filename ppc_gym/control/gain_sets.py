@@ -1,4 +1,4 @@
-"""Gain sets: a controller's parameters stored as a YAML file, by name in tuning/gains/ (the paper's
+"""Gain sets: a controller's parameters stored as a YAML file, by name in tuning/gain_sets/ (the paper's
 and the hand-found sets) or at any path, and the controller each one builds."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from ppc_gym.control import CONTROLLERS, Controller
 from ppc_gym.data import data_dir
 from ppc_gym.settings import GainFile, SettingsError
 
-GAIN_SETS_DIR = "gains"  # the shipped sets: tuning/gains/NAME.yaml
+GAIN_SETS_DIR = "gain_sets"  # the shipped sets: tuning/gain_sets/NAME.yaml
 
 
 @dataclass(frozen=True)

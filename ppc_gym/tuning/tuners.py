@@ -115,7 +115,7 @@ class Paper:
         return Tuned(gains=paper_gains(problem.task), notes="the paper's gains, unchanged")
 
 
-# Hand-tuned sets shipped in tuning/gains/, per task name; each file says how it was found.
+# Hand-tuned sets shipped in tuning/gain_sets/, per task name; each file says how it was found.
 HAND_GAINS = {"case1": "ppc_hand_case1", "case2": "ppc_hand_case2", "case3": "ppc_hand_case2",
               "shelf_fast": "ppc_hand_case2"}
 
