@@ -26,15 +26,21 @@ def _best(fn, repeat: int) -> float:
     return _interleaved({"fn": fn}, repeat)["fn"]
 
 
-def _interleaved(fns: dict, repeat: int) -> dict:
+# The clock of the one-thread figures (1 and 2): "cpu", the process's CPU time, counts no time the
+# process waits for a core, so that their ratios hold on a loaded machine; "wall" as the others.
+CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
+_single_thread_clock = CLOCKS["cpu"]
+
+
+def _interleaved(fns: dict, repeat: int, clock=time.perf_counter) -> dict:
     """Best time of each function, run in turns (A, B, A, B, ...) so that a burst of load from
     other processes hits all of them alike."""
     times = {name: [] for name in fns}
     for _ in range(repeat):
         for name, fn in fns.items():
-            start = time.perf_counter()
+            start = clock()
             fn()
-            times[name].append(time.perf_counter() - start)
+            times[name].append(clock() - start)
     return {name: min(t) for name, t in times.items()}
 
 
@@ -75,11 +81,11 @@ def closed_loop(task, repeat: int) -> dict:
             mujoco.mj_step(m, d)
 
     best = _interleaved({"loop": lambda: run(fast), "bare_c": bare_c, "loop_py": lambda: run(slow),
-                         "bare_py": bare_py}, repeat)
+                         "bare_py": bare_py}, repeat, _single_thread_clock)
     return {"steps": len(tau), **best}
 
 
-def env_figures(env_id: str, seconds: float, repeat: int) -> dict:
+def env_figures(env_id: str, seconds: float, repeat: int, clock=None) -> dict:
     """Figure 2: an env episode at the default decision interval, and the same episode as compiled
     chunks of that interval alone (ClosedLoop.run_chunk, the env's inner loop)."""
     import gymnasium as gym
@@ -114,7 +120,7 @@ def env_figures(env_id: str, seconds: float, repeat: int) -> dict:
         p.reset(env.reference.q[0])
         compiled.replay(p.model._address, p.data._address, p.data.ctrl, p.actuators.astype(np.int64), tau)
 
-    best = _interleaved({"env": episode, "chunks": chunks, "bare_c": bare_c}, repeat)
+    best = _interleaved({"env": episode, "chunks": chunks, "bare_c": bare_c}, repeat, clock or _single_thread_clock)
     return {"steps": len(tau), "decision_interval": env.decision_interval, **best}
 
 
@@ -195,7 +201,7 @@ def vector_figures(env_id: str, n_envs: int, steps: int, repeat: int) -> dict:
     best = _interleaved({name: stepping(venv) for name, venv in venvs.items()}, repeat)
     for venv in venvs.values():
         venv.close()
-    e = env_figures(env_id, steps * probe.dt, 1)  # bare stepping of one env's physics steps, in C
+    e = env_figures(env_id, steps * probe.dt, repeat, time.perf_counter)  # bare stepping of one env's steps, in C
     return {"n_envs": n_envs, "steps": steps, "bare": e["bare_c"] * n_envs * steps * probe.frame_skip / e["steps"],
             **best}
 
@@ -245,10 +251,10 @@ def _plan_in_fresh_process(task, settings):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    from ppc_gym.planning.planner import _plan
+    from ppc_gym.planning.planner import plan_in_process
 
     with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
-        return pool.submit(_plan, task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"],
+        return pool.submit(plan_in_process, task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"],
                            settings).result()
 
 
@@ -276,13 +282,17 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=3, help="planning seeds (MuJoCo validity)")
     p.add_argument("--vec-envs", type=int, default=8, help="env copies of the vector-env figure")
     p.add_argument("--quick", action="store_true", help="skip the FCL references (bounds, planning)")
+    p.add_argument("--clock", choices=sorted(CLOCKS), default="cpu",
+                   help="clock of the one-thread figures 1 and 2 (default cpu: holds under load); the others use wall")
     args = p.parse_args(argv)
+    global _single_thread_clock
+    _single_thread_clock = CLOCKS[args.clock]
     case1, shelf = load_task("case1"), load_task("case2")
     with_fcl = not args.quick
 
     r = closed_loop(case1, args.repeat)
     us = 1e6 / r["steps"]
-    print(f"1. closed loop, Case 1, {r['steps']} steps (best of {args.repeat}):")
+    print(f"1. closed loop, Case 1, {r['steps']} steps (best of {args.repeat}, {args.clock} time):")
     print(f"   bare mj_step in C {r['bare_c'] * us:5.1f} us/step, in a Python loop {r['bare_py'] * us:5.1f}")
     print(f"   compiled loop     {r['loop'] * us:5.1f} us/step  {r['loop'] / r['bare_c']:5.2f}x bare in C"
           "    (aim <= 1.1x)")
@@ -290,7 +300,7 @@ def main(argv=None) -> int:
           f"({r['loop_py'] / r['loop']:.1f}x the compiled loop)")
 
     e = env_figures("BaxterFreeSinePPC-v0", 10.0, args.repeat)
-    print(f"2. env, decision interval {e['decision_interval']} steps, {e['steps']} steps:")
+    print(f"2. env, decision interval {e['decision_interval']} steps, {e['steps']} steps ({args.clock} time):")
     print(f"   env episode       {e['env'] / e['bare_c']:5.2f}x bare in C    (aim <= 1.3x)")
     print(f"   compiled chunks   {e['chunks'] / e['bare_c']:5.2f}x bare in C"
           "    (ClosedLoop.run_chunk per decision alone: the env's inner loop)")
