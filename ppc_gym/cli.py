@@ -178,6 +178,12 @@ def cmd_compare(args) -> int:
 
 
 def cmd_sweep(args) -> int:
+    from ppc_gym.tasks import load_task
+
+    if args.max is None:  # the arm's rated payload (Baxter's 2.2 kg, from its task file)
+        args.max = load_task(args.task).max_payload_kg
+        if not math.isfinite(args.max):
+            raise ValueError(f"task {args.task} declares no max_payload_kg: give the sweep's --max (kg)")
     if args.points < 2 or not args.min < args.max:
         raise ValueError(f"a sweep needs --points >= 2 and --min < --max, got {args.points}, {args.min}, {args.max}")
     payloads = list(np.round(np.linspace(args.min, args.max, args.points), 4))
@@ -192,17 +198,16 @@ def cmd_oracle(args) -> int:
     """The physical limit of a task's start-up, bracketed, per payload (cached on disk)."""
     import json
 
-    from ppc_gym.oracle import format_limit, physical_limit
+    from ppc_gym.oracle import format_limit, physical_limits
     from ppc_gym.plant.sim import PlantOptions
 
     options = PlantOptions(command_delay=args.command_delay)
     print(f"{args.task}: smallest worst |e|/w1 over t in [{args.t_u:g}, {args.t_end:g}] s any torques within the "
-          f"effort limits can reach from rest at q_d(0){' (command delay)' if args.command_delay else ''}")
-    limits = []
-    for payload in args.payload:
-        limit = physical_limit(args.task, payload, options, t_u=args.t_u, t_end=args.t_end, use_cache=not args.no_cache)
-        limits.append(limit)
-        print(format_limit(limit), flush=True)
+          f"effort limits can reach from rest at q_d(0){' (command delay)' if args.command_delay else ''}; "
+          f"solved from the heaviest payload down, each warm from the last")
+    limits = physical_limits(args.task, args.payload, options, t_u=args.t_u, t_end=args.t_end,
+                             use_cache=not args.no_cache, multistart=args.multistart,
+                             report=lambda limit: print(format_limit(limit), flush=True))
     if args.out:
         from ppc_gym.atomic import write_text
 
@@ -386,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("task")
     p.add_argument("--controllers", type=_names, default=["ppc", "pid", "funnel"])
     p.add_argument("--min", type=_finite, default=0.0)
-    p.add_argument("--max", type=_finite, default=2.2)
+    p.add_argument("--max", type=_finite, help="heaviest payload, kg (default: the task's max_payload_kg)")
     p.add_argument("--points", type=int, default=12)
     _add_common_flags(p, "output folder (default: runs/sweep_TASK)")
     p.set_defaults(func=cmd_sweep)
@@ -399,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=_finite, default=0.4, help="... to this time, s (default: 0.4)")
     p.add_argument("--command-delay", action="store_true", help="the plant applies each torque one step late")
     p.add_argument("--no-cache", action="store_true", help="recompute instead of reading the disk cache")
+    p.add_argument("--multistart", action="store_true", help="also solve every payload from the cold start and keep "
+                                                             "the better optimum (evidence of a global one; slower)")
     p.add_argument("--out", help="also write the limits as JSON to this file")
     p.set_defaults(func=cmd_oracle)
 
