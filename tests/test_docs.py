@@ -8,6 +8,8 @@ import pytest
 ROOT = Path(__file__).parents[1]
 PAGES = [ROOT / "README.md", ROOT / "notebooks" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 LINK = re.compile(r"\]\(([^)\s]+)\)")
+# a path of the repository quoted as code: `ppc_gym/control/law.py`, `tuning/search/`, `envs/*.yaml`
+CODE_PATH = re.compile(r"`((?:ppc_gym|tuning|envs|assets|docs|tests|notebooks)/[\w./*-]*)`")
 
 
 def anchors(page: Path) -> set[str]:
@@ -41,3 +43,11 @@ def test_no_file_cites_the_unshipped_spec():
             if re.search(r"\bSPEC\s*(section\s*)?\d", line):
                 cited.append(f"{path.relative_to(ROOT)}:{n}")
     assert not cited, f"cite docs/method.md's sections instead of the unshipped SPEC: {cited}"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_quoted_repository_paths_exist(page):
+    """A file or folder a page names as code is there (a moved module or data folder leaves no stale name)."""
+    missing = [path for path in CODE_PATH.findall(page.read_text())
+               if not (any(ROOT.glob(path.rstrip("/"))) if "*" in path else (ROOT / path).exists())]
+    assert not missing, f"{page.relative_to(ROOT)} names paths that are not in the repository: {missing}"
