@@ -10,6 +10,7 @@ from gymnasium import spaces
 
 from ppc_gym.checks import flag, number, vector
 from ppc_gym.control import ProposedPPC
+from ppc_gym.control.law import DEFAULT_T_U  # the law's t_u when a gain set gives none
 from ppc_gym.envs.gains import GAINS, GainSpace, chi_at
 from ppc_gym.envs.generic import arm_gains, arm_ranges
 from ppc_gym.envs.scene import Clearance
@@ -19,7 +20,6 @@ from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.rollout import EVENTS, ClosedLoop, EventRule
 from ppc_gym.tasks import Task, load_task
 
-DEFAULT_T_U = 0.1  # s: the default of the shipped gain sets, chosen from the t_u sweep in docs/case1.md
 OBS_CLIP = 10.0  # observations are clipped to +-OBS_CLIP so that the space is bounded
 MIN_SPEED_SCALE = 0.1  # rad/s: floor of the default speed scale (a joint the reference keeps still)
 # Causes of unsafe physics steps, each counted in info["cost_<part>"]; info["cost"] is their sum

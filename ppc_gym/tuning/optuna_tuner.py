@@ -38,6 +38,7 @@ from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.settings import NonNegative, Positive, Settings
 from ppc_gym.tasks import Task, load_task
 from ppc_gym.control.gain_sets import GainSet, load_gain_set
+from ppc_gym.control.law import DEFAULT_T_U
 
 PPC_KEYS = ("a", "c", "w2")
 SAMPLERS = ("tpe", "cmaes")
@@ -231,7 +232,7 @@ class Objective:
         self.payloads = sorted((float(p) for p in payloads), reverse=True)
         checked = SearchSpace.from_dict(space, "search space")
         self.base = load_gain_set(checked.base)
-        self.t_u = checked.t_u if checked.t_u is not None else float(self.base.values.get("t_u", 0.1))
+        self.t_u = checked.t_u if checked.t_u is not None else float(self.base.values.get("t_u", DEFAULT_T_U))
         self.penalty, self.target = checked.violation_penalty, checked.target_error_ratio
         self.objective, self.saturation_weight = checked.objective, checked.saturation_weight
         self.constrained, self.prune = constrained, prune
