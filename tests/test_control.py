@@ -169,3 +169,12 @@ def test_funnel_guard_and_safety_halt():
 
 def test_ratio_max_keeps_tan_finite():
     assert np.isfinite(np.tan(np.pi / 2 * RATIO_MAX))
+
+
+def test_t_u_has_one_default():
+    """ProposedPPC without t_u ramps alpha over DEFAULT_T_U, the value the shipped gain sets and the env use."""
+    from ppc_gym.control.law import DEFAULT_T_U
+
+    law = ProposedPPC(W1, W2, A, C)
+    assert law.t_u == DEFAULT_T_U == 0.1
+    assert law.alpha(0.05) == pytest.approx(0.5) and law.alpha(0.1) == 1.0
