@@ -45,7 +45,7 @@ def test_evaluate_many_on_the_shelf_task_keeps_clearance_and_traces():
     ({"gain_sets": []}, "gain_sets must be a non-empty sequence of GainSet"),
     ({"gain_sets": ["ppc"]}, "gain_sets must be a non-empty sequence of GainSet"),
     ({"payloads": []}, "payloads must be a non-empty"),
-    ({"payloads": [3.0]}, r"payloads must lie in \[0, 2.2\] kg"),
+    ({"payloads": [3.0]}, r"payloads entry \(kg, the task's max_payload_kg is 2.2\) must be a finite number in \[0, 2.2\], got 3.0"),
     ({"workers": 0}, "workers must be a whole number"),
 ])
 def test_evaluate_many_rejects_bad_input(kwargs, match):
