@@ -129,7 +129,7 @@ def test_hand_tuning_run_matches_the_experiment_and_rejects_bad_input(short_case
         labs.hand_tuning_run(short_case1, [1, 2, 3], 35, 3.5, 0.0)
     with pytest.raises(ValueError, match="c must be"):
         labs.hand_tuning_run(short_case1, 15, -1, 3.5, 0.0)
-    with pytest.raises(ValueError, match=r"payload_kg must lie in \[0, 2.2\] kg, got 3"):
+    with pytest.raises(ValueError, match=r"payload_kg .*max_payload_kg is 2.2.* in \[0, 2.2\], got 3"):
         labs.hand_tuning_run(short_case1, 15, 35, 3.5, 3)
 
 
