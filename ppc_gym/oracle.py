@@ -8,11 +8,16 @@ lags at first. Over a start-up window (default: judged from t_u = 0.1 s to 0.4 s
   then a trust-region SLP (HiGHS) that polishes its point and decides convergence (no decrease left
   within the trust region); the optimal torques are replayed through the project's `Plant` and the
   replayed worst |e|/w1 is the reported upper bound (a torque sequence that achieves it was run);
-* a lower bound: the torques linearised about the optimum, their box widened by the most the true
-  torques depart from that linearisation over a box of states around the start-up (sampled), one LP;
-  no start-up that stays in those boxes beats it. It is cheap and loose: the widening multiplies the
-  change of the inertia matrix across the box by the largest acceleration the torque box allows (a
-  wrist's, thousands of rad/s^2), so on Baxter it brackets the limit only from far below.
+* a lower bound where one can be had cheaply and validly: where the discrete dynamics are affine
+  (one joint of constant inertia, say) the problem is a linear program and its global optimum is
+  exact; on an arm with gravity, Coriolis terms and a shape-dependent inertia no cheap relaxation is
+  valid and nonzero (docs/oracle.md says why), and the bound is 0. What the upper bound then has
+  instead is evidence: the SLP's certificate of a local optimum and, with `multistart`, the cold and
+  the warm starts' values side by side.
+
+Several payloads are solved from the heaviest down, each warm from the previous payload's optimum
+(continuation in the payload): that converges where IPOPT's cold start does not (Case 1 at 1.2 kg) and
+takes a fraction of its iterations.
 
 The optimisation is direct collocation with the exact discrete dynamics: the variables are the
 normalised errors x_k = (q_k - q_d,k)/w1 at every physics step; velocities and accelerations follow
@@ -45,24 +50,25 @@ from ppc_gym.plant.sim import Plant, PlantOptions
 log = logging.getLogger(__name__)
 T_U = 0.1  # s: errors are judged from here (the tuners' t_u) ...
 T_END = 0.4  # s: ... to here
-ORACLE_FORMAT = 1  # bump when the computation changes, so that cached limits are recomputed
+ORACLE_FORMAT = 2  # bump when the computation changes, so that cached limits are recomputed
 IPOPT_TOL = 1e-9  # IPOPT's scaled NLP error (reached on light payloads; heavy ones stop at MAX_ITER)
 MAX_ITER = 600  # IPOPT gets within ~1e-8 of the optimum by then on Case 1; the SLP polish finishes
+WARM_MAX_ITER = 200  # IPOPT from a neighbouring payload's optimum (Case 1: within 1e-6 of it by then)
+SLP_MAX_ITER = 40
 SLP_TOL = 1e-7  # merit decrease a converged linearisation may still predict within its trust region
 SLP_RADIUS = 0.01  # trust region of the polish, in units of w1 (x is |e|/w1 per joint and step)
 VIOLATION_TOL = 1e-9  # torque-box violation (relative to the effort limit) a converged point may have
-LOWER_SAMPLES = 8  # random states per step over which the relaxation's slack is taken
 
 
 @dataclass
 class Limit:
     """The bracketed limit of one start-up: lower <= true limit <= upper (upper: replayed)."""
 
-    lower: float  # worst |e|/w1 no torque sequence staying in the relaxation's state boxes can beat
+    lower: float  # worst |e|/w1 no torque sequence can beat (see lower_method)
     upper: float  # worst |e|/w1 of the optimal torques replayed through the Plant
     solver_value: float  # chi at the optimiser's solution (before the replay)
-    converged: bool  # IPOPT reported an optimal solution at its tolerance
-    status: str  # IPOPT's return status
+    converged: bool  # the SLP certified a local optimum (no first-order descent within its radius)
+    status: str  # the kept start, IPOPT's and the SLP's return status
     iterations: int
     wall_s: float
     t_u: float
@@ -73,6 +79,8 @@ class Limit:
     predicted_decrease: float  # what the last linearisation still offered within its trust region
     tau_cmd: np.ndarray = field(repr=False)  # (steps, n) commands to replay from rest at q_d(0)
     noise_ignored: bool = False  # encoder noise was in the options: the limit is the noise-free one
+    lower_method: str = ""  # how the lower bound was had (exact LP, or none: 0)
+    starts: list = field(default_factory=list)  # each start's value and convergence (multi-start evidence)
 
     @property
     def gap(self) -> float:
@@ -145,7 +153,7 @@ class StartupProblem:
 
     def jacobian_values(self, x: np.ndarray) -> np.ndarray:
         """Values of d(tau/tau_max)/dx in the order of _jacobian_pattern (mjd_inverseFD, transposed)."""
-        q, n, dt, vals = self.positions(x), self.n, self.dt, []
+        q, dt, vals = self.positions(x), self.dt, []
         nv = self.model.nv
         dq, dv, da = (np.zeros((nv, nv)) for _ in range(3))
         sel = np.ix_(self.dof_adr, self.dof_adr)
@@ -271,16 +279,20 @@ def solve_upper(problem: StartupProblem, tol: float = IPOPT_TOL, max_iter: int =
 
 
 def solve_slp(problem: StartupProblem, x0: np.ndarray | None = None, tol: float = 1e-9, max_iter: int = 60,
-              radius: float = 1.0, penalty: float = 10.0) -> dict:
+              radius: float = 1.0, penalty: float = 10.0, certificate_radius: float | None = None) -> dict:
     """min chi by sequential linear programming (HiGHS) with a trust region on x and an exact L1
     penalty on torque-box violation (merit chi + penalty * violation). Each LP is the problem with
-    the torques linearised at x; it is converged when an LP whose trust region is not active
-    predicts no decrease of the merit (to tol) at a point within the torque box: that point then
-    satisfies the KKT conditions of the nonlinear problem (its linearisation has the same ones)."""
+    the torques linearised at x; a rejected step gets one second-order correction (the LP again with
+    the torques' linearisation moved to the trial point), which keeps the torques' curvature from
+    stalling the steps near a solution. It is converged at a point within the torque box when the
+    LP within `certificate_radius` (default: the starting radius) predicts no decrease of the merit
+    (to tol): no first-order descent is left there, so the point satisfies the KKT conditions of the
+    nonlinear problem to that tolerance (a local optimum's certificate, not a global one)."""
     import scipy.sparse as sp
-    from scipy.optimize import LinearConstraint, milp
+    from scipy.optimize import Bounds, LinearConstraint, milp
 
     n, nx = problem.n, problem.nx
+    certificate_radius = radius if certificate_radius is None else certificate_radius
     judged = ((problem.judged[:, None] - 1) * n + np.arange(n)[None, :]).ravel()
     lo_g, hi_g = -np.ones(nx), np.ones(nx)
     if problem.delay:
@@ -299,30 +311,45 @@ def solve_slp(problem: StartupProblem, x0: np.ndarray | None = None, tol: float 
                       sp.hstack([-pick, ones, sp.csr_matrix((judged.size, 1))])])  # chi - x_J - d_J >= 0
     cost = np.zeros(nx + 2)
     cost[nx], cost[nx + 1] = 1.0, penalty  # chi, elastic slack sigma
+
+    def step(J, x, g, radius):
+        """The LP's step d and the merit it predicts: lo - sigma <= g + J d <= hi + sigma, |d| <= radius."""
+        rows_up = sp.hstack([J, sp.csr_matrix((nx, 1)), sp.csr_matrix(np.ones((nx, 1)))])
+        rows_down = sp.hstack([J, sp.csr_matrix((nx, 1)), -sp.csr_matrix(np.ones((nx, 1)))])
+        constraints = [LinearConstraint(rows_up, lo_g - g, np.inf), LinearConstraint(rows_down, -np.inf, hi_g - g),
+                       LinearConstraint(path, np.concatenate([-x[judged], x[judged]]), np.inf)]
+        box = Bounds(np.concatenate([np.full(nx, -radius), [0.0, 0.0]]),
+                     np.concatenate([np.full(nx, radius), [np.inf, np.inf]]))
+        res = milp(cost, constraints=constraints, bounds=box)
+        return (None, 0.0) if res.x is None else (res.x[:nx], float(res.fun))
+
     g, chi, violation, merit = evaluate(x)
-    start, history, converged, status = time.perf_counter(), [], False, "max_iter"
+    start, history, converged, status, predicted = time.perf_counter(), [], False, "max_iter", math.inf
     for it in range(1, max_iter + 1):
         J = sp.csr_matrix((problem.jacobian_values(x), (problem._jac_rows, problem._jac_cols)), shape=(nx, nx))
-        # lo - sigma <= g + J d <= hi + sigma
-        torque_rows = sp.hstack([J, sp.csr_matrix((nx, 1)), sp.csr_matrix(np.ones((nx, 1)))])
-        torque_rows_neg = sp.hstack([J, sp.csr_matrix((nx, 1)), -sp.csr_matrix(np.ones((nx, 1)))])
-        constraints = [LinearConstraint(torque_rows, lo_g - g, np.inf), LinearConstraint(torque_rows_neg, -np.inf, hi_g - g),
-                       LinearConstraint(path, np.concatenate([-x[judged], x[judged]]), np.inf)]
-        bounds_lo = np.concatenate([np.full(nx, -radius), [0.0, 0.0]])
-        bounds_hi = np.concatenate([np.full(nx, radius), [np.inf, np.inf]])
-        from scipy.optimize import Bounds
-
-        res = milp(cost, constraints=constraints, bounds=Bounds(bounds_lo, bounds_hi))
-        if res.x is None:
-            status = f"LP failed: {res.message}"
+        d, model = step(J, x, g, radius)
+        if d is None:
+            status = "LP failed"
             break
-        d, predicted = res.x[:nx], merit - float(res.fun)
+        predicted = merit - model
         boundary = np.abs(d).max() >= radius * (1 - 1e-6)
-        if predicted <= tol and violation <= VIOLATION_TOL:  # no descent within the trust region
-            converged, status = True, "converged"
-            break
+        if predicted <= tol and violation <= VIOLATION_TOL:
+            if radius < certificate_radius:  # a small region predicts little near any point: certify on the full one
+                d_c, model_c = step(J, x, g, certificate_radius)
+                predicted = merit - model_c if d_c is not None else math.inf
+            if predicted <= tol:
+                converged, status = True, "converged"
+                break
         g_new, chi_new, violation_new, merit_new = evaluate(x + d)
         ratio = (merit - merit_new) / predicted if predicted > 0 else 0.0
+        if ratio <= 0.1:  # second-order correction: linearise about the trial point's torques
+            d_soc, _ = step(J, x, g_new - J @ d, radius)
+            if d_soc is not None:
+                g_soc, chi_soc, violation_soc, merit_soc = evaluate(x + d_soc)
+                ratio_soc = (merit - merit_soc) / predicted if predicted > 0 else 0.0
+                if ratio_soc > ratio:
+                    d, g_new, chi_new, violation_new, merit_new, ratio = (d_soc, g_soc, chi_soc, violation_soc,
+                                                                          merit_soc, ratio_soc)
         history.append((it, chi_new, violation_new, ratio, radius))
         if ratio > 0.1:  # accept the step
             x, g, chi, violation, merit = x + d, g_new, chi_new, violation_new, merit_new
@@ -334,7 +361,8 @@ def solve_slp(problem: StartupProblem, x0: np.ndarray | None = None, tol: float 
                 status = "trust region collapsed"
                 break
     return {"x": x, "chi": chi, "violation": violation, "status": status, "converged": converged,
-            "iterations": it, "predicted_decrease": predicted, "radius": radius, "wall_s": time.perf_counter() - start, "history": history}
+            "iterations": it, "predicted_decrease": predicted, "radius": radius, "wall_s": time.perf_counter() - start,
+            "history": history}
 
 
 def _hold_still(problem: StartupProblem) -> np.ndarray:
@@ -344,148 +372,153 @@ def _hold_still(problem: StartupProblem) -> np.ndarray:
 
 
 # ----- replay: the proof of achievability -------------------------------------------------------------
-def replay(plant: Plant, tau_cmd: np.ndarray, q_d: np.ndarray, w1: np.ndarray, payload_kg: float,
-           judged: np.ndarray) -> np.ndarray:
-    """Worst |e_j|/w1_j per joint over the judged steps when the commands run from rest at q_d(0)."""
-    plant.reset(q_d[0], payload_kg=payload_kg)
-    q = [plant.measure()[0]] if plant.options.q_noise_std == 0 else None
-    if q is None:
+def replay_errors(plant: Plant, tau_cmd: np.ndarray, q_d: np.ndarray, w1: np.ndarray, payload_kg: float) -> np.ndarray:
+    """(steps + 1, n) signed errors e_j/w1_j at steps 0..N when the commands run from rest at q_d(0)."""
+    if plant.options.q_noise_std != 0:
         raise ValueError("replay needs a noise-free plant (q_noise_std = 0)")
+    plant.reset(q_d[0], payload_kg=payload_kg)
+    q = [plant.data.qpos[plant.qpos_adr].copy()]
     for cmd in tau_cmd:
         plant.step(cmd)
         q.append(plant.data.qpos[plant.qpos_adr].copy())
-    e = np.abs(np.asarray(q) - q_d[:len(q)]) / w1
-    return e[judged].max(axis=0)
+    return (np.asarray(q) - q_d[:len(q)]) / w1
 
 
-# ----- lower bound: a linear relaxation around the optimum ---------------------------------------------
-def _split_dynamics(problem: StartupProblem, q: np.ndarray, v: np.ndarray, a: np.ndarray):
-    """f(q, v, a) = Ma(q) a + h(q, v) at one state: (Ma, f) from n + 1 discrete inverse dynamics."""
+# ----- lower bound: exact where the problem is a linear program -----------------------------------------
+AFFINE_SAMPLES = 32  # random states over which the dynamics are checked for being affine
+AFFINE_SPEED = 10.0  # rad/s: the velocities of those states reach this far
+AFFINE_TOL = 1e-9  # relative to the effort limits
+
+
+def _inverse_terms(problem: StartupProblem, q: np.ndarray, v: np.ndarray):
+    """(Ma, h) of f(q, v, a) = Ma a + h at one state, from n + 1 discrete inverse dynamics (exact:
+    f is affine in a)."""
     m, d, n, dof = problem.model, problem.data, problem.n, problem.dof_adr
     d.qpos[problem.qpos_adr], d.qvel[dof] = q, v
     d.qacc[:] = 0.0
-    d.qacc[dof] = a
     mujoco.mj_inverse(m, d)
-    f = d.qfrc_inverse[dof].copy()
+    h = d.qfrc_inverse[dof].copy()
     Ma = np.empty((n, n))
     for i in range(n):
-        d.qacc[dof[i]] += 1.0
+        d.qacc[dof[i]] = 1.0
         mujoco.mj_inverse(m, d)
-        Ma[:, i] = d.qfrc_inverse[dof] - f
-        d.qacc[dof[i]] -= 1.0
-    return Ma, f
+        Ma[:, i] = d.qfrc_inverse[dof] - h
+        d.qacc[dof[i]] = 0.0
+    return Ma, h
 
 
-def relaxation_slack(problem: StartupProblem, x_opt: np.ndarray, bound: float, samples: int,
-                     seed: int = 0) -> np.ndarray:
-    """(N, n): per step, the most the torque can depart from its linearisation at the optimum over a box
-    of states, sum_i |Ma(q) - Ma_k|_ji 2 A_i (A: the largest acceleration the torque box allows at the
-    optimum) plus the largest remainder at the optimal acceleration. The box is q_d,k +- bound w1 on
-    judged steps (where every start-up as good as `bound` is), the optimal q_k +- max(bound, 1) w1
-    before (an assumption: nothing bounds the error there) and the optimal v_k +- half a rad/s
-    (also an assumption); `samples` random states per step."""
+def _dynamics_affine(problem: StartupProblem, seed: int = 0) -> bool:
+    """Whether the discrete inverse dynamics f = Ma(q, v) a + h(q, v) are affine in (q, v, a): for
+    random pairs of states across the joint ranges (+-pi where a joint has none) and velocities up
+    to AFFINE_SPEED, Ma is the same and h at the midpoint is the mean of h at the ends, to AFFINE_TOL.
+    (A sampled test of the model's class, not a proof: a single hinge about the vertical with
+    constant inertia passes, an arm with gravity or Coriolis terms fails.)"""
     rng = np.random.default_rng(seed)
-    qs = problem.positions(x_opt)  # q_{-1}..q_N
-    nv, sel = problem.model.nv, np.ix_(problem.dof_adr, problem.dof_adr)
-    dq, dv = np.zeros((nv, nv)), np.zeros((nv, nv))
-    judged, reach = set(problem.judged.tolist()), bound * problem.w1
-    reach_before = max(bound, 1.0) * problem.w1  # before t_u nothing bounds the error: a w1-wide box
-    slack, a_max = np.zeros((problem.N, problem.n)), np.zeros(problem.n)
-    parts = []
-    for k in range(problem.N):
-        problem._state(qs, k)
-        q, v = problem.data.qpos[problem.qpos_adr].copy(), problem.data.qvel[problem.dof_adr].copy()
-        a = problem.data.qacc[problem.dof_adr].copy()
-        mujoco.mjd_inverseFD(problem.model, problem.data, 1e-6, 0, dq, dv, None, None, None, None, None)
-        Fq, Fv = dq.T[sel], dv.T[sel]
-        Ma0, f0 = _split_dynamics(problem, q, v, a)
-        Minv = np.linalg.inv(Ma0)
-        a_max = np.maximum(a_max, np.abs(Minv @ (f0 - Ma0 @ a)) + np.abs(Minv) @ problem.tau_max)
-        centre = problem.q_d[k] if k in judged else q
-        dMa, rest = np.zeros_like(Ma0), np.zeros(problem.n)
-        r = reach if k in judged else reach_before
-        for qi, vi in zip(rng.uniform(centre - r, centre + r, (samples, problem.n)),
-                          rng.uniform(v - 0.5, v + 0.5, (samples, problem.n))):
-            Ma, f = _split_dynamics(problem, qi, vi, a)
-            dMa = np.maximum(dMa, np.abs(Ma - Ma0))
-            rest = np.maximum(rest, np.abs(f - f0 - Fq @ (qi - q) - Fv @ (vi - v)))
-        parts.append((dMa, rest))
-    for k, (dMa, rest) in enumerate(parts):
-        slack[k] = dMa @ (2.0 * a_max) + rest
-    return slack
+    m, n = problem.model, problem.n
+    joints = m.dof_jntid[problem.dof_adr]
+    limited = m.jnt_limited[joints].astype(bool)
+    lo = np.where(limited, m.jnt_range[joints, 0], -np.pi)
+    hi = np.where(limited, m.jnt_range[joints, 1], np.pi)
+    torque = AFFINE_TOL * problem.tau_max
+    for _ in range(AFFINE_SAMPLES):
+        (q1, q2), (v1, v2) = rng.uniform(lo, hi, (2, n)), rng.uniform(-AFFINE_SPEED, AFFINE_SPEED, (2, n))
+        Ma1, h1 = _inverse_terms(problem, q1, v1)
+        Ma2, h2 = _inverse_terms(problem, q2, v2)
+        Ma_mid, h_mid = _inverse_terms(problem, 0.5 * (q1 + q2), 0.5 * (v1 + v2))
+        scale = AFFINE_TOL * np.abs(Ma1).max()
+        if (np.abs(Ma1 - Ma2).max() > scale or np.abs(Ma_mid - Ma1).max() > scale
+                or np.any(np.abs(h_mid - 0.5 * (h1 + h2)) > torque)):
+            return False
+    return True
 
 
-def lower_bound(problem: StartupProblem, x_opt: np.ndarray, bound: float, samples: int = LOWER_SAMPLES,
-                seed: int = 0) -> float:
-    """min chi over start-ups whose torques lie within their linearisation at the optimum widened by
-    the relaxation's slack, and whose states stay in its boxes (an LP, HiGHS): every start-up in the
-    boxes that keeps the torque box satisfies these constraints, so none does better than this."""
+def lower_bound(problem: StartupProblem, x_opt: np.ndarray) -> tuple[float, str]:
+    """(value, method). Where the dynamics are affine the problem is a linear program: solved as one
+    (HiGHS) its optimum is the global limit, a bound no torque sequence can beat. Elsewhere no cheap
+    valid bound is known (docs/oracle.md says why): 0, which every start-up trivially respects."""
+    if not _dynamics_affine(problem):
+        return 0.0, "none (nonlinear dynamics): 0"
     import scipy.sparse as sp
-    from scipy.optimize import Bounds, LinearConstraint, milp
+    from scipy.optimize import linprog
 
     n, nx = problem.n, problem.nx
-    slack = (relaxation_slack(problem, x_opt, bound, samples, seed) / problem.tau_max).ravel()
     g = (problem.torques(x_opt) / problem.tau_max).ravel()
     J = sp.csr_matrix((problem.jacobian_values(x_opt), (problem._jac_rows, problem._jac_cols)), shape=(nx, nx))
     lo, hi = -np.ones(nx), np.ones(nx)
     if problem.delay:
         lo[:n] = hi[:n] = 0.0
     judged = ((problem.judged[:, None] - 1) * n + np.arange(n)[None, :]).ravel()
-    centre = x_opt.copy()
-    centre[judged] = 0.0  # the boxes: about q_d on judged steps, about the optimum before
     pick = sp.csr_matrix((np.ones(judged.size), (np.arange(judged.size), judged)), shape=(judged.size, nx))
-    chi = sp.csr_matrix(np.ones((judged.size, 1)))
-    A = sp.vstack([sp.hstack([J, sp.csr_matrix((nx, 1))]), sp.hstack([pick, chi]), sp.hstack([-pick, chi])]).tocsr()
-    d_lo, d_hi = lo - slack - g, hi + slack - g  # the rows hold J d with d = x - x_opt
-    path = np.concatenate([-x_opt[judged], x_opt[judged]])
+    chi = -sp.csr_matrix(np.ones((judged.size, 1)))
+    # in x itself: lo <= g + J (x - x_opt) <= hi and -chi <= x_J <= chi
+    A = sp.vstack([sp.hstack([J, sp.csr_matrix((nx, 1))]), sp.hstack([-J, sp.csr_matrix((nx, 1))]),
+                   sp.hstack([pick, chi]), sp.hstack([-pick, chi])]).tocsr()
+    Jx = J @ x_opt
+    b = np.concatenate([hi - g + Jx, g - Jx - lo, np.zeros(2 * judged.size)])
     cost = np.zeros(nx + 1)
     cost[-1] = 1.0
-    width = np.full(nx, max(bound, 1.0))
-    width[judged] = bound
-    box = Bounds(np.r_[centre - width - x_opt, 0.0], np.r_[centre + width - x_opt, np.inf])
-    res = milp(cost, constraints=[LinearConstraint(A, np.concatenate([d_lo, path]),
-                                                   np.concatenate([d_hi, np.full(path.size, np.inf)]))], bounds=box)
+    res = linprog(cost, A_ub=A, b_ub=b, bounds=[(None, None)] * nx + [(0.0, None)], method="highs")
     if res.x is None:
         raise RuntimeError(f"lower-bound LP failed: {res.message}")
-    return float(res.x[-1])
+    return float(res.x[-1]), "exact (affine dynamics: a linear program, solved globally)"
 
 
 # ----- the limit ------------------------------------------------------------------------------------
+def _optimise(problem: StartupProblem, tol: float, x0: np.ndarray | None = None) -> dict:
+    """IPOPT, cold from the arm held still or warm from x0 (a neighbouring payload's optimum), then
+    the SLP polish that decides convergence; the SLP's result with the start and IPOPT's record."""
+    if x0 is None:
+        ipopt = solve_upper(problem, tol=tol)
+        if ipopt["status"] not in ("Solve_Succeeded", "Maximum_Iterations_Exceeded"):
+            # IPOPT lost its way (restoration or infeasibility detected); again from where it stopped
+            ipopt = solve_upper(problem, tol=tol, x0=ipopt["x"], mu_init=1e-4)
+    else:  # near the optimum already: a small barrier parameter keeps IPOPT there
+        ipopt = solve_upper(problem, tol=tol, x0=x0, mu_init=1e-4, max_iter=WARM_MAX_ITER)
+    log.info("IPOPT (%s): chi %.6f, %s after %d it, %.1f s", "cold" if x0 is None else "warm", ipopt["chi"],
+             ipopt["status"], ipopt["iterations"], ipopt["wall_s"])
+    # IPOPT's limited-memory Hessian stalls short of its tolerance on heavy payloads; a trust-region
+    # SLP from its point polishes it and decides convergence (no descent left within the region).
+    upper = solve_slp(problem, ipopt["x"], tol=SLP_TOL, radius=SLP_RADIUS, max_iter=SLP_MAX_ITER)
+    log.info("SLP: chi %.6f, %s after %d it, %.1f s", upper["chi"], upper["status"], upper["iterations"],
+             upper["wall_s"])
+    upper["start"] = "held still" if x0 is None else "neighbouring payload's optimum"
+    upper["summary"] = (f"{upper['start']}: IPOPT {ipopt['status']} after {ipopt['iterations']} it; "
+                        f"SLP {upper['status']} after {upper['iterations']} it")
+    upper["iterations"] += ipopt["iterations"]
+    return upper
+
+
 def limit_on_plant(make_plant: Callable[[], Plant], t: np.ndarray, q_d: np.ndarray, w1, payload_kg: float = 0.0,
-                   t_u: float = T_U, t_end: float = T_END, tol: float = IPOPT_TOL) -> Limit:
+                   t_u: float = T_U, t_end: float = T_END, tol: float = IPOPT_TOL, x0: np.ndarray | None = None,
+                   multistart: bool = False) -> Limit:
     """The bracketed start-up limit on plants made by `make_plant` (one for the inverse dynamics, a
-    fresh one for the replay), for the reference rows (t, q_d) and bounds w1."""
+    fresh one for the replay), for the reference rows (t, q_d) and bounds w1. With x0 (normalised
+    errors of a neighbouring payload's optimum) the solver starts there and falls back to the cold
+    start only when that does not converge; multistart runs both and keeps the better."""
     _check_window(t_u, t_end)
     plant = make_plant()
     noisy = plant.options.q_noise_std > 0 or plant.options.dq_noise_std > 0
     plant.reset(q_d[0], payload_kg=payload_kg)
     problem = StartupProblem(plant, t, q_d, w1, t_u, t_end)
     start = time.perf_counter()
-    ipopt = solve_upper(problem, tol=tol)
-    if ipopt["status"] not in ("Solve_Succeeded", "Maximum_Iterations_Exceeded"):
-        # IPOPT lost its way (restoration or infeasibility detected); again from where it stopped
-        ipopt = solve_upper(problem, tol=tol, x0=ipopt["x"], mu_init=1e-4)
-    log.info("IPOPT: chi %.6f, %s after %d it, %.1f s", ipopt["chi"], ipopt["status"], ipopt["iterations"],
-             ipopt["wall_s"])
-    # IPOPT's limited-memory Hessian stalls short of its tolerance on heavy payloads; a trust-region
-    # SLP from its point polishes it and decides convergence (no descent left within the region).
-    upper = solve_slp(problem, ipopt["x"], tol=SLP_TOL, radius=SLP_RADIUS, max_iter=40)
-    tau_cmd = problem.commands(problem.torques(upper["x"]))
+    runs = [] if x0 is None else [_optimise(problem, tol, np.asarray(x0, float))]
+    if multistart or not runs or not runs[0]["converged"]:
+        runs.append(_optimise(problem, tol))
+    best = min(runs, key=lambda r: (not r["converged"], r["chi"]))
+    tau_cmd = problem.commands(problem.torques(best["x"]))
     fresh = make_plant()
     if noisy:  # the limit is the noise-free one: replay on the same plant without encoder noise
         fresh = Plant(fresh.model, fresh.joint_names, replace(fresh.options, q_noise_std=0.0, dq_noise_std=0.0))
-    replayed = replay(fresh, tau_cmd, problem.q_d, problem.w1, payload_kg, problem.judged)
-    log.info("SLP: chi %.6f, %s after %d it, %.1f s; replayed %.6f", upper["chi"], upper["status"],
-             upper["iterations"], upper["wall_s"], replayed.max())
-    lower = lower_bound(problem, upper["x"], float(replayed.max()))
-    log.info("lower bound %.6f after %.1f s in all", lower, time.perf_counter() - start)
-    status = (f"IPOPT {ipopt['status']} after {ipopt['iterations']} it; "
-              f"SLP {upper['status']} after {upper['iterations']} it")
-    return Limit(lower=lower, upper=float(replayed.max()), solver_value=upper["chi"], converged=upper["converged"],
-                 status=status, iterations=ipopt["iterations"] + upper["iterations"],
+    replayed = np.abs(replay_errors(fresh, tau_cmd, problem.q_d, problem.w1, payload_kg)[problem.judged]).max(axis=0)
+    lower, lower_method = lower_bound(problem, best["x"])
+    log.info("replayed %.6f, lower bound %.6f after %.1f s in all", replayed.max(), lower, time.perf_counter() - start)
+    return Limit(lower=lower, upper=float(replayed.max()), solver_value=best["chi"], converged=best["converged"],
+                 status=best["summary"], iterations=sum(r["iterations"] for r in runs),
                  wall_s=time.perf_counter() - start, t_u=float(t_u), t_end=float(t_end), payload_kg=float(payload_kg),
                  joints=list(plant.joint_names), upper_per_joint=replayed.tolist(),
-                 predicted_decrease=float(upper["predicted_decrease"]), tau_cmd=tau_cmd, noise_ignored=noisy)
+                 predicted_decrease=float(best["predicted_decrease"]), tau_cmd=tau_cmd, noise_ignored=noisy,
+                 lower_method=lower_method,
+                 starts=[{"start": r["start"], "value": r["chi"], "converged": r["converged"]} for r in runs])
 
 
 def _check_window(t_u: float, t_end: float) -> None:
@@ -499,40 +532,75 @@ def _check_window(t_u: float, t_end: float) -> None:
 
 
 def physical_limit(task, payload_kg: float | None = None, options: PlantOptions | None = None, t_u: float = T_U,
-                   t_end: float = T_END, use_cache: bool = True) -> Limit:
+                   t_end: float = T_END, use_cache: bool = True, multistart: bool = False) -> Limit:
     """The bracketed start-up limit of a task (a Task or its name) at a payload on a plant variant
     (command delay included; encoder noise is left out), cached on disk."""
-    from ppc_gym.experiment import make_plant
     from ppc_gym.tasks import Task, load_task
 
     task = task if isinstance(task, Task) else load_task(task)
     payload = task.payload_kg if payload_kg is None else float(payload_kg)
+    return physical_limits(task, [payload], options, t_u, t_end, use_cache, multistart)[0]
+
+
+def physical_limits(task, payloads, options: PlantOptions | None = None, t_u: float = T_U, t_end: float = T_END,
+                    use_cache: bool = True, multistart: bool = False,
+                    report: Callable[[Limit], None] | None = None) -> list[Limit]:
+    """The limits at several payloads (in their order), solved from the heaviest down, each warm
+    from the previous converged optimum (or from the nearest payload the cache holds): continuation
+    in the payload, which converges where cold starts do not and costs a fraction of their time.
+    `report` sees each limit as it is had."""
+    from ppc_gym.experiment import make_plant
+    from ppc_gym.tasks import Task, load_task
+
+    task = task if isinstance(task, Task) else load_task(task)
     options = replace(options or PlantOptions(), q_noise_std=0.0, dq_noise_std=0.0)
     dt = make_plant(task, options).dt
-    ref = task.reference(dt)
-    w1 = task.w1(dt)
+    ref, w1 = task.reference(dt), task.w1(dt)
+    q_window = ref.q[:int(round(t_end / dt)) + 1]
+    group = cache_key(task, None, options, t_u, t_end, q_window, w1, dt, multistart)
+    found, previous = {}, None
+    for payload in sorted({float(p) for p in payloads}, reverse=True):
+        def compute(payload=payload, warm=previous) -> Limit:
+            if warm is None and use_cache:
+                warm = _nearest_cached(task, group, payload)
+            x0 = None if warm is None else _errors_of(task, options, ref, w1, warm)
+            return limit_on_plant(lambda: make_plant(task, options), ref.t, ref.q, w1, payload, t_u, t_end,
+                                  x0=x0, multistart=multistart)
 
-    def compute() -> Limit:
-        return limit_on_plant(lambda: make_plant(task, options), ref.t, ref.q, w1, payload, t_u, t_end)
+        if use_cache:
+            key = cache_key(task, payload, options, t_u, t_end, q_window, w1, dt, multistart)
+            limit = _cached(cache_path(task, key), key, compute, group)
+        else:
+            limit = compute()
+        found[payload] = limit
+        previous = limit if limit.converged else previous
+        if report is not None:
+            report(limit)
+    return [found[float(p)] for p in payloads]
 
-    if not use_cache:
-        return compute()
-    key = cache_key(task, payload, options, t_u, t_end, ref.q[:int(round(t_end / dt)) + 1], w1, dt)
-    return _cached(cache_path(task, key), key, compute)
+
+def _errors_of(task, options: PlantOptions, ref, w1, limit: Limit) -> np.ndarray:
+    """The normalised errors x of a limit's optimum (its commands replayed on the task's plant)."""
+    from ppc_gym.experiment import make_plant
+
+    e = replay_errors(make_plant(task, options), limit.tau_cmd, ref.q, w1, limit.payload_kg)
+    return e[1:].ravel()
 
 
 # ----- the disk cache --------------------------------------------------------------------------------
-def cache_key(task, payload_kg: float, options: PlantOptions, t_u: float, t_end: float, q_d: np.ndarray,
-              w1: np.ndarray, dt: float) -> str:
+def cache_key(task, payload_kg: float | None, options: PlantOptions, t_u: float, t_end: float, q_d: np.ndarray,
+              w1: np.ndarray, dt: float, multistart: bool = False) -> str:
     """A hash of everything the limit depends on: model file, joints, reference rows, w1, payload,
-    plant options, window, solver settings and this module's format."""
+    plant options, window, solver settings and this module's format (payload None: the key of the
+    group of entries that differ in payload alone, whose optima warm-start each other)."""
     from ppc_gym.data import data_file
 
     blob = {"format": ORACLE_FORMAT, "model_sha256": hashlib.sha256(data_file("assets", task.model).read_bytes()).hexdigest(),
             "joints": list(task.joints), "q_d_sha256": hashlib.sha256(np.ascontiguousarray(q_d).tobytes()).hexdigest(),
-            "w1": np.asarray(w1, float).tolist(), "payload_kg": float(payload_kg), "options": asdict(options),
+            "w1": np.asarray(w1, float).tolist(), "payload_kg": None if payload_kg is None else float(payload_kg),
+            "options": asdict(options), "multistart": bool(multistart),
             "t_u": float(t_u), "t_end": float(t_end), "dt": float(dt), "tol": [IPOPT_TOL, SLP_TOL, SLP_RADIUS],
-            "lower_samples": LOWER_SAMPLES}
+            "iterations": [MAX_ITER, WARM_MAX_ITER, SLP_MAX_ITER], "affine_check": [AFFINE_SAMPLES, AFFINE_SPEED, AFFINE_TOL]}
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
 
 
@@ -542,9 +610,9 @@ def cache_path(task, key: str) -> Path:
     return cache_dir() / "oracle" / f"{task.id}_{key}.json"
 
 
-def _cached(path: Path, key: str, compute: Callable[[], Limit]) -> Limit:
+def _cached(path: Path, key: str, compute: Callable[[], Limit], group: str | None = None) -> Limit:
     """The entry at path when it is whole and made for `key`, else computed and written atomically
-    (under a lock, so that parallel callers compute it once)."""
+    (under a lock, so that parallel callers compute it once), with its group key."""
     from filelock import FileLock
 
     from ppc_gym.atomic import write_text
@@ -555,7 +623,7 @@ def _cached(path: Path, key: str, compute: Callable[[], Limit]) -> Limit:
         if found is not None:
             return found
         limit = compute()
-        entry = {"key": key, "summary": limit.summary(), "tau_cmd": limit.tau_cmd.tolist()}
+        entry = {"key": key, "group": group, "summary": limit.summary(), "tau_cmd": limit.tau_cmd.tolist()}
         write_text(path, json.dumps(entry, allow_nan=False))
         return limit
 
@@ -577,6 +645,22 @@ def _read_entry(path: Path, key: str) -> Limit | None:
         return None
 
 
+def _nearest_cached(task, group: str, payload_kg: float) -> Limit | None:
+    """The converged cache entry of the same group (task, plant options, window) nearest in payload."""
+    best, distance = None, math.inf
+    for path in cache_path(task, "*").parent.glob(f"{task.id}_*.json"):
+        try:
+            entry = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        summary = entry.get("summary", {})
+        gap = abs(summary.get("payload_kg", math.inf) - payload_kg)
+        if entry.get("group") == group and summary.get("converged") and 0 < gap < distance:
+            found = _read_entry(path, entry.get("key"))
+            best, distance = (found, gap) if found is not None else (best, distance)
+    return best
+
+
 # ----- rows for the tuner comparison -------------------------------------------------------------------
 def limit_rows(task_name: str, payloads, variants, t_u: float = T_U, t_end: float = T_END) -> list[dict]:
     """One row per plant variant x payload: the bracketed limit as the comparison shows it
@@ -588,8 +672,7 @@ def limit_rows(task_name: str, payloads, variants, t_u: float = T_U, t_end: floa
         raise ValueError(f"variants must be among {sorted(VARIANTS)}, got {unknown}")
     rows = []
     for variant in variants:
-        for payload in payloads:
-            limit = physical_limit(task_name, payload, VARIANTS[variant], t_u, t_end)
+        for payload, limit in zip(payloads, physical_limits(task_name, payloads, VARIANTS[variant], t_u, t_end)):
             rows.append({"tuner": "limit", "variant": variant, "payload_kg": float(payload),
                          "worst_error_ratio": limit.upper, "lower": limit.lower, "upper": limit.upper,
                          "gap": limit.gap, "converged": limit.converged, "window_s": [t_u, t_end],
@@ -601,4 +684,4 @@ def format_limit(limit: Limit) -> str:
     rel = f", {limit.gap / limit.upper:.0%}" if limit.upper > 1e-3 else ""
     return (f"{limit.payload_kg:g} kg: {limit.lower:.4g} <= limit <= {limit.upper:.4g} (gap {limit.gap:.3g}{rel}; "
             f"solver {limit.solver_value:.4g}, {'converged' if limit.converged else 'NOT converged'}: "
-            f"{limit.status}, {limit.wall_s:.1f} s)")
+            f"{limit.status}, {limit.wall_s:.1f} s; lower bound {limit.lower_method})")
