@@ -171,6 +171,8 @@ def test_gravity_compensation_acts_on_an_arm_whose_mjcf_has_no_gravcomp():
             plant.step(np.zeros(3))
         held[compensated] = np.abs(plant.data.qpos[plant.qpos_adr] - [0.0, 0.2, 0.1]).max()
     assert held[True] < 1e-9 and held[False] > 0.1
+    with pytest.warns(UserWarning, match="compiled without gravcomp bodies"):  # no MJCF to recompile
+        Plant(mujoco.MjModel.from_xml_path(str(ARMS["three_link"][0])))
 
 
 def test_an_arm_without_obstacles_plans_on_its_joint_limits_with_a_note():

@@ -132,9 +132,7 @@ def _with_gravcomp(model: mujoco.MjModel, source) -> mujoco.MjModel:
     has none (most arms but Baxter's) would silently compensate nothing. _apply_options then sets the
     exact bodies."""
     if isinstance(source, mujoco.MjModel):
-        warnings.warn("the given MjModel was compiled without gravcomp bodies, so MuJoCo applies no gravity "
-                      "compensation to it; pass the MJCF path, or set gravcomp on its arm bodies", stacklevel=3)
-        return model
+        return model  # no MJCF to recompile: Plant._apply_options warns where gravity acts on the joints
     spec = mujoco.MjSpec.from_file(str(data_file("assets", source)))
     for body in spec.bodies:
         if body.name != "world":
@@ -244,8 +242,18 @@ class Plant:
         if payload >= 0:
             gravcomp[payload] = 0.0  # the robot does not know its payload
         m.body_gravcomp[:] = gravcomp
+        if gravcomp.any() and m.ngravcomp == 0 and self._gravity_acts():
+            warnings.warn("the given MjModel was compiled without gravcomp bodies, so MuJoCo applies no gravity "
+                          "compensation to it; pass the MJCF path, or set gravcomp on its arm bodies", stacklevel=3)
         if o.armature is not None:
             m.dof_armature[self.dof_adr] = o.armature
+
+    def _gravity_acts(self) -> bool:
+        """Whether some controlled hinge's axis (at the model's reference pose) is not along gravity."""
+        data = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, data)
+        gravity = self.model.opt.gravity
+        return bool(np.any(np.linalg.norm(np.cross(data.xaxis[self.joint_ids], gravity), axis=1) > 1e-9))
 
     def reset(self, q0, dq0=None, payload_kg: float = 0.0, seed: int | None = None):
         """Put the arm at rest (or at dq0) in q0 with the given payload."""
