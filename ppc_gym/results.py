@@ -14,6 +14,36 @@ from ppc_gym.atomic import is_leftover, save_npz, write_text
 TRACE_KEYS = ("t", "q", "qd", "dq", "dqd", "e", "tau")
 
 
+class RunningFigures:
+    """RMSTE, max |e|/w1 after t_u, saturated fraction and least clearance of a run, added chunk by chunk:
+    the env adds each decision's steps (PPCTrackingEnv, whose compiled accounting adds into the same
+    arrays), `metrics` a whole trace at once."""
+
+    def __init__(self, n: int, clearance: float | None = None):
+        self.sum_sq, self.count = np.zeros(n), 0
+        self.max_ratio = np.zeros(n)
+        self.saturated_steps = np.zeros(n)
+        self.saturated_last = False  # any saturated step in the last chunk added
+        self.min_clearance = clearance
+
+    def add(self, e: np.ndarray, judged_ratio: np.ndarray, saturated: np.ndarray, clearance: float | None) -> None:
+        """Steps (rows) of errors e, the ratios e/w1 of those judged (t >= t_u), their saturation flags."""
+        self.sum_sq += np.sum(e * e, axis=0)
+        self.count += e.shape[0]
+        if judged_ratio.size:
+            self.max_ratio = np.maximum(self.max_ratio, np.abs(judged_ratio).max(axis=0))
+        self.saturated_steps += saturated.sum(axis=0)
+        self.saturated_last = bool(saturated.any())
+        if clearance is not None:
+            self.min_clearance = clearance if self.min_clearance is None else min(self.min_clearance, clearance)
+
+    def rmste(self) -> list[float]:
+        return (np.sqrt(self.sum_sq / self.count) if self.count else np.zeros_like(self.sum_sq)).tolist()
+
+    def saturation_fraction(self) -> list[float]:
+        return (self.saturated_steps / self.count if self.count else self.saturated_steps).tolist()
+
+
 def metrics(t, e, w1, saturated, contact, t_u: float | None, duration_s: float,
             clearance=None, halted: bool = False) -> dict:
     """Per-joint figures of a run, computed from its trace arrays alone."""
@@ -21,17 +51,19 @@ def metrics(t, e, w1, saturated, contact, t_u: float | None, duration_s: float,
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
     judged = t >= (t_u or 0.0)
     abs_e = np.abs(e)
-    ratio = abs_e[judged] / w1 if judged.any() else np.zeros((0, w1.size))
     clearance = None if clearance is None else np.asarray(clearance, dtype=float)
     finite = None if clearance is None else clearance[np.isfinite(clearance)]
+    figures = RunningFigures(w1.size)
+    figures.add(e, e[judged] / w1, np.asarray(saturated, dtype=bool),
+                float(finite.min()) if finite is not None and finite.size else None)
     return {
-        "rmste": np.sqrt(np.mean(e**2, axis=0)).tolist(),
+        "rmste": figures.rmste(),
         "max_abs_error": abs_e.max(axis=0).tolist(),
-        "max_error_ratio": (ratio.max(axis=0) if ratio.size else np.zeros(w1.size)).tolist(),
+        "max_error_ratio": figures.max_ratio.tolist(),
         "time_outside_bounds_s": (((abs_e >= w1) & judged[:, None]).sum(axis=0) * dt).tolist(),
-        "saturation_fraction": np.asarray(saturated, dtype=float).mean(axis=0).tolist(),
+        "saturation_fraction": figures.saturation_fraction(),
         "collision": bool(np.any(contact)),
-        "min_clearance_m": float(finite.min()) if finite is not None and finite.size else None,
+        "min_clearance_m": figures.min_clearance,
         "halted": bool(halted),
         "completed": bool(not halted and t.size and t[-1] >= duration_s - 0.5 * dt),
         "duration_s": float(t[-1]) if t.size else 0.0,

@@ -17,6 +17,7 @@ from ppc_gym.envs.scene import Clearance
 from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
 from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.results import RunningFigures
 from ppc_gym.rollout import EVENTS, ClosedLoop, EventRule
 from ppc_gym.tasks import Task, load_task
 
@@ -442,15 +443,12 @@ class PPCTrackingEnv(gym.Env):
         return self.task.payload(payload, "reset option 'payload'")
 
 
-class _EpisodeStats:
-    """Running figures of an episode for info: RMSTE, max |e|/w1, saturation, clearance."""
+class _EpisodeStats(RunningFigures):
+    """Running figures of an episode for info (RMSTE, max |e|/w1, saturation, clearance: those of
+    results.metrics, added decision by decision) and its safety cost."""
 
     def __init__(self, n: int, payload_kg: float, clearance: float | None):
-        self.sum_sq, self.count = np.zeros(n), 0
-        self.max_ratio = np.zeros(n)
-        self.saturated_steps = np.zeros(n)
-        self.saturated_last = False
-        self.min_clearance = clearance
+        super().__init__(n, clearance)
         self.payload_kg = payload_kg
         self.over = False
         self.cost_parts = dict.fromkeys(COST_PARTS, 0)
@@ -462,22 +460,6 @@ class _EpisodeStats:
     @property
     def cost_total(self) -> float:
         return float(sum(self.cost_parts.values()))
-
-    def add(self, e: np.ndarray, judged_ratio: np.ndarray, saturated: np.ndarray, clearance: float | None):
-        self.sum_sq += np.sum(e * e, axis=0)
-        self.count += e.shape[0]
-        if judged_ratio.size:
-            self.max_ratio = np.maximum(self.max_ratio, np.abs(judged_ratio).max(axis=0))
-        self.saturated_steps += saturated.sum(axis=0)
-        self.saturated_last = bool(saturated.any())
-        if clearance is not None:
-            self.min_clearance = clearance if self.min_clearance is None else min(self.min_clearance, clearance)
-
-    def rmste(self) -> list[float]:
-        return (np.sqrt(self.sum_sq / self.count) if self.count else np.zeros_like(self.sum_sq)).tolist()
-
-    def saturation_fraction(self) -> list[float]:
-        return (self.saturated_steps / self.count if self.count else self.saturated_steps).tolist()
 
 
 def _accounting_kernels():
