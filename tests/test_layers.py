@@ -11,7 +11,7 @@ LAYERS = [
     {"planning"},
     {"tasks"},
     {"experiment", "runs", "batch", "rollout", "compiled", "_kernels", "results", "plots"},  # the run layer
-    {"envs", "tuning", "comparison", "oracle", "labs", "tu_sweep", "bench", "bench_planning", "bench_tuning"},
+    {"envs", "tuning", "comparison", "oracle", "labs", "t_u_sweep", "bench", "bench_planning", "bench_tuning"},
     {"cli"},
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}

@@ -1,5 +1,5 @@
 """Evidence for the default ramp time t_u of the proposed law: Case 1 with the paper's gains,
-for several t_u and payloads. Prints a table; rerun with `python -m ppc_gym.tu_sweep`."""
+for several t_u and payloads. Prints a table; rerun with `python -m ppc_gym.t_u_sweep`."""
 from __future__ import annotations
 
 import argparse
