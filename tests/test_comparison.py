@@ -45,8 +45,8 @@ def test_default_held_out_payloads_never_equal_a_training_one_and_cover_the_rang
 
 @pytest.mark.parametrize("bad, message", [
     ({"held_out_payloads": (0.3, 1.8)}, "differ from every training payload"),
-    ({"train_payloads": (0.0, 9.0)}, "train_payloads must be payloads in"),
-    ({"held_out_payloads": (float("nan"),)}, "held_out_payloads must be payloads in"),
+    ({"train_payloads": (0.0, 9.0)}, r"train_payloads entry \(kg, the task's max_payload_kg is 2.2\) .*got 9.0"),
+    ({"held_out_payloads": (float("nan"),)}, r"held_out_payloads entry \(kg, .* must be a finite number .*got nan"),
     ({"variants": ("ideal", "wobbly")}, "plant variant must be one of"),
     ({"budget_sim_s": 0.0}, "budget_sim_s must be a positive"),
     ({"seeds": ()}, "at least one seed"),

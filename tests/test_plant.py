@@ -1,4 +1,6 @@
 """The simulated Baxter arm: geometry, gravity compensation, payload, saturation, encoder options."""
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -73,11 +75,12 @@ def test_payload_is_not_compensated_and_the_arm_sags(plant):
     assert np.abs(plant.measure()[0] - Q_INIT).max() < 1e-3
 
 
-@pytest.mark.parametrize("mass", [-0.1, 2.5, float("nan")])
-def test_payload_out_of_range_is_refused(mass):
+@pytest.mark.parametrize("mass, max_kg", [(-0.1, math.inf), (2.5, 2.2), (float("nan"), math.inf)])
+def test_payload_out_of_range_is_refused(mass, max_kg):
+    """The rated payload is the caller's (a task's max_payload_kg); none by default."""
     model = load_model("free_space.xml")
     with pytest.raises(ValueError, match="payload mass"):
-        set_payload(model, mujoco.MjData(model), mass)
+        set_payload(model, mujoco.MjData(model), mass, max_kg=max_kg)
 
 
 def test_saturation_clips_and_is_reported(plant):
