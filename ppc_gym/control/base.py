@@ -53,6 +53,14 @@ class Controller:
         """Every parameter, JSON-ready, for results.json."""
         raise NotImplementedError
 
+    # A subclass declares `Gains`, its gain-set file's model (a ppc_gym.settings.GainFile), and builds
+    # from a set's values here; laws that need the task's w1, the control period dt or the plant's
+    # effort limit override this.
+    @classmethod
+    def from_gains(cls, gains: dict, n: int, w1, dt: float, effort_limit=None) -> "Controller":
+        """The controller for n joints from a gain set's checked values (lists already n long)."""
+        return cls(n=n, **gains)
+
     @property
     def t_u(self) -> float | None:
         return None

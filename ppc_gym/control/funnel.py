@@ -42,10 +42,6 @@ class TwoFunnelPPC(Controller):
         halt_limit: PositivePerJoint = 0.9
         scaled: bool = False
 
-    @classmethod
-    def from_gains(cls, gains: dict, n: int, w1, dt: float, effort_limit=None) -> "TwoFunnelPPC":
-        return cls(n=n, **gains)
-
     def __init__(self, K_q, K_y, rho_q, rho_y, rho_q_inf=None, l_q=0.0, scaled: bool = False,
                  halt_limit=0.9, n: int | None = None):
         n = n if n is not None else int(np.size(K_q))
