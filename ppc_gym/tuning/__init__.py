@@ -1,9 +1,2 @@
-"""Tuning: gain sets as data, and the tuners (Optuna, RL) that search them."""
-from ppc_gym.control.gain_sets import (
-    GainSet,
-    build_controller,
-    list_gain_sets,
-    load_gain_set,
-)
-
-__all__ = ["GainSet", "build_controller", "list_gain_sets", "load_gain_set"]
+"""Tuning: the tuners (hand, Optuna, RL) that search the gains of the gain sets in
+ppc_gym.control.gain_sets, and their registry (tuners.py)."""
