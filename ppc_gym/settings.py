@@ -69,18 +69,19 @@ def shown(value) -> str:
 _MEMBER = re.compile(r"^(list|dict|tuple|float|int|str|bool|literal|constrained-|function-|tagged-union|union|nullable)")
 
 
-def _key(loc, model=None) -> tuple[str, list[int]]:
-    """(dotted key, list indices) of an error location: 'bounds.samples', or 'w1' and [0]."""
-    names, indices = [], []
+def _key(loc, model=None) -> tuple[str, list[int], object]:
+    """(dotted key, list indices, the model holding the last key) of an error location:
+    'bounds.samples', or 'w1' and [0]."""
+    names, indices, holder = [], [], model
     for part in loc:
         if isinstance(part, int):
             indices.append(part)
         elif _MEMBER.match(part) or model is _UNION:  # a union member (by type, or by tag): no key
-            model = None if model is _UNION else model
+            model = _member(holder, names[-1], part) if model is _UNION else model
         else:
             names.append(part)
-            model = _nested(model, part)
-    return ".".join(names), indices
+            holder, model = model, _nested(model, part)
+    return ".".join(names), indices, holder
 
 
 _UNION = object()  # the next location part names a member of a union of models (its tag)
@@ -94,6 +95,15 @@ def _nested(model, name: str):
     return members[0] if len(members) == 1 else _UNION if members else None
 
 
+def _member(holder, name: str, tag: str):
+    """The model of a tagged union field's member named by tag (its discriminator's value)."""
+    for member in getattr(holder.model_fields[name].annotation, "__args__", ()):
+        literal = getattr(member, "model_fields", {}).get(holder.model_fields[name].discriminator)
+        if literal is not None and tag in getattr(literal.annotation, "__args__", ()):
+            return member
+    return None
+
+
 def _where(key: str, indices: list[int]) -> str:
     entry = "" if not indices else f" entry {indices[0]}" if len(indices) == 1 else f" entry {tuple(indices)}"
     return f"{key!r}{entry}"
@@ -101,7 +111,7 @@ def _where(key: str, indices: list[int]) -> str:
 
 def _expected(error: dict) -> str:
     msg = error["msg"]
-    for prefix in ("Input should be ", "Value error, ", "Assertion failed, "):
+    for prefix in ("Input should be ", "Value error, "):
         msg = msg.removeprefix(prefix)
     if error["type"] == "too_short":
         return f"at least {error['ctx']['min_length']} entries"
@@ -123,11 +133,12 @@ def describe(exc: ValidationError, source: str, model: type[BaseModel] | None = 
     depth = max(len(x[2]) for x in same)
     deepest = [x for x in same if len(x[2]) == depth]
     broken = [x for x in deepest if not x[0]["type"].endswith("_type") and x[0]["type"] != "literal_error"] or deepest
-    error, key, indices = broken[0]
+    error, key, indices, holder = broken[0]
     if error["type"] == "extra_forbidden":
-        return f"{source}: unknown key {key!r}; known: {_known(model, error['loc'])}"
+        known = sorted(holder.model_fields) if isinstance(holder, type) and issubclass(holder, BaseModel) else []
+        return f"{source}: unknown key {key!r}; known: {known}"
     if error["type"] == "missing":
-        missing = [k for e, k, _ in errors if e["type"] == "missing"]
+        missing = [k for e, k, *_ in errors if e["type"] == "missing"]
         return f"{source}: missing key {key!r}" if len(missing) == 1 else f"{source}: missing keys {missing}"
     if error["type"] == "union_tag_invalid":
         ctx = error["ctx"]
@@ -135,14 +146,6 @@ def describe(exc: ValidationError, source: str, model: type[BaseModel] | None = 
         return str(SettingsError(source, tag_key, f"one of {ctx['expected_tags']}", ctx["tag"]))
     expected = " or ".join(dict.fromkeys(_expected(x[0]) for x in broken))
     return str(SettingsError(source, key or None, expected, error.get("input"), indices))
-
-
-def _known(model, loc) -> list[str]:
-    """The keys a model (or the nested model at loc) accepts."""
-    for part in loc[:-1]:
-        if isinstance(part, str) and not _MEMBER.match(part):
-            model = _nested(model, part)
-    return sorted(model.model_fields) if isinstance(model, type) and issubclass(model, BaseModel) else []
 
 
 # ----- gain sets: the keys every controller's gain file has; each controller declares the rest ----
