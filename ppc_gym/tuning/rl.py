@@ -23,7 +23,7 @@ from typing import Annotated, Literal
 
 import gymnasium as gym
 import numpy as np
-from pydantic import Field
+from pydantic import ConfigDict, Field, create_model
 
 from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
@@ -57,6 +57,16 @@ class PPCGymSettings(Settings):
     eval_guard_s: Positive | None = None
 
 
+class ZooBlock(Settings):
+    """rl-zoo3's block, named by the env id: the keys ppc_gym reads are checked; every other key is a
+    hyperparameter of the algorithm (or an env_kwargs / wrapper / callback entry), passed on as it is."""
+
+    model_config = ConfigDict(extra="allow")  # merged with Settings' (strict, frozen)
+    n_envs: Count
+    n_timesteps: Positive  # decisions; rl-zoo3's files write it as a float (!!float 2e5)
+    policy: str = "MlpPolicy"
+
+
 class _RLFileBlocks(Settings):
     ppc_gym: PPCGymSettings = PPCGymSettings()
 
@@ -71,16 +81,14 @@ def load_rl_config(name_or_path: str | Path = "ppo_lag_case1") -> dict:
     if len(env_ids) != 1 or not isinstance(raw[env_ids[0]], dict):
         raise ValueError(f"{path}: expected one block of rl-zoo3 hyperparameters named by the env id "
                          f"(and an optional 'ppc_gym:' block), got top-level keys {sorted(raw)}")
-    zoo = dict(raw[env_ids[0]])
-    missing = [k for k in ("n_envs", "n_timesteps") if k not in zoo]
-    if missing:
-        raise ValueError(f"{path}: missing key(s) {missing} in the {env_ids[0]} block")
-    extra = _RLFileBlocks.from_dict({"ppc_gym": raw.get("ppc_gym") or {}}, str(path)).ppc_gym.model_dump()
+    blocks = create_model("RLFile", __base__=_RLFileBlocks, zoo=(ZooBlock, Field(alias=env_ids[0])))
+    checked = blocks.from_dict({**raw, "ppc_gym": raw.get("ppc_gym") or {}}, str(path))
+    zoo, extra = {**raw[env_ids[0]], **checked.zoo.model_dump(include={"policy"})}, checked.ppc_gym.model_dump()
     if extra["select_on"] == "heldout" and not extra["eval_payloads"]:
         raise SettingsError(str(path), "ppc_gym.select_on", "'train' where no eval_payloads are given", "heldout")
     seeds = extra["seeds"]
-    return {"path": str(path), "env_id": env_ids[0], "algo": extra["algo"], "n_envs": int(zoo["n_envs"]),
-            "total_timesteps": int(float(zoo["n_timesteps"])), "policy": zoo.get("policy", "MlpPolicy"),
+    return {"path": str(path), "env_id": env_ids[0], "algo": extra["algo"], "n_envs": checked.zoo.n_envs,
+            "total_timesteps": int(checked.zoo.n_timesteps), "policy": zoo["policy"],
             "hyperparams": {k: v for k, v in zoo.items() if k not in ZOO_KEYS},
             "env_kwargs": env_kwargs_from_file(zoo.get("env_kwargs"), path), "env_wrapper": zoo.get("env_wrapper") or [],
             "vec_env_wrapper": zoo.get("vec_env_wrapper") or [], "callback": zoo.get("callback") or [],
