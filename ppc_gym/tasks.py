@@ -8,7 +8,6 @@ planned task (ppc_gym.planning.pipeline). `ppc_gym.experiment` runs it.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Literal
@@ -150,6 +149,9 @@ class TaskFile(Settings):
     payload_kg: NonNegative = 0.0
     max_payload_kg: NonNegative | None = None  # the arm's rated payload; none: no limit but >= 0
     gains: dict[str, str] = {}  # controller -> gain set (name or file)
+    gains_case1: dict[str, str] = {}  # per case (CASES) of this task, gain sets over `gains`
+    gains_case2: dict[str, str] = {}
+    gains_case3: dict[str, str] = {}
     speed_limit: list[Positive] | None = None  # rad/s per joint
     description: str = ""
     case: str | None = None
@@ -161,17 +163,9 @@ class TaskFile(Settings):
     trajectory: TrajectorySettings = TrajectorySettings()
 
 
-CASE_GAINS = re.compile(r"gains_(case\d+)$")  # e.g. gains_case3: per-case gain sets over `gains`
-
-
 def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
-    if not isinstance(raw, dict):
-        raise SettingsError(source, None, "a mapping of keys to values (a task file)", raw)
-    case_gains = {CASE_GAINS.match(k).group(1): v for k, v in raw.items() if isinstance(k, str) and CASE_GAINS.match(k)}
-    bad = [k for k, v in case_gains.items() if not (isinstance(v, dict) and all(isinstance(g, str) for g in v.values()))]
-    if bad:
-        raise SettingsError(source, f"gains_{bad[0]}", "a mapping of controller to gain set", case_gains[bad[0]])
-    f = TaskFile.from_dict({k: v for k, v in raw.items() if not (isinstance(k, str) and CASE_GAINS.match(k))}, source)
+    f = TaskFile.from_dict(raw, source)
+    case_gains = {case: getattr(f, f"gains_{case}") for case in CASES if getattr(f, f"gains_{case}")}
     _check_shapes(f, source)
     payload_limit = math.inf if f.max_payload_kg is None else f.max_payload_kg
     if f.payload_kg > payload_limit:
