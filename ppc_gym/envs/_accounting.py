@@ -10,11 +10,14 @@ the two paths equal. Imported on first use, as ppc_gym._kernels (numba's import 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from ppc_gym._kernels import LAW  # the law's own functions (ppc_gym.control.law), compiled
 
 _alpha, _chi, _lambda2 = LAW["alpha"], LAW["chi"], LAW["lambda2"]
+# libmujoco's, loaded by _kernels; fromto (the last argument) NULL: only the distance
+_mj_geom_distance = types.ExternalFunction(
+    "mj_geomDistance", types.float64(types.intp, types.intp, types.intc, types.intc, types.float64, types.intp))
 
 _BLOCK = 128  # numpy's PW_BLOCKSIZE: below it, 8 partial sums; above it, halves
 
@@ -152,3 +155,14 @@ def observation(q, dq, q_d, dq_d, w1, w2, lambda2, speed, coords, phase, al, lim
         out[4 * n + i] = _clipped(coords[i], limit)
     out[7 * n] = _clipped(phase, limit)
     out[7 * n + 1] = _clipped(al, limit)
+
+
+@njit(cache=True, nogil=True)
+def links_within(m_addr, d_addr, pair_link, geom1, geom2, ask, floor, near):
+    """near[i]: some pair of link i (pair_link) comes closer than floor by MuJoCo's mj_geomDistance,
+    on the poses in d; only links with ask[i] are looked at (each pair asked up to floor only)."""
+    near[:] = False
+    for p in range(pair_link.size):
+        i = pair_link[p]
+        if ask[i] and not near[i] and _mj_geom_distance(m_addr, d_addr, geom1[p], geom2[p], floor, 0) < floor:
+            near[i] = True

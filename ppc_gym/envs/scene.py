@@ -14,6 +14,9 @@ RENDER_CAMERA = "render"
 # m: running_min skips a link only when its bound clears the minimum by this much, well above FCL's
 # distance error (FCL and MuJoCo's distances agree to 8e-6 m on the shelf)
 SKIP_MARGIN_M = 1e-4
+# m: a link MuJoCo's mj_geomDistance puts this much above the minimum is skipped too; FCL and MuJoCo agree
+# to 8e-6 m on the shelf, and MuJoCo's contact distance is within 0.8 mm (docs/speed.md)
+MUJOCO_MARGIN_M = 1e-3
 
 
 class Clearance:
@@ -35,6 +38,7 @@ class Clearance:
                 raise
             self.world = None
         self._reach = _reach_bounds(self.world)
+        self._pairs = _mujoco_pairs(self.world) if self._reach is not None else None
         self._ref_q = self._ref_d = self._ref_x = self._ref_r = None  # per link: its last FCL query
 
     def min_distance(self) -> float | None:
@@ -61,6 +65,11 @@ class Clearance:
             ask = ~(self._ref_d - (self._reach * np.abs(q - self._ref_q)).sum(axis=1) > floor)
             if ask.any():
                 ask &= ~(self._ref_d - self._moved(q) > floor)
+            if ask.any() and self._pairs is not None:  # the poses _moved set, by MuJoCo's distances
+                kernels, pair_link, geom1, geom2, near = self._pairs
+                kernels.links_within(world.model._address, world.data._address, pair_link, geom1, geom2, ask,
+                                     current + MUJOCO_MARGIN_M, near)
+                ask &= near
             if not ask.any():
                 return current
         world.pose(q)
@@ -88,6 +97,29 @@ class Clearance:
         x, r = world.data.geom_xpos[links], world.data.geom_xmat[links]
         turn = np.sqrt(np.maximum(3.0 - np.einsum("ij,ij->i", r, self._ref_r), 0.0))
         return np.linalg.norm(x - self._ref_x, axis=1) + turn * world.model.geom_rbound[links]
+
+
+def _mujoco_pairs(world):
+    """(kernels, link index, link geom, obstacle geom, scratch) per pair FCL measures: every link
+    against every obstacle geom but the excluded pairs; None where numba is missing or an obstacle
+    is not a geom of the model (a point cloud)."""
+    try:
+        from ppc_gym.envs import _accounting
+    except ImportError:
+        return None
+    m, rows = world.model, []
+    for i, (link, g) in enumerate(zip(world.links, world.link_geoms)):
+        for name in world.obstacle_names:
+            obstacle = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+            if obstacle < 0:
+                return None
+            if (link, name) not in world._skip:
+                rows.append((i, g, obstacle))
+    if not rows:
+        return None
+    pair_link, geom1, geom2 = (np.array(column) for column in zip(*rows))
+    return (_accounting, pair_link.astype(np.int64), geom1.astype(np.int32), geom2.astype(np.int32),
+            np.zeros(len(world.links), dtype=bool))
 
 
 def _reach_bounds(world) -> np.ndarray | None:
