@@ -53,7 +53,8 @@ class Clearance:
         far as its points move (distances are 1-Lipschitz in motion), so link i is skipped when
         d_i(q_i) less that motion since q_i, its last FCL configuration, stays above current: first
         with reach[i] . |q - q_i| (reach: a point's largest distance from each joint's axis), then
-        with the motion forward kinematics gives (_moved)."""
+        with the motion forward kinematics gives (_moved). A link still in doubt is skipped when
+        MuJoCo's mj_geomDistance puts it MUJOCO_MARGIN_M above current; FCL answers the rest."""
         if self.world is None or self._reach is None:
             now = self.min_distance()
             return now if current is None or now is None else min(current, now)
