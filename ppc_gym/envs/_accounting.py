@@ -18,6 +18,7 @@ _alpha, _chi, _lambda2 = LAW["alpha"], LAW["chi"], LAW["lambda2"]
 # libmujoco's, loaded by _kernels; fromto (the last argument) NULL: only the distance
 _mj_geom_distance = types.ExternalFunction(
     "mj_geomDistance", types.float64(types.intp, types.intp, types.intc, types.intc, types.float64, types.intp))
+_mj_kinematics = types.ExternalFunction("mj_kinematics", types.void(types.intp, types.intp))
 
 _BLOCK = 128  # numpy's PW_BLOCKSIZE: below it, 8 partial sums; above it, halves
 
@@ -166,3 +167,46 @@ def links_within(m_addr, d_addr, pair_link, geom1, geom2, ask, floor, near):
         i = pair_link[p]
         if ask[i] and not near[i] and _mj_geom_distance(m_addr, d_addr, geom1[p], geom2[p], floor, 0) < floor:
             near[i] = True
+
+
+@njit(cache=True, nogil=True)
+def links_in_doubt(m_addr, d_addr, qpos, qpos_adr, q, ref_q, ref_d, reach, geoms, xpos, xmat, ref_x, ref_r, rbound,
+                   pair_link, geom1, geom2, floor, mj_floor, ask, near):
+    """Clearance.running_min's skip test in one call: ask[i] stays True for the links FCL must be
+    asked about. Link i is skipped when ref_d[i] less reach[i] . |q - ref_q[i]| stays above floor,
+    else when ref_d[i] less the motion of its points since (forward kinematics of q: |dc| +
+    sqrt(3 - trace(R_ref^T R)) rbound) does, else when mj_geomDistance puts it at mj_floor or more.
+    "Not above" rather than "below": a NaN asks. Returns whether any link is asked."""
+    links, n = ref_d.size, q.size
+    doubt = False
+    for i in range(links):
+        bound = ref_d[i]
+        for j in range(n):
+            bound -= reach[i, j] * abs(q[j] - ref_q[i, j])
+        ask[i] = not bound > floor
+        doubt = doubt or ask[i]
+    if not doubt:
+        return False
+    for j in range(n):
+        qpos[qpos_adr[j]] = q[j]
+    _mj_kinematics(m_addr, d_addr)
+    doubt = False
+    for i in range(links):
+        if ask[i]:
+            g = geoms[i]
+            shift, trace = 0.0, 0.0
+            for axis in range(3):
+                shift += (xpos[g, axis] - ref_x[i, axis]) ** 2
+            for e in range(9):
+                trace += xmat[g, e] * ref_r[i, e]
+            moved = np.sqrt(shift) + np.sqrt(max(3.0 - trace, 0.0)) * rbound[g]
+            ask[i] = not ref_d[i] - moved > floor
+            doubt = doubt or ask[i]
+    if not doubt or pair_link.size == 0:
+        return doubt
+    links_within(m_addr, d_addr, pair_link, geom1, geom2, ask, mj_floor, near)
+    doubt = False
+    for i in range(links):
+        ask[i] = ask[i] and near[i]
+        doubt = doubt or ask[i]
+    return doubt

@@ -61,16 +61,19 @@ class Clearance:
         q, world = self.plant.data.qpos[self.plant.qpos_adr], self.world
         if self._ref_q is None or current is None or not current > 0.0:
             ask = np.ones(len(world.links), dtype=bool)
-        else:
+        elif self._pairs is not None:  # the three skip tests in one compiled call
+            kernels, pair_link, geom1, geom2, near = self._pairs
+            ask, d, m = np.empty(len(world.links), dtype=bool), world.data, world.model
+            if not kernels.links_in_doubt(m._address, d._address, d.qpos, world.qpos_adr.astype(np.int64), q,
+                                          self._ref_q, self._ref_d, self._reach, world.link_geoms, d.geom_xpos,
+                                          d.geom_xmat, self._ref_x, self._ref_r, m.geom_rbound, pair_link, geom1,
+                                          geom2, current + SKIP_MARGIN_M, current + MUJOCO_MARGIN_M, ask, near):
+                return current
+        else:  # the two motion bounds in numpy (where numba is missing)
             floor = current + SKIP_MARGIN_M  # "not above" rather than "below": NaN asks FCL (which rejects it)
             ask = ~(self._ref_d - (self._reach * np.abs(q - self._ref_q)).sum(axis=1) > floor)
             if ask.any():
                 ask &= ~(self._ref_d - self._moved(q) > floor)
-            if ask.any() and self._pairs is not None:  # the poses _moved set, by MuJoCo's distances
-                kernels, pair_link, geom1, geom2, near = self._pairs
-                kernels.links_within(world.model._address, world.data._address, pair_link, geom1, geom2, ask,
-                                     current + MUJOCO_MARGIN_M, near)
-                ask &= near
             if not ask.any():
                 return current
         world.pose(q)
