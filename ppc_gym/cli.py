@@ -1,4 +1,4 @@
-"""`ppc-gym`: run, compare and sweep controllers on the tasks of tasks/."""
+"""`ppc-gym`: run, compare and sweep controllers on the tasks of envs/."""
 from __future__ import annotations
 
 import argparse

@@ -1,14 +1,14 @@
-"""Where the data folders (assets/, tasks/, tuning/) are, in a wheel or in a checkout."""
+"""Where the data folders (assets/, envs/, tuning/) are, in a wheel or in a checkout."""
 from __future__ import annotations
 
 from pathlib import Path
 
 _PACKAGE = Path(__file__).resolve().parent
-_FOLDERS = ("assets", "tasks", "tuning")
+_FOLDERS = ("assets", "envs", "tuning")
 
 
 def data_dir(name: str) -> Path:
-    """Folder `name` (assets, tasks or tuning): ppc_gym/_data/NAME in a wheel, else the checkout's."""
+    """Folder `name` (assets, envs or tuning): ppc_gym/_data/NAME in a wheel, else the checkout's."""
     if name not in _FOLDERS:
         raise ValueError(f"unknown data folder {name!r}; expected one of {_FOLDERS}")
     for base in (_PACKAGE / "_data", _PACKAGE.parent):

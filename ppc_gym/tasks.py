@@ -1,4 +1,4 @@
-"""Tasks: the declarative definitions in tasks/ (one YAML file per env id) turned into objects.
+"""Tasks: the declarative definitions in envs/ (one YAML file per env id) turned into objects.
 
 Data flows one way: scene -> plan -> bounds -> controller -> results. A `Task` is what its file
 declares (model, joints, reference, error bounds w1, default gain sets); `Task.resolve(dt)` gives
@@ -137,7 +137,7 @@ class PlannedReference(Settings):
 
 
 class TaskFile(Settings):
-    """A task file of tasks/ (or the generic env's kwargs): the keys and their types."""
+    """A task file of envs/ (or the generic env's kwargs): the keys and their types."""
 
     id: str
     model: str  # MJCF file, in assets/ or a path
@@ -211,7 +211,7 @@ def _check_shapes(f: TaskFile, source: str) -> None:
 
 
 def task_files() -> dict[str, Path]:
-    return {p.stem: p for p in sorted(data_dir("tasks").glob("*.yaml"))}
+    return {p.stem: p for p in sorted(data_dir("envs").glob("*.yaml"))}
 
 
 def load_task(name: str) -> Task:

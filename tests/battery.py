@@ -105,8 +105,8 @@ def _file(name: str, text: str) -> str:
     return str(path)
 
 
-CASE1 = (Path(__file__).resolve().parents[1] / "tasks" / "BaxterFreeSinePPC-v0.yaml").read_text()
-SHELF = (Path(__file__).resolve().parents[1] / "tasks" / "BaxterShelfPPC-v0.yaml").read_text()
+CASE1 = (Path(__file__).resolve().parents[1] / "envs" / "BaxterFreeSinePPC-v0.yaml").read_text()
+SHELF = (Path(__file__).resolve().parents[1] / "envs" / "BaxterShelfPPC-v0.yaml").read_text()
 GAINS = "controller: ppc\nt_u: 0.1\nw2: 3.0\na: 10\nc: 30\n"
 
 

@@ -8,7 +8,7 @@ import pytest
 ROOT = Path(__file__).parents[1]
 PAGES = [ROOT / "README.md", ROOT / "notebooks" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 LINK = re.compile(r"\]\(([^)\s]+)\)")
-# a path of the repository quoted as code: `ppc_gym/control/law.py`, `tuning/search/`, `tasks/*.yaml`
+# a path of the repository quoted as code: `ppc_gym/control/law.py`, `tuning/search/`, `envs/*.yaml`
 CODE_PATH = re.compile(r"`((?:ppc_gym|tuning|envs|assets|docs|tests|notebooks)/[\w./*-]*)`")
 
 
@@ -36,7 +36,7 @@ def test_relative_links_reach_a_file_and_section(page):
 def test_no_file_cites_the_unshipped_spec():
     cited = []
     for path in [*ROOT.glob("ppc_gym/**/*.py"), *ROOT.glob("tests/*.py"), *ROOT.glob("**/*.md"),
-                 *ROOT.glob("tasks/*.yaml"), *ROOT.glob("tuning/**/*.yaml"), *ROOT.glob("notebooks/**/*.ipynb")]:
+                 *ROOT.glob("envs/*.yaml"), *ROOT.glob("tuning/**/*.yaml"), *ROOT.glob("notebooks/**/*.ipynb")]:
         if ".venv" in path.parts or path == Path(__file__):
             continue
         for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):

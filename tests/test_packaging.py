@@ -1,4 +1,4 @@
-"""The wheel carries the data folders: an installed ppc_gym finds assets/, tasks/ and tuning/ without
+"""The wheel carries the data folders: an installed ppc_gym finds assets/, envs/ and tuning/ without
 a checkout."""
 import subprocess
 import sys
@@ -13,7 +13,7 @@ def test_wheel_holds_every_data_file(tmp_path):
                    check=True, capture_output=True)
     wheel = next(tmp_path.glob("ppc_gym-*.whl"))
     names = set(zipfile.ZipFile(wheel).namelist())
-    for folder in ("assets", "tasks", "tuning"):
+    for folder in ("assets", "envs", "tuning"):
         files = [p for p in (ROOT / folder).rglob("*") if p.is_file()]
         assert files
         for p in files:

@@ -81,7 +81,7 @@ def test_monte_carlo_box_excludes_every_colliding_sample():
 
 JOINTS = ["right_s0", "right_s1", "right_e0", "right_e1", "right_w0", "right_w1", "right_w2"]
 START = [0.0, -1.278, 0.0, 2.016, 0.0, -0.737, 0.0]
-GOAL = [-0.934, 0.19, 0.979, 1.898, -0.627, -1.175, 0.0]  # tasks/BaxterShelfPPC-v0.yaml
+GOAL = [-0.934, 0.19, 0.979, 1.898, -0.627, -1.175, 0.0]  # envs/BaxterShelfPPC-v0.yaml
 
 
 def test_fcl_world_agrees_with_mujoco_geometry():

@@ -53,7 +53,7 @@ def _error(load, path) -> str:
 ])
 def test_every_kind_of_file_fails_in_one_line_naming_file_key_expected_and_given(tmp_path, kind, key, value, given):
     body, load = {
-        "task": (lambda: _shipped("tasks", "BaxterShelfPPC-v0.yaml"), load_task),
+        "task": (lambda: _shipped("envs", "BaxterShelfPPC-v0.yaml"), load_task),
         "gains": (lambda: _shipped("tuning", "gain_sets/ppc_paper_case1.yaml"), load_gain_set),
         "space": (lambda: _shipped("tuning", "search/ppc_default.yaml"), load_search_space),
         "rl": (lambda: _shipped("tuning", "rl/ppo_lag_case1.yaml"), load_rl_config),
@@ -68,7 +68,7 @@ def test_every_kind_of_file_fails_in_one_line_naming_file_key_expected_and_given
 
 @pytest.mark.parametrize("kind", ["task", "gains", "space"])
 def test_unknown_keys_are_refused_with_the_known_ones(tmp_path, kind):
-    body, load = {"task": (_shipped("tasks", "BaxterFreeSinePPC-v0.yaml"), load_task),
+    body, load = {"task": (_shipped("envs", "BaxterFreeSinePPC-v0.yaml"), load_task),
                   "gains": (_shipped("tuning", "gain_sets/pid_paper.yaml"), load_gain_set),
                   "space": (_shipped("tuning", "search/ppc_shelf.yaml"), load_search_space)}[kind]
     path = _file(tmp_path, f"{kind}.yaml", {**body, "colour": "blue"})

@@ -1,4 +1,4 @@
-"""Registration of the env ids defined in tasks/ (one YAML file per id).
+"""Registration of the env ids defined in envs/ (one YAML file per id).
 
 A task file (model, joints, reference, bounds) registers an env on that task. A file with
 `generic: true` registers the generic env, its `kwargs` being the defaults of gym.make.
@@ -20,7 +20,7 @@ def env_kwargs(path) -> dict:
 
 
 def register_envs() -> None:
-    """Register every id found in tasks/; safe to call more than once."""
+    """Register every id found in envs/; safe to call more than once."""
     from ppc_gym.tasks import task_files
 
     for env_id, path in task_files().items():
