@@ -70,11 +70,15 @@ def test_fast_path_gives_the_plain_paths_rewards_observations_costs_and_infos(na
     assert any(s[4]["cost"] for s in plain) or name == "shelf_one_decision"  # costs were counted, not all 0
 
 
-def test_clearance_skipping_links_gives_the_running_minimum_of_fcl_distances():
+@pytest.mark.parametrize("compiled_skip", [True, False])
+def test_clearance_skipping_links_gives_the_running_minimum_of_fcl_distances(compiled_skip):
     """Random walks of small and large joint steps on the shelf: running_min equals the running
-    minimum of world.min_distance at every configuration, while asking FCL about fewer links."""
+    minimum of world.min_distance at every configuration, while asking FCL about fewer links
+    (the skip tests compiled, and in numpy as where the obstacles are no model geoms)."""
     env = gym.make("BaxterShelfPPC-v0").unwrapped
     clearance, plant = env.clearance, env.plant
+    if not compiled_skip:
+        clearance._pairs = None
     rng = np.random.default_rng(0)
     low, high = clearance.world.lower, clearance.world.upper
     asked, counting = [], [False]
