@@ -298,6 +298,43 @@ def test_shipped_policy_runs_a_held_out_episode_as_recorded(seed):
     assert outcome["episode_cost"] == record["held_out"]["2.2"]["episode_cost"] == 0  # never outside the domain
 
 
+def _shelf_delay_policy():
+    from ppc_gym.plant.sim import PlantOptions
+
+    problem = TuningProblem(task=load_task("case2"), train_payloads=(0.0, 1.8), budget_sim_s=600.0,
+                            plant_options=PlantOptions(command_delay=True))
+    shipped = ShippedPolicy("ppo_lag_shelf_delay", 0)
+    return shipped, ShippedRL().tune(problem)
+
+
+def test_shelf_delay_policy_is_shipped_small_and_acts_on_the_delayed_plant():
+    """The second training task, the shelf with the command delay: compare-tuners case2 --tune-variant delay
+    loads the shipped policy (its record beside it) and it sets gains on the delayed plant through the guard."""
+    shipped, tuned = _shelf_delay_policy()
+    record = shipped.record
+    assert (policies_dir() / "ppo_lag_shelf_delay_seed0.zip").stat().st_size < 400_000
+    assert record["command"].startswith("ppc-gym train-rl --config ppo_lag_shelf_delay") and record["seed"] == 0
+    assert record["env_kwargs"]["plant_options"]["command_delay"] is True and record["payload_range"] == [0.0, 1.8]
+    env = evaluation_env(shipped.config(), 2.2, **tuned.env_kwargs)
+    assert isinstance(env, DomainGuard) and env.unwrapped.plant.options.command_delay
+    obs, _ = env.reset(seed=0)
+    action = tuned.policy(obs)
+    assert action.shape == (21,) and np.all(np.abs(action) <= 1.0)
+    _, _, _, _, info = env.step(action)
+    assert info["cost"] == 0 and info["t"] == pytest.approx(0.05)
+
+
+@pytest.mark.slow
+def test_shelf_delay_policy_reruns_a_held_out_episode_as_recorded():
+    shipped, tuned = _shelf_delay_policy()
+    record = shipped.record
+    env = evaluation_env(shipped.config(), 2.2, **tuned.env_kwargs, terminate_on_bound=False,
+                         terminate_on_domain_violation=False)
+    outcome = run_episode(tuned.policy, env)
+    assert outcome["worst_error_ratio"] == pytest.approx(record["held_out"]["2.2"]["worst_error_ratio"], rel=1e-6)
+    assert outcome["episode_cost"] == record["held_out"]["2.2"]["episode_cost"]
+
+
 def test_shipped_policy_refuses_other_training_payloads():
     problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.1, 2.2), budget_sim_s=600.0, seed=0)
     with pytest.raises(ValueError, match="trained on payloads 0-1.8 kg.*0-2.2 kg"):
