@@ -320,7 +320,8 @@ def cmd_train_rl(args) -> int:
                             folder))
     rows = compare(config["env_id"], ["ppc"], payloads, evaluation, seed=args.seed, extra_rows=rl_rows)
     print(compare_table(rows))
-    print(f"held-out ({config['eval_payloads']} kg) worst |e|/w1 of the best models over seeds {config['seeds']}: "
+    picked = config["eval_payloads"] if config["select_on"] == "heldout" and config["eval_payloads"] else "training"
+    print(f"worst |e|/w1 on the {picked} payloads (kg) that picked the best models, over seeds {config['seeds']}: "
           f"median {summary['median']:.3f} [{summary['min']:.3f}-{summary['max']:.3f}]; unsafe training episodes "
           f"{summary['unsafe_episodes']} of {summary['episodes']}")
     if args.ship:
