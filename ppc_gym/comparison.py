@@ -306,6 +306,8 @@ def markdown(board: list[dict], settings: Settings) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in board:
         spread = f" [{r['worst_held_out_min']:.3f}-{r['worst_held_out_max']:.3f}]" if r["seeds"] > 1 else ""
+        if r["tuner"] == "limit":  # the physical limit's bracket: lower bound <= limit <= replayed upper bound
+            spread = f" [lower bound {r['worst_held_out_min']:.3f}]"
         lines.append(
             f"| {r['variant']} | {r['tuner']} | {r['worst_held_out']:.3f}{spread} | {r['worst_train']:.3f} | "
             f"{r['held_payloads']:g}/{r['payloads']} | {r['rmste_over_w1']:.4f} ({r['rmste_over_w1_0kg']:.4f}) | "
@@ -416,7 +418,7 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
 
 def _draw_limit(ax, folder: Path, variant: str) -> None:
     """The physical limit (OUT/limit.json, when compare-tuners ran with limit on): the replayed
-    optimum as a black line over the band down to its lower bound."""
+    optimum as a black line, its lower bound dashed, the band between them shaded."""
     path = folder / "limit.json"
     if not path.exists():
         return
@@ -426,6 +428,8 @@ def _draw_limit(ax, folder: Path, variant: str) -> None:
         ax.fill_between(p, [max(r["lower"], 1e-3) for r in rows], [r["upper"] for r in rows], color="k", alpha=0.12)
         ax.plot(p, [max(r["upper"], 1e-3) for r in rows], "k-", lw=2,
                 label=f"physical limit, t in [{rows[0]['window_s'][0]:g}, {rows[0]['window_s'][1]:g}] s")
+        ax.plot(p, [max(r["lower"], 1e-3) for r in rows], "k--", lw=1,
+                label="its proven lower bound" + (" (none above 0)" if not any(r["lower"] > 0 for r in rows) else ""))
 
 
 # ----- the whole comparison -------------------------------------------------------------------------
@@ -458,7 +462,8 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
 def limit_board(settings: Settings, out: Path) -> list[dict]:
     """The physical limit per variant x payload (OUT/limit.json, drawn by `figures`) and one
     leaderboard row per variant, tuner "limit": the start-up optimum replayed, an achievable worst
-    |e|/w1 over the oracle's window (figures a limit has no value for are NaN)."""
+    |e|/w1 over the oracle's window, with the lower bound of that worst as worst_held_out_min (the
+    Markdown shows the bracket; figures a limit has no value for are NaN)."""
     from ppc_gym.oracle import limit_rows
 
     payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
@@ -468,10 +473,12 @@ def limit_board(settings: Settings, out: Path) -> list[dict]:
     for variant in settings.variants:
         mine = [r for r in rows if r["variant"] == variant]
         held = [r["upper"] for r in mine if r["payload_kg"] in settings.held_out_payloads]
+        held_lower = [r["lower"] for r in mine if r["payload_kg"] in settings.held_out_payloads]
         train = [r["upper"] for r in mine if r["payload_kg"] in settings.train_payloads]
         row = {f: float("nan") for f in LEADERBOARD_FIELDS}
+        # the bracket of the worst held-out limit: max lower <= max true limit <= max upper
         row.update({"tuner": "limit", "variant": variant, "seeds": 1, "worst_held_out": max(held),
-                    "worst_held_out_min": max(held), "worst_held_out_max": max(held), "worst_train": max(train),
+                    "worst_held_out_min": max(held_lower), "worst_held_out_max": max(held), "worst_train": max(train),
                     "held_payloads": float(sum(r["upper"] < 1.0 for r in mine)), "payloads": len(mine),
                     "contact": False})
         board.append(row)

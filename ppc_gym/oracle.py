@@ -334,11 +334,12 @@ def solve_slp(problem: StartupProblem, x0: np.ndarray | None = None, tol: float 
         predicted = merit - model
         boundary = np.abs(d).max() >= radius * (1 - 1e-6)
         if predicted <= tol and violation <= VIOLATION_TOL:
+            certified = predicted
             if radius < certificate_radius:  # a small region predicts little near any point: certify on the full one
                 d_c, model_c = step(J, x, g, certificate_radius)
-                predicted = merit - model_c if d_c is not None else math.inf
-            if predicted <= tol:
-                converged, status = True, "converged"
+                certified = merit - model_c if d_c is not None else math.inf
+            if certified <= tol:
+                converged, status, predicted = True, "converged", certified
                 break
         g_new, chi_new, violation_new, merit_new = evaluate(x + d)
         ratio = (merit - merit_new) / predicted if predicted > 0 else 0.0
@@ -464,9 +465,10 @@ def lower_bound(problem: StartupProblem, x_opt: np.ndarray) -> tuple[float, str]
 
 
 # ----- the limit ------------------------------------------------------------------------------------
-def _optimise(problem: StartupProblem, tol: float, x0: np.ndarray | None = None) -> dict:
-    """IPOPT, cold from the arm held still or warm from x0 (a neighbouring payload's optimum), then
-    the SLP polish that decides convergence; the SLP's result with the start and IPOPT's record."""
+def _optimise(problem: StartupProblem, tol: float, x0: np.ndarray | None = None,
+              start: str = "neighbouring payload's optimum") -> dict:
+    """IPOPT, cold from the arm held still or warm from x0 (named by `start`), then the SLP polish
+    that decides convergence; the SLP's result with the start and IPOPT's record."""
     if x0 is None:
         ipopt = solve_upper(problem, tol=tol)
         if ipopt["status"] not in ("Solve_Succeeded", "Maximum_Iterations_Exceeded"):
@@ -481,7 +483,7 @@ def _optimise(problem: StartupProblem, tol: float, x0: np.ndarray | None = None)
     upper = solve_slp(problem, ipopt["x"], tol=SLP_TOL, radius=SLP_RADIUS, max_iter=SLP_MAX_ITER)
     log.info("SLP: chi %.6f, %s after %d it, %.1f s", upper["chi"], upper["status"], upper["iterations"],
              upper["wall_s"])
-    upper["start"] = "held still" if x0 is None else "neighbouring payload's optimum"
+    upper["start"] = "held still" if x0 is None else start
     upper["summary"] = (f"{upper['start']}: IPOPT {ipopt['status']} after {ipopt['iterations']} it; "
                         f"SLP {upper['status']} after {upper['iterations']} it")
     upper["iterations"] += ipopt["iterations"]
@@ -494,16 +496,28 @@ def limit_on_plant(make_plant: Callable[[], Plant], t: np.ndarray, q_d: np.ndarr
     """The bracketed start-up limit on plants made by `make_plant` (one for the inverse dynamics, a
     fresh one for the replay), for the reference rows (t, q_d) and bounds w1. With x0 (normalised
     errors of a neighbouring payload's optimum) the solver starts there and falls back to the cold
-    start only when that does not converge; multistart runs both and keeps the better."""
+    start only when that does not converge; multistart runs both and keeps the better. When no
+    start converged, IPOPT restarts from the best point found and the SLP polishes again."""
     _check_window(t_u, t_end)
     plant = make_plant()
     noisy = plant.options.q_noise_std > 0 or plant.options.dq_noise_std > 0
     plant.reset(q_d[0], payload_kg=payload_kg)
     problem = StartupProblem(plant, t, q_d, w1, t_u, t_end)
     start = time.perf_counter()
+    def restart() -> None:
+        # the SLP can crawl along a curved valley (Case 1 at 1.2 kg): IPOPT's quasi-Newton steps
+        # from the best point so far follow it, and the SLP then certifies the end
+        closest = min(runs, key=lambda r: r["chi"] + r["violation"])
+        runs.append(_optimise(problem, tol, closest["x"], start="restart from the best point"))
+
+    converged = lambda: any(r["converged"] for r in runs)  # noqa: E731
     runs = [] if x0 is None else [_optimise(problem, tol, np.asarray(x0, float))]
-    if multistart or not runs or not runs[0]["converged"]:
+    if runs and not converged():
+        restart()
+    if multistart or not converged():
         runs.append(_optimise(problem, tol))
+        if not converged():
+            restart()
     best = min(runs, key=lambda r: (not r["converged"], r["chi"]))
     tau_cmd = problem.commands(problem.torques(best["x"]))
     fresh = make_plant()

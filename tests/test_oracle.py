@@ -64,7 +64,9 @@ def test_single_joint_reaches_the_closed_form_limit(delay):
     assert abs(expected - 0.5) <= V_REF * DT / W1
     assert limit.converged, limit.status
     assert limit.upper == pytest.approx(expected, rel=1e-5)
-    assert limit.lower == pytest.approx(expected, rel=1e-5)  # one joint: the relaxation is exact
+    # constant inertia, no gravity moment: the dynamics are affine, the problem an LP, the bound exact
+    assert limit.lower_method.startswith("exact"), limit.lower_method
+    assert limit.lower == pytest.approx(expected, rel=1e-5)
     assert limit.lower <= limit.upper + 1e-9
 
 
@@ -90,6 +92,64 @@ def test_replayed_optimum_matches_the_reported_value():
     # judged from t = 0 the limit is the start-up lag; t_u = 0.1 s leaves the joint time to catch up
     from_start = oracle.limit_on_plant(lambda: joint_plant(options), t, q_d, [W1], t_u=0.0, t_end=0.3)
     assert limit.upper < 0.5 * from_start.upper
+
+
+# The same link turning about a horizontal axis with its mass 0.1 m out (0.98 N m of gravity against
+# 2 N m of motor at the start): gravity's moment changes with the angle, so the dynamics are not affine
+# and no cheap valid lower bound is claimed.
+PENDULUM_XML = JOINT_XML.replace('axis="0 0 1"', 'axis="0 -1 0"').replace('inertial pos="0 0 0"', 'inertial pos="0.1 0 0"')
+
+
+def test_nonlinear_arm_gets_a_valid_lower_bound_below_the_upper():
+    t, q_d = ramp(0.2)
+    plant = lambda: Plant(mujoco.MjModel.from_xml_string(PENDULUM_XML))  # noqa: E731
+    limit = oracle.limit_on_plant(plant, t, q_d, [W1], t_u=0.05, t_end=0.2)
+    assert limit.converged, limit.status
+    assert limit.lower_method.startswith("none") and limit.lower == 0.0
+    assert 0.0 < limit.upper and limit.lower <= limit.upper
+    # gravity fights the start (the reference raises the link from horizontal): a higher limit than without
+    free = oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.05, t_end=0.2)
+    assert limit.upper > free.upper
+
+
+def test_warm_start_from_a_neighbouring_optimum_converges_to_the_same_limit():
+    """Continuation: a start near the optimum (as a neighbouring payload's is) converges without the
+    cold start; multistart runs both and records their values, which agree on this convex problem."""
+    t, q_d = ramp(0.3)
+    cold = oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.3)
+    x_opt = oracle.replay_errors(joint_plant(), cold.tau_cmd, q_d, np.array([W1]), 0.0)[1:].ravel()
+    x0 = x_opt + 0.02 * np.random.default_rng(0).standard_normal(x_opt.size)
+    warm = oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.3, x0=x0)
+    assert [s["start"] for s in warm.starts] == ["neighbouring payload's optimum"]
+    assert warm.converged and warm.upper == pytest.approx(cold.upper, rel=1e-6)
+    both = oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.3, x0=x0, multistart=True)
+    assert len(both.starts) == 2 and all(s["converged"] for s in both.starts)
+    assert both.starts[0]["value"] == pytest.approx(both.starts[1]["value"], rel=1e-6)
+
+
+def test_payloads_are_solved_heaviest_first_each_warm_from_the_last(tmp_path, monkeypatch):
+    """physical_limits on Case 1 with the solver replaced by a recorder: the heaviest payload cold,
+    every lighter one warm from the one before, results in the caller's order and cached; a payload
+    asked for later starts from the nearest cached one."""
+    monkeypatch.setenv("PPC_GYM_CACHE", str(tmp_path))
+    calls = []
+
+    def fake_limit(make_plant, t, q_d, w1, payload_kg, t_u, t_end, x0=None, multistart=False):
+        calls.append((payload_kg, x0 is not None))
+        n, steps = len(w1), int(round(t_end / make_plant().dt))
+        return oracle.Limit(lower=0.0, upper=payload_kg / 10, solver_value=payload_kg / 10, converged=True,
+                            status="recorded", iterations=0, wall_s=0.0, t_u=t_u, t_end=t_end,
+                            payload_kg=payload_kg, joints=[], upper_per_joint=[], predicted_decrease=0.0,
+                            tau_cmd=np.zeros((steps, n)))
+
+    monkeypatch.setattr(oracle, "limit_on_plant", fake_limit)
+    limits = oracle.physical_limits("case1", [0.0, 2.2, 1.2])
+    assert [lim.payload_kg for lim in limits] == [0.0, 2.2, 1.2]
+    assert calls == [(2.2, False), (1.2, True), (0.0, True)]
+    assert oracle.physical_limits("case1", [1.2, 0.0])[0].upper == pytest.approx(0.12)
+    assert len(calls) == 3  # read from the cache
+    oracle.physical_limit("case1", 1.8)
+    assert calls[-1] == (1.8, True)  # warm from a cached neighbour
 
 
 def test_limit_is_cached_per_inputs(tmp_path, monkeypatch):
@@ -146,11 +206,14 @@ def test_comparison_carries_the_limit_row_and_draws_it(tmp_path, monkeypatch):
     assert [r["variant"] for r in board] == ["ideal", "delay"]
     assert all(r["tuner"] == "limit" for r in board)
     assert board[0]["worst_held_out"] == 0.5 and board[0]["worst_train"] == 0.4
+    assert board[0]["worst_held_out_min"] == 0.25 and board[0]["worst_held_out_max"] == 0.5  # both bounds
     assert set(comparison.LEADERBOARD_FIELDS) <= set(board[0])
-    assert "limit" in comparison.markdown(board, settings)
+    assert "| limit | 0.500 [lower bound 0.250] |" in comparison.markdown(board, settings)
     assert len(json.loads((tmp_path / "limit.json").read_text())) == 8
     fig, ax = plt.subplots()
     comparison._draw_limit(ax, tmp_path, "delay")
     line = [ln for ln in ax.get_lines() if ln.get_label().startswith("physical limit")]
     assert len(line) == 1 and list(line[0].get_ydata()) == [0.01, 0.05, 0.4, 0.5]
+    lower = [ln for ln in ax.get_lines() if ln.get_label().startswith("its proven lower bound")]
+    assert len(lower) == 1 and list(lower[0].get_ydata()) == [0.005, 0.025, 0.2, 0.25]
     plt.close(fig)
