@@ -496,7 +496,7 @@ def _task_gains(task: Task) -> dict:
 def _cut(reference: Reference, duration_s: float | None) -> Reference:
     if duration_s is None:
         return reference
-    number(duration_s, "duration_s (s)", low=0.0, low_open=True)
+    number(duration_s, "duration_s (s, at least one control period)", low=reference.dt)  # a run of no step is none
     keep = reference.t <= duration_s + 0.5 * reference.dt
     return Reference(t=reference.t[keep], q=reference.q[keep], dq=reference.dq[keep])
 
