@@ -163,6 +163,23 @@ class TaskFile(Settings):
     trajectory: TrajectorySettings = TrajectorySettings()
 
 
+class GenericEnvFile(Settings):
+    """The generic env's file in envs/ (`generic: true`): no task of its own, only gym.make's defaults."""
+
+    id: str
+    generic: Literal[True]
+    description: str = ""
+    kwargs: dict = {}  # keyword defaults of gym.make (the env checks them)
+
+
+def env_file(path: Path) -> TaskFile | GenericEnvFile:
+    """A file of envs/, checked: the generic env's, or a task's."""
+    raw = read_yaml(path)
+    if isinstance(raw, dict) and raw.get("generic"):
+        return GenericEnvFile.from_dict(raw, str(path))
+    return task_from_dict(raw, str(path))
+
+
 def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
     f = TaskFile.from_dict(raw, source)
     case_gains = {case: getattr(f, f"gains_{case}") for case in CASES if getattr(f, f"gains_{case}")}
@@ -224,13 +241,10 @@ def load_task(name: str) -> Task:
     path = Path(name) if Path(name).suffix in (".yaml", ".yml") else files.get(name)
     if path is None or not path.exists():
         raise ValueError(f"unknown task {name!r}; expected one of {sorted(CASES)} or {sorted(files)}")
-    raw = read_yaml(path)
-    if not isinstance(raw, dict):
-        raise SettingsError(str(path), None, "a mapping of keys to values (a task file)", raw)
-    if raw.get("generic"):
-        raise ValueError(f"{raw.get('id', name)} is the generic env and has no task of its own: use "
-                         f"gym.make({raw.get('id', name)!r}, model_xml=..., reference=..., w1=...)")
-    task = task_from_dict(raw, str(path))
+    task = env_file(path)
+    if isinstance(task, GenericEnvFile):
+        raise ValueError(f"{task.id} is the generic env and has no task of its own: use "
+                         f"gym.make({task.id!r}, model_xml=..., reference=..., w1=...)")
     if payload is not None:
         task = replace(task, payload_kg=payload, case=case)
     if task.case in task.case_gains:

@@ -142,3 +142,13 @@ def test_the_payload_limit_is_the_tasks_not_baxters():
     arm = str(Path(__file__).parent / "assets" / "three_link_arm.xml")  # no payload body: it carries none
     with pytest.raises(ValueError, match=r"payload_kg .* must be a finite number in \[0, 0\], got 0.5"):
         gym.make("PPCTracking-v0", model_xml=arm, reference={"t": t, "q_d": q_d[:, :3]}, w1=0.1, payload_kg=0.5)
+
+
+def test_every_file_of_envs_is_checked_the_generic_envs_too(tmp_path):
+    from ppc_gym.tasks import GenericEnvFile, Task, env_file, task_files
+
+    kinds = {name: type(env_file(path)) for name, path in task_files().items()}
+    assert kinds.pop("PPCTracking-v0") is GenericEnvFile and set(kinds.values()) == {Task}
+    body = _shipped("envs", "PPCTracking-v0.yaml")
+    path = _file(tmp_path, "generic.yaml", {**body, "kwarg": {"decision": "step"}})
+    assert _error(env_file, path) == f"{path}: unknown key 'kwarg'; known: ['description', 'generic', 'id', 'kwargs']"

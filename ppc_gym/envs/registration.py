@@ -6,16 +6,18 @@ A task file (model, joints, reference, bounds) registers an env on that task. A 
 from __future__ import annotations
 
 import gymnasium as gym
-import yaml
 
 ENTRY_POINT = "ppc_gym.envs.tracking:PPCTrackingEnv"
 
 
 def env_kwargs(path) -> dict:
-    """The gym.make defaults of the id defined by the file at path."""
-    raw = yaml.safe_load(path.read_text()) or {}
-    if raw.get("generic"):
-        return dict(raw.get("kwargs") or {})
+    """The gym.make defaults of the id defined by the file at path (a task file is checked when made)."""
+    from ppc_gym.config import read_yaml
+    from ppc_gym.tasks import GenericEnvFile
+
+    raw = read_yaml(path)
+    if isinstance(raw, dict) and raw.get("generic"):
+        return dict(GenericEnvFile.from_dict(raw, str(path)).kwargs)
     return {"task": path.stem}
 
 
