@@ -266,6 +266,16 @@ def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_pat
     assert results["completed"] and results["duration_s"] == pytest.approx(10.0)  # judged on the whole run
 
 
+def test_unsafe_training_episodes_are_counted_by_each_rule():
+    from ppc_gym.tuning.rl_report import unsafe_counts
+
+    counts = unsafe_counts([0, 5, 12, 150, 400], [0, 3, 0, 0, 0], budget=10)
+    assert counts["episodes"] == 5 and counts["any_step"] == 4
+    assert counts["over_budget_or_bound"] == 4  # 5 steps but a broken bound, 12, 150, 400
+    assert counts["bound"] == 1 and counts["over_100"] == 2 and counts["over_300"] == 1
+    assert counts["mean_cost"] == pytest.approx(113.4)
+
+
 # ----- shipped policies --------------------------------------------------------------------------------------
 SHIPPED_SEEDS = sorted(int(p.stem.rsplit("seed", 1)[1]) for p in policies_dir().glob("ppo_lag_case1_seed*.json"))
 
@@ -339,6 +349,18 @@ def test_shipped_policy_refuses_other_training_payloads():
     problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.1, 2.2), budget_sim_s=600.0, seed=0)
     with pytest.raises(ValueError, match="trained on payloads 0-1.8 kg.*0-2.2 kg"):
         ShippedRL().tune(problem)
+
+
+@pytest.mark.slow
+def test_a_simulated_seconds_budget_makes_training_reproducible(tmp_path):
+    """Same seed, same simulated-seconds budget: the same policy (two processes, SubprocVecEnv)."""
+    config = load_rl_config("ppo_lag_case1")
+    config.update(sim_budget_s=120.0, eval_payloads=[], progress_payloads=[1.8], eval_freq=1000)
+    models = [train(config, tmp_path / f"run{i}", progress=False, seed=3) for i in (0, 1)]
+    records = [json.loads((tmp_path / f"run{i}" / "training.json").read_text()) for i in (0, 1)]
+    assert records[0]["timesteps"] == records[1]["timesteps"] and records[0]["episode_costs"] == records[1]["episode_costs"]
+    for a, b in zip(models[0].policy.parameters(), models[1].policy.parameters()):
+        assert np.array_equal(a.detach().numpy(), b.detach().numpy())
 
 
 @pytest.mark.slow
