@@ -236,6 +236,10 @@ def test_shipped_policies_are_found_by_task_and_tuning_plant():
                             plant_options=PlantOptions(command_delay=True))
     with pytest.raises(ValueError, match="no RL policy is shipped for task case1 tuned on the delay plant"):
         ShippedRL().tune(problem)
+    shelf = TuningProblem(task=load_task("case2"), train_payloads=(0.0, 1.8), budget_sim_s=600.0,
+                          plant_options=PlantOptions(command_delay=True), seed=1)
+    with pytest.raises(ValueError, match=r"shipped for seeds \[0\], not seed 1; run the comparison with --seeds 0"):
+        ShippedRL().tune(shelf)
 
 
 # ----- a short training run --------------------------------------------------------------------------------

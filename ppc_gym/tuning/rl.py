@@ -629,6 +629,10 @@ class ShippedRL:
         if name is None:
             raise ValueError(f"no RL policy is shipped for task {problem.task.name} tuned on the "
                              f"{plant_variant(problem.plant_options)} plant; shipped for (task, plant) {sorted(SHIPPED)}")
+        seeds = sorted(int(p.stem.rsplit("_seed", 1)[1]) for p in policies_dir().glob(f"{name}_seed*.json"))
+        if problem.seed not in seeds:
+            raise ValueError(f"the {name} policy is shipped for seeds {seeds}, not seed {problem.seed}; "
+                             f"run the comparison with --seeds {','.join(map(str, seeds))}")
         shipped = ShippedPolicy(name, problem.seed)
         record = shipped.record
         wanted = [min(problem.train_payloads), max(problem.train_payloads)]
