@@ -26,10 +26,6 @@ SHELF_WRONG = [[0.29169965699270034, -1.2339498996326463, 0.24228513115451153, 1
                 0.04216566545072842, -0.5892731431581397, -0.16016218752392392]]
 
 
-NOT_FIXED = pytest.mark.xfail(strict=True, reason=(
-    "FCL's default manager callback measures obstacle-first; the both-orders fix changes w1 by 1e-7 rad and, "
-    "with a fresh cache, the command-delay shelf figure (0.505 -> 0.498): awaiting the lead's decision"))
-
 
 def _sampled_capsule_distance(model, data, capsule: int, other: int) -> float:
     """Distance of a capsule to a box or cylinder: its axis at 20001 points, each point's exact distance."""
@@ -76,14 +72,12 @@ def _assert_true_distances(world, Q):
     return compared
 
 
-@NOT_FIXED
 def test_mesh_arm_distances_are_the_true_ones_whatever_the_argument_order():
     world = CollisionWorld(MESH_ARM, ["shoulder", "elbow"])
     Q = np.vstack([MESH_ARM_WRONG, np.random.default_rng(0).uniform(-2.5, 2.5, (300, 2))])
     assert _assert_true_distances(world, Q) > 500
 
 
-@NOT_FIXED
 def test_shelf_distances_are_the_true_ones_whatever_the_argument_order():
     task = load_task("case2")
     world = CollisionWorld.from_task(task)

@@ -44,7 +44,7 @@ def test_shelf_with_command_delay_tells_the_papers_pid_story(tmp_path):
     rows = rows_by(compare("case2", ["ppc", "pid"], [0.0], tmp_path, figures=False,
                            options=PlantOptions(command_delay=True)))
     ppc, pid = rows["ppc", 0.0], rows["pid", 0.0]
-    assert round(max(ppc["max_error_ratio"]), 3) == 0.509 and not ppc["collision"]
+    assert round(max(ppc["max_error_ratio"]), 3) == 0.498 and not ppc["collision"]
     assert round(max(pid["max_error_ratio"]), 3) == 1.098
     assert (round(pid["rmste"][0], 4), round(pid["rmste"][2], 4)) == (0.0188, 0.0244)
 

@@ -118,6 +118,20 @@ def _manager(objects) -> fcl.DynamicAABBTreeCollisionManager:
     return manager
 
 
+def _distance_both_orders(o1, o2, cdata) -> tuple[bool, float]:
+    """fcl.defaultDistanceCallback, but each candidate pair is measured in both argument orders and
+    the smaller kept. FCL's GJK (libccd) stops early on some capsule-box and capsule-cylinder pairs
+    in one order or the other: up to 4 cm too far on the Baxter shelf, 1.2 cm on the mesh-link arm
+    (tests/test_fcl_distance_order.py). Each result is the length of a point of the Minkowski
+    difference, so never below the true distance: the smaller of the two is the right one."""
+    result = cdata.result
+    if cdata.done:
+        return True, result.min_distance
+    fcl.distance(o1, o2, cdata.request, result)  # result keeps the smaller distance and its pair
+    fcl.distance(o2, o1, cdata.request, result)
+    return result.min_distance <= 0 or cdata.done, result.min_distance
+
+
 def _collides_with(model, g1: int, g2: int) -> bool:
     """MuJoCo's contype/conaffinity rule, so FCL checks the pairs that MuJoCo checks."""
     return bool((model.geom_contype[g1] & model.geom_conaffinity[g2])
@@ -289,7 +303,7 @@ class CollisionWorld(SceneWorld):
 
     def _fcl_link_distance(self, i: int) -> tuple[float, str]:
         data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
-        self._obstacles_of_link[i].distance(self._links[i], data, fcl.defaultDistanceCallback)
+        self._obstacles_of_link[i].distance(self._links[i], data, _distance_both_orders)
         res = data.result
         other = res.o2 if res.o1 is self._link_shapes[i] else res.o1
         return float(res.min_distance), self._obstacle_of.get(id(other), "?")

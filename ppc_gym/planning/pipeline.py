@@ -20,7 +20,7 @@ from ppc_gym.data import data_file
 from ppc_gym.planning.settings import TrajectorySettings
 from ppc_gym.planning.trajectory import Reference, time_parameterise
 
-CACHE_VERSION = 1  # bump when the pipeline's algorithm changes what it returns
+CACHE_VERSION = 2  # bump when the pipeline's algorithm changes what it returns
 
 
 def cache_dir() -> Path:
