@@ -690,7 +690,7 @@ def limit_rows(task_name: str, payloads, variants, t_u: float = T_U, t_end: floa
             rows.append({"tuner": "limit", "variant": variant, "payload_kg": float(payload),
                          "worst_error_ratio": limit.upper, "lower": limit.lower, "upper": limit.upper,
                          "gap": limit.gap, "converged": limit.converged, "window_s": [t_u, t_end],
-                         "noise_ignored": limit.noise_ignored})
+                         "noise_ignored": VARIANTS[variant].q_noise_std > 0 or VARIANTS[variant].dq_noise_std > 0})
     return rows
 
 
