@@ -232,13 +232,13 @@ def bounds_figures(task, with_fcl: bool) -> dict:
     from ppc_gym.planning.planner import plan_reproducibly
 
     bounds_s = task.bounds
-    plan = plan_reproducibly(task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"],
+    plan = plan_reproducibly(task.scene, task.joints, task.start, task.goal,
                              task.planner.model_copy(update={"collision": "mujoco"}))
     cache_q, cache_d = plan.cache.arrays()
     reference = task.reference(1e-3)
     out = {}
     for backend in ("mujoco", "fcl") if with_fcl else ("mujoco",):
-        world = collision_world(backend, task.extra["scene"], task.joints)
+        world = collision_world(backend, task.scene, task.joints)
         world.min_distance(reference.q[0])  # load and compile outside the timing
         start = time.perf_counter()
         w, _ = search_bounds(world, cache_q, cache_d, plan.path, bounds_s)
@@ -254,7 +254,7 @@ def _plan_in_fresh_process(task, settings):
     from ppc_gym.planning.planner import plan_in_process
 
     with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
-        return pool.submit(plan_in_process, task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"],
+        return pool.submit(plan_in_process, task.scene, task.joints, task.start, task.goal,
                            settings).result()
 
 

@@ -34,8 +34,8 @@ def planning_times(task, seeds: int, algorithm: str | None) -> list[float]:
     for seed in range(seeds):
         s = settings.model_copy(update={"seed": seed})
         with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
-            result = pool.submit(plan_in_process, task.extra["scene"], task.joints, task.extra["start"],
-                                 task.extra["goal"], s).result()
+            result = pool.submit(plan_in_process, task.scene, task.joints, task.start,
+                                 task.goal, s).result()
         times.append(result.planning_time_s)
         print(f"  seed {seed}: {result.planning_time_s:.2f} s, {len(result.cache)} states checked, "
               f"{len(result.path)} waypoints")
@@ -62,11 +62,11 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     task = load_task(args.task)
 
-    print(f"1. planning on {task.extra['scene']} ({args.algorithm or task.planner.algorithm}):")
+    print(f"1. planning on {task.scene} ({args.algorithm or task.planner.algorithm}):")
     times = planning_times(task, args.seeds, args.algorithm)
     print(f"   median {np.median(times):.2f} s, min {min(times):.2f}, max {max(times):.2f} over {len(times)} seeds")
 
-    plan = plan_in_process(task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"], task.planner)
+    plan = plan_in_process(task.scene, task.joints, task.start, task.goal, task.planner)
     world = CollisionWorld.from_task(task)
     cq, cd = plan.cache.arrays()
     q_c, d_c = closest_configurations(cq, cd, plan.path, 1, 0.05)[0]
@@ -82,9 +82,9 @@ def main(argv=None) -> int:
     if not args.no_pointcloud:
         from ppc_gym.planning.pointcloud import depth_points, point_cloud_world
 
-        points = depth_points(task.extra["scene"], task.joints, q=task.extra["start"])
+        points = depth_points(task.scene, task.joints, q=task.start)
         for res in (0.02, 0.01):
-            cloud = point_cloud_world(task.extra["scene"], task.joints, points, res, kind="boxes")
+            cloud = point_cloud_world(task.scene, task.joints, points, res, kind="boxes")
             s = BoundsSettings(samples=300)
             e_pc, _ = per_joint_limits(cloud, q_c, s)
             w_pc = monte_carlo_box(cloud, q_c, e_pc, s, np.random.default_rng(0)).w

@@ -91,7 +91,7 @@ def results_from_trace(task: Task, trace: Trace, plant: Plant, controller, w1, l
 
 def clearance_along(task: Task, trace: Trace, every: int = 10) -> np.ndarray | None:
     """Arm-obstacle distance along the run (every `every` steps, NaN between), for scenes with obstacles."""
-    if not task.extra.get("scene"):
+    if not task.scene:
         return None
     from ppc_gym.planning.collision import CollisionWorld
 

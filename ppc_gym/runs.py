@@ -35,7 +35,7 @@ def _run_into(task, gain_set, out, payload, seed, progress, label, options, figu
         arrays = trace.arrays()
         plots.errors_with_bounds([(results, arrays)], Path(out) / "errors.png")
         plots.reference_vs_actual(results, arrays, Path(out) / "tracking.png")
-        if task.extra.get("scene"):  # the arm in the shelf (paper's Figure 10) and the hand path (6c)
+        if task.scene:  # the arm in the shelf (paper's Figure 10) and the hand path (6c)
             from ppc_gym.planning.figures import shelf_figures
 
             shelf_figures(task, out, run_q=trace.q)

@@ -42,7 +42,9 @@ class Task:
     speed_limit: list | None = None
     description: str = ""
     case: str | None = None
-    extra: dict = field(default_factory=dict)  # scene, start, goal of a planned reference
+    scene: str | None = None  # the MJCF scene a planned reference avoids (its model, else)
+    start: list | None = None  # joint configuration where the planned path starts, rad
+    goal: list | None = None  # ... and where it ends
     case_gains: dict = field(default_factory=dict)  # case -> {controller: gain set}, over `gains`
     max_payload_kg: float = math.inf  # the arm's rated payload (Baxter's is in its task files)
     planner: PlannerSettings = field(default_factory=PlannerSettings)
@@ -187,12 +189,11 @@ def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
     payload_limit = math.inf if f.max_payload_kg is None else f.max_payload_kg
     if f.payload_kg > payload_limit:
         raise SettingsError(source, "payload_kg", f"a mass in [0, {payload_limit:g}] kg (max_payload_kg)", f.payload_kg)
-    extra = {k: getattr(f, k) for k in ("scene", "start", "goal") if getattr(f, k) is not None}
     return Task(id=f.id, model=f.model, joints=list(f.joints), labels=list(f.labels or f.joints),
                 duration_s=None if f.duration_s == "auto" else f.duration_s,
                 reference_spec=f.reference.model_dump(), w1_spec=f.w1, payload_kg=f.payload_kg,
                 gains=dict(f.gains), speed_limit=f.speed_limit, description=f.description, case=f.case,
-                extra=extra, case_gains=case_gains, max_payload_kg=payload_limit,
+                scene=f.scene, start=f.start, goal=f.goal, case_gains=case_gains, max_payload_kg=payload_limit,
                 planner=f.planner, bounds=f.bounds, trajectory=f.trajectory)
 
 

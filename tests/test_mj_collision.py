@@ -53,7 +53,7 @@ def test_compiled_monte_carlo_equals_its_python_loop(shelf):
                 raise AttributeError(key)
             return getattr(mj_world, key)
 
-    q_c = np.asarray(task.extra["start"], float)
+    q_c = np.asarray(task.start, float)
     e_m = np.full(task.n, 0.3)
     s = BoundsSettings(samples=400)
     fast = monte_carlo_box(mj_world, q_c, e_m, s, np.random.default_rng(4))
@@ -68,7 +68,7 @@ def test_both_worlds_plan_the_same_rrtconnect_path_and_give_the_same_boxes(shelf
     task, fcl_world, mj_world = shelf
     planner_s, bounds_s = task.planner, task.bounds
     assert planner_s.algorithm == "rrtconnect" and planner_s.collision == "fcl"
-    args = (task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"])
+    args = (task.scene, task.joints, task.start, task.goal)
     plan_fcl = plan_reproducibly(*args, planner_s)
     plan_mj = plan_reproducibly(*args, planner_s.model_copy(update={"collision": "mujoco"}))
     np.testing.assert_array_equal(plan_mj.path, plan_fcl.path)
@@ -94,4 +94,4 @@ def test_collision_setting_is_validated_and_keyed():
     with pytest.raises(ValueError, match="planner: key 'collision': expected 'fcl' or 'mujoco', given 'bullet'"):
         PlannerSettings.from_dict({"collision": "bullet"}, "planner")
     with pytest.raises(ValueError, match="collision backend must be 'fcl' or 'mujoco', got 'ode'"):
-        collision_world("ode", task.extra["scene"], task.joints)
+        collision_world("ode", task.scene, task.joints)

@@ -154,8 +154,8 @@ def test_case2_pipeline_small_budget(case2_small):
     ref, w1, report = out["reference"], out["w1"], out["report"]
     json.dumps(report, allow_nan=False)
     assert w1.shape == (7,) and np.all(w1 > 0) and np.all(w1 <= 0.5)
-    np.testing.assert_allclose(ref.q[0], task.extra["start"], atol=1e-9)
-    np.testing.assert_allclose(ref.q[-1], task.extra["goal"], atol=1e-6)
+    np.testing.assert_allclose(ref.q[0], task.start, atol=1e-9)
+    np.testing.assert_allclose(ref.q[-1], task.goal, atol=1e-6)
     assert np.all(ref.dq[0] == 0) and np.all(np.abs(ref.dq[-1]) < 1e-9)
     assert np.all(np.abs(ref.dq).max(axis=0) <= np.asarray(task.speed_limit) + 1e-6)
     assert np.abs(np.diff(ref.dq, axis=0)).max() / ref.dt <= 2.0 * 1.05  # acceleration limit

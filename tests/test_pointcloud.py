@@ -12,7 +12,7 @@ from ppc_gym.tasks import load_task
 @pytest.fixture(scope="module")
 def shelf():
     task = load_task("case2")
-    points = depth_points(task.extra["scene"], task.joints, task.extra["start"])
+    points = depth_points(task.scene, task.joints, task.start)
     return task, points
 
 
@@ -26,7 +26,7 @@ def _distance_to_obstacles(world: CollisionWorld, p) -> float:
 def test_depth_points_lie_on_the_obstacles(shelf):
     task, points = shelf
     assert len(points) > 1000
-    exact = CollisionWorld(task.extra["scene"], task.joints)
+    exact = CollisionWorld(task.scene, task.joints)
     sample = points[np.random.default_rng(0).choice(len(points), 200, replace=False)]
     distances = np.array([_distance_to_obstacles(exact, p) for p in sample])
     assert np.percentile(distances, 95) < 0.01  # depth quantisation at up to 2 m: millimetres
@@ -35,4 +35,4 @@ def test_depth_points_lie_on_the_obstacles(shelf):
 def test_empty_cloud_is_a_clear_error():
     task = load_task("case2")
     with pytest.raises(ValueError, match="empty"):
-        point_cloud_world(task.extra["scene"], task.joints, np.zeros((0, 3)))
+        point_cloud_world(task.scene, task.joints, np.zeros((0, 3)))

@@ -164,7 +164,7 @@ class PPCTrackingEnv(gym.Env):
         self.halt_limit = None if halt_limit is None else vector(halt_limit, "halt_limit (rad)", n, low=0.0,
                                                                  low_open=True, broadcast=True)
         self.record_trace = bool(record_trace)
-        self.clearance = Clearance(self.plant, self.task.extra.get("scene") or self.task.model)
+        self.clearance = Clearance(self.plant, self.task.scene or self.task.model)
         self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (7 * n + 2,), np.float32)
         self.render_mode, self._width, self._height, self._renderer = render_mode, int(width), int(height), None

@@ -154,8 +154,8 @@ class SceneWorld:
 
     @classmethod
     def from_task(cls, task, margin: float = 0.0):
-        """The world of a task's scene (task.extra["scene"], else its model) in its joints."""
-        scene = task.extra.get("scene") or task.model
+        """The world of a task's scene (task.scene, else its model) in its joints."""
+        scene = task.scene or task.model
         return cls(scene, task.joints, margin=margin)
 
     def _joint_id(self, name: str) -> int:

@@ -135,7 +135,7 @@ def _save(fig, path) -> Path:
 def shelf_figures(task, out_dir: str | Path, run_q=None, dt: float = 1e-3) -> list[Path]:
     """Both figures for a planned task (its reference; a run's q overlaid when given)."""
     ref = task.reference(dt)
-    scene = task.extra.get("scene") or task.model
+    scene = task.scene or task.model
     T = ref.duration
     instants = np.linspace(0.0, T, 6)
     out = Path(out_dir)

@@ -54,10 +54,10 @@ def cache_key(task, dt: float) -> str:
     planner, bounds, traj = task.planner, task.bounds, task.trajectory
     blob = {
         "version": CACHE_VERSION,
-        "scene": [hashlib.sha256(f.read_bytes()).hexdigest() for f in scene_files(task.extra["scene"])],
+        "scene": [hashlib.sha256(f.read_bytes()).hexdigest() for f in scene_files(task.scene)],
         "joints": list(task.joints),
-        "start": np.asarray(task.extra["start"], float).tolist(),
-        "goal": np.asarray(task.extra["goal"], float).tolist(),
+        "start": np.asarray(task.start, float).tolist(),
+        "goal": np.asarray(task.goal, float).tolist(),
         "planner": _planner_key(planner), "bounds": bounds.model_dump(), "trajectory": traj.model_dump(),
         "speed_limit": _speed_limit(task).tolist(), "dt": float(dt),
     }
@@ -103,11 +103,11 @@ def compute(task, dt: float) -> dict:
     from ppc_gym.planning.planner import plan_reproducibly
 
     planner_s, bounds_s, traj_s = task.planner, task.bounds, task.trajectory
-    world = collision_world(planner_s.collision, task.extra["scene"], task.joints)
+    world = collision_world(planner_s.collision, task.scene, task.joints)
     # the first use of a task takes tens of seconds; later ones read the cache
     stages = tqdm(total=4, desc=f"planning {task.id} (cached afterwards)", unit="stage", leave=False)
     stages.set_postfix_str("OMPL")
-    plan = plan_reproducibly(task.extra["scene"], task.joints, task.extra["start"], task.extra["goal"], planner_s)
+    plan = plan_reproducibly(task.scene, task.joints, task.start, task.goal, planner_s)
     stages.update()
     stages.set_postfix_str("trajectory")
     reference, waypoints, traj_clearance = certified_reference(world, plan.path, _speed_limit(task) * traj_s.speed_scale,
