@@ -145,3 +145,35 @@ def test_to_action_and_to_gains_of_stacked_gains_are_the_per_gain_statements():
             x = rng.uniform(-1.0, 1.0, 3 * n)
             for i, (g, value) in enumerate(space.to_gains(x).items()):
                 assert np.array_equal(value, space.value(g, x[i * n:(i + 1) * n]))
+
+
+@pytest.mark.parametrize("kind", ["float32", "int", "list"])
+def test_fast_path_takes_float32_actions_and_the_others_by_the_plain_checks(kind):
+    """SB3's float32 actions go the compiled way (PPCTrackingEnv._decide_fast), integer arrays and
+    lists the plain checks: either way the same steps as the plain path, pickled byte for byte."""
+    import pickle
+
+    def episode(fast: bool) -> bytes:
+        env = gym.make("BaxterFreeSinePPC-v0", duration_s=0.6, terminate_on_domain_violation=False).unwrapped
+        env.fast = fast
+        rng = np.random.default_rng(5)
+        steps, done = [env.reset(seed=5)], False
+        while not done:
+            x = rng.uniform(-1.3, 1.3, 3 * env.n)
+            action = {"float32": x.astype(np.float32), "int": np.rint(x).astype(int), "list": x.tolist()}[kind]
+            steps.append(env.step(action))
+            done = steps[-1][2] or steps[-1][3]
+        return pickle.dumps(steps)
+
+    assert episode(True) == episode(False)
+
+
+def test_fast_path_rejects_a_non_finite_action_as_the_plain_one_does():
+    env = gym.make("BaxterFreeSinePPC-v0", duration_s=0.2).unwrapped
+    assert env.fast
+    env.reset(seed=0)
+    action = np.zeros(3 * env.n, dtype=np.float32)
+    action[4] = np.nan
+    with pytest.raises(ValueError, match=r"action entries \[4\] are not finite"):
+        env.step(action)
+    env.step(np.zeros(3 * env.n))  # nothing changed: the episode goes on

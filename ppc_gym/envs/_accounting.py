@@ -210,3 +210,78 @@ def links_in_doubt(m_addr, d_addr, qpos, qpos_adr, q, ref_q, ref_d, reach, geoms
         ask[i] = ask[i] and near[i]
         doubt = doubt or ask[i]
     return doubt
+
+
+# ----- one env step in few calls (PPCTrackingEnv._decide_fast, _finish_fast): a numba call costs
+# about 0.2-0.5 us per argument to dispatch, a numpy call about 1 us, so the per-decision work is
+# gathered into three compiled calls around numpy's exp and log (numba's exp and log differ from
+# numpy's in the last bit on some values, so the action <-> gain maps keep numpy's).
+@njit(cache=True, nogil=True)
+def decide(action, qpos, qvel, qpos_adr, dof_adr, q_d, t, t_u, w1, log_low, log_span, x, exponent, alpha_dq, chi):
+    """The action's checks and the projection's inputs in one call: x, the action as float64 clipped
+    into [-1, 1]; exponent = log_low + 0.5 (x + 1) log_span, each gain's log (GainSpace.to_gains
+    before its exp); alpha_dq and chi of the true state now (as `transformed`). Returns -1 when some
+    entry is not finite (x and the rest unset: the caller raises), 1 when some |entry| > 1, else 0."""
+    clipped = 0
+    for i in range(action.size):
+        v = float(action[i])
+        if not np.isfinite(v):
+            return -1
+        if abs(v) > 1.0:
+            clipped = 1
+        x[i] = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+    for i in range(x.size):
+        exponent[i] = log_low[i] + 0.5 * (x[i] + 1.0) * log_span[i]
+    al = _alpha(t, t_u)
+    for j in range(q_d.size):
+        chi[j] = _chi(al * (qpos[qpos_adr[j]] - q_d[j]), w1[j])[0]
+        alpha_dq[j] = al * qvel[dof_adr[j]]
+    return clipped
+
+
+@njit(cache=True, nogil=True)
+def inadmissible(gains, alpha_dq, chi, margin, low, high, held, changed):
+    """GainSpace.project's test of the gains (a, c, w2 flat): changed[j] where |lambda2_j| / margin
+    > w2_j; held = the gains clipped into [low, high] (GainSpace.to_action before its log). Returns
+    whether any joint needs the projection."""
+    n = chi.size
+    any_changed = False
+    for j in range(n):
+        need = abs(_lambda2(alpha_dq[j], gains[j], chi[j])) / margin
+        changed[j] = need > gains[2 * n + j]
+        any_changed = any_changed or changed[j]
+    for i in range(gains.size):
+        v = gains[i]
+        held[i] = low[i] if v < low[i] else (high[i] if v > high[i] else v)
+    return any_changed
+
+
+@njit(cache=True, nogil=True)
+def finish(q, tau, saturated, q_d, dq_d, t, k0, k1, k, w1, effort_limit, effort_weight, t_u, sum_sq, max_ratio,
+           saturated_steps, rates, count, qpos, qvel, qpos_adr, dof_adr, gains, gain_logs, log_low, log_span, speed,
+           duration, limit, obs, figures):
+    """After a decision's physics steps: `account` of steps k0..k1-1, the observation at step k into
+    obs (`transformed` and `observation`, the gain coordinates from gain_logs = log of the gains held
+    in range, as GainSpace.to_action), and figures[0] = RMSTE, figures[1] = saturated fraction over
+    `count` steps (RunningFigures.rmste, saturation_fraction). Returns (sum of the cost rates, any
+    joint saturated, every entry of obs finite)."""
+    total, any_saturated = account(q, tau, saturated, q_d, t, k0, k1, w1, effort_limit, effort_weight, t_u,
+                                   sum_sq, max_ratio, saturated_steps, rates)
+    n = w1.size
+    q_now, dq_now = np.empty(n), np.empty(n)
+    for j in range(n):
+        q_now[j], dq_now[j] = qpos[qpos_adr[j]], qvel[dof_adr[j]]
+    alpha_dq, chi, lambda2 = np.empty(n), np.empty(n), np.empty(n)
+    al = transformed(q_now, dq_now, q_d[k], w1, gains[:n], t[k], t_u, alpha_dq, chi, lambda2)
+    coords = np.empty(3 * n)
+    for i in range(3 * n):
+        coords[i] = _clipped(2.0 * (gain_logs[i] - log_low[i]) / log_span[i] - 1.0, 1.0)
+    observation(q_now, dq_now, q_d[k], dq_d[k], w1, gains[2 * n:], lambda2, speed, coords, t[k] / duration, al,
+                limit, obs)
+    finite = True
+    for i in range(obs.size):
+        finite = finite and np.isfinite(obs[i])
+    for j in range(n):
+        figures[0, j] = np.sqrt(sum_sq[j] / count) if count else 0.0
+        figures[1, j] = saturated_steps[j] / count if count else saturated_steps[j]
+    return total, any_saturated, finite

@@ -175,6 +175,9 @@ class PPCTrackingEnv(gym.Env):
         self._kernels = _accounting_kernels()
         self.fast = self._kernels is not None
         self._rates = np.empty(self.loop.steps)  # the cost rate of each physics step of a decision
+        self._gain_logs = None  # fast path: log of the gains held in range (GainSpace.to_action's), per decision
+        if self.fast:
+            self._fast_constants()
         self._events = EventRule(t_u=self.t_u, stop_on_bound=self.terminate_on_bound,
                                  stop_on_domain=self.terminate_on_domain_violation, halt_limit=self.halt_limit)
 
@@ -262,9 +265,14 @@ class PPCTrackingEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self.loop.k >= self.loop.steps or self._stats.over:
             raise RuntimeError("the episode is over: call reset()")
-        x, clipped = self._validated(action)
-        x, projected = self._admissible(x)
-        self._gains = g = self.gain_space.to_gains(x)
+        decided = self._decide_fast(action) if self.fast else None
+        if decided is None:  # the plain path, and any action the fast one does not take (it raises here)
+            x, clipped = self._validated(action)
+            x, projected = self._admissible(x)
+            self._gains = g = self.gain_space.to_gains(x)
+            self._gain_logs = None  # _end_step takes the plain accounting too
+        else:
+            clipped, projected, g = decided
         # as law.set_gains(**g) without its checks (16 us a decision): to_gains gives finite, positive
         # float arrays of n entries by construction, which set_gains would keep as they are
         self.law.a, self.law.c, self.law.w2 = g["a"], g["c"], g["w2"]
@@ -275,9 +283,12 @@ class PPCTrackingEnv(gym.Env):
     def _end_step(self, decision: tuple, cause: str | None, counts: dict[str, int]):
         """The step's (obs, reward, terminated, truncated, info) after its physics steps ran."""
         clipped, projected, _, k0 = decision
-        reward = self._account(k0, cause)
-        obs = self._observation()
-        finite = bool(np.isfinite(obs).all())
+        if self.fast and self._gain_logs is not None:
+            reward, obs, finite = self._finish_fast(k0, cause)
+        else:
+            reward = self._account(k0, cause)
+            obs = self._observation()
+            finite = bool(np.isfinite(obs).all())
         if cause is None and not finite:
             cause, counts["unstable"] = "unstable", 1
             reward -= self.violation_penalty
@@ -285,7 +296,7 @@ class PPCTrackingEnv(gym.Env):
         truncated = not terminated and self.loop.k >= self.loop.steps
         self._stats.over = terminated or truncated
         self._stats.add_cost(counts)
-        info = self._info(clipped, projected, counts, cause)
+        info = self._info(clipped, projected, counts, cause, self._figures if self._gain_logs is not None else None)
         if self._stats.over:  # episode totals, as safe-RL loggers read them
             info["episode_cost"] = self._stats.cost_total
             info["episode_cost_parts"] = dict(self._stats.cost_parts)
@@ -333,6 +344,64 @@ class PPCTrackingEnv(gym.Env):
         al = self.law.alpha(float(self.reference.t[k]))
         chi = chi_at(al * (q - self.reference.q[k]), self.w1)
         return self.gain_space.project(x, al * dq, chi, self.domain_margin)
+
+    def _fast_constants(self) -> None:
+        """What _decide_fast and _finish_fast pass to the compiled calls, made once: the gain space's
+        (3, n) columns flat, the state's addresses, scratch arrays."""
+        n, p = self.n, self.plant
+        self._flat = tuple(np.ascontiguousarray(c).reshape(-1) for c in self.gain_space._stacked)  # low, high, log low, log span
+        self._adr = p.qpos_adr.astype(np.int64), p.dof_adr.astype(np.int64)
+        self._scratch = np.empty(3 * n), np.empty(3 * n), np.empty(n), np.empty(n), np.empty(3 * n)  # x, exponent, alpha dq, chi, held
+        self._figures = np.empty((2, n))  # RMSTE and saturated fraction of the episode so far
+        self._phase_scale = max(self.reference.duration, 1e-12)
+        self._fast_dtypes = (np.dtype(np.float64), np.dtype(np.float32))
+
+    def _decide_fast(self, action):
+        """_validated, _admissible and to_gains in two compiled calls and numpy's exp and log (the same
+        numbers): (clipped, projected, gains), or None for an action it does not take (not a float
+        ndarray of shape (3n,), or not finite: the plain path then raises the error)."""
+        if type(action) is not np.ndarray or action.shape != self.action_space.shape or \
+                action.dtype not in self._fast_dtypes:
+            return None
+        k = min(self.loop.k, self.loop.steps - 1)
+        (low, high, log_low, log_span), (x, exponent, alpha_dq, chi, held) = self._flat, self._scratch
+        data = self.plant.data
+        code = self._kernels.decide(action, data.qpos, data.qvel, *self._adr, self.reference.q[k],
+                                    float(self.reference.t[k]), self.t_u, self.w1, log_low, log_span, x, exponent,
+                                    alpha_dq, chi)
+        if code < 0:
+            return None
+        gains = np.exp(exponent)
+        projected = np.empty(self.n, dtype=bool)
+        if self._kernels.inadmissible(gains, alpha_dq, chi, self.domain_margin, low, high, held, projected):
+            x, projected = self.gain_space.project(x, alpha_dq, chi, self.domain_margin)
+            gains = np.exp(log_low + 0.5 * (x + 1.0) * log_span)  # to_gains, flat
+            held = np.clip(gains, low, high)
+        self._gain_logs = np.log(held)
+        n = self.n
+        self._gains = {"a": gains[:n], "c": gains[n:2 * n], "w2": gains[2 * n:]}
+        self._gain_array = gains
+        return code == 1, projected, self._gains
+
+    def _finish_fast(self, k0: int, cause: str | None) -> tuple[float, np.ndarray, bool]:
+        """_account and _observation in one compiled call (the same numbers): (reward, obs, finite);
+        fills self._figures for _info."""
+        s, loop, p = self._stats, self.loop, self.plant
+        k1 = loop.k
+        s.count += k1 - k0
+        obs = np.empty(7 * self.n + 2, dtype=np.float32)
+        total, saturated, finite = self._kernels.finish(
+            loop.records("q"), loop.records("tau"), loop.records("saturated"), self.reference.q, self.reference.dq,
+            self.reference.t, k0, k1, min(k1, loop.steps - 1), self.w1, p.effort_limit, self.effort_weight,
+            self.t_u, s.sum_sq, s.max_ratio, s.saturated_steps, self._rates, s.count, p.data.qpos, p.data.qvel,
+            *self._adr, self._gain_array, self._gain_logs, self._flat[2], self._flat[3], self.speed_scale,
+            self._phase_scale, OBS_CLIP, obs, self._figures)
+        s.saturated_last = bool(saturated)
+        s.min_clearance = self.clearance.running_min(s.min_clearance)
+        reward = -float(total) / self.decision_interval
+        if cause is not None:
+            reward -= self.violation_penalty
+        return reward, obs, bool(finite)
 
     def _run(self, steps: int) -> tuple[str | None, dict[str, int]]:
         """Physics steps until the decision ends or a termination cause; returns the cause and the
@@ -412,14 +481,23 @@ class PPCTrackingEnv(gym.Env):
                               [t / max(self.reference.duration, 1e-12), self.law.alpha(t)]])
         return np.clip(obs, -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
-    def _info(self, clipped: bool, projected: np.ndarray, counts: dict[str, int], cause: str | None) -> dict:
+    def _info(self, clipped: bool, projected: np.ndarray, counts: dict[str, int], cause: str | None,
+              figures: np.ndarray | None = None) -> dict:
+        """The step's info; figures: (RMSTE, saturated fraction) as _finish_fast computed them, else
+        computed here."""
         s = self._stats
         k = min(self.loop.k, self.loop.steps - 1)
-        return {"t": float(self.reference.t[k]), "gains": {g: v.tolist() for g, v in self._gains.items()},
+        if figures is None:
+            gains = {g: v.tolist() for g, v in self._gains.items()}
+            rmste, saturation = s.rmste(), s.saturation_fraction()
+        else:
+            gains = dict(zip(GAINS, self._gain_array.reshape(3, self.n).tolist()))
+            rmste, saturation = figures.tolist()
+        return {"t": float(self.reference.t[k]), "gains": gains,
                 "action_clipped": clipped, "projected": projected, "terminated_by": cause,
                 **cost_info(counts),
-                "rmste": s.rmste(), "max_error_ratio": s.max_ratio.tolist(), "min_clearance_m": s.min_clearance,
-                "saturation_fraction": s.saturation_fraction(), "saturated": s.saturated_last,
+                "rmste": rmste, "max_error_ratio": s.max_ratio.tolist(), "min_clearance_m": s.min_clearance,
+                "saturation_fraction": saturation, "saturated": s.saturated_last,
                 "payload_kg": s.payload_kg}
 
     # ----- helpers for users ----------------------------------------------------------------------------
