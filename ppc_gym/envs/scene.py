@@ -62,9 +62,9 @@ class Clearance:
         if self._ref_q is None or current is None or not current > 0.0:
             ask = np.ones(len(world.links), dtype=bool)
         elif self._pairs is not None:  # the three skip tests in one compiled call
-            kernels, pair_link, geom1, geom2, near = self._pairs
-            ask, d, m = np.empty(len(world.links), dtype=bool), world.data, world.model
-            if not kernels.links_in_doubt(m._address, d._address, d.qpos, world.qpos_adr.astype(np.int64), q,
+            kernels, pair_link, geom1, geom2, near, ask, qpos_adr = self._pairs
+            d, m = world.data, world.model
+            if not kernels.links_in_doubt(m._address, d._address, d.qpos, qpos_adr, q,
                                           self._ref_q, self._ref_d, self._reach, world.link_geoms, d.geom_xpos,
                                           d.geom_xmat, self._ref_x, self._ref_r, m.geom_rbound, pair_link, geom1,
                                           geom2, current + SKIP_MARGIN_M, current + MUJOCO_MARGIN_M, ask, near):
@@ -76,7 +76,10 @@ class Clearance:
                 ask &= ~(self._ref_d - self._moved(q) > floor)
             if not ask.any():
                 return current
-        world.pose(q)
+        if self._ref_q is None:
+            world.pose(q)
+        else:
+            _pose_links(world, q, np.flatnonzero(ask).tolist())
         if self._ref_q is None:
             links = len(world.links)
             self._ref_q, self._ref_d = np.zeros((links, q.size)), np.zeros(links)
@@ -103,8 +106,21 @@ class Clearance:
         return np.linalg.norm(x - self._ref_x, axis=1) + turn * world.model.geom_rbound[links]
 
 
+def _pose_links(world, q, links: list[int]) -> None:
+    """world.pose(q) for these links of a CollisionWorld only (8-15 us less for a link or two of a
+    Baxter arm): the FCL distance of a link reads its own object's pose alone, and every query of the
+    world's own poses the whole arm first."""
+    world.data.qpos[world.qpos_adr] = world.check_limits(q)
+    mujoco.mj_kinematics(world.model, world.data)
+    for i in links:
+        g = world.link_geoms[i]
+        world._links[i].setRotation(world.data.geom_xmat[g].reshape(3, 3))
+        world._links[i].setTranslation(world.data.geom_xpos[g])
+
+
 def _mujoco_pairs(world):
-    """(kernels, link index, link geom, obstacle geom, scratch) per pair FCL measures: every link
+    """(kernels, link index, link geom, obstacle geom, scratch, scratch, qpos addresses) per pair FCL
+    measures (the scratch arrays and int64 addresses made once, not at every decision): every link
     against every obstacle geom but the excluded pairs; None where numba is missing or an obstacle
     is not a geom of the model (a point cloud)."""
     try:
@@ -123,7 +139,8 @@ def _mujoco_pairs(world):
         return None
     pair_link, geom1, geom2 = (np.array(column) for column in zip(*rows))
     return (_accounting, pair_link.astype(np.int64), geom1.astype(np.int32), geom2.astype(np.int32),
-            np.zeros(len(world.links), dtype=bool))
+            np.zeros(len(world.links), dtype=bool), np.zeros(len(world.links), dtype=bool),
+            world.qpos_adr.astype(np.int64))
 
 
 def _reach_bounds(world) -> np.ndarray | None:
