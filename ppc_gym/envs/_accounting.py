@@ -285,3 +285,23 @@ def finish(q, tau, saturated, q_d, dq_d, t, k0, k1, k, w1, effort_limit, effort_
         figures[0, j] = np.sqrt(sum_sq[j] / count) if count else 0.0
         figures[1, j] = saturated_steps[j] / count if count else saturated_steps[j]
     return total, any_saturated, finite
+
+
+@njit(cache=True, nogil=True)
+def finish_and_skip(q, tau, saturated, q_d, dq_d, t, k0, k1, k, w1, effort_limit, effort_weight, t_u, sum_sq,
+                    max_ratio, saturated_steps, rates, count, qpos, qvel, qpos_adr, dof_adr, gains, gain_logs, log_low,
+                    log_span, speed, duration, limit, obs, figures, skip, floor, mj_floor):
+    """`finish`, then Clearance.running_min's skip test (`links_in_doubt`) on the plant's configuration
+    with skip = Clearance.compiled_skip's arguments: one call less a decision. Returns finish's three
+    values and whether some link is in doubt (skip's ask marks them)."""
+    total, any_saturated, finite = finish(q, tau, saturated, q_d, dq_d, t, k0, k1, k, w1, effort_limit, effort_weight,
+                                          t_u, sum_sq, max_ratio, saturated_steps, rates, count, qpos, qvel, qpos_adr,
+                                          dof_adr, gains, gain_logs, log_low, log_span, speed, duration, limit, obs,
+                                          figures)
+    q_now = np.empty(qpos_adr.size)
+    for j in range(qpos_adr.size):
+        q_now[j] = qpos[qpos_adr[j]]
+    doubt = links_in_doubt(skip[0], skip[1], skip[2], skip[3], q_now, skip[4], skip[5], skip[6], skip[7], skip[8],
+                           skip[9], skip[10], skip[11], skip[12], skip[13], skip[14], skip[15], floor, mj_floor,
+                           skip[16], skip[17])
+    return total, any_saturated, finite, doubt

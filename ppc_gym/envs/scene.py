@@ -40,6 +40,7 @@ class Clearance:
         self._reach = _reach_bounds(self.world)
         self._pairs = _mujoco_pairs(self.world) if self._reach is not None else None
         self._ref_q = self._ref_d = self._ref_x = self._ref_r = None  # per link: its last FCL query
+        self._skip_args = None  # compiled_skip's arguments, made once
 
     def min_distance(self) -> float | None:
         if self.world is None:
@@ -76,6 +77,29 @@ class Clearance:
                 ask &= ~(self._ref_d - self._moved(q) > floor)
             if not ask.any():
                 return current
+        return self.asked_min(current, ask)
+
+    def compiled_skip(self, current: float | None):
+        """(arguments, floor, MuJoCo floor) of running_min's compiled skip test at `current`, for a
+        caller that runs `_accounting.links_in_doubt` inside its own compiled call (the arguments in
+        order with q, the floors and the scratch left out: (m, d, qpos, qpos_adr, ref_q, .., geom2,
+        ask, near)) and then asked_min(current, ask) where it finds doubt; None where running_min
+        would not run that test (call it instead)."""
+        if self._pairs is None or self._ref_q is None or current is None or not current > 0.0:
+            return None
+        if self._skip_args is None:  # the same arrays every call (the references are updated in place)
+            kernels, pair_link, geom1, geom2, near, ask, qpos_adr = self._pairs
+            world = self.world
+            d, m = world.data, world.model
+            self._skip_args = (m._address, d._address, d.qpos, qpos_adr, self._ref_q, self._ref_d, self._reach,
+                               world.link_geoms, d.geom_xpos, d.geom_xmat, self._ref_x, self._ref_r, m.geom_rbound,
+                               pair_link, geom1, geom2, ask, near)
+        return self._skip_args, current + SKIP_MARGIN_M, current + MUJOCO_MARGIN_M
+
+    def asked_min(self, current: float | None, ask: np.ndarray) -> float:
+        """min(current, FCL's distance of the links with ask[i] at the plant's configuration now), each
+        asked link's query kept as its reference for the skip tests: running_min's last part."""
+        q, world = self.plant.data.qpos[self.plant.qpos_adr], self.world
         if self._ref_q is None:
             world.pose(q)
         else:

@@ -390,14 +390,20 @@ class PPCTrackingEnv(gym.Env):
         k1 = loop.k
         s.count += k1 - k0
         obs = np.empty(7 * self.n + 2, dtype=np.float32)
-        total, saturated, finite = self._kernels.finish(
-            loop.records("q"), loop.records("tau"), loop.records("saturated"), self.reference.q, self.reference.dq,
-            self.reference.t, k0, k1, min(k1, loop.steps - 1), self.w1, p.effort_limit, self.effort_weight,
-            self.t_u, s.sum_sq, s.max_ratio, s.saturated_steps, self._rates, s.count, p.data.qpos, p.data.qvel,
-            *self._adr, self._gain_array, self._gain_logs, self._flat[2], self._flat[3], self.speed_scale,
-            self._phase_scale, OBS_CLIP, obs, self._figures)
+        args = (loop.records("q"), loop.records("tau"), loop.records("saturated"), self.reference.q, self.reference.dq,
+                self.reference.t, k0, k1, min(k1, loop.steps - 1), self.w1, p.effort_limit, self.effort_weight,
+                self.t_u, s.sum_sq, s.max_ratio, s.saturated_steps, self._rates, s.count, p.data.qpos, p.data.qvel,
+                *self._adr, self._gain_array, self._gain_logs, self._flat[2], self._flat[3], self.speed_scale,
+                self._phase_scale, OBS_CLIP, obs, self._figures)
+        skip = self.clearance.compiled_skip(s.min_clearance)
+        if skip is None:
+            total, saturated, finite = self._kernels.finish(*args)
+            s.min_clearance = self.clearance.running_min(s.min_clearance)
+        else:  # the clearance's skip test in the same call; FCL only where it leaves a link in doubt
+            total, saturated, finite, doubt = self._kernels.finish_and_skip(*args, *skip)
+            if doubt:
+                s.min_clearance = self.clearance.asked_min(s.min_clearance, skip[0][-2])
         s.saturated_last = bool(saturated)
-        s.min_clearance = self.clearance.running_min(s.min_clearance)
         reward = -float(total) / self.decision_interval
         if cause is not None:
             reward -= self.violation_penalty
