@@ -2,7 +2,8 @@
 # payloads 0-1.8 kg: the plant on which the hand-tuned shelf gains chatter at S1's torque limit and leave
 # the law's domain (313 physics steps at 1.8 kg). The policy corrects the hand-tuned shelf set through the
 # whole run; it is evaluated through the DomainGuard (the projection at every control step, which alone keeps
-# the hand set inside the law's domain on this plant), trained without it (4x cheaper). `ppc-gym train-rl --config ppo_lag_shelf_delay` reads this file; the shipped policy
+# the hand set inside the law's domain on this plant), trained without it (4x cheaper).
+# `ppc-gym train-rl --config ppo_lag_shelf_delay` reads this file; the shipped policy
 # (tuning/rl/policies/ppo_lag_shelf_delay_seed0.*) is what `ppc-gym compare-tuners case2 --tune-variant
 # delay` runs as its "rl" tuner. rl-zoo3 reads the BaxterShelfPPC-v0 block too, but cannot pass
 # plant_options (a PlantOptions object) through gym.make's keyword arguments from YAML.
