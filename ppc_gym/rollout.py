@@ -96,6 +96,8 @@ class ClosedLoop:
         self._views = fast.data_views(plant.data) if self.compiled else None
         self._adr = tuple(a.astype(np.int64) for a in (plant.qpos_adr, plant.dof_adr, plant.actuators))
         self._no_halt_limit = np.zeros(0)
+        self._fixed_args = None  # _run_compiled's arguments that never change, made on first use
+        self._no_noise = np.zeros((0, plant.n))
         self._qd = np.ascontiguousarray(reference.q, dtype=float)
         self._t_ref = np.ascontiguousarray(reference.t, dtype=float)
         self._dqd, self._t = reference.dq, reference.t.tolist()
@@ -117,6 +119,8 @@ class ClosedLoop:
                                    dtype=bool if key in ("saturated", "domain_violation", "contact") else float)
                      for key in self.KEYS}
         self._noise, self._noise_pos = None, 0  # encoder noise drawn ahead for the compiled loop
+        self._rec_args = tuple(self._rec[key] for key in ("q", "dq", "tau", "tau_cmd", "saturated", "domain_violation",
+                                                          "contact", "lambda1", "lambda2"))  # run_ppc's order
 
     def reset(self, q0=None, payload_kg: float = 0.0, seed: int | None = None) -> None:
         """Arm at rest at q0 (default q_d(0)), controller reset, records emptied."""
@@ -144,7 +148,7 @@ class ClosedLoop:
         Rows a chunk does not use are kept for the next chunk or step()."""
         p = self.plant
         stds = (p.options.q_noise_std, p.options.dq_noise_std)
-        empty = np.zeros((0, p.n))
+        empty = self._no_noise
         if max(stds) <= 0:
             return empty, empty
         left = np.zeros((0, 2, p.n)) if self._noise is None else self._noise[self._noise_pos:]
@@ -225,15 +229,15 @@ class ClosedLoop:
         counts = np.zeros(4, dtype=np.int64)
         halt_limit = self._no_halt_limit if events is None or events.halt_limit is None else \
             np.ascontiguousarray(np.broadcast_to(np.asarray(events.halt_limit, float), (plant.n,)))
-        m, d = plant.model, plant.data
+        if self._fixed_args is None:  # the plant's model, data, views, addresses and the reference: the same objects
+            m, d = plant.model, plant.data  # for the loop's life; looked up once, not at every chunk
+            self._fixed_args = (m._address, d._address, d.qpos, d.qvel, d.ctrl, *self._adr, v.ncon, v.contact_ptr,
+                                v.arena_addr, v.arena, v.contact_stride, v.geom_offset, plant._robot_geom,
+                                self._t_ref, self._qd)
         k, code = fast.run_ppc(
-            m._address, d._address, d.qpos, d.qvel, d.ctrl, *self._adr,
-            v.ncon, v.contact_ptr, v.arena_addr, v.arena, v.contact_stride, v.geom_offset, plant._robot_geom,
-            self._t_ref, self._qd, k0, stop, ctrl.w1, ctrl.w2, ctrl.a, ctrl.c, ctrl.t_u, plant.effort_limit,
+            *self._fixed_args, k0, stop, ctrl.w1, ctrl.w2, ctrl.a, ctrl.c, ctrl.t_u, plant.effort_limit,
             plant.torque_per_ctrl, plant.substeps, plant.options.command_delay, plant._tau_prev, q_noise, dq_noise, plant.saturated,
-            rec["q"], rec["dq"], rec["tau"], rec["tau_cmd"], rec["saturated"], rec["domain_violation"],
-            rec["contact"], rec["lambda1"], rec["lambda2"],
-            events is not None, 0.0 if events is None else float(events.t_u),
+            *self._rec_args, events is not None, 0.0 if events is None else float(events.t_u),
             events is None or events.stop_on_bound, events is None or events.stop_on_domain, halt_limit, counts)
         if q_noise.size or dq_noise.size:
             self._noise_pos += k - k0  # the rows of the steps run are used up
