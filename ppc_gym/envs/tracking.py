@@ -28,9 +28,15 @@ MIN_SPEED_SCALE = 0.1  # rad/s: floor of the default speed scale (a joint the re
 COST_PARTS = EVENTS  # ("bound", "domain", "contact", "halt")
 
 
+_COST_KEYS = tuple((p, f"cost_{p}") for p in COST_PARTS)  # named once, not at every decision
+
+
 def cost_info(counts: dict[str, int]) -> dict[str, float]:
     """info's cost entries for a decision: the total and one entry per cause."""
-    return {"cost": float(sum(counts.values())), **{f"cost_{p}": float(counts.get(p, 0)) for p in COST_PARTS}}
+    info = {"cost": float(sum(counts.values()))}
+    for part, key in _COST_KEYS:
+        info[key] = float(counts.get(part, 0))
+    return info
 
 
 class PPCTrackingEnv(gym.Env):
@@ -355,13 +361,13 @@ class PPCTrackingEnv(gym.Env):
         self._figures = np.empty((2, n))  # RMSTE and saturated fraction of the episode so far
         self._phase_scale = max(self.reference.duration, 1e-12)
         self._fast_dtypes = (np.dtype(np.float64), np.dtype(np.float32))
+        self._action_shape = (3 * n,)
 
     def _decide_fast(self, action):
         """_validated, _admissible and to_gains in two compiled calls and numpy's exp and log (the same
         numbers): (clipped, projected, gains), or None for an action it does not take (not a float
         ndarray of shape (3n,), or not finite: the plain path then raises the error)."""
-        if type(action) is not np.ndarray or action.shape != self.action_space.shape or \
-                action.dtype not in self._fast_dtypes:
+        if type(action) is not np.ndarray or action.shape != self._action_shape or action.dtype not in self._fast_dtypes:
             return None
         k = min(self.loop.k, self.loop.steps - 1)
         (low, high, log_low, log_span), (x, exponent, alpha_dq, chi, held) = self._flat, self._scratch
