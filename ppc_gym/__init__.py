@@ -1,8 +1,9 @@
 """ppc_gym: safe trajectory tracking of robot arms with prescribed performance control.
 
-    import gymnasium as gym, ppc_gym
-    env = gym.make("BaxterShelfPPC-v0")
+import gymnasium as gym, ppc_gym
+env = gym.make("BaxterShelfPPC-v0")
 """
+
 from importlib.metadata import PackageNotFoundError, version
 
 try:  # the one place the version is written is pyproject.toml; the installed metadata carries it

@@ -4,6 +4,7 @@ Everything is written to a temporary sibling (same folder, so the same file syst
 into place with `os.replace`, which POSIX makes atomic. A process killed mid-write leaves at most
 a hidden sibling named `.NAME.tmp-*`, which readers skip (`is_leftover`).
 """
+
 from __future__ import annotations
 
 import contextlib

@@ -5,6 +5,7 @@ task; `evaluate_many` gives each the results dict `experiment.run` gives, withou
 model per run. The proposed PPC law runs in the compiled loop, which releases the GIL, so
 `workers` threads step separate MjData in parallel (other laws run the Python loop, serialised).
 """
+
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
@@ -15,8 +16,17 @@ from ppc_gym.tasks import Task
 from ppc_gym.control.gain_sets import GainSet
 
 
-def evaluate_many(task: Task, gain_sets, payloads, plant_options: PlantOptions | None = None, seed: int = 0,
-                  *, traces: bool = False, workers: int = 1, clearance_every: int = 10) -> list[list[dict]]:
+def evaluate_many(
+    task: Task,
+    gain_sets,
+    payloads,
+    plant_options: PlantOptions | None = None,
+    seed: int = 0,
+    *,
+    traces: bool = False,
+    workers: int = 1,
+    clearance_every: int = 10,
+) -> list[list[dict]]:
     """results[i][j]: the results dict of `experiment.run(task, gain_sets[i], payloads[j], seed,
     plant_options)`, same metrics; with `traces=True` each dict also holds its Trace under "trace"."""
     gain_sets, payloads = list(gain_sets), [float(p) for p in payloads]

@@ -1,10 +1,11 @@
 """Planning benchmark (prints figures; not a timed test): `python -m ppc_gym.bench_planning`.
 
-  1. median planning time on the shelf (Case 2 settings, several seeds, each in a fresh process
-     so that OMPL's seed holds);
-  2. how soon the Monte Carlo search with the paper's 5 s budget reaches the box it ends with;
-  3. bounds at q_c from the depth camera's point cloud (voxels as boxes) against exact geometry.
+1. median planning time on the shelf (Case 2 settings, several seeds, each in a fresh process
+   so that OMPL's seed holds);
+2. how soon the Monte Carlo search with the paper's 5 s budget reaches the box it ends with;
+3. bounds at q_c from the depth camera's point cloud (voxels as boxes) against exact geometry.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,18 +35,18 @@ def planning_times(task, seeds: int, algorithm: str | None) -> list[float]:
     for seed in range(seeds):
         s = settings.model_copy(update={"seed": seed})
         with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
-            result = pool.submit(plan_in_process, task.scene, task.joints, task.start,
-                                 task.goal, s).result()
+            result = pool.submit(plan_in_process, task.scene, task.joints, task.start, task.goal, s).result()
         times.append(result.planning_time_s)
-        print(f"  seed {seed}: {result.planning_time_s:.2f} s, {len(result.cache)} states checked, "
-              f"{len(result.path)} waypoints")
+        print(
+            f"  seed {seed}: {result.planning_time_s:.2f} s, {len(result.cache)} states checked, "
+            f"{len(result.path)} waypoints"
+        )
     return times
 
 
 def convergence(world, q_c, e_m, budget_s: float, seed: int):
     """Time at which the 5 s search last shrank its box, and when each joint got within 1 %."""
-    box = monte_carlo_box(world, q_c, e_m, BoundsSettings(samples=None, time_s=budget_s),
-                          np.random.default_rng(seed))
+    box = monte_carlo_box(world, q_c, e_m, BoundsSettings(samples=None, time_s=budget_s), np.random.default_rng(seed))
     hist_t = np.array([h[0] for h in box.history])
     hist_w = np.array([h[2] for h in box.history])
     within = np.all(hist_w <= box.w * 1.01, axis=1)
@@ -75,8 +76,10 @@ def main(argv=None) -> int:
     print(f"2. q_c clearance {d_c:.4f} m; per-joint search: {checks} checks in {time.perf_counter() - t0:.2f} s")
     print(f"   e_m = {np.round(e_m, 4).tolist()}")
     box, last, close = convergence(world, q_c, e_m, args.budget, seed=0)
-    print(f"   {args.budget:.0f} s Monte Carlo: {box.samples} samples, {box.rejections} rejections; "
-          f"final box reached at {last:.2f} s, every joint within 1 % of it at {close:.2f} s")
+    print(
+        f"   {args.budget:.0f} s Monte Carlo: {box.samples} samples, {box.rejections} rejections; "
+        f"final box reached at {last:.2f} s, every joint within 1 % of it at {close:.2f} s"
+    )
     print(f"   w = {np.round(box.w, 4).tolist()}")
 
     if not args.no_pointcloud:
@@ -89,10 +92,14 @@ def main(argv=None) -> int:
             e_pc, _ = per_joint_limits(cloud, q_c, s)
             w_pc = monte_carlo_box(cloud, q_c, e_pc, s, np.random.default_rng(0)).w
             w_ex = monte_carlo_box(world, q_c, e_m, s, np.random.default_rng(0)).w
-            print(f"3. point cloud, {len(points)} points, {res * 1000:.0f} mm voxels ({len(cloud.obstacle_names)} boxes): "
-                  f"clearance at q_c {cloud.min_distance(q_c):.4f} m (exact {world.min_distance(q_c):.4f})")
-            print(f"   e_m cloud {np.round(e_pc, 4).tolist()}\n   w   cloud {np.round(w_pc, 4).tolist()}"
-                  f"\n   w   exact {np.round(w_ex, 4).tolist()} (300 samples each)")
+            print(
+                f"3. point cloud, {len(points)} points, {res * 1000:.0f} mm voxels ({len(cloud.obstacle_names)} boxes): "
+                f"clearance at q_c {cloud.min_distance(q_c):.4f} m (exact {world.min_distance(q_c):.4f})"
+            )
+            print(
+                f"   e_m cloud {np.round(e_pc, 4).tolist()}\n   w   cloud {np.round(w_pc, 4).tolist()}"
+                f"\n   w   exact {np.round(w_ex, 4).tolist()} (300 samples each)"
+            )
     return 0
 
 

@@ -3,6 +3,7 @@ ppc_gym.bench_tuning [--trials N]`). Each worker is a `ppc-gym tune-worker` proc
 machines; the server is a throwaway one on loopback. Pruning is off so that every trial costs the same
 (both payloads of tuning/search/ppc_default.yaml). The aim on a 2-core machine: 2 workers >= 1.8x, which
 only an otherwise idle machine can show: the load average is printed before and after."""
+
 from __future__ import annotations
 
 import argparse
@@ -22,13 +23,22 @@ def trials_per_minute(url: str, workers: int, trials: int, name: str) -> tuple[f
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study, objective, _ = open_study(load_task("case1"), load_search_space("ppc_default"), n_trials=trials,
-                                     storage=url, study_name=name, worker="main", prune=False, heartbeat_s=5)
+    study, objective, _ = open_study(
+        load_task("case1"),
+        load_search_space("ppc_default"),
+        n_trials=trials,
+        storage=url,
+        study_name=name,
+        worker="main",
+        prune=False,
+        heartbeat_s=5,
+    )
     start = time.perf_counter()
     run_workers(workers, study, objective, url, heartbeat_s=5)
     wall = time.perf_counter() - start
-    done = sorted((t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"),
-                  key=lambda t: t.datetime_complete)
+    done = sorted(
+        (t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"), key=lambda t: t.datetime_complete
+    )
     firsts = {}
     for t in done:
         firsts.setdefault(t.user_attrs["worker"], t)
@@ -50,11 +60,15 @@ def main() -> None:
             for n in (1, 2):
                 rates[n].append(trials_per_minute(url, n, args.trials, f"bench_{n}_{repeat}"))
             ratios.append(rates[2][-1][0] / rates[1][-1][0])
-            print(f"repeat {repeat}: 1 worker {rates[1][-1][0]:.1f}, 2 workers {rates[2][-1][0]:.1f} trials/min "
-                  f"(steady; {rates[1][-1][1]:.1f} and {rates[2][-1][1]:.1f} over the wall clock): {ratios[-1]:.2f}x",
-                  flush=True)
-    print(f"2 workers / 1 worker, median of {len(ratios)}: {statistics.median(ratios):.2f}x (aim >= 1.8x); "
-          f"load average after: {os.getloadavg()[0]:.2f}")
+            print(
+                f"repeat {repeat}: 1 worker {rates[1][-1][0]:.1f}, 2 workers {rates[2][-1][0]:.1f} trials/min "
+                f"(steady; {rates[1][-1][1]:.1f} and {rates[2][-1][1]:.1f} over the wall clock): {ratios[-1]:.2f}x",
+                flush=True,
+            )
+    print(
+        f"2 workers / 1 worker, median of {len(ratios)}: {statistics.median(ratios):.2f}x (aim >= 1.8x); "
+        f"load average after: {os.getloadavg()[0]:.2f}"
+    )
 
 
 if __name__ == "__main__":

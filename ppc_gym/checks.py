@@ -1,6 +1,7 @@
 """Checks of numbers where they enter (kwargs, YAML fields): a ValueError names the argument, what
 is accepted and the value given. NaN, inf, booleans (YAML's `true` is not 1.0), strings and
 complex numbers are rejected, never converted."""
+
 from __future__ import annotations
 
 import math
@@ -41,15 +42,17 @@ def flag(value, name: str) -> bool:
     return bool(value)
 
 
-def vector(value, name: str, n: int | None = None, low=None, high=None, low_open: bool = False,
-           broadcast: bool = False) -> np.ndarray:
+def vector(
+    value, name: str, n: int | None = None, low=None, high=None, low_open: bool = False, broadcast: bool = False
+) -> np.ndarray:
     """value as a float array of n entries (a scalar is broadcast when `broadcast`), each a real,
     finite number inside the interval."""
     shape = "a number or " if broadcast else ""
     what = f"{shape}{'a list of ' + str(n) if n else 'a list of'} finite numbers{_interval(low, high, low_open, False)}"
     arr = np.asarray(value, dtype=object) if not isinstance(value, np.ndarray) else value
     if arr.dtype.kind not in "iuf" and not all(
-            isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) for v in np.ravel(arr)):
+        isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) for v in np.ravel(arr)
+    ):
         raise ValueError(f"{name} must be {what}, got {_shown(value)}")
     arr = np.asarray(arr, dtype=float)
     if broadcast and arr.ndim == 0 and n is not None:

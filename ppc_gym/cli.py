@@ -1,4 +1,5 @@
 """`ppc-gym`: run, compare and sweep controllers on the tasks of envs/."""
+
 from __future__ import annotations
 
 import argparse
@@ -13,6 +14,7 @@ import numpy as np
 from ppc_gym.atomic import atomic_dir, check_writable, is_leftover
 from ppc_gym.results import outcome
 from ppc_gym.runs import compare, run_one
+
 
 def _finite(text: str) -> float:
     """A float flag: NaN and inf are usage errors (they would reach the plant and the results)."""
@@ -53,8 +55,8 @@ def _storage_url(text: str) -> str:
     from sqlalchemy.exc import SQLAlchemyError
 
     if text.startswith("journal:"):
-        folder = Path(text[len("journal:"):]).expanduser().resolve().parent
-        if not text[len("journal:"):] or not folder.is_dir():
+        folder = Path(text[len("journal:") :]).expanduser().resolve().parent
+        if not text[len("journal:") :] or not folder.is_dir():
             raise argparse.ArgumentTypeError(f"journal:PATH needs a file in an existing folder, got {text!r}")
         return text
 
@@ -90,17 +92,24 @@ def _ints(text: str) -> list[int]:
 def table(results: dict) -> str:
     """The per-joint table printed after a run."""
     head = f"{'joint':>6} {'w1':>7} {'RMSTE':>8} {'max|e|':>8} {'max|e|/w1':>10} {'t out(s)':>8} {'sat':>6}"
-    lines = [f"{results['task']} / {results['controller']} / payload {results['payload_kg']:g} kg / "
-             f"t_u {results['t_u']} s / seed {results['seed']}", head]
+    lines = [
+        f"{results['task']} / {results['controller']} / payload {results['payload_kg']:g} kg / "
+        f"t_u {results['t_u']} s / seed {results['seed']}",
+        head,
+    ]
     for j, name in enumerate(results["joints"]):
-        lines.append(f"{name:>6} {results['w1'][j]:7.4f} {results['rmste'][j]:8.4f} {results['max_abs_error'][j]:8.4f} "
-                     f"{results['max_error_ratio'][j]:10.3f} {results['time_outside_bounds_s'][j]:8.3f} "
-                     f"{results['saturation_fraction'][j]:6.3f}")
+        lines.append(
+            f"{name:>6} {results['w1'][j]:7.4f} {results['rmste'][j]:8.4f} {results['max_abs_error'][j]:8.4f} "
+            f"{results['max_error_ratio'][j]:10.3f} {results['time_outside_bounds_s'][j]:8.3f} "
+            f"{results['saturation_fraction'][j]:6.3f}"
+        )
     status = {"halted": "HALTED (safety)", "incomplete": "incomplete"}.get(outcome(results), "completed")
     clearance = results["min_clearance_m"]
-    lines.append(f"{status}; collision: {results['collision']}; "
-                 f"min clearance: {'n/a' if clearance is None else f'{clearance:.4f} m'}; "
-                 f"inside bounds: {max(results['max_error_ratio']) < 1}")
+    lines.append(
+        f"{status}; collision: {results['collision']}; "
+        f"min clearance: {'n/a' if clearance is None else f'{clearance:.4f} m'}; "
+        f"inside bounds: {max(results['max_error_ratio']) < 1}"
+    )
     return "\n".join(lines)
 
 
@@ -123,8 +132,10 @@ def plant_options(args):
     from ppc_gym.plant.sim import PlantOptions
 
     if not (math.isfinite(args.q_noise) and math.isfinite(args.dq_noise)) or args.q_noise < 0 or args.dq_noise < 0:
-        raise ValueError(f"noise levels must be finite and >= 0 (rad, rad/s), got --q-noise {args.q_noise}, "
-                         f"--dq-noise {args.dq_noise}")
+        raise ValueError(
+            f"noise levels must be finite and >= 0 (rad, rad/s), got --q-noise {args.q_noise}, "
+            f"--dq-noise {args.dq_noise}"
+        )
     if not (args.command_delay or args.q_noise or args.dq_noise):
         return None
     return PlantOptions(command_delay=args.command_delay, q_noise_std=args.q_noise, dq_noise_std=args.dq_noise)
@@ -160,9 +171,12 @@ def compare_table(rows: list[dict]) -> str:
     head = f"{'controller':>22} {'kg':>4} " + " ".join(f"{j:>7}" for j in joints) + "  worst|e|/w1  sat  coll  status"
     lines = ["RMSTE (rad) per joint", head]
     for r in rows:
-        lines.append(f"{r['controller']:>22} {r['payload_kg']:4g} " + " ".join(f"{v:7.4f}" for v in r["rmste"])
-                     + f"  {max(r['max_error_ratio']):11.3f} {max(r['saturation_fraction']):4.2f}"
-                     + f"  {'yes' if r['collision'] else 'no':>4}  {outcome(r)}")
+        lines.append(
+            f"{r['controller']:>22} {r['payload_kg']:4g} "
+            + " ".join(f"{v:7.4f}" for v in r["rmste"])
+            + f"  {max(r['max_error_ratio']):11.3f} {max(r['saturation_fraction']):4.2f}"
+            + f"  {'yes' if r['collision'] else 'no':>4}  {outcome(r)}"
+        )
     return "\n".join(lines)
 
 
@@ -202,12 +216,21 @@ def cmd_oracle(args) -> int:
     from ppc_gym.plant.sim import PlantOptions
 
     options = PlantOptions(command_delay=args.command_delay)
-    print(f"{args.task}: smallest worst |e|/w1 over t in [{args.t_u:g}, {args.t_end:g}] s any torques within the "
-          f"effort limits can reach from rest at q_d(0){' (command delay)' if args.command_delay else ''}; "
-          f"solved from the heaviest payload down, each warm from the last")
-    limits = physical_limits(args.task, args.payload, options, t_u=args.t_u, t_end=args.t_end,
-                             use_cache=not args.no_cache, multistart=args.multistart,
-                             report=lambda limit: print(format_limit(limit), flush=True))
+    print(
+        f"{args.task}: smallest worst |e|/w1 over t in [{args.t_u:g}, {args.t_end:g}] s any torques within the "
+        f"effort limits can reach from rest at q_d(0){' (command delay)' if args.command_delay else ''}; "
+        f"solved from the heaviest payload down, each warm from the last"
+    )
+    limits = physical_limits(
+        args.task,
+        args.payload,
+        options,
+        t_u=args.t_u,
+        t_end=args.t_end,
+        use_cache=not args.no_cache,
+        multistart=args.multistart,
+        report=lambda limit: print(format_limit(limit), flush=True),
+    )
     if args.out:
         from ppc_gym.atomic import write_text
 
@@ -229,13 +252,22 @@ def cmd_tune(args) -> int:
     out = Path(args.out or Path("runs") / f"tune_{task.name}")
     storage = args.storage or f"sqlite:///{(out / 'optuna.db').resolve()}"
     if args.workers > 1 and storage.startswith("sqlite"):
-        raise ValueError(f"--workers {args.workers} needs a database server (--storage postgresql://...) or a "
-                         f"journal file (--storage journal:PATH); SQLite is single-process, got {storage}")
+        raise ValueError(
+            f"--workers {args.workers} needs a database server (--storage postgresql://...) or a "
+            f"journal file (--storage journal:PATH); SQLite is single-process, got {storage}"
+        )
     out.mkdir(parents=True, exist_ok=True)
     trials = args.trials if args.trials is not None or args.budget_sim_s is not None else 30
-    settings = dict(budget_sim_s=args.budget_sim_s, n_trials=trials, plant_options=plant_options(args),
-                    sampler=args.sampler, seed=args.seed, storage=storage,
-                    study_name=args.study or f"{task.name}_{Path(args.space).stem}", heartbeat_s=args.heartbeat)
+    settings = dict(
+        budget_sim_s=args.budget_sim_s,
+        n_trials=trials,
+        plant_options=plant_options(args),
+        sampler=args.sampler,
+        seed=args.seed,
+        storage=storage,
+        study_name=args.study or f"{task.name}_{Path(args.space).stem}",
+        heartbeat_s=args.heartbeat,
+    )
     if args.workers == 1:
         study, best = search(task, space, **settings)
     else:  # the study and the paper's trial are made here, once, before the workers start
@@ -261,17 +293,19 @@ def _tune_outputs(study, best, options, out: Path, seed: int) -> None:
     settings = study_settings(study)
     trial, feasible = best_trial(study)
     paper = paper_trial(study)
-    paper_text = ("not finished" if paper is None else "pruned" if paper.value is None
-                  else f"{paper.value:.4f}")
+    paper_text = "not finished" if paper is None else "pruned" if paper.value is None else f"{paper.value:.4f}"
     best_path = save_gain_set(best, out / "best_gains.yaml")
     tuning_curve(study, out / "tuning_curve.png")
     counts = trial_counts(study)
-    print(f"best score {trial.value:.4f} ({'feasible' if feasible else 'no trial feasible'}; worst |e|/w1 "
-          f"{trial.user_attrs['worst_error_ratio']:.3f}) after {counts.get('COMPLETE', 0)} completed and "
-          f"{counts.get('PRUNED', 0)} pruned trials ({counts.get('FAIL', 0)} failed), "
-          f"{spent_sim_s(study):.0f} simulated s; paper's gains: {paper_text}; gains in {best_path}")
-    rows = compare(settings["task"], ["ppc", str(best_path)], settings["payloads"], out / "evaluation", seed=seed,
-                   options=options)
+    print(
+        f"best score {trial.value:.4f} ({'feasible' if feasible else 'no trial feasible'}; worst |e|/w1 "
+        f"{trial.user_attrs['worst_error_ratio']:.3f}) after {counts.get('COMPLETE', 0)} completed and "
+        f"{counts.get('PRUNED', 0)} pruned trials ({counts.get('FAIL', 0)} failed), "
+        f"{spent_sim_s(study):.0f} simulated s; paper's gains: {paper_text}; gains in {best_path}"
+    )
+    rows = compare(
+        settings["task"], ["ppc", str(best_path)], settings["payloads"], out / "evaluation", seed=seed, options=options
+    )
     print(compare_table(rows))
     print(f"wrote {out}/best_gains.yaml, tuning_curve.png and evaluation/")
 
@@ -295,15 +329,22 @@ def cmd_tune_worker(args) -> int:
 def cmd_train_rl(args) -> int:
     from ppc_gym.tuning.rl import evaluate, load_rl_config, ship_policy, train_seeds, training_payload_range
 
-    for flag, value in (("--timesteps", args.timesteps), ("--wall-budget", args.wall_budget),
-                        ("--sim-budget", args.sim_budget)):
+    for flag, value in (
+        ("--timesteps", args.timesteps),
+        ("--wall-budget", args.wall_budget),
+        ("--sim-budget", args.sim_budget),
+    ):
         if value is not None and not value > 0:
             raise ValueError(f"{flag} must be > 0, got {value}")
     if args.seeds is not None and any(s != int(s) or s < 0 for s in args.seeds):
         raise ValueError(f"--seeds must be whole numbers >= 0, got {args.seeds}")
     config = load_rl_config(args.config)
-    for key, value in (("total_timesteps", args.timesteps), ("wall_budget_s", args.wall_budget),
-                       ("sim_budget_s", args.sim_budget), ("seeds", args.seeds)):
+    for key, value in (
+        ("total_timesteps", args.timesteps),
+        ("wall_budget_s", args.wall_budget),
+        ("sim_budget_s", args.sim_budget),
+        ("seeds", args.seeds),
+    ):
         if value is not None:
             config[key] = [int(v) for v in value] if key == "seeds" else value
     out = output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}")
@@ -316,21 +357,28 @@ def cmd_train_rl(args) -> int:
         model = algo.load(out / f"seed{seed}" / "best_model.zip", device="cpu")
         for p in payloads:
             folder = evaluation / f"rl_{config['algo']}_seed{seed}_{p:g}kg"
-            rl_rows.append((evaluate(model, config, p, folder, seed=args.seed, label=f"rl_{config['algo']}_seed{seed}"),
-                            folder))
+            rl_rows.append(
+                (evaluate(model, config, p, folder, seed=args.seed, label=f"rl_{config['algo']}_seed{seed}"), folder)
+            )
     rows = compare(config["env_id"], ["ppc"], payloads, evaluation, seed=args.seed, extra_rows=rl_rows)
     print(compare_table(rows))
     picked = config["eval_payloads"] if config["select_on"] == "heldout" and config["eval_payloads"] else "training"
-    print(f"worst |e|/w1 on the {picked} payloads (kg) that picked the best models, over seeds {config['seeds']}: "
-          f"median {summary['median']:.3f} [{summary['min']:.3f}-{summary['max']:.3f}]; unsafe training episodes "
-          f"{summary['unsafe_episodes']} of {summary['episodes']}")
+    print(
+        f"worst |e|/w1 on the {picked} payloads (kg) that picked the best models, over seeds {config['seeds']}: "
+        f"median {summary['median']:.3f} [{summary['min']:.3f}-{summary['max']:.3f}]; unsafe training episodes "
+        f"{summary['unsafe_episodes']} of {summary['episodes']}"
+    )
     if args.ship:
-        argv = sys.argv[sys.argv.index("train-rl"):] if "train-rl" in sys.argv else ["train-rl", "--config", args.config]
+        argv = (
+            sys.argv[sys.argv.index("train-rl") :] if "train-rl" in sys.argv else ["train-rl", "--config", args.config]
+        )
         command = "ppc-gym " + " ".join(argv)
         for seed in config["seeds"]:
             print(f"shipped {ship_policy(out / f'seed{seed}', config, command, args.ship_payloads)}")
-    print(f"wrote {out}/seedK/ (model.zip, best_model.zip, checkpoints/, tensorboard/, training.json, "
-          f"learning_curve.png), summary.json, learning_curve.png and evaluation/ (paper's gains vs the policies)")
+    print(
+        f"wrote {out}/seedK/ (model.zip, best_model.zip, checkpoints/, tensorboard/, training.json, "
+        f"learning_curve.png), summary.json, learning_curve.png and evaluation/ (paper's gains vs the policies)"
+    )
     return 0
 
 
@@ -352,14 +400,28 @@ def cmd_compare_tuners(args) -> int:
         from ppc_gym.comparison import VARIANTS
         from ppc_gym.tuning.rl import shipped_name
 
-        if args.tune_variant in VARIANTS and shipped_name(load_task(args.task).name, VARIANTS[args.tune_variant]) is None:
+        if (
+            args.tune_variant in VARIANTS
+            and shipped_name(load_task(args.task).name, VARIANTS[args.tune_variant]) is None
+        ):
             tuners = [t for t in tuners if t != "rl"]  # said, not silently dropped
-            print(f"note: no RL policy is shipped for {args.task} tuned on the {args.tune_variant} plant; the default tuners leave 'rl' out "
-                  "(--tuners ...,rl-train trains one within the budget)", file=sys.stderr)
-    settings = Settings(task=args.task, tuners=tuple(tuners), budget_sim_s=args.budget,
-                        train_payloads=tuple(args.train_payloads), held_out_payloads=tuple(args.held_out),
-                        seeds=tuple(args.seeds), variants=tuple(args.variants), tune_variant=args.tune_variant,
-                        jobs=args.jobs, limit=args.limit)
+            print(
+                f"note: no RL policy is shipped for {args.task} tuned on the {args.tune_variant} plant; the default tuners leave 'rl' out "
+                "(--tuners ...,rl-train trains one within the budget)",
+                file=sys.stderr,
+            )
+    settings = Settings(
+        task=args.task,
+        tuners=tuple(tuners),
+        budget_sim_s=args.budget,
+        train_payloads=tuple(args.train_payloads),
+        held_out_payloads=tuple(args.held_out),
+        seeds=tuple(args.seeds),
+        variants=tuple(args.variants),
+        tune_variant=args.tune_variant,
+        jobs=args.jobs,
+        limit=args.limit,
+    )
     out = output_dir(args, Path("runs") / f"tuners_{load_task(args.task).name}")
     with atomic_dir(out) as tmp:  # the folder appears whole, or not at all
         board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
@@ -397,36 +459,63 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common_flags(p, "output folder (default: runs/sweep_TASK)")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("oracle", help="the physical limit: the start-up error no torque sequence within the effort "
-                                      "limits can beat, bracketed (trajectory optimisation; needs the oracle extra)")
+    p = sub.add_parser(
+        "oracle",
+        help="the physical limit: the start-up error no torque sequence within the effort "
+        "limits can beat, bracketed (trajectory optimisation; needs the oracle extra)",
+    )
     p.add_argument("task", help="case1, case2, an env id or a task YAML file")
     p.add_argument("--payload", type=_floats, default=[0.0], help="comma-separated payloads, kg (default: 0)")
     p.add_argument("--t-u", type=_finite, default=0.1, help="errors are judged from this time, s (default: 0.1)")
     p.add_argument("--t-end", type=_finite, default=0.4, help="... to this time, s (default: 0.4)")
     p.add_argument("--command-delay", action="store_true", help="the plant applies each torque one step late")
     p.add_argument("--no-cache", action="store_true", help="recompute instead of reading the disk cache")
-    p.add_argument("--multistart", action="store_true", help="also solve every payload from the cold start and keep "
-                                                             "the better optimum (evidence of a global one; slower)")
+    p.add_argument(
+        "--multistart",
+        action="store_true",
+        help="also solve every payload from the cold start and keep "
+        "the better optimum (evidence of a global one; slower)",
+    )
     p.add_argument("--out", help="also write the limits as JSON to this file")
     p.set_defaults(func=cmd_oracle)
 
-    p = sub.add_parser("tune", help="Optuna search of the PPC gains (SQLite study by default, resumable; "
-                                    "PostgreSQL for many workers)")
+    p = sub.add_parser(
+        "tune", help="Optuna search of the PPC gains (SQLite study by default, resumable; PostgreSQL for many workers)"
+    )
     p.add_argument("task")
     p.add_argument("--space", default="ppc_default", help="search-space YAML or a name in tuning/search/")
-    p.add_argument("--trials", type=int, help="the study's budget of finished trials, over every worker and "
-                                              "every resume (default 30 unless --budget-sim-s is given)")
+    p.add_argument(
+        "--trials",
+        type=int,
+        help="the study's budget of finished trials, over every worker and "
+        "every resume (default 30 unless --budget-sim-s is given)",
+    )
     p.add_argument("--budget-sim-s", type=float, help="stop once the trials have simulated this many seconds")
-    p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe",
-                   help="tpe: safety as constraints; cmaes: safety as a penalty only")
+    p.add_argument(
+        "--sampler",
+        choices=("tpe", "cmaes"),
+        default="tpe",
+        help="tpe: safety as constraints; cmaes: safety as a penalty only",
+    )
     p.add_argument("--workers", type=int, default=1, help="local worker processes on the study (needs a server)")
-    p.add_argument("--storage", type=_storage_url, help="Optuna storage: sqlite:///F.db (default OUT/optuna.db), "
-                                     "postgresql://USER@HOST:PORT/DB, or journal:PATH")
+    p.add_argument(
+        "--storage",
+        type=_storage_url,
+        help="Optuna storage: sqlite:///F.db (default OUT/optuna.db), postgresql://USER@HOST:PORT/DB, or journal:PATH",
+    )
     p.add_argument("--study", help="study name (default: TASK_SPACE); an existing study is resumed")
-    p.add_argument("--heartbeat", type=int, default=10,
-                   help="seconds between a trial's heartbeats; a trial silent for 3 of them is failed and retried")
-    p.add_argument("--seed", type=_seed, default=0, help="the study's sampler seed (each worker and resume "
-                                                       "derives its own from it)")
+    p.add_argument(
+        "--heartbeat",
+        type=int,
+        default=10,
+        help="seconds between a trial's heartbeats; a trial silent for 3 of them is failed and retried",
+    )
+    p.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        help="the study's sampler seed (each worker and resume derives its own from it)",
+    )
     p.add_argument("--out", help="output folder (default: runs/tune_TASK); an existing study there is resumed")
     p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")
     p.add_argument("--q-noise", type=float, default=0.0, help="encoder position noise, rad (std)")
@@ -434,45 +523,75 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("tune-worker", help="join a running `tune` study from this machine (PostgreSQL URL)")
-    p.add_argument("--storage", type=_storage_url, required=True, help="the study's storage URL (postgresql://... or journal:PATH)")
+    p.add_argument(
+        "--storage", type=_storage_url, required=True, help="the study's storage URL (postgresql://... or journal:PATH)"
+    )
     p.add_argument("--study", required=True, help="the study's name")
     p.add_argument("--worker-id", help="this worker's name in the study (default: HOST:PID)")
     p.add_argument("--heartbeat", type=int, default=10, help="seconds between a trial's heartbeats")
     p.add_argument("--out", help="if this worker finishes the study's budget, write the summary here")
     p.set_defaults(func=cmd_tune_worker)
 
-    p = sub.add_parser("train-rl", help="train PPO(-Lagrangian) or SAC agents that set the PPC gains online, "
-                                         "several seeds, evaluated on held-out payloads (stable-baselines3)")
-    p.add_argument("--config", default="ppo_lag_case1", help="RL settings YAML or a name in tuning/rl/ "
-                   "(ppo_lag_case1, ppo_case1 (unconstrained), sac_lag_case1, ppo_shelf)")
+    p = sub.add_parser(
+        "train-rl",
+        help="train PPO(-Lagrangian) or SAC agents that set the PPC gains online, "
+        "several seeds, evaluated on held-out payloads (stable-baselines3)",
+    )
+    p.add_argument(
+        "--config",
+        default="ppo_lag_case1",
+        help="RL settings YAML or a name in tuning/rl/ "
+        "(ppo_lag_case1, ppo_case1 (unconstrained), sac_lag_case1, ppo_shelf)",
+    )
     p.add_argument("--timesteps", type=int, help="override n_timesteps (decisions per seed)")
     p.add_argument("--seeds", type=_floats, help="comma-separated training seeds (default: the settings', 0,1,2)")
     p.add_argument("--wall-budget", type=float, help="wall-clock seconds per seed (default: the settings')")
     p.add_argument("--sim-budget", type=float, help="simulated seconds of training per seed (default: the settings')")
-    p.add_argument("--ship", action="store_true", help="copy each seed's best model to tuning/rl/policies/ with its record")
-    p.add_argument("--ship-payloads", type=_floats, default=[0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2],
-                   help="held-out payloads measured into the shipped record (default: the comparison's)")
-    _add_common_flags(p, "output folder (default: runs/rl_CONFIG)", plant=False,
-                      seed_help="seed of the evaluation episodes")
+    p.add_argument(
+        "--ship", action="store_true", help="copy each seed's best model to tuning/rl/policies/ with its record"
+    )
+    p.add_argument(
+        "--ship-payloads",
+        type=_floats,
+        default=[0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2],
+        help="held-out payloads measured into the shipped record (default: the comparison's)",
+    )
+    _add_common_flags(
+        p, "output folder (default: runs/rl_CONFIG)", plant=False, seed_help="seed of the evaluation episodes"
+    )
     p.set_defaults(func=cmd_train_rl)
 
     from ppc_gym.comparison import DEFAULT_SEEDS, DEFAULT_TUNERS, HELD_OUT_PAYLOADS, TRAIN_PAYLOADS, VARIANTS, Settings
 
     p = sub.add_parser("compare-tuners", help="the paper's gains vs hand, Optuna and RL tuning, on held-out payloads")
     p.add_argument("task", help="case1, case2, an env id or a task YAML file")
-    p.add_argument("--tuners", type=_names, default=None,
-                   help=f"comma-separated tuners (default: {','.join(DEFAULT_TUNERS)}; or module:Class)")
-    p.add_argument("--budget", type=float, default=Settings.budget_sim_s,
-                   help=f"simulated seconds each tuner may spend on the training payloads (default: {Settings.budget_sim_s:g})")
+    p.add_argument(
+        "--tuners",
+        type=_names,
+        default=None,
+        help=f"comma-separated tuners (default: {','.join(DEFAULT_TUNERS)}; or module:Class)",
+    )
+    p.add_argument(
+        "--budget",
+        type=float,
+        default=Settings.budget_sim_s,
+        help=f"simulated seconds each tuner may spend on the training payloads (default: {Settings.budget_sim_s:g})",
+    )
     p.add_argument("--train-payloads", type=_floats, default=list(TRAIN_PAYLOADS), help="kg, the tuners' only payloads")
     p.add_argument("--held-out", type=_floats, default=list(HELD_OUT_PAYLOADS), help="kg, never a training payload")
     p.add_argument("--seeds", type=_ints, default=list(DEFAULT_SEEDS), help="seeds of the stochastic tuners")
-    p.add_argument("--variants", type=_names, default=list(VARIANTS), help=f"plant variants evaluated ({','.join(VARIANTS)})")
+    p.add_argument(
+        "--variants", type=_names, default=list(VARIANTS), help=f"plant variants evaluated ({','.join(VARIANTS)})"
+    )
     p.add_argument("--tune-variant", default="ideal", help="plant variant the tuners simulate (default: ideal)")
     p.add_argument("--jobs", type=int, default=2, help="processes for the evaluation runs (default: 2)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument("--limit", action="store_true", help="add the physical limit (ppc-gym oracle) as a 'limit' row and "
-                                                         "in the figure; minutes per payload until cached")
+    p.add_argument(
+        "--limit",
+        action="store_true",
+        help="add the physical limit (ppc-gym oracle) as a 'limit' row and "
+        "in the figure; minutes per payload until cached",
+    )
     p.add_argument("--out", help="output folder (default: runs/tuners_TASK)")
     p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     p.set_defaults(func=cmd_compare_tuners)

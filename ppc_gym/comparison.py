@@ -10,6 +10,7 @@ folder in the one result format; `leaderboard.csv` is computed from those folder
     OUT/runs/TUNER_seedK/VARIANT/PAYLOADkg/       results.json, trace.npz
     OUT/leaderboard.csv, leaderboard.md, per_seed.csv, figures
 """
+
 from __future__ import annotations
 
 import json
@@ -82,10 +83,18 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
     e.g. RL whose policy holds a model, run here."""
     problems = {}
     for name in settings.tuners:
-        for seed in (settings.seeds if make_tuner(name).stochastic else settings.seeds[:1]):
-            problems[f"{name}_seed{seed}"] = (name, TuningProblem(
-                task=task, train_payloads=tuple(settings.train_payloads), budget_sim_s=float(settings.budget_sim_s),
-                plant_options=VARIANTS[settings.tune_variant], seed=int(seed), out_dir=out / "tuners" / f"{name}_seed{seed}"))
+        for seed in settings.seeds if make_tuner(name).stochastic else settings.seeds[:1]:
+            problems[f"{name}_seed{seed}"] = (
+                name,
+                TuningProblem(
+                    task=task,
+                    train_payloads=tuple(settings.train_payloads),
+                    budget_sim_s=float(settings.budget_sim_s),
+                    plant_options=VARIANTS[settings.tune_variant],
+                    seed=int(seed),
+                    out_dir=out / "tuners" / f"{name}_seed{seed}",
+                ),
+            )
     pooled = [k for k, (name, _) in problems.items() if getattr(make_tuner(name), "parallel", False)]
     results = {}
     if settings.jobs > 1 and len(pooled) > 1:
@@ -98,8 +107,10 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
     for key, (name, problem) in problems.items():
         tuned = results[key]
         if tuned.sim_s > settings.budget_sim_s + one_trial and name not in SHIPPED_TUNERS:
-            raise ValueError(f"tuner {name} spent {tuned.sim_s:.1f} simulated s, over the budget "
-                             f"{settings.budget_sim_s:g} s and the {one_trial:.1f} s of the trial under way")
+            raise ValueError(
+                f"tuner {name} spent {tuned.sim_s:.1f} simulated s, over the budget "
+                f"{settings.budget_sim_s:g} s and the {one_trial:.1f} s of the trial under way"
+            )
         write_tuning_record(problem.out_dir, name, problem.seed, tuned)
     return {key: results[key] for key in problems}  # in the order of the settings
 
@@ -119,11 +130,19 @@ SHIPPED_TUNERS = {"hand", "hand-guard", "rl"}  # report the cost of work done be
 
 
 def write_tuning_record(folder: Path, name: str, seed: int, tuned: Tuned) -> None:
-    record = {"tuner": name, "seed": seed, "kind": "gains" if tuned.gains is not None else "policy",
-              "sim_s": tuned.sim_s, "wall_s": tuned.wall_s, "evaluations": tuned.evaluations,
-              "unsafe_evaluations": tuned.unsafe_evaluations, "bound_evaluations": tuned.bound_evaluations,
-              "progress": tuned.progress, "notes": tuned.notes,
-              "env_kwargs": tuned.env_kwargs}
+    record = {
+        "tuner": name,
+        "seed": seed,
+        "kind": "gains" if tuned.gains is not None else "policy",
+        "sim_s": tuned.sim_s,
+        "wall_s": tuned.wall_s,
+        "evaluations": tuned.evaluations,
+        "unsafe_evaluations": tuned.unsafe_evaluations,
+        "bound_evaluations": tuned.bound_evaluations,
+        "progress": tuned.progress,
+        "notes": tuned.notes,
+        "env_kwargs": tuned.env_kwargs,
+    }
     if tuned.gains is not None:
         from ppc_gym.tuning.optuna_tuner import save_gain_set
 
@@ -133,8 +152,9 @@ def write_tuning_record(folder: Path, name: str, seed: int, tuned: Tuned) -> Non
 
 
 # ----- evaluation --------------------------------------------------------------------------------
-def evaluate_one(task: Task, key: str, tuned: Tuned, variant: str, payload: float, held_out: bool,
-                 out: Path, seed: int = 0) -> dict:
+def evaluate_one(
+    task: Task, key: str, tuned: Tuned, variant: str, payload: float, held_out: bool, out: Path, seed: int = 0
+) -> dict:
     """One evaluation run of a tuner's result, written as a run folder; returns its results."""
     options = VARIANTS[variant]
     if tuned.gains is not None:
@@ -143,8 +163,14 @@ def evaluate_one(task: Task, key: str, tuned: Tuned, variant: str, payload: floa
         results, trace = run(task, tuned.gains, payload_kg=payload, seed=seed, plant_options=options, label=key)
     else:
         results, trace = policy_run(task, tuned, payload, options, seed, key)
-    results.update({"tuner": key.rsplit("_seed", 1)[0], "tuner_seed": int(key.rsplit("_seed", 1)[1]),
-                    "variant": variant, "held_out": bool(held_out)})
+    results.update(
+        {
+            "tuner": key.rsplit("_seed", 1)[0],
+            "tuner_seed": int(key.rsplit("_seed", 1)[1]),
+            "variant": variant,
+            "held_out": bool(held_out),
+        }
+    )
     run_dir = out / "runs" / key / variant / f"{payload:g}kg"
     write_run(run_dir, results, trace.arrays())
     return results
@@ -157,8 +183,14 @@ def policy_run(task: Task, tuned: Tuned, payload: float, options: PlantOptions, 
 
     from ppc_gym.experiment import clearance_along, results_from_trace
 
-    kwargs = {**tuned.env_kwargs, "payload_kg": payload, "plant_options": options, "record_trace": True,
-              "terminate_on_domain_violation": False, "terminate_on_bound": False}
+    kwargs = {
+        **tuned.env_kwargs,
+        "payload_kg": payload,
+        "plant_options": options,
+        "record_trace": True,
+        "terminate_on_domain_violation": False,
+        "terminate_on_bound": False,
+    }
     kwargs.pop("payload_range", None)
     env = gym.make(f"ppc_gym:{task.id}", **kwargs)
     if tuned.wrap_env is not None:
@@ -171,8 +203,9 @@ def policy_run(task: Task, tuned: Tuned, payload: float, options: PlantOptions, 
         done = terminated or truncated
     trace = core.trace()
     trace.clearance = clearance_along(core.task, trace)
-    results = results_from_trace(task, trace, core.plant, core.law, core.w1, label, payload, seed,
-                                 duration_s=core.reference.duration)
+    results = results_from_trace(
+        task, trace, core.plant, core.law, core.w1, label, payload, seed, duration_s=core.reference.duration
+    )
     env.close()
     return results, trace
 
@@ -186,8 +219,9 @@ def evaluate_all(settings: Settings, task: Task, tuned: dict[str, Tuned], out: P
     is independent and seeded, so the order changes nothing); policies run here, as a trained model
     need not survive pickling."""
     payloads = [(p, False) for p in settings.train_payloads] + [(p, True) for p in settings.held_out_payloads]
-    jobs = [(task, key, t, v, p, held, out) for key, t in tuned.items() for v in settings.variants
-            for p, held in payloads]
+    jobs = [
+        (task, key, t, v, p, held, out) for key, t in tuned.items() for v in settings.variants for p, held in payloads
+    ]
     gain_jobs = [j for j in jobs if j[2].gains is not None]
     done = [_evaluate_job(j) for j in jobs if j[2].gains is None]
     if settings.jobs == 1 or len(gain_jobs) <= 1:
@@ -201,8 +235,17 @@ def run_figures(results: dict, arrays: dict) -> dict:
     """The per-run figures of the leaderboard, from a run's results.json and trace.npz."""
     from ppc_gym.results import metrics
 
-    m = metrics(arrays["t"], arrays["e"], results["w1"], arrays["saturated"], arrays["contact"], results["t_u"],
-                results["duration_requested_s"], clearance=arrays.get("clearance"), halted=results["halted"])
+    m = metrics(
+        arrays["t"],
+        arrays["e"],
+        results["w1"],
+        arrays["saturated"],
+        arrays["contact"],
+        results["t_u"],
+        results["duration_requested_s"],
+        clearance=arrays.get("clearance"),
+        halted=results["halted"],
+    )
     t = np.asarray(arrays["t"])
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
     effort = np.asarray(arrays["tau"]) / np.asarray(results["params"]["plant"]["effort_limit"])
@@ -218,10 +261,28 @@ def run_figures(results: dict, arrays: dict) -> dict:
     }
 
 
-LEADERBOARD_FIELDS = ("tuner", "variant", "seeds", "worst_held_out", "worst_held_out_min", "worst_held_out_max",
-                      "worst_train", "held_payloads", "payloads", "rmste_over_w1", "rmste_over_w1_0kg",
-                      "rms_effort", "saturated_s", "outside_domain_s", "contact", "tuning_sim_s",
-                      "tuning_wall_s", "unsafe_evaluations", "bound_evaluations", "evaluations")
+LEADERBOARD_FIELDS = (
+    "tuner",
+    "variant",
+    "seeds",
+    "worst_held_out",
+    "worst_held_out_min",
+    "worst_held_out_max",
+    "worst_train",
+    "held_payloads",
+    "payloads",
+    "rmste_over_w1",
+    "rmste_over_w1_0kg",
+    "rms_effort",
+    "saturated_s",
+    "outside_domain_s",
+    "contact",
+    "tuning_sim_s",
+    "tuning_wall_s",
+    "unsafe_evaluations",
+    "bound_evaluations",
+    "evaluations",
+)
 
 
 def per_seed_rows(folder: Path) -> list[dict]:
@@ -237,21 +298,28 @@ def per_seed_rows(folder: Path) -> list[dict]:
         held_out = [f for r, f in runs if r["held_out"]]
         train = [f for r, f in runs if not r["held_out"]]
         at_zero = [f for r, f in runs if r["payload_kg"] == 0.0]
-        rows.append({
-            "tuner": tuner, "seed": seed, "variant": variant,
-            "worst_held_out": max(f["worst_error_ratio"] for f in held_out) if held_out else float("nan"),
-            "worst_train": max(f["worst_error_ratio"] for f in train) if train else float("nan"),
-            "held_payloads": sum(f["held"] for _, f in runs), "payloads": len(runs),
-            "rmste_over_w1": float(np.mean([f["rmste_over_w1"] for _, f in runs])),
-            "rmste_over_w1_0kg": at_zero[0]["rmste_over_w1"] if at_zero else float("nan"),
-            "rms_effort": float(np.mean([f["rms_effort"] for _, f in runs])),
-            "saturated_s": float(np.mean([f["saturated_s"] for _, f in runs])),
-            "outside_domain_s": float(np.mean([f["outside_domain_s"] for _, f in runs])),
-            "contact": any(f["contact"] for _, f in runs),
-            "tuning_sim_s": record["sim_s"], "tuning_wall_s": record["wall_s"],
-            "unsafe_evaluations": record["unsafe_evaluations"], "evaluations": record["evaluations"],
-            "bound_evaluations": nan_if_none(record.get("bound_evaluations")),
-        })
+        rows.append(
+            {
+                "tuner": tuner,
+                "seed": seed,
+                "variant": variant,
+                "worst_held_out": max(f["worst_error_ratio"] for f in held_out) if held_out else float("nan"),
+                "worst_train": max(f["worst_error_ratio"] for f in train) if train else float("nan"),
+                "held_payloads": sum(f["held"] for _, f in runs),
+                "payloads": len(runs),
+                "rmste_over_w1": float(np.mean([f["rmste_over_w1"] for _, f in runs])),
+                "rmste_over_w1_0kg": at_zero[0]["rmste_over_w1"] if at_zero else float("nan"),
+                "rms_effort": float(np.mean([f["rms_effort"] for _, f in runs])),
+                "saturated_s": float(np.mean([f["saturated_s"] for _, f in runs])),
+                "outside_domain_s": float(np.mean([f["outside_domain_s"] for _, f in runs])),
+                "contact": any(f["contact"] for _, f in runs),
+                "tuning_sim_s": record["sim_s"],
+                "tuning_wall_s": record["wall_s"],
+                "unsafe_evaluations": record["unsafe_evaluations"],
+                "evaluations": record["evaluations"],
+                "bound_evaluations": nan_if_none(record.get("bound_evaluations")),
+            }
+        )
     return sorted(rows, key=lambda r: (r["variant"], r["tuner"], r["seed"]))
 
 
@@ -260,15 +328,37 @@ def leaderboard(rows: list[dict]) -> list[dict]:
     board = []
     for tuner, variant in sorted({(r["tuner"], r["variant"]) for r in rows}):
         group = [r for r in rows if r["tuner"] == tuner and r["variant"] == variant]
-        med = {k: float(np.median([r[k] for r in group])) for k in
-               ("worst_held_out", "worst_train", "held_payloads", "rmste_over_w1", "rmste_over_w1_0kg", "rms_effort",
-                "saturated_s", "outside_domain_s", "tuning_sim_s", "tuning_wall_s", "unsafe_evaluations",
+        med = {
+            k: float(np.median([r[k] for r in group]))
+            for k in (
+                "worst_held_out",
+                "worst_train",
+                "held_payloads",
+                "rmste_over_w1",
+                "rmste_over_w1_0kg",
+                "rms_effort",
+                "saturated_s",
+                "outside_domain_s",
+                "tuning_sim_s",
+                "tuning_wall_s",
+                "unsafe_evaluations",
                 "bound_evaluations",
-                "evaluations")}
+                "evaluations",
+            )
+        }
         spread = [r["worst_held_out"] for r in group]
-        board.append({"tuner": tuner, "variant": variant, "seeds": len(group), **med,
-                      "worst_held_out_min": min(spread), "worst_held_out_max": max(spread),
-                      "payloads": group[0]["payloads"], "contact": any(r["contact"] for r in group)})
+        board.append(
+            {
+                "tuner": tuner,
+                "variant": variant,
+                "seeds": len(group),
+                **med,
+                "worst_held_out_min": min(spread),
+                "worst_held_out_max": max(spread),
+                "payloads": group[0]["payloads"],
+                "contact": any(r["contact"] for r in group),
+            }
+        )
     return sorted(board, key=lambda r: (r["variant"] != "ideal", r["variant"], r["worst_held_out"]))
 
 
@@ -297,13 +387,16 @@ def write_csv(rows: list[dict], path: Path, fields) -> Path:
 
 def markdown(board: list[dict], settings: Settings) -> str:
     """The leaderboard as a Markdown table (medians over seeds; spread of the held-out worst in brackets)."""
-    lines = [f"Task {settings.task}; trained on {list(settings.train_payloads)} kg, held out "
-             f"{list(settings.held_out_payloads)} kg; budget {settings.budget_sim_s:g} simulated s; "
-             f"medians over seeds {list(settings.seeds)} (stochastic tuners).", "",
-             "| variant | tuner | worst \\|e\\|/w1 held-out [min-max] | worst train | payloads held | "
-             "RMSTE/w1 (0 kg) | RMS τ/τmax | saturated s | outside domain s | contact | tuning sim s | wall s | "
-             "evals unsafe / broke a bound / all |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Task {settings.task}; trained on {list(settings.train_payloads)} kg, held out "
+        f"{list(settings.held_out_payloads)} kg; budget {settings.budget_sim_s:g} simulated s; "
+        f"medians over seeds {list(settings.seeds)} (stochastic tuners).",
+        "",
+        "| variant | tuner | worst \\|e\\|/w1 held-out [min-max] | worst train | payloads held | "
+        "RMSTE/w1 (0 kg) | RMS τ/τmax | saturated s | outside domain s | contact | tuning sim s | wall s | "
+        "evals unsafe / broke a bound / all |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in board:
         spread = f" [{r['worst_held_out_min']:.3f}-{r['worst_held_out_max']:.3f}]" if r["seeds"] > 1 else ""
         if r["tuner"] == "limit":  # the physical limit's bracket: lower bound <= limit <= replayed upper bound
@@ -313,7 +406,8 @@ def markdown(board: list[dict], settings: Settings) -> str:
             f"{r['held_payloads']:g}/{r['payloads']} | {r['rmste_over_w1']:.4f} ({r['rmste_over_w1_0kg']:.4f}) | "
             f"{r['rms_effort']:.3f} | {r['saturated_s']:.3f} | {r['outside_domain_s']:.3f} | "
             f"{'yes' if r['contact'] else 'no'} | {r['tuning_sim_s']:.0f} | {r['tuning_wall_s']:.1f} | "
-            f"{r['unsafe_evaluations']:g} / {_count(r['bound_evaluations'])} / {r['evaluations']:g} |")
+            f"{r['unsafe_evaluations']:g} / {_count(r['bound_evaluations'])} / {r['evaluations']:g} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -332,12 +426,17 @@ def aims(board: list[dict], variants=("ideal", "delay")) -> str:
             r["_gap"] = max(max(r["worst_held_out"], r["worst_train"]) / 0.6, accuracy)
         best = min(rows, key=lambda r: r["_gap"])
         met = best["_gap"] <= 1.0 and best["held_payloads"] == best["payloads"]
-        paper_text = (f"; RMSTE/w1 at 0 kg {best['rmste_over_w1_0kg']:.4f} vs paper's "
-                      f"{paper['rmste_over_w1_0kg']:.4f}") if paper else ""
-        lines.append(f"aim on the {variant} plant (every bound held, worst |e|/w1 <= 0.6, RMSTE/w1 at 0 kg <= half "
-                     f"the paper's): {'MET' if met else 'not met'} by {best['tuner']}: worst held-out "
-                     f"{best['worst_held_out']:.3f}, train {best['worst_train']:.3f}, held "
-                     f"{best['held_payloads']:g}/{best['payloads']}{paper_text}")
+        paper_text = (
+            (f"; RMSTE/w1 at 0 kg {best['rmste_over_w1_0kg']:.4f} vs paper's {paper['rmste_over_w1_0kg']:.4f}")
+            if paper
+            else ""
+        )
+        lines.append(
+            f"aim on the {variant} plant (every bound held, worst |e|/w1 <= 0.6, RMSTE/w1 at 0 kg <= half "
+            f"the paper's): {'MET' if met else 'not met'} by {best['tuner']}: worst held-out "
+            f"{best['worst_held_out']:.3f}, train {best['worst_train']:.3f}, held "
+            f"{best['held_payloads']:g}/{best['payloads']}{paper_text}"
+        )
         for r in rows:
             r.pop("_gap")
     return "\n".join(lines)
@@ -357,8 +456,9 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     colors = {t: plt.cm.tab10(i % 10) for i, t in enumerate(tuners)}
     paths = []
 
-    fig, axes = plt.subplots(1, len(settings.variants), figsize=(4.6 * len(settings.variants), 3.8),
-                             sharey=True, squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(settings.variants), figsize=(4.6 * len(settings.variants), 3.8), sharey=True, squeeze=False
+    )
     for ax, variant in zip(axes[0], settings.variants):
         for tuner in tuners:
             mine = [r for r in runs if r["tuner"] == tuner and r["variant"] == variant]
@@ -367,8 +467,13 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
             med = [np.median(per_seed[p]) for p in payloads]
             ax.plot(payloads, med, "o-", color=colors[tuner], label=tuner, ms=4)
             if max(len(v) for v in per_seed.values()) > 1:
-                ax.fill_between(payloads, [min(per_seed[p]) for p in payloads], [max(per_seed[p]) for p in payloads],
-                                color=colors[tuner], alpha=0.15)
+                ax.fill_between(
+                    payloads,
+                    [min(per_seed[p]) for p in payloads],
+                    [max(per_seed[p]) for p in payloads],
+                    color=colors[tuner],
+                    alpha=0.15,
+                )
         for p in settings.train_payloads:
             ax.axvline(p, color="0.8", lw=4, zorder=0)
         ax.axhline(1.0, color="k", ls="--", lw=1, label="bound (|e| = w1)")
@@ -389,8 +494,14 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
         progress = [(s, b) for s, b in record["progress"] if np.isfinite(b)]
         if progress:
             s, b = zip(*progress)
-            ax.step(s, b, where="post", color=colors.get(record["tuner"], "k"), alpha=0.8,
-                    label=record["tuner"] if record["seed"] == settings.seeds[0] else None)
+            ax.step(
+                s,
+                b,
+                where="post",
+                color=colors.get(record["tuner"], "k"),
+                alpha=0.8,
+                label=record["tuner"] if record["seed"] == settings.seeds[0] else None,
+            )
     ax.set_xlabel("simulated seconds spent tuning")
     ax.set_ylabel("best score so far (tuner's own, lower is better)")
     ax.set_yscale("log")
@@ -404,8 +515,13 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     fig, ax = plt.subplots(figsize=(8.5, 4))
     for r in board:
         marker = {"ideal": "o", "delay": "s", "noise": "^"}.get(r["variant"], "x")
-        ax.scatter(r["rms_effort"], r["rmste_over_w1"], color=colors.get(r["tuner"], "k"), marker=marker,
-                   label=f"{r['tuner']} ({r['variant']})")
+        ax.scatter(
+            r["rms_effort"],
+            r["rmste_over_w1"],
+            color=colors.get(r["tuner"], "k"),
+            marker=marker,
+            label=f"{r['tuner']} ({r['variant']})",
+        )
     ax.set_xlabel("RMS τ/τ_max (effort)")
     ax.set_ylabel("mean RMSTE/w1 (accuracy, lower is better)")
     ax.set_title(f"{settings.task}: accuracy against effort (all payloads)")
@@ -426,10 +542,20 @@ def _draw_limit(ax, folder: Path, variant: str) -> None:
     if rows:
         p = [r["payload_kg"] for r in rows]
         ax.fill_between(p, [max(r["lower"], 1e-3) for r in rows], [r["upper"] for r in rows], color="k", alpha=0.12)
-        ax.plot(p, [max(r["upper"], 1e-3) for r in rows], "k-", lw=2,
-                label=f"physical limit, t in [{rows[0]['window_s'][0]:g}, {rows[0]['window_s'][1]:g}] s")
-        ax.plot(p, [max(r["lower"], 1e-3) for r in rows], "k--", lw=1,
-                label="its proven lower bound" + (" (none above 0)" if not any(r["lower"] > 0 for r in rows) else ""))
+        ax.plot(
+            p,
+            [max(r["upper"], 1e-3) for r in rows],
+            "k-",
+            lw=2,
+            label=f"physical limit, t in [{rows[0]['window_s'][0]:g}, {rows[0]['window_s'][1]:g}] s",
+        )
+        ax.plot(
+            p,
+            [max(r["lower"], 1e-3) for r in rows],
+            "k--",
+            lw=1,
+            label="its proven lower bound" + (" (none above 0)" if not any(r["lower"] > 0 for r in rows) else ""),
+        )
 
 
 # ----- the whole comparison -------------------------------------------------------------------------
@@ -450,8 +576,15 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
     board = leaderboard(rows)
     if settings.limit:
         board += limit_board(settings, out)
-    write_csv(rows, out / "per_seed.csv", ["seed" if f == "seeds" else f for f in LEADERBOARD_FIELDS
-                                            if f not in ("worst_held_out_min", "worst_held_out_max")])
+    write_csv(
+        rows,
+        out / "per_seed.csv",
+        [
+            "seed" if f == "seeds" else f
+            for f in LEADERBOARD_FIELDS
+            if f not in ("worst_held_out_min", "worst_held_out_max")
+        ],
+    )
     write_csv(board, out / "leaderboard.csv", LEADERBOARD_FIELDS)
     write_text(out / "leaderboard.md", markdown(board, settings))
     if make_figures:
@@ -477,9 +610,19 @@ def limit_board(settings: Settings, out: Path) -> list[dict]:
         train = [r["upper"] for r in mine if r["payload_kg"] in settings.train_payloads]
         row = {f: float("nan") for f in LEADERBOARD_FIELDS}
         # the bracket of the worst held-out limit: max lower <= max true limit <= max upper
-        row.update({"tuner": "limit", "variant": variant, "seeds": 1, "worst_held_out": max(held),
-                    "worst_held_out_min": max(held_lower), "worst_held_out_max": max(held), "worst_train": max(train),
-                    "held_payloads": float(sum(r["upper"] < 1.0 for r in mine)), "payloads": len(mine),
-                    "contact": False})
+        row.update(
+            {
+                "tuner": "limit",
+                "variant": variant,
+                "seeds": 1,
+                "worst_held_out": max(held),
+                "worst_held_out_min": max(held_lower),
+                "worst_held_out_max": max(held),
+                "worst_train": max(train),
+                "held_payloads": float(sum(r["upper"] < 1.0 for r in mine)),
+                "payloads": len(mine),
+                "contact": False,
+            }
+        )
         board.append(row)
     return board

@@ -1,5 +1,6 @@
 """Reading YAML settings files: by path, or by name among those shipped in tuning/ (their models are
 in ppc_gym.settings and beside the code each one configures)."""
+
 from __future__ import annotations
 
 from pathlib import Path

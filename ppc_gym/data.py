@@ -1,4 +1,5 @@
 """Where the data folders (assets/, envs/, tuning/) are, in a wheel or in a checkout."""
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,5 +1,6 @@
 """Run a controller on a task and write the run folder: the one path behind `ppc-gym run`,
 `ppc-gym compare` and every tuner's final evaluation."""
+
 from __future__ import annotations
 
 from dataclasses import asdict
@@ -28,26 +29,44 @@ def resolve_gains(task: Task, controller: str | None = None, gains: str | Path |
     try:
         return load_gain_set(controller)  # a gain set's name used as controller name
     except FileNotFoundError:
-        raise ValueError(f"task {task.name} has no default gains for {controller!r}; "
-                         f"choose one of {sorted(task.gains)} or give --gains FILE") from None
+        raise ValueError(
+            f"task {task.name} has no default gains for {controller!r}; "
+            f"choose one of {sorted(task.gains)} or give --gains FILE"
+        ) from None
 
 
 def make_plant(task: Task, options: PlantOptions | None = None, seed: int | None = None) -> Plant:
     return Plant(task.model, joints=task.joints, options=options, seed=seed)
 
 
-def run(task: Task, gains: GainSet, payload_kg: float | None = None, seed: int = 0,
-        plant_options: PlantOptions | None = None, progress: bool = False,
-        clearance_every: int = 10, label: str | None = None) -> tuple[dict, Trace]:
+def run(
+    task: Task,
+    gains: GainSet,
+    payload_kg: float | None = None,
+    seed: int = 0,
+    plant_options: PlantOptions | None = None,
+    progress: bool = False,
+    clearance_every: int = 10,
+    label: str | None = None,
+) -> tuple[dict, Trace]:
     """Simulate one run; returns (results dict of docs/method.md's run format, trace). `label` names the controller in
     the results (default: the gain set's name)."""
     payload = task.payload_kg if payload_kg is None else float(payload_kg)
-    return run_on_plant(task, make_plant(task, plant_options, seed), gains, payload, seed, progress,
-                        clearance_every, label)
+    return run_on_plant(
+        task, make_plant(task, plant_options, seed), gains, payload, seed, progress, clearance_every, label
+    )
 
 
-def run_on_plant(task: Task, plant: Plant, gains: GainSet, payload_kg: float, seed: int = 0, progress: bool = False,
-                 clearance_every: int = 10, label: str | None = None) -> tuple[dict, Trace]:
+def run_on_plant(
+    task: Task,
+    plant: Plant,
+    gains: GainSet,
+    payload_kg: float,
+    seed: int = 0,
+    progress: bool = False,
+    clearance_every: int = 10,
+    label: str | None = None,
+) -> tuple[dict, Trace]:
     """`run` on a plant made by make_plant (reset here), so that batches reuse one plant."""
     payload = task.payload(payload_kg, "payload mass")
     reference = task.reference(plant.dt)
@@ -61,8 +80,17 @@ def run_on_plant(task: Task, plant: Plant, gains: GainSet, payload_kg: float, se
     return results, trace
 
 
-def results_from_trace(task: Task, trace: Trace, plant: Plant, controller, w1, label: str, payload_kg: float,
-                       seed: int, duration_s: float | None = None) -> dict:
+def results_from_trace(
+    task: Task,
+    trace: Trace,
+    plant: Plant,
+    controller,
+    w1,
+    label: str,
+    payload_kg: float,
+    seed: int,
+    duration_s: float | None = None,
+) -> dict:
     """The results dict (docs/method.md, "The run format") for a finished trace (also used by the env-based tuners);
     `duration_s` is the reference's length when it differs from the task's (an env's cut one)."""
     duration = task.duration(plant.dt) if duration_s is None else float(duration_s)
@@ -80,10 +108,19 @@ def results_from_trace(task: Task, trace: Trace, plant: Plant, controller, w1, l
         "w1": np.asarray(w1).tolist(),
         **trace_metrics(trace, w1, controller.t_u, duration),
         "domain_violation": trace.domain_violation.any(axis=0).tolist(),
-        "params": {"controller": controller.params(), "plant": {**asdict(plant.options), "dt": plant.dt,
-                   "timestep_s": plant.physics_dt, "control_period_s": plant.dt, "substeps": plant.substeps,
-                   "model": task.model, "effort_limit": plant.effort_limit.tolist(),
-                   "armature": plant.model.dof_armature[plant.dof_adr].tolist()}},
+        "params": {
+            "controller": controller.params(),
+            "plant": {
+                **asdict(plant.options),
+                "dt": plant.dt,
+                "timestep_s": plant.physics_dt,
+                "control_period_s": plant.dt,
+                "substeps": plant.substeps,
+                "model": task.model,
+                "effort_limit": plant.effort_limit.tolist(),
+                "armature": plant.model.dof_armature[plant.dof_adr].tolist(),
+            },
+        },
     }
     results["outcome"] = outcome(results)
     return results

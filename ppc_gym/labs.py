@@ -9,6 +9,7 @@ Lighter settings: with the environment variable PPC_GYM_LAB_QUICK=1, `pick(full,
 `light` (the labs use it for Optuna trials, held-out payloads, Monte Carlo budgets, the comparison) and
 `task("case1")` is Case 1 cut to its first QUICK_DURATION_S seconds, the start-up.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -57,8 +58,16 @@ def setup(dpi: int = FIGURE_DPI) -> None:
     """Small, readable figures for the stored notebooks (call once at the top of a lab)."""
     import matplotlib.pyplot as plt
 
-    plt.rcParams.update({"figure.dpi": dpi, "savefig.dpi": dpi, "figure.figsize": (8, 3),
-                         "axes.grid": True, "grid.alpha": 0.3, "font.size": 9})
+    plt.rcParams.update(
+        {
+            "figure.dpi": dpi,
+            "savefig.dpi": dpi,
+            "figure.figsize": (8, 3),
+            "axes.grid": True,
+            "grid.alpha": 0.3,
+            "font.size": 9,
+        }
+    )
 
 
 def answered(exercise: str, *answers) -> bool:
@@ -88,15 +97,20 @@ def _per_joint(value, n: int, name: str) -> list[float]:
     return arr.tolist()
 
 
-def ppc_gain_set(task: Task | str, a, c, w2, t_u: float | None = None, base: GainSet | None = None,
-                 name: str = "hand") -> GainSet:
+def ppc_gain_set(
+    task: Task | str, a, c, w2, t_u: float | None = None, base: GainSet | None = None, name: str = "hand"
+) -> GainSet:
     """The proposed law's gains a_j, c_j, w2_j (t_u from the base set unless given) as a GainSet."""
     task = _task(task)
     base = base or resolve_gains(task, "ppc")
     if base.controller != "ppc":
         raise ValueError(f"base must be a gain set of the proposed law (controller 'ppc'), got {base.controller!r}")
-    values = {**base.values, "a": _per_joint(a, task.n, "a"), "c": _per_joint(c, task.n, "c"),
-              "w2": _per_joint(w2, task.n, "w2")}
+    values = {
+        **base.values,
+        "a": _per_joint(a, task.n, "a"),
+        "c": _per_joint(c, task.n, "c"),
+        "w2": _per_joint(w2, task.n, "w2"),
+    }
     if t_u is not None:
         if not (math.isfinite(t_u) and t_u > 0):
             raise ValueError(f"t_u must be a positive number of seconds, got {t_u!r}")
@@ -104,8 +118,16 @@ def ppc_gain_set(task: Task | str, a, c, w2, t_u: float | None = None, base: Gai
     return replace(base, name=name, values=values, description=f"hand-tuned from {base.name}", path=None)
 
 
-def hand_tuning_run(task: Task | str, a, c, w2, payload_kg: float, plant_options=None, t_u: float | None = None,
-                    base: GainSet | None = None):
+def hand_tuning_run(
+    task: Task | str,
+    a,
+    c,
+    w2,
+    payload_kg: float,
+    plant_options=None,
+    t_u: float | None = None,
+    base: GainSet | None = None,
+):
     """One run of the proposed law with the gains given by hand: (results dict, trace), the
     format of `ppc_gym.experiment.run`."""
     task = _task(task)
@@ -120,10 +142,12 @@ def summary(results: dict) -> str:
     j = int(np.argmax(ratio))
     left = [name for name, v in zip(results["joints"], results.get("domain_violation", [])) if v]
     verdict = "every bound held" if ratio.max() < 1 else f"bound broken on {results['joints'][j]}"
-    return (f"{results['payload_kg']:.2f} kg: worst |e|/w1 = {ratio.max():.3f} ({results['joints'][j]}), "
-            f"{verdict}; mean RMSTE/w1 = {np.mean(np.asarray(results['rmste']) / results['w1']):.3f}; "
-            f"most saturated {max(results['saturation_fraction']):.1%} of steps; "
-            f"law left its domain on {', '.join(left) if left else 'no joint'}")
+    return (
+        f"{results['payload_kg']:.2f} kg: worst |e|/w1 = {ratio.max():.3f} ({results['joints'][j]}), "
+        f"{verdict}; mean RMSTE/w1 = {np.mean(np.asarray(results['rmste']) / results['w1']):.3f}; "
+        f"most saturated {max(results['saturation_fraction']):.1%} of steps; "
+        f"law left its domain on {', '.join(left) if left else 'no joint'}"
+    )
 
 
 def window_max(t, x, points: int = 1000):
@@ -182,8 +206,14 @@ class HandTuningLab:
     replots. `update()` is the callback (the tests call it); `history` keeps every run it made, so a
     student can count what hand tuning cost."""
 
-    def __init__(self, task: Task | str, base: GainSet | None = None, payload_kg: float = 0.0,
-                 plant_options=None, ranges: dict | None = None):
+    def __init__(
+        self,
+        task: Task | str,
+        base: GainSet | None = None,
+        payload_kg: float = 0.0,
+        plant_options=None,
+        ranges: dict | None = None,
+    ):
         try:
             import ipywidgets as widgets
         except ImportError as exc:  # the labs' extra
@@ -195,14 +225,24 @@ class HandTuningLab:
         self.history: list[dict] = []
         self.results, self.trace = None, None
         self.sliders = {g: [self._slider(widgets, g, j) for j in range(self.task.n)] for g in GAINS}
-        self.payload = widgets.FloatSlider(value=payload_kg, min=0.0, max=self.task.max_payload_kg, step=0.1,
-                                           description="payload kg", continuous_update=False)
+        self.payload = widgets.FloatSlider(
+            value=payload_kg,
+            min=0.0,
+            max=self.task.max_payload_kg,
+            step=0.1,
+            description="payload kg",
+            continuous_update=False,
+        )
         self.image = widgets.Image(format="png")
         self.text = widgets.HTML()
         reset = widgets.Button(description="paper's gains")
         reset.on_click(lambda _: self.set_gains(**self._base_gains()))
-        rows = [widgets.HBox([widgets.Label(name, layout=widgets.Layout(width="30px"))] +
-                             [self.sliders[g][j] for g in GAINS]) for j, name in enumerate(self.task.labels)]
+        rows = [
+            widgets.HBox(
+                [widgets.Label(name, layout=widgets.Layout(width="30px"))] + [self.sliders[g][j] for g in GAINS]
+            )
+            for j, name in enumerate(self.task.labels)
+        ]
         self.widget = widgets.VBox([widgets.HBox([self.payload, reset]), *rows, self.text, self.image])
         self._paused = False
         for s in [self.payload, *(s for g in GAINS for s in self.sliders[g])]:
@@ -215,9 +255,17 @@ class HandTuningLab:
     def _slider(self, widgets, g: str, j: int):
         low, high = self.ranges[g]
         value = float(np.clip(self._base_gains()[g][j], low, high))
-        return widgets.FloatLogSlider(value=value, base=10, min=math.log10(low), max=math.log10(high), step=0.01,
-                                      description=g, readout_format=".3g", continuous_update=False,
-                                      layout=widgets.Layout(width="260px"))
+        return widgets.FloatLogSlider(
+            value=value,
+            base=10,
+            min=math.log10(low),
+            max=math.log10(high),
+            step=0.01,
+            description=g,
+            readout_format=".3g",
+            continuous_update=False,
+            layout=widgets.Layout(width="260px"),
+        )
 
     def gains(self) -> dict[str, list[float]]:
         """The gains the sliders show now: {"a": [...], "c": [...], "w2": [...]}."""
@@ -242,17 +290,20 @@ class HandTuningLab:
         if self._paused:
             return self.results, self.trace
         gains = self.gains()
-        self.results, self.trace = hand_tuning_run(self.task, payload_kg=self.payload.value,
-                                                   plant_options=self.plant_options, base=self.base, **gains)
-        self.history.append({**gains, "payload_kg": self.payload.value,
-                             "worst_error_ratio": max(self.results["max_error_ratio"])})
+        self.results, self.trace = hand_tuning_run(
+            self.task, payload_kg=self.payload.value, plant_options=self.plant_options, base=self.base, **gains
+        )
+        self.history.append(
+            {**gains, "payload_kg": self.payload.value, "worst_error_ratio": max(self.results["max_error_ratio"])}
+        )
         self.text.value = f"run {len(self.history)}: {summary(self.results)}"
         self.image.value = _png(self.results, self.trace)
         return self.results, self.trace
 
 
-def hand_tuning_widget(task: Task | str = "case1", base: GainSet | None = None, payload_kg: float = 0.0,
-                       plant_options=None) -> HandTuningLab:
+def hand_tuning_widget(
+    task: Task | str = "case1", base: GainSet | None = None, payload_kg: float = 0.0, plant_options=None
+) -> HandTuningLab:
     """The hand-tuning lab: display `.widget` in Jupyter; `.update()` reruns and replots."""
     return HandTuningLab(task, base=base, payload_kg=payload_kg, plant_options=plant_options)
 
@@ -275,8 +326,14 @@ def execute_notebook(path: Path, timeout: int = 600, store: bool = True, quick_s
     env = dict(os.environ)
     if quick_settings is not None:
         env[QUICK_ENV] = "1" if quick_settings else "0"
-    client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=False,
-                                     store_widget_state=False, resources={"metadata": {"path": str(path.parent)}})
+    client = nbclient.NotebookClient(
+        nb,
+        timeout=timeout,
+        kernel_name="python3",
+        record_timing=False,
+        store_widget_state=False,
+        resources={"metadata": {"path": str(path.parent)}},
+    )
     client.execute(env=env)
     nb.metadata.pop("widgets", None)  # widget state would store every PNG the sliders drew
     if store:
@@ -301,7 +358,9 @@ def main(argv=None) -> None:
     for path in paths:
         t0 = time.perf_counter()
         execute_notebook(path, quick_settings=True if args.quick else None)
-        print(f"{path}: executed and stored in {time.perf_counter() - t0:.1f} s ({Path(path).stat().st_size / 1024:.0f} KiB)")
+        print(
+            f"{path}: executed and stored in {time.perf_counter() - t0:.1f} s ({Path(path).stat().st_size / 1024:.0f} KiB)"
+        )
 
 
 if __name__ == "__main__":

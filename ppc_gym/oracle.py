@@ -30,6 +30,7 @@ applied torque is zero and command k is the torque applied at step k + 1.
 
 Results are cached on disk per task, payload and settings (like the planning cache).
 """
+
 from __future__ import annotations
 
 import copy
@@ -102,7 +103,7 @@ class StartupProblem:
         if q_d.shape[0] < steps + 1:
             raise ValueError(f"t_end must lie within the reference ({(q_d.shape[0] - 1) * self.dt:g} s), got {t_end}")
         self.N = steps
-        self.t, self.q_d = np.asarray(t[:steps + 1], float), np.asarray(q_d[:steps + 1], float)
+        self.t, self.q_d = np.asarray(t[: steps + 1], float), np.asarray(q_d[: steps + 1], float)
         self.w1 = np.asarray(w1, float)
         self.judged = np.flatnonzero((self.t >= t_u) & (np.arange(steps + 1) >= 1))  # x_0 = 0 is fixed
         self.delay = plant.options.command_delay
@@ -247,39 +248,65 @@ def _torque_function(problem: StartupProblem):
     return Torque()
 
 
-def solve_upper(problem: StartupProblem, tol: float = IPOPT_TOL, max_iter: int = MAX_ITER,
-                x0: np.ndarray | None = None, mu_init: float = 0.1) -> dict:
+def solve_upper(
+    problem: StartupProblem,
+    tol: float = IPOPT_TOL,
+    max_iter: int = MAX_ITER,
+    x0: np.ndarray | None = None,
+    mu_init: float = 0.1,
+) -> dict:
     """min chi s.t. |x_kj| <= chi on the judged steps and |tau_kj| <= tau_max,j (IPOPT)."""
     ca = _casadi()
     torque = _torque_function(problem)
     z = ca.MX.sym("z", problem.nx + 1)
-    x, chi = z[:problem.nx], z[problem.nx]
+    x, chi = z[: problem.nx], z[problem.nx]
     idx = (problem.judged[:, None] - 1) * problem.n + np.arange(problem.n)[None, :]
     xj = x[idx.ravel().tolist()]
     g = ca.vertcat(torque(x), xj + chi, chi - xj)
     lbg = np.concatenate([-np.ones(problem.nx), np.zeros(2 * idx.size)])
     ubg = np.concatenate([np.ones(problem.nx), np.full(2 * idx.size, np.inf)])
     if problem.delay:  # the first applied torque is the plant's zero "previous command"
-        lbg[:problem.n] = ubg[:problem.n] = 0.0
+        lbg[: problem.n] = ubg[: problem.n] = 0.0
     # start: the arm held still at q_d(0) (feasible unless the payload outweighs the actuators)
     x0 = _hold_still(problem) if x0 is None else x0
     z0 = np.append(x0, np.abs(x0.reshape(problem.N, problem.n)[problem.judged - 1]).max())
-    opts = {"ipopt": {"hessian_approximation": "limited-memory", "tol": tol, "constr_viol_tol": 1e-8,
-                      "max_iter": int(max_iter), "print_level": 0, "bound_relax_factor": 0.0,
-                      "mu_strategy": "adaptive", "mu_init": mu_init},
-            "print_time": False}
+    opts = {
+        "ipopt": {
+            "hessian_approximation": "limited-memory",
+            "tol": tol,
+            "constr_viol_tol": 1e-8,
+            "max_iter": int(max_iter),
+            "print_level": 0,
+            "bound_relax_factor": 0.0,
+            "mu_strategy": "adaptive",
+            "mu_init": mu_init,
+        },
+        "print_time": False,
+    }
     solver = ca.nlpsol("limit", "ipopt", {"x": z, "f": chi, "g": g}, opts)
     start = time.perf_counter()
     sol = solver(x0=z0, lbg=lbg, ubg=ubg)
     stats = solver.stats()
     zs = np.asarray(sol["x"]).ravel()
-    return {"x": zs[:problem.nx], "chi": float(zs[-1]), "status": stats["return_status"],
-            "converged": bool(stats["success"]) and stats["return_status"] == "Solve_Succeeded",
-            "iterations": int(stats["iter_count"]), "wall_s": time.perf_counter() - start}
+    return {
+        "x": zs[: problem.nx],
+        "chi": float(zs[-1]),
+        "status": stats["return_status"],
+        "converged": bool(stats["success"]) and stats["return_status"] == "Solve_Succeeded",
+        "iterations": int(stats["iter_count"]),
+        "wall_s": time.perf_counter() - start,
+    }
 
 
-def solve_slp(problem: StartupProblem, x0: np.ndarray | None = None, tol: float = 1e-9, max_iter: int = 60,
-              radius: float = 1.0, penalty: float = 10.0, certificate_radius: float | None = None) -> dict:
+def solve_slp(
+    problem: StartupProblem,
+    x0: np.ndarray | None = None,
+    tol: float = 1e-9,
+    max_iter: int = 60,
+    radius: float = 1.0,
+    penalty: float = 10.0,
+    certificate_radius: float | None = None,
+) -> dict:
     """min chi by sequential linear programming (HiGHS) with a trust region on x and an exact L1
     penalty on torque-box violation (merit chi + penalty * violation). Each LP is the problem with
     the torques linearised at x; a rejected step gets one second-order correction (the LP again with
@@ -307,8 +334,12 @@ def solve_slp(problem: StartupProblem, x0: np.ndarray | None = None, tol: float 
 
     pick = sp.csr_matrix((np.ones(judged.size), (np.arange(judged.size), judged)), shape=(judged.size, nx))
     ones = sp.csr_matrix(np.ones((judged.size, 1)))
-    path = sp.vstack([sp.hstack([pick, ones, sp.csr_matrix((judged.size, 1))]),   # x_J + d_J + chi >= 0
-                      sp.hstack([-pick, ones, sp.csr_matrix((judged.size, 1))])])  # chi - x_J - d_J >= 0
+    path = sp.vstack(
+        [
+            sp.hstack([pick, ones, sp.csr_matrix((judged.size, 1))]),  # x_J + d_J + chi >= 0
+            sp.hstack([-pick, ones, sp.csr_matrix((judged.size, 1))]),
+        ]
+    )  # chi - x_J - d_J >= 0
     cost = np.zeros(nx + 2)
     cost[nx], cost[nx + 1] = 1.0, penalty  # chi, elastic slack sigma
 
@@ -316,10 +347,14 @@ def solve_slp(problem: StartupProblem, x0: np.ndarray | None = None, tol: float 
         """The LP's step d and the merit it predicts: lo - sigma <= g + J d <= hi + sigma, |d| <= radius."""
         rows_up = sp.hstack([J, sp.csr_matrix((nx, 1)), sp.csr_matrix(np.ones((nx, 1)))])
         rows_down = sp.hstack([J, sp.csr_matrix((nx, 1)), -sp.csr_matrix(np.ones((nx, 1)))])
-        constraints = [LinearConstraint(rows_up, lo_g - g, np.inf), LinearConstraint(rows_down, -np.inf, hi_g - g),
-                       LinearConstraint(path, np.concatenate([-x[judged], x[judged]]), np.inf)]
-        box = Bounds(np.concatenate([np.full(nx, -radius), [0.0, 0.0]]),
-                     np.concatenate([np.full(nx, radius), [np.inf, np.inf]]))
+        constraints = [
+            LinearConstraint(rows_up, lo_g - g, np.inf),
+            LinearConstraint(rows_down, -np.inf, hi_g - g),
+            LinearConstraint(path, np.concatenate([-x[judged], x[judged]]), np.inf),
+        ]
+        box = Bounds(
+            np.concatenate([np.full(nx, -radius), [0.0, 0.0]]), np.concatenate([np.full(nx, radius), [np.inf, np.inf]])
+        )
         res = milp(cost, constraints=constraints, bounds=box)
         return (None, 0.0) if res.x is None else (res.x[:nx], float(res.fun))
 
@@ -349,8 +384,14 @@ def solve_slp(problem: StartupProblem, x0: np.ndarray | None = None, tol: float 
                 g_soc, chi_soc, violation_soc, merit_soc = evaluate(x + d_soc)
                 ratio_soc = (merit - merit_soc) / predicted if predicted > 0 else 0.0
                 if ratio_soc > ratio:
-                    d, g_new, chi_new, violation_new, merit_new, ratio = (d_soc, g_soc, chi_soc, violation_soc,
-                                                                          merit_soc, ratio_soc)
+                    d, g_new, chi_new, violation_new, merit_new, ratio = (
+                        d_soc,
+                        g_soc,
+                        chi_soc,
+                        violation_soc,
+                        merit_soc,
+                        ratio_soc,
+                    )
         history.append((it, chi_new, violation_new, ratio, radius))
         if ratio > 0.1:  # accept the step
             x, g, chi, violation, merit = x + d, g_new, chi_new, violation_new, merit_new
@@ -361,9 +402,18 @@ def solve_slp(problem: StartupProblem, x0: np.ndarray | None = None, tol: float 
             if radius < 1e-12:
                 status = "trust region collapsed"
                 break
-    return {"x": x, "chi": chi, "violation": violation, "status": status, "converged": converged,
-            "iterations": it, "predicted_decrease": predicted, "radius": radius, "wall_s": time.perf_counter() - start,
-            "history": history}
+    return {
+        "x": x,
+        "chi": chi,
+        "violation": violation,
+        "status": status,
+        "converged": converged,
+        "iterations": it,
+        "predicted_decrease": predicted,
+        "radius": radius,
+        "wall_s": time.perf_counter() - start,
+        "history": history,
+    }
 
 
 def _hold_still(problem: StartupProblem) -> np.ndarray:
@@ -382,7 +432,7 @@ def replay_errors(plant: Plant, tau_cmd: np.ndarray, q_d: np.ndarray, w1: np.nda
     for cmd in tau_cmd:
         plant.step(cmd)
         q.append(plant.data.qpos[plant.qpos_adr].copy())
-    return (np.asarray(q) - q_d[:len(q)]) / w1
+    return (np.asarray(q) - q_d[: len(q)]) / w1
 
 
 # ----- lower bound: exact where the problem is a linear program -----------------------------------------
@@ -427,8 +477,11 @@ def _dynamics_affine(problem: StartupProblem, seed: int = 0) -> bool:
         Ma2, h2 = _inverse_terms(problem, q2, v2)
         Ma_mid, h_mid = _inverse_terms(problem, 0.5 * (q1 + q2), 0.5 * (v1 + v2))
         scale = AFFINE_TOL * np.abs(Ma1).max()
-        if (np.abs(Ma1 - Ma2).max() > scale or np.abs(Ma_mid - Ma1).max() > scale
-                or np.any(np.abs(h_mid - 0.5 * (h1 + h2)) > torque)):
+        if (
+            np.abs(Ma1 - Ma2).max() > scale
+            or np.abs(Ma_mid - Ma1).max() > scale
+            or np.any(np.abs(h_mid - 0.5 * (h1 + h2)) > torque)
+        ):
             return False
     return True
 
@@ -452,8 +505,14 @@ def lower_bound(problem: StartupProblem, x_opt: np.ndarray) -> tuple[float, str]
     pick = sp.csr_matrix((np.ones(judged.size), (np.arange(judged.size), judged)), shape=(judged.size, nx))
     chi = -sp.csr_matrix(np.ones((judged.size, 1)))
     # in x itself: lo <= g + J (x - x_opt) <= hi and -chi <= x_J <= chi
-    A = sp.vstack([sp.hstack([J, sp.csr_matrix((nx, 1))]), sp.hstack([-J, sp.csr_matrix((nx, 1))]),
-                   sp.hstack([pick, chi]), sp.hstack([-pick, chi])]).tocsr()
+    A = sp.vstack(
+        [
+            sp.hstack([J, sp.csr_matrix((nx, 1))]),
+            sp.hstack([-J, sp.csr_matrix((nx, 1))]),
+            sp.hstack([pick, chi]),
+            sp.hstack([-pick, chi]),
+        ]
+    ).tocsr()
     Jx = J @ x_opt
     b = np.concatenate([hi - g + Jx, g - Jx - lo, np.zeros(2 * judged.size)])
     cost = np.zeros(nx + 1)
@@ -465,8 +524,9 @@ def lower_bound(problem: StartupProblem, x_opt: np.ndarray) -> tuple[float, str]
 
 
 # ----- the limit ------------------------------------------------------------------------------------
-def _optimise(problem: StartupProblem, tol: float, x0: np.ndarray | None = None,
-              start: str = "neighbouring payload's optimum") -> dict:
+def _optimise(
+    problem: StartupProblem, tol: float, x0: np.ndarray | None = None, start: str = "neighbouring payload's optimum"
+) -> dict:
     """IPOPT, cold from the arm held still or warm from x0 (named by `start`), then the SLP polish
     that decides convergence; the SLP's result with the start and IPOPT's record."""
     if x0 is None:
@@ -476,23 +536,41 @@ def _optimise(problem: StartupProblem, tol: float, x0: np.ndarray | None = None,
             ipopt = solve_upper(problem, tol=tol, x0=ipopt["x"], mu_init=1e-4)
     else:  # near the optimum already: a small barrier parameter keeps IPOPT there
         ipopt = solve_upper(problem, tol=tol, x0=x0, mu_init=1e-4, max_iter=WARM_MAX_ITER)
-    log.info("IPOPT (%s): chi %.6f, %s after %d it, %.1f s", "cold" if x0 is None else "warm", ipopt["chi"],
-             ipopt["status"], ipopt["iterations"], ipopt["wall_s"])
+    log.info(
+        "IPOPT (%s): chi %.6f, %s after %d it, %.1f s",
+        "cold" if x0 is None else "warm",
+        ipopt["chi"],
+        ipopt["status"],
+        ipopt["iterations"],
+        ipopt["wall_s"],
+    )
     # IPOPT's limited-memory Hessian stalls short of its tolerance on heavy payloads; a trust-region
     # SLP from its point polishes it and decides convergence (no descent left within the region).
     upper = solve_slp(problem, ipopt["x"], tol=SLP_TOL, radius=SLP_RADIUS, max_iter=SLP_MAX_ITER)
-    log.info("SLP: chi %.6f, %s after %d it, %.1f s", upper["chi"], upper["status"], upper["iterations"],
-             upper["wall_s"])
+    log.info(
+        "SLP: chi %.6f, %s after %d it, %.1f s", upper["chi"], upper["status"], upper["iterations"], upper["wall_s"]
+    )
     upper["start"] = "held still" if x0 is None else start
-    upper["summary"] = (f"{upper['start']}: IPOPT {ipopt['status']} after {ipopt['iterations']} it; "
-                        f"SLP {upper['status']} after {upper['iterations']} it")
+    upper["summary"] = (
+        f"{upper['start']}: IPOPT {ipopt['status']} after {ipopt['iterations']} it; "
+        f"SLP {upper['status']} after {upper['iterations']} it"
+    )
     upper["iterations"] += ipopt["iterations"]
     return upper
 
 
-def limit_on_plant(make_plant: Callable[[], Plant], t: np.ndarray, q_d: np.ndarray, w1, payload_kg: float = 0.0,
-                   t_u: float = T_U, t_end: float = T_END, tol: float = IPOPT_TOL, x0: np.ndarray | None = None,
-                   multistart: bool = False) -> Limit:
+def limit_on_plant(
+    make_plant: Callable[[], Plant],
+    t: np.ndarray,
+    q_d: np.ndarray,
+    w1,
+    payload_kg: float = 0.0,
+    t_u: float = T_U,
+    t_end: float = T_END,
+    tol: float = IPOPT_TOL,
+    x0: np.ndarray | None = None,
+    multistart: bool = False,
+) -> Limit:
     """The bracketed start-up limit on plants made by `make_plant` (one for the inverse dynamics, a
     fresh one for the replay), for the reference rows (t, q_d) and bounds w1. With x0 (normalised
     errors of a neighbouring payload's optimum) the solver starts there and falls back to the cold
@@ -504,6 +582,7 @@ def limit_on_plant(make_plant: Callable[[], Plant], t: np.ndarray, q_d: np.ndarr
     plant.reset(q_d[0], payload_kg=payload_kg)
     problem = StartupProblem(plant, t, q_d, w1, t_u, t_end)
     start = time.perf_counter()
+
     def restart() -> None:
         # the SLP can crawl along a curved valley (Case 1 at 1.2 kg): IPOPT's quasi-Newton steps
         # from the best point so far follow it, and the SLP then certifies the end
@@ -526,13 +605,25 @@ def limit_on_plant(make_plant: Callable[[], Plant], t: np.ndarray, q_d: np.ndarr
     replayed = np.abs(replay_errors(fresh, tau_cmd, problem.q_d, problem.w1, payload_kg)[problem.judged]).max(axis=0)
     lower, lower_method = lower_bound(problem, best["x"])
     log.info("replayed %.6f, lower bound %.6f after %.1f s in all", replayed.max(), lower, time.perf_counter() - start)
-    return Limit(lower=lower, upper=float(replayed.max()), solver_value=best["chi"], converged=best["converged"],
-                 status=best["summary"], iterations=sum(r["iterations"] for r in runs),
-                 wall_s=time.perf_counter() - start, t_u=float(t_u), t_end=float(t_end), payload_kg=float(payload_kg),
-                 joints=list(plant.joint_names), upper_per_joint=replayed.tolist(),
-                 predicted_decrease=float(best["predicted_decrease"]), tau_cmd=tau_cmd, noise_ignored=noisy,
-                 lower_method=lower_method,
-                 starts=[{"start": r["start"], "value": r["chi"], "converged": r["converged"]} for r in runs])
+    return Limit(
+        lower=lower,
+        upper=float(replayed.max()),
+        solver_value=best["chi"],
+        converged=best["converged"],
+        status=best["summary"],
+        iterations=sum(r["iterations"] for r in runs),
+        wall_s=time.perf_counter() - start,
+        t_u=float(t_u),
+        t_end=float(t_end),
+        payload_kg=float(payload_kg),
+        joints=list(plant.joint_names),
+        upper_per_joint=replayed.tolist(),
+        predicted_decrease=float(best["predicted_decrease"]),
+        tau_cmd=tau_cmd,
+        noise_ignored=noisy,
+        lower_method=lower_method,
+        starts=[{"start": r["start"], "value": r["chi"], "converged": r["converged"]} for r in runs],
+    )
 
 
 def _check_window(t_u: float, t_end: float) -> None:
@@ -541,12 +632,20 @@ def _check_window(t_u: float, t_end: float) -> None:
     number(t_u, "t_u (s)", low=0.0)
     number(t_end, "t_end (s)", low=0.0, low_open=True)
     if t_end <= t_u:
-        raise ValueError(f"t_end must exceed t_u: the window [t_u, t_end] is where errors are judged; "
-                         f"got t_u={t_u}, t_end={t_end}")
+        raise ValueError(
+            f"t_end must exceed t_u: the window [t_u, t_end] is where errors are judged; got t_u={t_u}, t_end={t_end}"
+        )
 
 
-def physical_limit(task, payload_kg: float | None = None, options: PlantOptions | None = None, t_u: float = T_U,
-                   t_end: float = T_END, use_cache: bool = True, multistart: bool = False) -> Limit:
+def physical_limit(
+    task,
+    payload_kg: float | None = None,
+    options: PlantOptions | None = None,
+    t_u: float = T_U,
+    t_end: float = T_END,
+    use_cache: bool = True,
+    multistart: bool = False,
+) -> Limit:
     """The bracketed start-up limit of a task (a Task or its name) at a payload on a plant variant
     (command delay included; encoder noise is left out), cached on disk."""
     from ppc_gym.tasks import Task, load_task
@@ -556,9 +655,16 @@ def physical_limit(task, payload_kg: float | None = None, options: PlantOptions 
     return physical_limits(task, [payload], options, t_u, t_end, use_cache, multistart)[0]
 
 
-def physical_limits(task, payloads, options: PlantOptions | None = None, t_u: float = T_U, t_end: float = T_END,
-                    use_cache: bool = True, multistart: bool = False,
-                    report: Callable[[Limit], None] | None = None) -> list[Limit]:
+def physical_limits(
+    task,
+    payloads,
+    options: PlantOptions | None = None,
+    t_u: float = T_U,
+    t_end: float = T_END,
+    use_cache: bool = True,
+    multistart: bool = False,
+    report: Callable[[Limit], None] | None = None,
+) -> list[Limit]:
     """The limits at several payloads (in their order), solved from the heaviest down, each warm
     from the previous converged optimum (or from the nearest payload the cache holds): continuation
     in the payload, which converges where cold starts do not and costs a fraction of their time.
@@ -570,16 +676,18 @@ def physical_limits(task, payloads, options: PlantOptions | None = None, t_u: fl
     options = replace(options or PlantOptions(), q_noise_std=0.0, dq_noise_std=0.0)
     dt = make_plant(task, options).dt
     ref, w1 = task.reference(dt), task.w1(dt)
-    q_window = ref.q[:int(round(t_end / dt)) + 1]
+    q_window = ref.q[: int(round(t_end / dt)) + 1]
     group = cache_key(task, None, options, t_u, t_end, q_window, w1, dt, multistart)
     found, previous = {}, None
     for payload in sorted({float(p) for p in payloads}, reverse=True):
+
         def compute(payload=payload, warm=previous) -> Limit:
             if warm is None and use_cache:
                 warm = _nearest_cached(task, group, payload)
             x0 = None if warm is None else _errors_of(task, options, ref, w1, warm)
-            return limit_on_plant(lambda: make_plant(task, options), ref.t, ref.q, w1, payload, t_u, t_end,
-                                  x0=x0, multistart=multistart)
+            return limit_on_plant(
+                lambda: make_plant(task, options), ref.t, ref.q, w1, payload, t_u, t_end, x0=x0, multistart=multistart
+            )
 
         if use_cache:
             key = cache_key(task, payload, options, t_u, t_end, q_window, w1, dt, multistart)
@@ -602,19 +710,38 @@ def _errors_of(task, options: PlantOptions, ref, w1, limit: Limit) -> np.ndarray
 
 
 # ----- the disk cache --------------------------------------------------------------------------------
-def cache_key(task, payload_kg: float | None, options: PlantOptions, t_u: float, t_end: float, q_d: np.ndarray,
-              w1: np.ndarray, dt: float, multistart: bool = False) -> str:
+def cache_key(
+    task,
+    payload_kg: float | None,
+    options: PlantOptions,
+    t_u: float,
+    t_end: float,
+    q_d: np.ndarray,
+    w1: np.ndarray,
+    dt: float,
+    multistart: bool = False,
+) -> str:
     """A hash of everything the limit depends on: model file, joints, reference rows, w1, payload,
     plant options, window, solver settings and this module's format (payload None: the key of the
     group of entries that differ in payload alone, whose optima warm-start each other)."""
     from ppc_gym.data import data_file
 
-    blob = {"format": ORACLE_FORMAT, "model_sha256": hashlib.sha256(data_file("assets", task.model).read_bytes()).hexdigest(),
-            "joints": list(task.joints), "q_d_sha256": hashlib.sha256(np.ascontiguousarray(q_d).tobytes()).hexdigest(),
-            "w1": np.asarray(w1, float).tolist(), "payload_kg": None if payload_kg is None else float(payload_kg),
-            "options": asdict(options), "multistart": bool(multistart),
-            "t_u": float(t_u), "t_end": float(t_end), "dt": float(dt), "tol": [IPOPT_TOL, SLP_TOL, SLP_RADIUS],
-            "iterations": [MAX_ITER, WARM_MAX_ITER, SLP_MAX_ITER], "affine_check": [AFFINE_SAMPLES, AFFINE_SPEED, AFFINE_TOL]}
+    blob = {
+        "format": ORACLE_FORMAT,
+        "model_sha256": hashlib.sha256(data_file("assets", task.model).read_bytes()).hexdigest(),
+        "joints": list(task.joints),
+        "q_d_sha256": hashlib.sha256(np.ascontiguousarray(q_d).tobytes()).hexdigest(),
+        "w1": np.asarray(w1, float).tolist(),
+        "payload_kg": None if payload_kg is None else float(payload_kg),
+        "options": asdict(options),
+        "multistart": bool(multistart),
+        "t_u": float(t_u),
+        "t_end": float(t_end),
+        "dt": float(dt),
+        "tol": [IPOPT_TOL, SLP_TOL, SLP_RADIUS],
+        "iterations": [MAX_ITER, WARM_MAX_ITER, SLP_MAX_ITER],
+        "affine_check": [AFFINE_SAMPLES, AFFINE_SPEED, AFFINE_TOL],
+    }
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
 
 
@@ -687,15 +814,27 @@ def limit_rows(task_name: str, payloads, variants, t_u: float = T_U, t_end: floa
     rows = []
     for variant in variants:
         for payload, limit in zip(payloads, physical_limits(task_name, payloads, VARIANTS[variant], t_u, t_end)):
-            rows.append({"tuner": "limit", "variant": variant, "payload_kg": float(payload),
-                         "worst_error_ratio": limit.upper, "lower": limit.lower, "upper": limit.upper,
-                         "gap": limit.gap, "converged": limit.converged, "window_s": [t_u, t_end],
-                         "noise_ignored": VARIANTS[variant].q_noise_std > 0 or VARIANTS[variant].dq_noise_std > 0})
+            rows.append(
+                {
+                    "tuner": "limit",
+                    "variant": variant,
+                    "payload_kg": float(payload),
+                    "worst_error_ratio": limit.upper,
+                    "lower": limit.lower,
+                    "upper": limit.upper,
+                    "gap": limit.gap,
+                    "converged": limit.converged,
+                    "window_s": [t_u, t_end],
+                    "noise_ignored": VARIANTS[variant].q_noise_std > 0 or VARIANTS[variant].dq_noise_std > 0,
+                }
+            )
     return rows
 
 
 def format_limit(limit: Limit) -> str:
     rel = f", {limit.gap / limit.upper:.0%}" if limit.upper > 1e-3 else ""
-    return (f"{limit.payload_kg:g} kg: {limit.lower:.4g} <= limit <= {limit.upper:.4g} (gap {limit.gap:.3g}{rel}; "
-            f"solver {limit.solver_value:.4g}, {'converged' if limit.converged else 'NOT converged'}: "
-            f"{limit.status}, {limit.wall_s:.1f} s; lower bound {limit.lower_method})")
+    return (
+        f"{limit.payload_kg:g} kg: {limit.lower:.4g} <= limit <= {limit.upper:.4g} (gap {limit.gap:.3g}{rel}; "
+        f"solver {limit.solver_value:.4g}, {'converged' if limit.converged else 'NOT converged'}: "
+        f"{limit.status}, {limit.wall_s:.1f} s; lower bound {limit.lower_method})"
+    )

@@ -1,4 +1,5 @@
 """Figures from run folders' data: errors inside their bounds, reference vs actual, sweeps."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -24,8 +25,9 @@ def _grid(n: int):
     return fig, axes.flat
 
 
-def errors_with_bounds(runs: list[tuple[dict, dict]], path: str | Path, joints: list[int] | None = None,
-                       title: str = "") -> Path:
+def errors_with_bounds(
+    runs: list[tuple[dict, dict]], path: str | Path, joints: list[int] | None = None, title: str = ""
+) -> Path:
     """Each joint's error e_j(t) with its band +-w1_j (and +-w1_j/alpha before t_u), one line per run."""
     results0 = runs[0][0]
     joints = list(range(len(results0["joints"]))) if joints is None else joints
@@ -39,7 +41,9 @@ def errors_with_bounds(runs: list[tuple[dict, dict]], path: str | Path, joints: 
         if t_u > 0:  # before t_u the law bounds alpha*e, so the raw error may reach w1/alpha
             t = np.linspace(1e-3, t_u, 100)
             loose = np.minimum(w1 / alpha_curve(t, t_u), 10 * w1)
-            ax.fill_between(t, -loose, loose, color="0.95", zorder=0, label="±w1/α (t < t_u)" if j == joints[0] else None)
+            ax.fill_between(
+                t, -loose, loose, color="0.95", zorder=0, label="±w1/α (t < t_u)" if j == joints[0] else None
+            )
         for results, a in runs:
             kind = results.get("controller_kind", results["controller"])
             label = f"{results['controller']}" + (f" {results['payload_kg']:g} kg" if len(runs) > 1 else "")

@@ -1,4 +1,5 @@
 """One result format for every run (docs/method.md, "The run format"): DIR/results.json and DIR/trace.npz."""
+
 from __future__ import annotations
 
 import hashlib
@@ -44,8 +45,9 @@ class RunningFigures:
         return (self.saturated_steps / self.count if self.count else self.saturated_steps).tolist()
 
 
-def metrics(t, e, w1, saturated, contact, t_u: float | None, duration_s: float,
-            clearance=None, halted: bool = False) -> dict:
+def metrics(
+    t, e, w1, saturated, contact, t_u: float | None, duration_s: float, clearance=None, halted: bool = False
+) -> dict:
     """Per-joint figures of a run, computed from its trace arrays alone."""
     t, e, w1 = np.asarray(t), np.asarray(e), np.asarray(w1, dtype=float)
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
@@ -54,8 +56,12 @@ def metrics(t, e, w1, saturated, contact, t_u: float | None, duration_s: float,
     clearance = None if clearance is None else np.asarray(clearance, dtype=float)
     finite = None if clearance is None else clearance[np.isfinite(clearance)]
     figures = RunningFigures(w1.size)
-    figures.add(e, e[judged] / w1, np.asarray(saturated, dtype=bool),
-                float(finite.min()) if finite is not None and finite.size else None)
+    figures.add(
+        e,
+        e[judged] / w1,
+        np.asarray(saturated, dtype=bool),
+        float(finite.min()) if finite is not None and finite.size else None,
+    )
     return {
         "rmste": figures.rmste(),
         "max_abs_error": abs_e.max(axis=0).tolist(),
@@ -88,8 +94,17 @@ def outcome(results: dict) -> str:
 
 
 def trace_metrics(trace, w1, t_u, duration_s) -> dict:
-    return metrics(trace.t, trace.e, w1, trace.saturated, trace.contact, t_u, duration_s,
-                   clearance=trace.clearance, halted=trace.halted)
+    return metrics(
+        trace.t,
+        trace.e,
+        w1,
+        trace.saturated,
+        trace.contact,
+        t_u,
+        duration_s,
+        clearance=trace.clearance,
+        halted=trace.halted,
+    )
 
 
 def write_run(out_dir: str | Path, results: dict, arrays: dict) -> Path:
@@ -159,8 +174,7 @@ def run_folders(root: str | Path) -> list[Path]:
     """The complete run folders at or below root; interrupted writes and incomplete folders are skipped."""
     root = Path(root)
     found = [p.parent for p in sorted(root.rglob("results.json"))]
-    return [p for p in found if not any(is_leftover(part) for part in p.relative_to(root).parts)
-            and is_complete(p)]
+    return [p for p in found if not any(is_leftover(part) for part in p.relative_to(root).parts) and is_complete(p)]
 
 
 def read_run(run_dir: str | Path) -> tuple[dict, dict]:
@@ -177,5 +191,14 @@ def read_run(run_dir: str | Path) -> tuple[dict, dict]:
 def recompute(run_dir: str | Path) -> dict:
     """The metrics of a run folder recomputed from its trace.npz (to check results.json)."""
     results, a = read_run(run_dir)
-    return metrics(a["t"], a["e"], results["w1"], a["saturated"], a["contact"], results["t_u"],
-                   results["duration_requested_s"], clearance=a.get("clearance"), halted=results["halted"])
+    return metrics(
+        a["t"],
+        a["e"],
+        results["w1"],
+        a["saturated"],
+        a["contact"],
+        results["t_u"],
+        results["duration_requested_s"],
+        clearance=a.get("clearance"),
+        halted=results["halted"],
+    )

@@ -1,4 +1,5 @@
 """The closed loop: a controller tracks a reference on a plant, one physics step at a time."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -36,8 +37,10 @@ class Trace:
         return self.q - self.qd
 
     def arrays(self) -> dict[str, np.ndarray]:
-        out = {k: getattr(self, k) for k in ("t", "q", "qd", "dq", "dqd", "tau", "tau_cmd", "saturated",
-                                              "domain_violation", "contact")}
+        out = {
+            k: getattr(self, k)
+            for k in ("t", "q", "qd", "dq", "dqd", "tau", "tau_cmd", "saturated", "domain_violation", "contact")
+        }
         out["e"] = self.e
         for k in ("lambda1", "lambda2", "clearance"):
             if getattr(self, k) is not None:
@@ -80,8 +83,14 @@ class ClosedLoop:
 
     KEYS = ("q", "dq", "tau", "tau_cmd", "saturated", "domain_violation", "contact", "lambda1", "lambda2")
 
-    def __init__(self, plant: Plant, controller: Controller, reference: Reference, record_lambda: bool = True,
-                 compiled: bool | None = None):
+    def __init__(
+        self,
+        plant: Plant,
+        controller: Controller,
+        reference: Reference,
+        record_lambda: bool = True,
+        compiled: bool | None = None,
+    ):
         if abs(reference.dt - plant.dt) > 1e-12:
             raise ValueError(f"reference step {reference.dt} s differs from the plant's {plant.dt} s")
         if reference.q.shape[1] != plant.n:
@@ -90,8 +99,10 @@ class ClosedLoop:
         self.has_lambda = record_lambda and hasattr(controller, "lambda2")
         can_compile = type(controller) is ProposedPPC and fast.available()
         if compiled and not can_compile:
-            raise ValueError(f"compiled=True needs the ProposedPPC law and numba; got {type(controller).__name__}"
-                             f" (compiled loop {'available' if fast.available() else 'unavailable'} here)")
+            raise ValueError(
+                f"compiled=True needs the ProposedPPC law and numba; got {type(controller).__name__}"
+                f" (compiled loop {'available' if fast.available() else 'unavailable'} here)"
+            )
         self.compiled = can_compile if compiled is None else bool(compiled)
         self._views = fast.data_views(plant.data) if self.compiled else None
         self._adr = tuple(a.astype(np.int64) for a in (plant.qpos_adr, plant.dof_adr, plant.actuators))
@@ -115,12 +126,18 @@ class ClosedLoop:
 
     def _alloc(self) -> None:
         N, n = self.steps, self.plant.n
-        self._rec = {key: np.zeros((N,) if key == "contact" else (N, n),
-                                   dtype=bool if key in ("saturated", "domain_violation", "contact") else float)
-                     for key in self.KEYS}
+        self._rec = {
+            key: np.zeros(
+                (N,) if key == "contact" else (N, n),
+                dtype=bool if key in ("saturated", "domain_violation", "contact") else float,
+            )
+            for key in self.KEYS
+        }
         self._noise, self._noise_pos = None, 0  # encoder noise drawn ahead for the compiled loop
-        self._rec_args = tuple(self._rec[key] for key in ("q", "dq", "tau", "tau_cmd", "saturated", "domain_violation",
-                                                          "contact", "lambda1", "lambda2"))  # run_ppc's order
+        self._rec_args = tuple(
+            self._rec[key]
+            for key in ("q", "dq", "tau", "tau_cmd", "saturated", "domain_violation", "contact", "lambda1", "lambda2")
+        )  # run_ppc's order
 
     def reset(self, q0=None, payload_kg: float = 0.0, seed: int | None = None) -> None:
         """Arm at rest at q0 (default q_d(0)), controller reset, records emptied."""
@@ -151,7 +168,7 @@ class ClosedLoop:
         empty = self._no_noise
         if max(stds) <= 0:
             return empty, empty
-        left = np.zeros((0, 2, p.n)) if self._noise is None else self._noise[self._noise_pos:]
+        left = np.zeros((0, 2, p.n)) if self._noise is None else self._noise[self._noise_pos :]
         if len(left) < rows:
             noisy = [i for i, std in enumerate(stds) if std > 0]
             z = p.rng.standard_normal((rows - len(left), len(noisy), p.n))
@@ -227,18 +244,55 @@ class ClosedLoop:
             return None, dict.fromkeys(EVENTS, 0)
         q_noise, dq_noise = self._noise_rows(stop - k0)
         counts = np.zeros(4, dtype=np.int64)
-        halt_limit = self._no_halt_limit if events is None or events.halt_limit is None else \
-            np.ascontiguousarray(np.broadcast_to(np.asarray(events.halt_limit, float), (plant.n,)))
+        halt_limit = (
+            self._no_halt_limit
+            if events is None or events.halt_limit is None
+            else np.ascontiguousarray(np.broadcast_to(np.asarray(events.halt_limit, float), (plant.n,)))
+        )
         if self._fixed_args is None:  # the plant's model, data, views, addresses and the reference: the same objects
             m, d = plant.model, plant.data  # for the loop's life; looked up once, not at every chunk
-            self._fixed_args = (m._address, d._address, d.qpos, d.qvel, d.ctrl, *self._adr, v.ncon, v.contact_ptr,
-                                v.arena_addr, v.arena, v.contact_stride, v.geom_offset, plant._robot_geom,
-                                self._t_ref, self._qd)
+            self._fixed_args = (
+                m._address,
+                d._address,
+                d.qpos,
+                d.qvel,
+                d.ctrl,
+                *self._adr,
+                v.ncon,
+                v.contact_ptr,
+                v.arena_addr,
+                v.arena,
+                v.contact_stride,
+                v.geom_offset,
+                plant._robot_geom,
+                self._t_ref,
+                self._qd,
+            )
         k, code = fast.run_ppc(
-            *self._fixed_args, k0, stop, ctrl.w1, ctrl.w2, ctrl.a, ctrl.c, ctrl.t_u, plant.effort_limit,
-            plant.torque_per_ctrl, plant.substeps, plant.options.command_delay, plant._tau_prev, q_noise, dq_noise, plant.saturated,
-            *self._rec_args, events is not None, 0.0 if events is None else float(events.t_u),
-            events is None or events.stop_on_bound, events is None or events.stop_on_domain, halt_limit, counts)
+            *self._fixed_args,
+            k0,
+            stop,
+            ctrl.w1,
+            ctrl.w2,
+            ctrl.a,
+            ctrl.c,
+            ctrl.t_u,
+            plant.effort_limit,
+            plant.torque_per_ctrl,
+            plant.substeps,
+            plant.options.command_delay,
+            plant._tau_prev,
+            q_noise,
+            dq_noise,
+            plant.saturated,
+            *self._rec_args,
+            events is not None,
+            0.0 if events is None else float(events.t_u),
+            events is None or events.stop_on_bound,
+            events is None or events.stop_on_domain,
+            halt_limit,
+            counts,
+        )
         if q_noise.size or dq_noise.size:
             self._noise_pos += k - k0  # the rows of the steps run are used up
         if code == fast.NONFINITE:
@@ -263,22 +317,43 @@ class ClosedLoop:
     def arrays(self, start: int = 0, stop: int | None = None, keys=KEYS) -> dict[str, np.ndarray]:
         """Records of steps start..stop-1 as arrays (N, n), or (N,) for contact (copies)."""
         stop = self.k if stop is None else min(stop, self.k)
-        return {key: self._rec[key][start:stop].copy() for key in keys
-                if self.has_lambda or key not in ("lambda1", "lambda2")}
+        return {
+            key: self._rec[key][start:stop].copy()
+            for key in keys
+            if self.has_lambda or key not in ("lambda1", "lambda2")
+        }
 
     def trace(self) -> Trace:
         """Everything recorded so far as a Trace."""
         cut = slice(0, self.k)
         rec = self.arrays()
         ref = self.reference
-        return Trace(t=ref.t[cut], qd=ref.q[cut], dqd=ref.dq[cut], q=rec["q"], dq=rec["dq"], tau=rec["tau"],
-                     tau_cmd=rec["tau_cmd"], saturated=rec["saturated"], domain_violation=rec["domain_violation"],
-                     contact=rec["contact"], lambda1=rec.get("lambda1"), lambda2=rec.get("lambda2"),
-                     halted=self.controller.halted)
+        return Trace(
+            t=ref.t[cut],
+            qd=ref.q[cut],
+            dqd=ref.dq[cut],
+            q=rec["q"],
+            dq=rec["dq"],
+            tau=rec["tau"],
+            tau_cmd=rec["tau_cmd"],
+            saturated=rec["saturated"],
+            domain_violation=rec["domain_violation"],
+            contact=rec["contact"],
+            lambda1=rec.get("lambda1"),
+            lambda2=rec.get("lambda2"),
+            halted=self.controller.halted,
+        )
 
 
-def rollout(plant: Plant, controller: Controller, reference: Reference, q0=None, payload_kg: float = 0.0,
-            seed: int | None = None, progress: bool = False) -> Trace:
+def rollout(
+    plant: Plant,
+    controller: Controller,
+    reference: Reference,
+    q0=None,
+    payload_kg: float = 0.0,
+    seed: int | None = None,
+    progress: bool = False,
+) -> Trace:
     """Run the reference to its end (or to a safety halt) from rest at q0 (default q_d(0))."""
     loop = ClosedLoop(plant, controller, reference)
     loop.reset(q0, payload_kg=payload_kg, seed=seed)

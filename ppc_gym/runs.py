@@ -1,6 +1,7 @@
 """Run folders on disk: one run with its figures, a comparison of controllers x payloads with
 summary.csv and overlay figures. The library behind `ppc-gym run / compare / sweep`, the tuners'
 final evaluations and the tests (the CLI only parses flags and prints)."""
+
 from __future__ import annotations
 
 import csv
@@ -8,9 +9,24 @@ from pathlib import Path
 
 from ppc_gym.atomic import atomic_dir, atomic_write
 
-CSV_FIELDS = ("task", "controller", "payload_kg", "seed", "joint", "w1", "rmste", "max_abs_error",
-              "max_error_ratio", "time_outside_bounds_s", "saturation_fraction", "collision",
-              "min_clearance_m", "halted", "completed", "run_dir")
+CSV_FIELDS = (
+    "task",
+    "controller",
+    "payload_kg",
+    "seed",
+    "joint",
+    "w1",
+    "rmste",
+    "max_abs_error",
+    "max_error_ratio",
+    "time_outside_bounds_s",
+    "saturation_fraction",
+    "collision",
+    "min_clearance_m",
+    "halted",
+    "completed",
+    "run_dir",
+)
 
 
 def run_one(task, controller, gains, payload, seed, out, figures=True, progress=True, options=None) -> dict:
@@ -29,8 +45,9 @@ def _run_into(task, gain_set, out, payload, seed, progress, label, options, figu
     from ppc_gym import plots
     from ppc_gym.experiment import run_and_write
 
-    results, trace = run_and_write(task, gain_set, out, payload_kg=payload, seed=seed, progress=progress,
-                                   label=label, plant_options=options)
+    results, trace = run_and_write(
+        task, gain_set, out, payload_kg=payload, seed=seed, progress=progress, label=label, plant_options=options
+    )
     if figures:
         arrays = trace.arrays()
         plots.errors_with_bounds([(results, arrays)], Path(out) / "errors.png")
@@ -42,8 +59,16 @@ def _run_into(task, gain_set, out, payload, seed, progress, label, options, figu
     return results
 
 
-def compare(task_name: str, controllers: list[str], payloads: list[float] | None, out: Path, seed: int = 0,
-            figures: bool = True, extra_rows: list[tuple[dict, Path]] = (), options=None) -> list[dict]:
+def compare(
+    task_name: str,
+    controllers: list[str],
+    payloads: list[float] | None,
+    out: Path,
+    seed: int = 0,
+    figures: bool = True,
+    extra_rows: list[tuple[dict, Path]] = (),
+    options=None,
+) -> list[dict]:
     """One run folder per controller x payload, summary.csv and overlay figures; returns the results.
     `extra_rows` (results, run folder) made elsewhere, e.g. by the RL tuner, join the summary."""
     from tqdm import tqdm
@@ -79,8 +104,9 @@ def summarize(rows: list[tuple[dict, Path]], out: Path, task_name: str, figures:
     payloads = sorted({r["payload_kg"] for r, _ in rows})
     for payload in payloads:
         runs = [read_run(d) for r, d in rows if r["payload_kg"] == payload]
-        plots.errors_with_bounds(runs, out / f"errors_{payload:g}kg.png",
-                                 title=f"{task_name}, payload {payload:g} kg: errors inside ±w1")
+        plots.errors_with_bounds(
+            runs, out / f"errors_{payload:g}kg.png", title=f"{task_name}, payload {payload:g} kg: errors inside ±w1"
+        )
     if len(payloads) > 2:
         plots.sweep_figure([r for r, _ in rows], out / "payload_sweep.png", rows[0][0]["joints"])
 
@@ -92,12 +118,24 @@ def write_summary(rows: list[tuple[dict, Path]], path: Path) -> Path:
         writer.writeheader()
         for results, run_dir in rows:
             for j, joint in enumerate(results["joints"]):
-                writer.writerow({
-                    "task": results["task"], "controller": results["controller"], "payload_kg": results["payload_kg"],
-                    "seed": results["seed"], "joint": joint, "w1": results["w1"][j], "rmste": results["rmste"][j],
-                    "max_abs_error": results["max_abs_error"][j], "max_error_ratio": results["max_error_ratio"][j],
-                    "time_outside_bounds_s": results["time_outside_bounds_s"][j],
-                    "saturation_fraction": results["saturation_fraction"][j], "collision": results["collision"],
-                    "min_clearance_m": results["min_clearance_m"], "halted": results["halted"],
-                    "completed": results["completed"], "run_dir": str(run_dir)})
+                writer.writerow(
+                    {
+                        "task": results["task"],
+                        "controller": results["controller"],
+                        "payload_kg": results["payload_kg"],
+                        "seed": results["seed"],
+                        "joint": joint,
+                        "w1": results["w1"][j],
+                        "rmste": results["rmste"][j],
+                        "max_abs_error": results["max_abs_error"][j],
+                        "max_error_ratio": results["max_error_ratio"][j],
+                        "time_outside_bounds_s": results["time_outside_bounds_s"][j],
+                        "saturation_fraction": results["saturation_fraction"][j],
+                        "collision": results["collision"],
+                        "min_clearance_m": results["min_clearance_m"],
+                        "halted": results["halted"],
+                        "completed": results["completed"],
+                        "run_dir": str(run_dir),
+                    }
+                )
     return path

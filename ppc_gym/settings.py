@@ -7,6 +7,7 @@ settings, planner / bounds / trajectory settings) is read through a pydantic mod
 Models are strict: unknown keys are errors, numbers must be finite reals (YAML's `true` is no
 number, and `.nan` none either), a whole number where one is needed, a boolean where a switch is.
 """
+
 from __future__ import annotations
 
 import re
@@ -66,7 +67,9 @@ def shown(value) -> str:
 
 # pydantic names the member of a union an error came from in the error's location ('list[float]',
 # "literal['search']", 'constrained-float', ...): those parts are no keys of the file.
-_MEMBER = re.compile(r"^(list|dict|tuple|float|int|str|bool|literal|constrained-|function-|tagged-union|union|nullable)")
+_MEMBER = re.compile(
+    r"^(list|dict|tuple|float|int|str|bool|literal|constrained-|function-|tagged-union|union|nullable)"
+)
 
 
 def _key(loc, model=None) -> tuple[str, list[int], object]:
@@ -91,7 +94,9 @@ def _nested(model, name: str):
     """The model of field `name` of model (_UNION for a union of models), else None."""
     field = model.model_fields.get(name) if isinstance(model, type) and issubclass(model, BaseModel) else None
     annotation = getattr(field, "annotation", None)
-    members = [a for a in getattr(annotation, "__args__", (annotation,)) if isinstance(a, type) and issubclass(a, BaseModel)]
+    members = [
+        a for a in getattr(annotation, "__args__", (annotation,)) if isinstance(a, type) and issubclass(a, BaseModel)
+    ]
     return members[0] if len(members) == 1 else _UNION if members else None
 
 
@@ -117,9 +122,14 @@ def _expected(error: dict) -> str:
         return f"at least {error['ctx']['min_length']} entries"
     if error["type"] in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
         msg = "a number " + msg
-    for pydantic_words, ours in (("a valid number", "a finite number"), ("a valid integer", "a whole number"),
-                                 ("a valid boolean", "true or false"), ("a valid string", "a string"),
-                                 ("a valid list", "a list"), ("a valid dictionary", "a mapping")):
+    for pydantic_words, ours in (
+        ("a valid number", "a finite number"),
+        ("a valid integer", "a whole number"),
+        ("a valid boolean", "true or false"),
+        ("a valid string", "a string"),
+        ("a valid list", "a list"),
+        ("a valid dictionary", "a mapping"),
+    ):
         msg = msg.replace(pydantic_words, ours)
     return msg
 

@@ -5,6 +5,7 @@ declares (model, joints, reference, error bounds w1, default gain sets); `Task.r
 the `ResolvedTask` at one control period: the reference and w1, planned and searched for a
 planned task (ppc_gym.planning.pipeline). `ppc_gym.experiment` runs it.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,8 +25,11 @@ from ppc_gym.planning.trajectory import Reference, from_arrays, sinusoid
 from ppc_gym.settings import Described, NonNegative, Positive, Settings, SettingsError
 
 W1_MIN = 1e-6  # rad: a tighter error bound is no bound a simulation can keep (and (e/w1)^2 overflows)
-CASES = {"case1": ("BaxterFreeSinePPC-v0", 0.0), "case2": ("BaxterShelfPPC-v0", 0.0),
-         "case3": ("BaxterShelfPPC-v0", 1.8)}
+CASES = {
+    "case1": ("BaxterFreeSinePPC-v0", 0.0),
+    "case2": ("BaxterShelfPPC-v0", 0.0),
+    "case3": ("BaxterShelfPPC-v0", 1.8),
+}
 
 
 @dataclass(frozen=True)
@@ -63,8 +67,9 @@ class Task:
 
     def payload(self, mass_kg, name: str = "payload_kg") -> float:
         """A payload mass this task's arm may carry, in [0, max_payload_kg] kg; a ValueError names `name`."""
-        return number(mass_kg, f"{name} (kg, the task's max_payload_kg is {self.max_payload_kg:g})", 0.0,
-                      self.max_payload_kg)
+        return number(
+            mass_kg, f"{name} (kg, the task's max_payload_kg is {self.max_payload_kg:g})", 0.0, self.max_payload_kg
+        )
 
     def resolve(self, dt: float = 1e-3) -> ResolvedTask:
         """The task at control period dt (planned and bounded once, then cached)."""
@@ -189,20 +194,41 @@ def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
     payload_limit = math.inf if f.max_payload_kg is None else f.max_payload_kg
     if f.payload_kg > payload_limit:
         raise SettingsError(source, "payload_kg", f"a mass in [0, {payload_limit:g}] kg (max_payload_kg)", f.payload_kg)
-    return Task(id=f.id, model=f.model, joints=list(f.joints), labels=list(f.labels or f.joints),
-                duration_s=None if f.duration_s == "auto" else f.duration_s,
-                reference_spec=f.reference.model_dump(), w1_spec=f.w1, payload_kg=f.payload_kg,
-                gains=dict(f.gains), speed_limit=f.speed_limit, description=f.description, case=f.case,
-                scene=f.scene, start=f.start, goal=f.goal, case_gains=case_gains, max_payload_kg=payload_limit,
-                planner=f.planner, bounds=f.bounds, trajectory=f.trajectory)
+    return Task(
+        id=f.id,
+        model=f.model,
+        joints=list(f.joints),
+        labels=list(f.labels or f.joints),
+        duration_s=None if f.duration_s == "auto" else f.duration_s,
+        reference_spec=f.reference.model_dump(),
+        w1_spec=f.w1,
+        payload_kg=f.payload_kg,
+        gains=dict(f.gains),
+        speed_limit=f.speed_limit,
+        description=f.description,
+        case=f.case,
+        scene=f.scene,
+        start=f.start,
+        goal=f.goal,
+        case_gains=case_gains,
+        max_payload_kg=payload_limit,
+        planner=f.planner,
+        bounds=f.bounds,
+        trajectory=f.trajectory,
+    )
 
 
 def _check_shapes(f: TaskFile, source: str) -> None:
     """What the types alone do not say: one entry per joint, times that increase, 'auto' and 'search'
     only where a reference is planned."""
     n = len(f.joints)
-    per_joint = {"labels": f.labels, "w1": None if f.w1 == "search" else f.w1, "speed_limit": f.speed_limit,
-                 "start": f.start, "goal": f.goal}
+    per_joint = {
+        "labels": f.labels,
+        "w1": None if f.w1 == "search" else f.w1,
+        "speed_limit": f.speed_limit,
+        "start": f.start,
+        "goal": f.goal,
+    }
     ref = f.reference
     if ref.kind == "sinusoid":
         per_joint.update({f"reference.{k}": getattr(ref, k) for k in ("amplitude", "period_s", "offset")})
@@ -224,8 +250,12 @@ def _check_shapes(f: TaskFile, source: str) -> None:
             raise SettingsError(source, "reference.t", "at least 2 strictly increasing times", ref.t[:10])
         rows = sorted({len(row) for row in ref.q_d})
         if len(ref.q_d) != t.size or rows != [n]:
-            raise SettingsError(source, "reference.q_d", f"{t.size} rows (one per time) of {n} entries (one per "
-                                f"joint)", Described(f"{len(ref.q_d)} rows of {rows[0] if len(rows) == 1 else rows} entries"))
+            raise SettingsError(
+                source,
+                "reference.q_d",
+                f"{t.size} rows (one per time) of {n} entries (one per joint)",
+                Described(f"{len(ref.q_d)} rows of {rows[0] if len(rows) == 1 else rows} entries"),
+            )
 
 
 def task_files() -> dict[str, Path]:
@@ -244,8 +274,10 @@ def load_task(name: str) -> Task:
         raise ValueError(f"unknown task {name!r}; expected one of {sorted(CASES)} or {sorted(files)}")
     task = env_file(path)
     if isinstance(task, GenericEnvFile):
-        raise ValueError(f"{task.id} is the generic env and has no task of its own: use "
-                         f"gym.make({task.id!r}, model_xml=..., reference=..., w1=...)")
+        raise ValueError(
+            f"{task.id} is the generic env and has no task of its own: use "
+            f"gym.make({task.id!r}, model_xml=..., reference=..., w1=...)"
+        )
     if payload is not None:
         task = replace(task, payload_kg=payload, case=case)
     if task.case in task.case_gains:

@@ -11,6 +11,7 @@ such as SIGSEGV) is counted instead of ending the battery. An outcome is
 `python tests/battery.py` prints the counts and each case that is not clear; it uses public
 APIs only, so it runs against any revision (PYTHONPATH=OLD_CHECKOUT python tests/battery.py).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -28,12 +29,17 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ARM = HERE / "assets" / "three_link_arm.xml"
 T = np.linspace(0.0, 2.0, 41)
-ARM_REFERENCE = {"t": T, "q_d": np.stack([0.4 * np.sin(np.pi * T / 2), -0.5 * np.sin(np.pi * T / 2),
-                                          0.3 * np.sin(np.pi * T)], axis=1)}
+ARM_REFERENCE = {
+    "t": T,
+    "q_d": np.stack([0.4 * np.sin(np.pi * T / 2), -0.5 * np.sin(np.pi * T / 2), 0.3 * np.sin(np.pi * T)], axis=1),
+}
 ARM_KWARGS = {"model_xml": str(ARM), "reference": ARM_REFERENCE, "w1": 0.05, "duration_s": 0.2}
-PLAN = {"start": [0.3, 0.3, 0.2], "goal": [-0.8, -0.5, -0.3],
-        "planner": {"algorithm": "rrtconnect", "time_limit_s": 5.0},
-        "bounds": {"samples": 100, "configurations": 1, "certify_points": 5, "certify_samples": 5}}
+PLAN = {
+    "start": [0.3, 0.3, 0.2],
+    "goal": [-0.8, -0.5, -0.3],
+    "planner": {"algorithm": "rrtconnect", "time_limit_s": 5.0},
+    "bounds": {"samples": 100, "configurations": 1, "certify_points": 5, "certify_samples": 5},
+}
 NAN, INF = float("nan"), float("inf")
 
 
@@ -60,6 +66,7 @@ def env_case(**kwargs):
         _, reward, *_ = env.step(np.zeros(9))
         if not math.isfinite(reward):
             raise Accepted(f"accepted, and the reward is {reward}")
+
     return run
 
 
@@ -68,6 +75,7 @@ def action_case(action):
         env = make_env()
         env.reset(seed=0)
         env.step(action)
+
     return run
 
 
@@ -75,6 +83,7 @@ def reset_case(options):
     def run():
         env = make_env()
         env.reset(seed=0, options=options)
+
     return run
 
 
@@ -93,6 +102,7 @@ def cli_case(*argv, out: bool = True):
             raise Rejected(err.getvalue().strip().splitlines()[-1] if err.getvalue().strip() else "")
         if code:
             raise RuntimeError(f"exit {code}: {err.getvalue()[-300:]}")
+
     return run
 
 
@@ -112,8 +122,9 @@ GAINS = "controller: ppc\nt_u: 0.1\nw2: 3.0\na: 10\nc: 30\n"
 
 def task_yaml(name: str, old: str, new: str, base: str = CASE1) -> str:
     assert old in base, old
-    return _file(f"task_{name}.yaml", base.replace(old, new, 1).replace("case: case1\n", "").replace(
-        "case: case2\n", ""))
+    return _file(
+        f"task_{name}.yaml", base.replace(old, new, 1).replace("case: case1\n", "").replace("case: case2\n", "")
+    )
 
 
 def gain_yaml(name: str, text: str) -> str:
@@ -141,16 +152,28 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
         "height": [0, "x"],
         "render_mode": ["foo"],
         "decision": ["foo", 3],
-        "initial_gains": [{"a": NAN, "c": 30.0, "w2": 3.0}, {"a": 10.0, "c": 30.0}, {"a": "x", "c": 30.0, "w2": 3.0},
-                          {"a": 10.0, "c": -INF, "w2": 3.0}],
+        "initial_gains": [
+            {"a": NAN, "c": 30.0, "w2": 3.0},
+            {"a": 10.0, "c": 30.0},
+            {"a": "x", "c": 30.0, "w2": 3.0},
+            {"a": 10.0, "c": -INF, "w2": 3.0},
+        ],
     }.items():
         for v in values:
             shown = key if isinstance(v, (dict, list, tuple)) else repr(v) if isinstance(v, str) else str(v)
             names = (key,) if isinstance(v, (dict, list, tuple)) else (key, shown.strip("'"))
             c.append((f"env {key}={v!r}", env_case(**{key: v}), names))
-    for key, value in (("gravity_compensation", "no"), ("terminate_on_domain_violation", "no"), ("record_trace", 2),
-                       ("terminate_on_bound", "yes"), ("plant_options", {"q_noise_std": 0.1}), ("joints", ["knee"]),
-                       ("model_xml", "/nowhere/arm.xml"), ("reference", [1, 2, 3]), ("task", "NoSuchTask-v0")):
+    for key, value in (
+        ("gravity_compensation", "no"),
+        ("terminate_on_domain_violation", "no"),
+        ("record_trace", 2),
+        ("terminate_on_bound", "yes"),
+        ("plant_options", {"q_noise_std": 0.1}),
+        ("joints", ["knee"]),
+        ("model_xml", "/nowhere/arm.xml"),
+        ("reference", [1, 2, 3]),
+        ("task", "NoSuchTask-v0"),
+    ):
         names = (key,) if key != "task" else ("NoSuchTask-v0",)
         kwargs = {key: value} if key != "task" else {"task": value, "model_xml": None, "reference": None, "w1": None}
         c.append((f"env {key}={value!r}", env_case(**kwargs), names))
@@ -166,63 +189,134 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
     }.items():
         key = "start" if "start" in where else "goal"
         c.append((f"env reference {where}", env_case(reference=ref, w1=None, duration_s=None, speed_limit=2.0), (key,)))
-    c.append(("env reference q_d NaN", env_case(reference={"t": T, "q_d": np.full((T.size, 3), NAN)}),
-              ("q_d", "nan")))
-    c.append(("env reference t NaN", env_case(reference={"t": np.full(T.size, NAN), "q_d": ARM_REFERENCE["q_d"]}),
-              ("t", "nan")))
-    c.append(("env reference t decreasing", env_case(reference={"t": T[::-1], "q_d": ARM_REFERENCE["q_d"]}),
-              ("t", "increase")))
+    c.append(("env reference q_d NaN", env_case(reference={"t": T, "q_d": np.full((T.size, 3), NAN)}), ("q_d", "nan")))
+    c.append(
+        (
+            "env reference t NaN",
+            env_case(reference={"t": np.full(T.size, NAN), "q_d": ARM_REFERENCE["q_d"]}),
+            ("t", "nan"),
+        )
+    )
+    c.append(
+        (
+            "env reference t decreasing",
+            env_case(reference={"t": T[::-1], "q_d": ARM_REFERENCE["q_d"]}),
+            ("t", "increase"),
+        )
+    )
     # --- actions ------------------------------------------------------------------------------------
     for label, action in {
-        "NaN": np.full(9, NAN), "inf": np.full(9, INF), "complex": np.full(9, 0.5 + 1j),
-        "strings": np.array(["0.5"] * 9), "list of strings": ["a"] * 9, "wrong shape": np.zeros(4),
-        "None": None, "object": np.array([object()] * 9), "dict": {"a": 1}, "2-d": np.zeros((3, 3)),
+        "NaN": np.full(9, NAN),
+        "inf": np.full(9, INF),
+        "complex": np.full(9, 0.5 + 1j),
+        "strings": np.array(["0.5"] * 9),
+        "list of strings": ["a"] * 9,
+        "wrong shape": np.zeros(4),
+        "None": None,
+        "object": np.array([object()] * 9),
+        "dict": {"a": 1},
+        "2-d": np.zeros((3, 3)),
     }.items():
         c.append((f"action {label}", action_case(action), ("action",)))
-    for options, names in (({"payload": NAN}, ("payload", "nan")), ({"payload": "x"}, ("payload", "x")),
-                           ({"payload": -2.0}, ("payload", "-2")), ({"mass": 1.0}, ("mass",)), ("x", ("options", "x"))):
+    for options, names in (
+        ({"payload": NAN}, ("payload", "nan")),
+        ({"payload": "x"}, ("payload", "x")),
+        ({"payload": -2.0}, ("payload", "-2")),
+        ({"mass": 1.0}, ("mass",)),
+        ("x", ("options", "x")),
+    ):
         c.append((f"reset options {options}", reset_case(options), names))
     # --- task YAML files (through `ppc-gym run FILE`) --------------------------------------------------
     c += [
-        ("task malformed YAML", cli_case("run", _file("task_bad.yaml", "id: [unclosed\nmodel: x\n")),
-         ("task_bad.yaml",)),
+        (
+            "task malformed YAML",
+            cli_case("run", _file("task_bad.yaml", "id: [unclosed\nmodel: x\n")),
+            ("task_bad.yaml",),
+        ),
         ("task not a mapping", cli_case("run", _file("task_list.yaml", "- 1\n- 2\n")), ("task_list.yaml",)),
-        ("task duration_s nan", cli_case("run", task_yaml("dnan", "duration_s: 10.0", "duration_s: .nan")),
-         ("duration_s", "nan")),
-        ("task duration_s inf", cli_case("run", task_yaml("dinf", "duration_s: 10.0", "duration_s: .inf")),
-         ("duration_s", "inf")),
-        ("task duration_s string", cli_case("run", task_yaml("dstr", "duration_s: 10.0", "duration_s: ten")),
-         ("duration_s", "ten")),
+        (
+            "task duration_s nan",
+            cli_case("run", task_yaml("dnan", "duration_s: 10.0", "duration_s: .nan")),
+            ("duration_s", "nan"),
+        ),
+        (
+            "task duration_s inf",
+            cli_case("run", task_yaml("dinf", "duration_s: 10.0", "duration_s: .inf")),
+            ("duration_s", "inf"),
+        ),
+        (
+            "task duration_s string",
+            cli_case("run", task_yaml("dstr", "duration_s: 10.0", "duration_s: ten")),
+            ("duration_s", "ten"),
+        ),
         ("task w1 NaN", cli_case("run", task_yaml("w1nan", "w1: [0.05,", "w1: [.nan,")), ("w1", "nan")),
         ("task w1 string", cli_case("run", task_yaml("w1str", "w1: [0.05,", "w1: [abc,")), ("w1", "abc")),
-        ("task payload_kg string", cli_case("run", task_yaml("pstr", "payload_kg: 0.0", "payload_kg: heavy")),
-         ("payload_kg", "heavy")),
-        ("task payload_kg NaN", cli_case("run", task_yaml("pnan", "payload_kg: 0.0", "payload_kg: .nan")),
-         ("payload", "nan")),
-        ("task speed_limit NaN", cli_case("run", task_yaml("vnan", "speed_limit: [3.5,", "speed_limit: [.nan,")),
-         ("speed_limit", "nan")),
-        ("task amplitude NaN", cli_case("run", task_yaml("anan", "amplitude: [1.0,", "amplitude: [.nan,")),
-         ("amplitude", "nan")),
-        ("task period 0", cli_case("run", task_yaml("p0", "period_s: [10.0,", "period_s: [0.0,")),
-         ("period_s", "0")),
-        ("task reference kind", cli_case("run", task_yaml("kind", "kind: sinusoid", "kind: spline")),
-         ("kind", "spline")),
-        ("task start NaN", cli_case("run", task_yaml("snan", "start: [0.0,", "start: [.nan,", SHELF)),
-         ("start", "nan")),
-        ("task start string", cli_case("run", task_yaml("sstr", "start: [0.0,", "start: [zero,", SHELF)),
-         ("start", "zero")),
-        ("task goal outside the joint limits (PlanningError)",
-         cli_case("run", task_yaml("glim", "goal: [-0.934,", "goal: [9.0,", SHELF)), ("goal", "9.0")),
-        ("task accel_limit NaN", cli_case("run", task_yaml("acc", "accel_limit: 2.0", "accel_limit: .nan", SHELF)),
-         ("accel_limit", "nan")),
-        ("task samples 2.5", cli_case("run", task_yaml("smp", "samples: 3000", "samples: 2.5", SHELF)),
-         ("samples", "2.5")),
-        ("task certify_shrink yes", cli_case("run", task_yaml("shr", "certify_shrink: true", "certify_shrink: 'yes'",
-                                                              SHELF)), ("certify_shrink", "yes")),
-        ("task time_limit_s inf", cli_case("run", task_yaml("tl", "time_limit_s: 30.0", "time_limit_s: .inf", SHELF)),
-         ("time_limit_s", "inf")),
-        ("task planner unknown key", cli_case("run", task_yaml("pk", "margin: 0.02", "margins: 0.02", SHELF)),
-         ("margins",)),
+        (
+            "task payload_kg string",
+            cli_case("run", task_yaml("pstr", "payload_kg: 0.0", "payload_kg: heavy")),
+            ("payload_kg", "heavy"),
+        ),
+        (
+            "task payload_kg NaN",
+            cli_case("run", task_yaml("pnan", "payload_kg: 0.0", "payload_kg: .nan")),
+            ("payload", "nan"),
+        ),
+        (
+            "task speed_limit NaN",
+            cli_case("run", task_yaml("vnan", "speed_limit: [3.5,", "speed_limit: [.nan,")),
+            ("speed_limit", "nan"),
+        ),
+        (
+            "task amplitude NaN",
+            cli_case("run", task_yaml("anan", "amplitude: [1.0,", "amplitude: [.nan,")),
+            ("amplitude", "nan"),
+        ),
+        ("task period 0", cli_case("run", task_yaml("p0", "period_s: [10.0,", "period_s: [0.0,")), ("period_s", "0")),
+        (
+            "task reference kind",
+            cli_case("run", task_yaml("kind", "kind: sinusoid", "kind: spline")),
+            ("kind", "spline"),
+        ),
+        (
+            "task start NaN",
+            cli_case("run", task_yaml("snan", "start: [0.0,", "start: [.nan,", SHELF)),
+            ("start", "nan"),
+        ),
+        (
+            "task start string",
+            cli_case("run", task_yaml("sstr", "start: [0.0,", "start: [zero,", SHELF)),
+            ("start", "zero"),
+        ),
+        (
+            "task goal outside the joint limits (PlanningError)",
+            cli_case("run", task_yaml("glim", "goal: [-0.934,", "goal: [9.0,", SHELF)),
+            ("goal", "9.0"),
+        ),
+        (
+            "task accel_limit NaN",
+            cli_case("run", task_yaml("acc", "accel_limit: 2.0", "accel_limit: .nan", SHELF)),
+            ("accel_limit", "nan"),
+        ),
+        (
+            "task samples 2.5",
+            cli_case("run", task_yaml("smp", "samples: 3000", "samples: 2.5", SHELF)),
+            ("samples", "2.5"),
+        ),
+        (
+            "task certify_shrink yes",
+            cli_case("run", task_yaml("shr", "certify_shrink: true", "certify_shrink: 'yes'", SHELF)),
+            ("certify_shrink", "yes"),
+        ),
+        (
+            "task time_limit_s inf",
+            cli_case("run", task_yaml("tl", "time_limit_s: 30.0", "time_limit_s: .inf", SHELF)),
+            ("time_limit_s", "inf"),
+        ),
+        (
+            "task planner unknown key",
+            cli_case("run", task_yaml("pk", "margin: 0.02", "margins: 0.02", SHELF)),
+            ("margins",),
+        ),
         ("task unknown key", cli_case("run", task_yaml("uk", "payload_kg: 0.0", "payload: 0.0")), ("payload",)),
         ("task missing w1", cli_case("run", task_yaml("mw", "w1: [0.05,", "w_1: [0.05,")), ("w1",)),
         ("task labels mismatch", cli_case("run", task_yaml("lab", "labels: [S0, S1,", "labels: [S1,")), ("labels",)),
@@ -256,13 +350,19 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
         ("cli --payload 5", cli_case("run", "case1", "--payload", "5"), ("payload", "5")),
         ("cli --seed x", cli_case("run", "case1", "--seed", "x"), ("--seed", "x")),
         ("cli --seed -1", cli_case("run", "case1", "--seed", "-1"), ("seed", "-1")),
-        ("cli compare --controllers missing.yaml", cli_case("compare", "case1", "--controllers", "missing.yaml"),
-         ("missing.yaml",)),
+        (
+            "cli compare --controllers missing.yaml",
+            cli_case("compare", "case1", "--controllers", "missing.yaml"),
+            ("missing.yaml",),
+        ),
         ("cli train-rl --config missing", cli_case("train-rl", "--config", "nowhere_rl"), ("nowhere_rl",)),
         ("cli --out an existing file", cli_case("run", "case1", "--out", a_file, out=False), ("--out", "a_file")),
         ("cli --out below a file", cli_case("run", "case1", "--out", a_file + "/sub", out=False), ("--out", "a_file")),
-        ("cli --out read-only", cli_case("run", "case1", "--out", "/proc/ppc_gym_out", out=False),
-         ("--out", "/proc/ppc_gym_out")),
+        (
+            "cli --out read-only",
+            cli_case("run", "case1", "--out", "/proc/ppc_gym_out", out=False),
+            ("--out", "/proc/ppc_gym_out"),
+        ),
         ("cli task unknown", cli_case("run", "case9"), ("task", "case9")),
         ("cli task file missing", cli_case("run", str(Path(WORK) / "none.yaml")), ("none.yaml",)),
         ("cli --controller unknown", cli_case("run", "case1", "--controller", "lqr"), ("lqr",)),
@@ -272,13 +372,22 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
         ("cli sweep --min nan", cli_case("sweep", "case1", "--min", "nan"), ("--min", "nan")),
         ("cli sweep --points 0", cli_case("sweep", "case1", "--points", "0"), ("--points", "0")),
         ("cli sweep --min 2 --max 1", cli_case("sweep", "case1", "--min", "2", "--max", "1"), ("--min", "2")),
-        ("cli tune --storage bogus", cli_case("tune", "case1", "--storage", "bogus://", "--trials", "1"),
-         ("--storage", "bogus://")),
-        ("cli tune --storage unparsable", cli_case("tune", "case1", "--storage", "not a url", "--trials", "1"),
-         ("--storage", "not a url")),
+        (
+            "cli tune --storage bogus",
+            cli_case("tune", "case1", "--storage", "bogus://", "--trials", "1"),
+            ("--storage", "bogus://"),
+        ),
+        (
+            "cli tune --storage unparsable",
+            cli_case("tune", "case1", "--storage", "not a url", "--trials", "1"),
+            ("--storage", "not a url"),
+        ),
         ("cli tune --trials -1", cli_case("tune", "case1", "--trials", "-1"), ("--trials", "-1")),
-        ("cli tune --space missing", cli_case("tune", "case1", "--space", "nowhere.yaml", "--trials", "1"),
-         ("nowhere.yaml",)),
+        (
+            "cli tune --space missing",
+            cli_case("tune", "case1", "--space", "nowhere.yaml", "--trials", "1"),
+            ("nowhere.yaml",),
+        ),
         ("cli train-rl --timesteps 0", cli_case("train-rl", "--timesteps", "0"), ("--timesteps", "0")),
     ]
     return c
@@ -289,6 +398,7 @@ def _human():
         env = make_env(render_mode="human")
         env.reset(seed=0)
         env.render()
+
     return run
 
 

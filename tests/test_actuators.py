@@ -1,5 +1,6 @@
 """Actuators as MuJoCo defines them: joint torque = gear x gain x ctrl, effort limits from
 ctrlrange/forcerange/actuatorfrcrange, servo actuators rejected; Python and compiled loops agree."""
+
 from pathlib import Path
 
 import mujoco
@@ -82,8 +83,9 @@ def test_geared_arm_compiled_loop_equals_python_loop_bit_for_bit(options):
         assert loop.k == loop.steps
         records.append(loop.arrays())
         # the last step's torque is what the joints received (qfrc_actuator), not ctrl
-        np.testing.assert_allclose(loop.plant.data.qfrc_actuator[loop.plant.dof_adr], records[-1]["tau"][-1],
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            loop.plant.data.qfrc_actuator[loop.plant.dof_adr], records[-1]["tau"][-1], rtol=1e-12, atol=1e-12
+        )
     python, fast = records
     for key in python:
         assert np.array_equal(python[key], fast[key]), f"{key} differs by {np.abs(python[key] - fast[key]).max()}"
@@ -99,14 +101,17 @@ def test_geared_arm_tracks_with_torques_in_joint_units():
     assert np.abs(e[loop.reference.t >= 0.1]).max() < 0.2  # inside w1 after t_u: the law works in N m
 
 
-@pytest.mark.parametrize("actuator,what", [
-    ('<position name="servo" joint="j" kp="50"/>', "position servo"),
-    ('<velocity name="servo" joint="j" kv="5"/>', "velocity servo"),
-    ('<intvelocity name="servo" joint="j" kp="50" actrange="-1 1"/>', "dyntype 'integrator'"),
-    ('<general name="servo" joint="j" dyntype="filter" dynprm="0.05" ctrlrange="-1 1"/>', "dyntype 'filter'"),
-    ('<general name="servo" joint="j" gaintype="affine" gainprm="1 2" ctrlrange="-1 1"/>', "gaintype 'affine'"),
-    ('<general name="servo" joint="j" biastype="affine" biasprm="0.5" ctrlrange="-1 1"/>', "a bias force"),
-])
+@pytest.mark.parametrize(
+    "actuator,what",
+    [
+        ('<position name="servo" joint="j" kp="50"/>', "position servo"),
+        ('<velocity name="servo" joint="j" kv="5"/>', "velocity servo"),
+        ('<intvelocity name="servo" joint="j" kp="50" actrange="-1 1"/>', "dyntype 'integrator'"),
+        ('<general name="servo" joint="j" dyntype="filter" dynprm="0.05" ctrlrange="-1 1"/>', "dyntype 'filter'"),
+        ('<general name="servo" joint="j" gaintype="affine" gainprm="1 2" ctrlrange="-1 1"/>', "gaintype 'affine'"),
+        ('<general name="servo" joint="j" biastype="affine" biasprm="0.5" ctrlrange="-1 1"/>', "a bias force"),
+    ],
+)
 def test_actuators_other_than_torque_motors_are_rejected_by_name(actuator, what):
     with pytest.raises(ValueError, match="actuator 'servo' on joint 'j' is not a torque motor") as err:
         Plant(_arm(actuator))
@@ -120,12 +125,17 @@ def test_servo_file_is_rejected_unless_its_joint_is_left_out():
     assert plant.joint_names == ["shoulder"] and plant.effort_limit.tolist() == [20.0]
 
 
-@pytest.mark.parametrize("actuator,match", [
-    ('<motor name="m" joint="j"/>', "actuator 'm' has no effort limit"),
-    ('<motor name="m" joint="j" ctrlrange="0.5 1"/>', "cannot apply torque of both signs"),
-    ('<motor name="m" joint="j" ctrlrange="-1 1"/><motor name="m2" joint="j" ctrlrange="-1 1"/>',
-     r"driven by several: \{'j': \['m', 'm2'\]\}"),
-])
+@pytest.mark.parametrize(
+    "actuator,match",
+    [
+        ('<motor name="m" joint="j"/>', "actuator 'm' has no effort limit"),
+        ('<motor name="m" joint="j" ctrlrange="0.5 1"/>', "cannot apply torque of both signs"),
+        (
+            '<motor name="m" joint="j" ctrlrange="-1 1"/><motor name="m2" joint="j" ctrlrange="-1 1"/>',
+            r"driven by several: \{'j': \['m', 'm2'\]\}",
+        ),
+    ],
+)
 def test_actuators_without_a_usable_limit_or_sharing_a_joint_are_rejected(actuator, match):
     with pytest.raises(ValueError, match=match):
         Plant(_arm(actuator))

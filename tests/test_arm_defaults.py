@@ -1,6 +1,7 @@
 """Default gains that fit the arm (docs/arms.md, "Default gains"): on arms nobody tuned for, the zero
 action of PPCTracking-v0 tracks a gentle reference inside its bounds, from arrays and from start/goal
 planning, and the clearance the env reports is MuJoCo's own distance (mj_geomDistance)."""
+
 import warnings
 from pathlib import Path
 
@@ -72,8 +73,12 @@ def _mujoco_clearance(model, joint_ids, qpos_adr, q) -> float | None:
     mujoco.mj_kinematics(model, data)
     moving = robot_bodies(model, joint_ids)[model.geom_bodyid]
     collidable = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
-    pairs = [(a, b) for a in np.flatnonzero(moving & collidable) for b in np.flatnonzero(~moving & collidable)
-             if (model.geom_contype[a] & model.geom_conaffinity[b]) or (model.geom_contype[b] & model.geom_conaffinity[a])]
+    pairs = [
+        (a, b)
+        for a in np.flatnonzero(moving & collidable)
+        for b in np.flatnonzero(~moving & collidable)
+        if (model.geom_contype[a] & model.geom_conaffinity[b]) or (model.geom_contype[b] & model.geom_conaffinity[a])
+    ]
     if not pairs:
         return None
     return min(mujoco.mj_geomDistance(model, data, int(a), int(b), 10.0, None) for a, b in pairs)
@@ -121,8 +126,11 @@ def test_the_zero_action_sets_the_fitted_gains_and_the_ranges_are_centred_on_the
 
 def test_baxter_tasks_keep_the_papers_gains_and_ranges():
     u = gym.make("BaxterFreeSinePPC-v0").unwrapped
-    paper = {"a": [15, 15, 15, 10, 10, 15, 10], "c": [35, 35, 35, 30, 30, 30, 15],  # the paper's Table 2
-             "w2": [3.0, 3.5, 3.5, 3.5, 3.5, 3.5, 3.5]}
+    paper = {
+        "a": [15, 15, 15, 10, 10, 15, 10],
+        "c": [35, 35, 35, 30, 30, 30, 15],  # the paper's Table 2
+        "w2": [3.0, 3.5, 3.5, 3.5, 3.5, 3.5, 3.5],
+    }
     for g in ("a", "c", "w2"):
         np.testing.assert_array_equal(u.initial_gains[g], paper[g])
         np.testing.assert_array_equal(u.gain_space.ranges[g], np.tile(DEFAULT_RANGES[g], (7, 1)))
@@ -180,8 +188,7 @@ def test_an_arm_without_obstacles_plans_on_its_joint_limits_with_a_note():
 
     path, start, goal = ARMS["geared_two_link"]
     with pytest.warns(UserWarning, match="no obstacle that the arm may touch"):
-        env = gym.make("PPCTracking-v0", model_xml=str(path), reference={"start": start, "goal": goal},
-                       speed_limit=0.3)
+        env = gym.make("PPCTracking-v0", model_xml=str(path), reference={"start": start, "goal": goal}, speed_limit=0.3)
     u = env.unwrapped
     report = u.task.planning_report(u.plant.dt)
     assert report["note"] == NO_OBSTACLES_NOTE

@@ -1,4 +1,5 @@
 """ppc_gym.batch.evaluate_many gives what experiment.run gives, run by run."""
+
 import dataclasses
 
 import numpy as np
@@ -41,13 +42,19 @@ def test_evaluate_many_on_the_shelf_task_keeps_clearance_and_traces():
     np.testing.assert_array_equal(trace.tau, expected_trace.tau)
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    ({"gain_sets": []}, "gain_sets must be a non-empty sequence of GainSet"),
-    ({"gain_sets": ["ppc"]}, "gain_sets must be a non-empty sequence of GainSet"),
-    ({"payloads": []}, "payloads must be a non-empty"),
-    ({"payloads": [3.0]}, r"payloads entry \(kg, the task's max_payload_kg is 2.2\) must be a finite number in \[0, 2.2\], got 3.0"),
-    ({"workers": 0}, "workers must be a whole number"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"gain_sets": []}, "gain_sets must be a non-empty sequence of GainSet"),
+        ({"gain_sets": ["ppc"]}, "gain_sets must be a non-empty sequence of GainSet"),
+        ({"payloads": []}, "payloads must be a non-empty"),
+        (
+            {"payloads": [3.0]},
+            r"payloads entry \(kg, the task's max_payload_kg is 2.2\) must be a finite number in \[0, 2.2\], got 3.0",
+        ),
+        ({"workers": 0}, "workers must be a whole number"),
+    ],
+)
 def test_evaluate_many_rejects_bad_input(kwargs, match):
     task = load_task("case1")
     args = {"gain_sets": [resolve_gains(task, "ppc")], "payloads": [0.0], **kwargs}

@@ -1,4 +1,5 @@
 """Case 1 of the paper in simulation, the run format, and determinism."""
+
 import json
 
 import numpy as np
@@ -9,9 +10,28 @@ from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.results import TRACE_KEYS, read_run, recompute
 from ppc_gym.tasks import load_task
 
-RUN_FORMAT_KEYS = {"task", "controller", "payload_kg", "seed", "dt", "duration_s", "t_u", "joints", "w1", "rmste",
-              "max_abs_error", "max_error_ratio", "time_outside_bounds_s", "saturation_fraction", "collision",
-              "min_clearance_m", "halted", "completed", "params", "version"}
+RUN_FORMAT_KEYS = {
+    "task",
+    "controller",
+    "payload_kg",
+    "seed",
+    "dt",
+    "duration_s",
+    "t_u",
+    "joints",
+    "w1",
+    "rmste",
+    "max_abs_error",
+    "max_error_ratio",
+    "time_outside_bounds_s",
+    "saturation_fraction",
+    "collision",
+    "min_clearance_m",
+    "halted",
+    "completed",
+    "params",
+    "version",
+}
 
 
 @pytest.fixture(scope="module")

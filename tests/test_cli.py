@@ -1,4 +1,5 @@
 """`ppc-gym run` and `ppc-gym compare` as a user calls them; summary.csv recomputed from traces."""
+
 import csv
 import subprocess
 import sys
@@ -60,17 +61,20 @@ def test_compare_tells_the_story_of_case1(comparison):
     assert halted["halted"] == bool(np.abs(arrays["e"]).max() > 0.9)  # the halt is the 0.9 rad limit
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["run", "case9"], "unknown task"),
-    (["run", "case1", "--controller", "lqr"], "no default gains"),
-    (["run", "case1", "--payload", "3"], "payload mass"),
-    (["run", "case1", "--gains", "missing.yaml"], "gain set"),
-    (["compare", "case1", "--controllers", "ppc,nope"], "nope"),
-    (["run", "case1", "--q-noise", "-1"], "noise levels"),
-    (["compare", "case1", "--payload", "0,3"], "payload mass"),
-    (["sweep", "case1", "--points", "1"], "--points"),
-    (["tune", "case1", "--trials", "0"], "--trials"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["run", "case9"], "unknown task"),
+        (["run", "case1", "--controller", "lqr"], "no default gains"),
+        (["run", "case1", "--payload", "3"], "payload mass"),
+        (["run", "case1", "--gains", "missing.yaml"], "gain set"),
+        (["compare", "case1", "--controllers", "ppc,nope"], "nope"),
+        (["run", "case1", "--q-noise", "-1"], "noise levels"),
+        (["compare", "case1", "--payload", "0,3"], "payload mass"),
+        (["sweep", "case1", "--points", "1"], "--points"),
+        (["tune", "case1", "--trials", "0"], "--trials"),
+    ],
+)
 def test_bad_input_exits_non_zero_with_a_one_line_reason(tmp_path, capsys, argv, message):
     assert main(argv + ["--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
@@ -78,8 +82,22 @@ def test_bad_input_exits_non_zero_with_a_one_line_reason(tmp_path, capsys, argv,
 
 
 def test_plant_flags_reach_the_plant_and_the_results(tmp_path):
-    assert main(["run", "case1", "--controller", "pid", "--command-delay", "--dq-noise", "0.01",
-                 "--out", str(tmp_path / "d")]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "case1",
+                "--controller",
+                "pid",
+                "--command-delay",
+                "--dq-noise",
+                "0.01",
+                "--out",
+                str(tmp_path / "d"),
+            ]
+        )
+        == 0
+    )
     saved, arrays = read_run(tmp_path / "d")
     plant = saved["params"]["plant"]
     assert plant["command_delay"] is True and plant["dq_noise_std"] == 0.01

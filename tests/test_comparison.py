@@ -1,5 +1,6 @@
 """The tuner comparison: held-out split, budget accounting, a user's own tuner, and the leaderboard
 recomputed from the run folders alone."""
+
 from __future__ import annotations
 
 import csv
@@ -26,8 +27,12 @@ class Spy:
         SEEN.append(problem.train_payloads)
         paper = paper_gains(problem.task)
         c = [2.0 * v for v in paper.values["c"]]
-        return Tuned(gains=replace(paper, name="spy", values={**paper.values, "c": c}), sim_s=problem.budget_sim_s,
-                     evaluations=1, progress=[(problem.budget_sim_s, 1.0)])
+        return Tuned(
+            gains=replace(paper, name="spy", values={**paper.values, "c": c}),
+            sim_s=problem.budget_sim_s,
+            evaluations=1,
+            progress=[(problem.budget_sim_s, 1.0)],
+        )
 
 
 @register("test-greedy")
@@ -43,14 +48,17 @@ def test_default_held_out_payloads_never_equal_a_training_one_and_cover_the_rang
     assert min(HELD_OUT_PAYLOADS) > 0 and max(HELD_OUT_PAYLOADS) == 2.2  # beyond anything tuned on
 
 
-@pytest.mark.parametrize("bad, message", [
-    ({"held_out_payloads": (0.3, 1.8)}, "differ from every training payload"),
-    ({"train_payloads": (0.0, 9.0)}, r"train_payloads entry \(kg, the task's max_payload_kg is 2.2\) .*got 9.0"),
-    ({"held_out_payloads": (float("nan"),)}, r"held_out_payloads entry \(kg, .* must be a finite number .*got nan"),
-    ({"variants": ("ideal", "wobbly")}, "plant variant must be one of"),
-    ({"budget_sim_s": 0.0}, "budget_sim_s must be a positive"),
-    ({"seeds": ()}, "at least one seed"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ({"held_out_payloads": (0.3, 1.8)}, "differ from every training payload"),
+        ({"train_payloads": (0.0, 9.0)}, r"train_payloads entry \(kg, the task's max_payload_kg is 2.2\) .*got 9.0"),
+        ({"held_out_payloads": (float("nan"),)}, r"held_out_payloads entry \(kg, .* must be a finite number .*got nan"),
+        ({"variants": ("ideal", "wobbly")}, "plant variant must be one of"),
+        ({"budget_sim_s": 0.0}, "budget_sim_s must be a positive"),
+        ({"seeds": ()}, "at least one seed"),
+    ],
+)
 def test_settings_reject_bad_input_naming_it(bad, message):
     with pytest.raises(ValueError, match=message):
         Settings(task="case1", **bad)
@@ -64,8 +72,15 @@ def test_unknown_tuner_is_named_with_the_choices():
 
 
 def test_a_tuner_over_its_budget_is_refused(tmp_path):
-    settings = Settings(task="case1", tuners=("test-greedy",), seeds=(0,), variants=("ideal",),
-                        held_out_payloads=(1.2,), budget_sim_s=30.0, jobs=1)  # it spends 60 s: past a trial
+    settings = Settings(
+        task="case1",
+        tuners=("test-greedy",),
+        seeds=(0,),
+        variants=("ideal",),
+        held_out_payloads=(1.2,),
+        budget_sim_s=30.0,
+        jobs=1,
+    )  # it spends 60 s: past a trial
     with pytest.raises(ValueError, match="over the budget"):
         compare_tuners(settings, tmp_path / "out", make_figures=False)
 
@@ -74,8 +89,16 @@ def test_a_tuner_over_its_budget_is_refused(tmp_path):
 def comparison(tmp_path_factory):
     out = tmp_path_factory.mktemp("tuners") / "case1"
     SEEN.clear()
-    settings = Settings(task="case1", tuners=("paper", "hand", "test-spy"), seeds=(0, 1), variants=("ideal", "delay"),
-                        train_payloads=(0.0, 1.8), held_out_payloads=(1.2, 2.2), budget_sim_s=40.0, jobs=2)
+    settings = Settings(
+        task="case1",
+        tuners=("paper", "hand", "test-spy"),
+        seeds=(0, 1),
+        variants=("ideal", "delay"),
+        train_payloads=(0.0, 1.8),
+        held_out_payloads=(1.2, 2.2),
+        budget_sim_s=40.0,
+        jobs=2,
+    )
     board = compare_tuners(settings, out)
     return settings, board, out
 
@@ -83,8 +106,12 @@ def comparison(tmp_path_factory):
 def test_stochastic_tuners_run_per_seed_and_see_only_the_training_payloads(comparison):
     settings, board, out = comparison
     assert SEEN == [(0.0, 1.8), (0.0, 1.8)]  # one call per seed, never a held-out payload
-    assert sorted(p.name for p in (out / "tuners").iterdir()) == ["hand_seed0", "paper_seed0", "test-spy_seed0",
-                                                                   "test-spy_seed1"]
+    assert sorted(p.name for p in (out / "tuners").iterdir()) == [
+        "hand_seed0",
+        "paper_seed0",
+        "test-spy_seed0",
+        "test-spy_seed1",
+    ]
     for run in (out / "runs").glob("*/*/*"):
         results = json.loads((run / "results.json").read_text())
         assert results["held_out"] == (results["payload_kg"] not in settings.train_payloads)
@@ -100,15 +127,26 @@ def _recomputed(out, tuner: str, variant: str) -> dict:
         ratio = np.abs(a["e"][judged]) / np.asarray(results["w1"])
         effort = a["tau"] / np.asarray(results["params"]["plant"]["effort_limit"])
         dt = a["t"][1] - a["t"][0]
-        per_seed.setdefault(results["tuner_seed"], []).append({
-            "held_out": results["held_out"], "worst": ratio.max(),
-            "rmste": np.mean(np.sqrt(np.mean(a["e"] ** 2, axis=0)) / results["w1"]),
-            "effort": np.sqrt(np.mean(effort**2)), "domain": a["domain_violation"].any(axis=1).sum() * dt})
-    rows = [{"worst_held_out": max(r["worst"] for r in runs if r["held_out"]),
-             "worst_train": max(r["worst"] for r in runs if not r["held_out"]),
-             "held_payloads": sum(r["worst"] < 1 for r in runs),
-             "rmste_over_w1": np.mean([r["rmste"] for r in runs]), "rms_effort": np.mean([r["effort"] for r in runs]),
-             "outside_domain_s": np.mean([r["domain"] for r in runs])} for runs in per_seed.values()]
+        per_seed.setdefault(results["tuner_seed"], []).append(
+            {
+                "held_out": results["held_out"],
+                "worst": ratio.max(),
+                "rmste": np.mean(np.sqrt(np.mean(a["e"] ** 2, axis=0)) / results["w1"]),
+                "effort": np.sqrt(np.mean(effort**2)),
+                "domain": a["domain_violation"].any(axis=1).sum() * dt,
+            }
+        )
+    rows = [
+        {
+            "worst_held_out": max(r["worst"] for r in runs if r["held_out"]),
+            "worst_train": max(r["worst"] for r in runs if not r["held_out"]),
+            "held_payloads": sum(r["worst"] < 1 for r in runs),
+            "rmste_over_w1": np.mean([r["rmste"] for r in runs]),
+            "rms_effort": np.mean([r["effort"] for r in runs]),
+            "outside_domain_s": np.mean([r["domain"] for r in runs]),
+        }
+        for runs in per_seed.values()
+    ]
     return {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
 
 
@@ -116,8 +154,9 @@ def test_leaderboard_csv_recomputes_from_the_run_folders(comparison):
     settings, board, out = comparison
     with open(out / "leaderboard.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert {(r["tuner"], r["variant"]) for r in rows} == {(t, v) for t in ("paper", "hand", "test-spy")
-                                                          for v in ("ideal", "delay")}
+    assert {(r["tuner"], r["variant"]) for r in rows} == {
+        (t, v) for t in ("paper", "hand", "test-spy") for v in ("ideal", "delay")
+    }
     for row in rows:
         expected = _recomputed(out, row["tuner"], row["variant"])
         for key, value in expected.items():
@@ -131,7 +170,9 @@ def test_leaderboard_tells_the_tuners_apart(comparison):
     settings, board, out = comparison
     ideal = {r["tuner"]: r for r in board if r["variant"] == "ideal"}
     assert ideal["paper"]["worst_held_out"] > 1.0 > ideal["hand"]["worst_held_out"]
-    assert board[0]["variant"] == "ideal" and board[0]["worst_held_out"] == min(r["worst_held_out"] for r in ideal.values())
+    assert board[0]["variant"] == "ideal" and board[0]["worst_held_out"] == min(
+        r["worst_held_out"] for r in ideal.values()
+    )
     assert (out / "leaderboard.md").read_text().count("\n| ") == len(board) + 1  # header + a row per entry
     for name in ("worst_error_vs_payload.png", "tuning_progress.png", "accuracy_vs_effort.png"):
         assert (out / name).stat().st_size > 10_000
@@ -159,8 +200,15 @@ def test_optuna_spends_its_budget_on_the_training_payloads_only(tmp_path, monkey
         return real(task, gains, payload, plant_options)
 
     monkeypatch.setattr(optuna_tuner, "run_payload", spy)
-    settings = Settings(task="case1", tuners=("optuna",), seeds=(0,), variants=("ideal",), held_out_payloads=(2.2,),
-                        budget_sim_s=60.0, jobs=1)
+    settings = Settings(
+        task="case1",
+        tuners=("optuna",),
+        seeds=(0,),
+        variants=("ideal",),
+        held_out_payloads=(2.2,),
+        budget_sim_s=60.0,
+        jobs=1,
+    )
     compare_tuners(settings, tmp_path / "out", make_figures=False)
     record = json.loads((tmp_path / "out" / "tuners" / "optuna_seed0" / "tuning.json").read_text())
     assert set(ran) <= {0.0, 1.8} and len(ran) >= 3

@@ -1,4 +1,5 @@
 """The compiled closed loop (ppc_gym.compiled) against the Python loop it transcribes."""
+
 import mujoco
 import numpy as np
 import pytest
@@ -33,15 +34,18 @@ def _assert_same(a: dict, b: dict):
         assert np.array_equal(a[key], b[key]), f"{key} differs by {np.abs(a[key] - b[key]).max()}"
 
 
-@pytest.mark.parametrize("case,payload,options", [
-    ("case1", 0.0, None),
-    ("case1", 1.8, None),
-    ("case1", 1.8, PlantOptions(command_delay=True)),
-    ("case1", 0.0, PlantOptions(q_noise_std=1e-3, dq_noise_std=1e-2, command_delay=True)),
-    ("case2", 0.0, None),
-    ("case2", 0.0, PlantOptions(command_delay=True)),
-    ("case3", 1.8, PlantOptions(command_delay=True)),
-])
+@pytest.mark.parametrize(
+    "case,payload,options",
+    [
+        ("case1", 0.0, None),
+        ("case1", 1.8, None),
+        ("case1", 1.8, PlantOptions(command_delay=True)),
+        ("case1", 0.0, PlantOptions(q_noise_std=1e-3, dq_noise_std=1e-2, command_delay=True)),
+        ("case2", 0.0, None),
+        ("case2", 0.0, PlantOptions(command_delay=True)),
+        ("case3", 1.8, PlantOptions(command_delay=True)),
+    ],
+)
 def test_compiled_trace_equals_python_trace_bit_for_bit(case, payload, options):
     task = load_task(case)
     traces = []
@@ -86,8 +90,9 @@ def test_compiled_loop_follows_the_reference_law_ppc_law():
     rec, law, ref = loop.arrays(), loop.controller, loop.reference
     assert rec["domain_violation"].any()  # the start-up leaves the domain: the guard is compared too
     for k in range(0, loop.steps, 7):
-        tau, lambda1, lambda2, violation = ppc_law(ref.t[k], rec["q"][k], rec["dq"][k], ref.q[k], law.w1, law.w2,
-                                                   law.a, law.c, law.t_u)
+        tau, lambda1, lambda2, violation = ppc_law(
+            ref.t[k], rec["q"][k], rec["dq"][k], ref.q[k], law.w1, law.w2, law.a, law.c, law.t_u
+        )
         np.testing.assert_array_equal(rec["tau_cmd"][k], tau)
         np.testing.assert_array_equal(rec["lambda1"][k], lambda1)
         np.testing.assert_array_equal(rec["lambda2"][k], lambda2)

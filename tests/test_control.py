@@ -1,5 +1,6 @@
 """The laws of docs/method.md ("The proposed law", "The baselines"): identities, signs, symmetry, domain guards,
 PID terms, safety halt."""
+
 import numpy as np
 import pytest
 

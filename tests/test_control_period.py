@@ -1,5 +1,6 @@
 """The control period (law updates) apart from the physics timestep: substeps, zero-order hold,
 the coarse-timestep warning, both periods in results.json, compiled and Python loops equal."""
+
 import warnings
 from pathlib import Path
 
@@ -75,8 +76,9 @@ def _loop(compiled_loop: bool, options: PlantOptions) -> ClosedLoop:
 
 
 @pytest.mark.skipif(not compiled.available(), reason="numba or the mjData layout probe unavailable")
-@pytest.mark.parametrize("options", [PlantOptions(control_period_s=0.004),
-                                     PlantOptions(control_period_s=0.004, command_delay=True)])
+@pytest.mark.parametrize(
+    "options", [PlantOptions(control_period_s=0.004), PlantOptions(control_period_s=0.004, command_delay=True)]
+)
 def test_compiled_loop_with_substeps_equals_python_loop_bit_for_bit(options):
     records = []
     for compiled_loop in (False, True):

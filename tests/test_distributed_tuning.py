@@ -1,6 +1,7 @@
 """Many workers on one Optuna study on a real PostgreSQL server that these tests start themselves
 (initdb + pg_ctl on a loopback port in a temporary folder): the budget over all workers, a SIGKILLed
 worker, a resume after an interrupt in the paper's trial, and optuna-dashboard reading the study."""
+
 import json
 import os
 import signal
@@ -53,8 +54,24 @@ def wait_for(condition, timeout_s=120.0, what="condition"):
 
 
 def test_two_workers_spend_exactly_the_budget_with_no_repeats(postgres_url, tmp_path, capsys):
-    args = ["tune", "case1", "--space", str(small_space(tmp_path)), "--trials", "10", "--workers", "2",
-            "--storage", postgres_url, "--study", "two_workers", "--heartbeat", "1", "--out", str(tmp_path / "t")]
+    args = [
+        "tune",
+        "case1",
+        "--space",
+        str(small_space(tmp_path)),
+        "--trials",
+        "10",
+        "--workers",
+        "2",
+        "--storage",
+        postgres_url,
+        "--study",
+        "two_workers",
+        "--heartbeat",
+        "1",
+        "--out",
+        str(tmp_path / "t"),
+    ]
     assert main(args) == 0
     study = load(postgres_url, "two_workers")
     assert len(finished(study)) == 10
@@ -73,12 +90,14 @@ def test_sqlite_refuses_several_workers(tmp_path, capsys):
 
 def test_a_sigkilled_worker_loses_nothing_and_its_trial_is_retried(postgres_url, tmp_path):
     task, space = load_task("case1"), load_search_space(small_space(tmp_path, (0.0, 1.8)))
-    study, _, _ = open_study(task, space, n_trials=12, storage=postgres_url, study_name="killed", worker="main",
-                             heartbeat_s=1)
+    study, _, _ = open_study(
+        task, space, n_trials=12, storage=postgres_url, study_name="killed", worker="main", heartbeat_s=1
+    )
     command = [*WORKER, "--storage", postgres_url, "--study", "killed", "--heartbeat", "1"]
     victim = subprocess.Popen([*command, "--worker-id", "victim"])
-    survivor = subprocess.Popen([*command, "--worker-id", "survivor", "--out", str(tmp_path / "s")],
-                                stdout=subprocess.DEVNULL)
+    survivor = subprocess.Popen(
+        [*command, "--worker-id", "survivor", "--out", str(tmp_path / "s")], stdout=subprocess.DEVNULL
+    )
 
     def victim_mid_trial():
         trials = study.get_trials(deepcopy=False)
@@ -104,8 +123,18 @@ def test_a_sigkilled_worker_loses_nothing_and_its_trial_is_retried(postgres_url,
 
 def test_sqlite_resume_after_a_sigkill_fails_and_retries_the_killed_trial(tmp_path):
     out = tmp_path / "t"
-    args = ["tune", "case1", "--space", str(small_space(tmp_path, (0.0, 1.8))), "--trials", "4", "--heartbeat", "1",
-            "--out", str(out)]
+    args = [
+        "tune",
+        "case1",
+        "--space",
+        str(small_space(tmp_path, (0.0, 1.8))),
+        "--trials",
+        "4",
+        "--heartbeat",
+        "1",
+        "--out",
+        str(out),
+    ]
     first = subprocess.Popen([sys.executable, "-m", "ppc_gym.cli", *args], stderr=subprocess.DEVNULL)
     url = f"sqlite:///{out / 'optuna.db'}"
 
@@ -126,14 +155,29 @@ def test_sqlite_resume_after_a_sigkill_fails_and_retries_the_killed_trial(tmp_pa
     after = {t.number: t for t in study.trials}
     assert all(after[t.number].value == t.value for t in before)
     assert after[killed].state.name == "FAIL"
-    assert [t.state.name in ("COMPLETE", "PRUNED") for t in study.trials
-            if t.system_attrs.get("failed_trial") == killed] == [True]
+    assert [
+        t.state.name in ("COMPLETE", "PRUNED") for t in study.trials if t.system_attrs.get("failed_trial") == killed
+    ] == [True]
     assert len(finished(study)) == 4
 
 
 def test_resume_after_an_interrupt_in_the_papers_trial_on_postgres(postgres_url, tmp_path, capsys):
-    args = ["tune", "case1", "--space", str(small_space(tmp_path, (0.0, 1.8))), "--trials", "3",
-            "--storage", postgres_url, "--study", "interrupted", "--heartbeat", "1", "--out", str(tmp_path / "t")]
+    args = [
+        "tune",
+        "case1",
+        "--space",
+        str(small_space(tmp_path, (0.0, 1.8))),
+        "--trials",
+        "3",
+        "--storage",
+        postgres_url,
+        "--study",
+        "interrupted",
+        "--heartbeat",
+        "1",
+        "--out",
+        str(tmp_path / "t"),
+    ]
     first = subprocess.Popen([sys.executable, "-m", "ppc_gym.cli", *args], stderr=subprocess.DEVNULL)
     storage = open_storage(postgres_url, None)
 
@@ -158,14 +202,45 @@ def test_resume_after_an_interrupt_in_the_papers_trial_on_postgres(postgres_url,
 
 def test_optuna_dashboard_reads_the_study_over_http(postgres_url, tmp_path):
     pytest.importorskip("optuna_dashboard", reason="optuna-dashboard is in the `postgres` extra")
-    assert main(["tune", "case1", "--space", str(small_space(tmp_path)), "--trials", "3", "--storage",
-                 postgres_url, "--study", "watched", "--heartbeat", "1", "--out", str(tmp_path / "t")]) == 0
+    assert (
+        main(
+            [
+                "tune",
+                "case1",
+                "--space",
+                str(small_space(tmp_path)),
+                "--trials",
+                "3",
+                "--storage",
+                postgres_url,
+                "--study",
+                "watched",
+                "--heartbeat",
+                "1",
+                "--out",
+                str(tmp_path / "t"),
+            ]
+        )
+        == 0
+    )
     port = free_port()
     url = postgres_url.replace("postgresql://", "postgresql+psycopg://")  # the dashboard's SQLAlchemy URL
-    dashboard = subprocess.Popen([sys.executable, "-c", "from optuna_dashboard._cli import main; main()", url,
-                                  "--host", "127.0.0.1", "--port", str(port)],
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    dashboard = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "from optuna_dashboard._cli import main; main()",
+            url,
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
+
         def studies():
             try:
                 with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies", timeout=5) as reply:
@@ -174,13 +249,15 @@ def test_optuna_dashboard_reads_the_study_over_http(postgres_url, tmp_path):
                 return None
 
         listed = {s["study_name"]: s for s in wait_for(studies, timeout_s=60, what="the dashboard")}
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies/{listed['watched']['study_id']}",
-                                    timeout=10) as reply:
+        with urllib.request.urlopen(
+            f"http://127.0.0.1:{port}/api/studies/{listed['watched']['study_id']}", timeout=10
+        ) as reply:
             detail = json.load(reply)
         study = load(postgres_url, "watched")
         assert len(detail["trials"]) == len(study.trials)
-        assert sorted(t["number"] for t in detail["trials"] if t["state"] == "Complete") == \
-            sorted(t.number for t in study.trials if t.state.name == "COMPLETE")
+        assert sorted(t["number"] for t in detail["trials"] if t["state"] == "Complete") == sorted(
+            t.number for t in study.trials if t.state.name == "COMPLETE"
+        )
     finally:
         dashboard.terminate()
         dashboard.wait(timeout=30)
@@ -194,8 +271,24 @@ def test_tune_worker_refuses_sqlite_and_names_a_missing_study(postgres_url, tmp_
 
 
 def test_ctrl_c_on_tune_reaches_its_workers(postgres_url, tmp_path):
-    args = ["tune", "case1", "--space", str(small_space(tmp_path, (0.0, 1.8))), "--trials", "400", "--workers", "2",
-            "--storage", postgres_url, "--study", "ctrl_c", "--heartbeat", "1", "--out", str(tmp_path / "t")]
+    args = [
+        "tune",
+        "case1",
+        "--space",
+        str(small_space(tmp_path, (0.0, 1.8))),
+        "--trials",
+        "400",
+        "--workers",
+        "2",
+        "--storage",
+        postgres_url,
+        "--study",
+        "ctrl_c",
+        "--heartbeat",
+        "1",
+        "--out",
+        str(tmp_path / "t"),
+    ]
     parent = subprocess.Popen([sys.executable, "-m", "ppc_gym.cli", *args], stderr=subprocess.DEVNULL)
     storage = open_storage(postgres_url, None)
 

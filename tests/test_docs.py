@@ -1,5 +1,6 @@
 """The documentation holds together: every relative link of the README and docs/ pages reaches a file (and
 its section, for a #anchor), and no file cites the unshipped specification ("SPEC n") instead of docs/method.md."""
+
 import re
 from pathlib import Path
 
@@ -35,8 +36,14 @@ def test_relative_links_reach_a_file_and_section(page):
 
 def test_no_file_cites_the_unshipped_spec():
     cited = []
-    for path in [*ROOT.glob("ppc_gym/**/*.py"), *ROOT.glob("tests/*.py"), *ROOT.glob("**/*.md"),
-                 *ROOT.glob("envs/*.yaml"), *ROOT.glob("tuning/**/*.yaml"), *ROOT.glob("notebooks/**/*.ipynb")]:
+    for path in [
+        *ROOT.glob("ppc_gym/**/*.py"),
+        *ROOT.glob("tests/*.py"),
+        *ROOT.glob("**/*.md"),
+        *ROOT.glob("envs/*.yaml"),
+        *ROOT.glob("tuning/**/*.yaml"),
+        *ROOT.glob("notebooks/**/*.ipynb"),
+    ]:
         if ".venv" in path.parts or path == Path(__file__):
             continue
         for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
@@ -48,6 +55,9 @@ def test_no_file_cites_the_unshipped_spec():
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_quoted_repository_paths_exist(page):
     """A file or folder a page names as code is there (a moved module or data folder leaves no stale name)."""
-    missing = [path for path in CODE_PATH.findall(page.read_text())
-               if not (any(ROOT.glob(path.rstrip("/"))) if "*" in path else (ROOT / path).exists())]
+    missing = [
+        path
+        for path in CODE_PATH.findall(page.read_text())
+        if not (any(ROOT.glob(path.rstrip("/"))) if "*" in path else (ROOT / path).exists())
+    ]
     assert not missing, f"{page.relative_to(ROOT)} names paths that are not in the repository: {missing}"

@@ -1,6 +1,7 @@
 """The env's fast path gives the numbers of its plain one: the compiled per-step accounting and the
 clearance that asks FCL only about links that may come closer, against the numpy statement and FCL
 at every decision (env.fast = False). Speed itself is measured by `python -m ppc_gym.bench`."""
+
 from __future__ import annotations
 
 import gymnasium as gym
@@ -12,14 +13,28 @@ import ppc_gym  # noqa: F401  (registers the ids)
 _accounting = pytest.importorskip("ppc_gym.envs._accounting")
 
 EPISODES = {  # id, kwargs, action noise (None: uniform in [-1.3, 1.3], so some are clipped or projected)
-    "case1_uniform": ("BaxterFreeSinePPC-v0", {"duration_s": 1.5, "terminate_on_domain_violation": False,
-                                               "terminate_on_bound": False}, None),
-    "case1_near_gains": ("BaxterFreeSinePPC-v0", {"duration_s": 2.0, "terminate_on_domain_violation": False,
-                                                  "halt_limit": 0.5, "effort_weight": 0.3}, 0.1),
+    "case1_uniform": (
+        "BaxterFreeSinePPC-v0",
+        {"duration_s": 1.5, "terminate_on_domain_violation": False, "terminate_on_bound": False},
+        None,
+    ),
+    "case1_near_gains": (
+        "BaxterFreeSinePPC-v0",
+        {"duration_s": 2.0, "terminate_on_domain_violation": False, "halt_limit": 0.5, "effort_weight": 0.3},
+        0.1,
+    ),
     "case1_terminates": ("BaxterFreeSinePPC-v0", {"duration_s": 1.0}, None),
-    "shelf_interval_17": ("BaxterShelfPPC-v0", {"duration_s": 2.0, "decision_interval": 17,
-                                                "terminate_on_domain_violation": False,
-                                                "terminate_on_bound": False, "payload_range": (0.0, 2.0)}, None),
+    "shelf_interval_17": (
+        "BaxterShelfPPC-v0",
+        {
+            "duration_s": 2.0,
+            "decision_interval": 17,
+            "terminate_on_domain_violation": False,
+            "terminate_on_bound": False,
+            "payload_range": (0.0, 2.0),
+        },
+        None,
+    ),
     "shelf_one_decision": ("BaxterShelfPPC-v0", {"decision": "episode", "duration_s": 3.0}, 0.05),
 }
 
@@ -139,12 +154,13 @@ def test_to_action_and_to_gains_of_stacked_gains_are_the_per_gain_statements():
         for _ in range(200):
             gains = {g: np.exp(rng.uniform(-3.0, 7.0, n)) for g in GAINS}  # inside and outside the ranges
             gains["c"] = float(gains["c"][0])  # a scalar for every joint
-            statement = np.concatenate([space._coord(g, np.clip(np.broadcast_to(gains[g], (n,)), *space.ranges[g].T))
-                                        for g in GAINS])
+            statement = np.concatenate(
+                [space._coord(g, np.clip(np.broadcast_to(gains[g], (n,)), *space.ranges[g].T)) for g in GAINS]
+            )
             assert np.array_equal(space.to_action(gains), statement)
             x = rng.uniform(-1.0, 1.0, 3 * n)
             for i, (g, value) in enumerate(space.to_gains(x).items()):
-                assert np.array_equal(value, space.value(g, x[i * n:(i + 1) * n]))
+                assert np.array_equal(value, space.value(g, x[i * n : (i + 1) * n]))
 
 
 @pytest.mark.parametrize("kind", ["float32", "int", "list"])

@@ -1,5 +1,6 @@
 """The Gymnasium layer: registration, both env checkers, determinism, the action policy, the
 projection, payload, rendering, vectorisation, the generic arm, and equality with experiment.run."""
+
 from __future__ import annotations
 
 import os
@@ -17,8 +18,10 @@ from ppc_gym.tasks import task_files
 
 ARM = Path(__file__).parent / "assets" / "three_link_arm.xml"
 T = np.linspace(0.0, 2.0, 41)
-ARM_REFERENCE = {"t": T, "q_d": np.stack([0.4 * np.sin(np.pi * T / 2), -0.5 * np.sin(np.pi * T / 2),
-                                          0.3 * np.sin(np.pi * T)], axis=1)}
+ARM_REFERENCE = {
+    "t": T,
+    "q_d": np.stack([0.4 * np.sin(np.pi * T / 2), -0.5 * np.sin(np.pi * T / 2), 0.3 * np.sin(np.pi * T)], axis=1),
+}
 ARM_KWARGS = {"model_xml": str(ARM), "reference": ARM_REFERENCE, "w1": 0.05}
 ARM_GAINS = {"a": 2.0, "c": 20.0, "w2": 6.0}  # gains with which the test arm tracks inside its bounds
 SHORT = {"duration_s": 0.2}  # 5 decisions of 50 steps: the checkers stay fast
@@ -39,8 +42,10 @@ def test_every_envs_file_is_registered_and_the_headline_ids_exist():
 
 
 def test_module_prefixed_id_works_without_importing_the_package():
-    code = ("import gymnasium as gym; env = gym.make('ppc_gym:BaxterFreeSinePPC-v0', duration_s=0.1); "
-            "obs, _ = env.reset(seed=0); print(obs.shape)")
+    code = (
+        "import gymnasium as gym; env = gym.make('ppc_gym:BaxterFreeSinePPC-v0', duration_s=0.1); "
+        "obs, _ = env.reset(seed=0); print(obs.shape)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/", timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "(51,)"
@@ -114,7 +119,7 @@ def test_non_finite_actions_are_an_error_and_leave_the_env_usable():
     assert env.unwrapped.loop.k == 0  # nothing ran
     with pytest.raises(ValueError, match="shape"):
         env.step(good[:-1])
-    obs, *_ , info = env.step(good)
+    obs, *_, info = env.step(good)
     assert np.all(np.isfinite(obs)) and not info["action_clipped"]
 
 
@@ -187,8 +192,7 @@ def test_constant_paper_gains_reproduce_experiment_run_bit_for_bit():
     from ppc_gym.tasks import load_task
     from ppc_gym.control.gain_sets import GainSet
 
-    env = gym.make("BaxterFreeSinePPC-v0", decision="episode", record_trace=True,
-                   terminate_on_domain_violation=False)
+    env = gym.make("BaxterFreeSinePPC-v0", decision="episode", record_trace=True, terminate_on_domain_violation=False)
     u = env.unwrapped
     paper = u.initial_gains  # the task's gain set (ppc_paper_case1)
     obs, info = env.reset(seed=0)
@@ -202,8 +206,21 @@ def test_constant_paper_gains_reproduce_experiment_run_bit_for_bit():
     np.testing.assert_array_equal(info["max_error_ratio"], results["max_error_ratio"])
     np.testing.assert_array_equal(info["saturation_fraction"], results["saturation_fraction"])
     mine, theirs = u.trace().arrays(), trace.arrays()
-    for key in ("t", "q", "qd", "dq", "dqd", "e", "tau", "tau_cmd", "saturated", "domain_violation", "contact",
-                "lambda1", "lambda2"):
+    for key in (
+        "t",
+        "q",
+        "qd",
+        "dq",
+        "dqd",
+        "e",
+        "tau",
+        "tau_cmd",
+        "saturated",
+        "domain_violation",
+        "contact",
+        "lambda1",
+        "lambda2",
+    ):
         np.testing.assert_array_equal(mine[key], theirs[key], err_msg=key)
 
 
@@ -229,8 +246,9 @@ def test_contact_terminates_with_a_cost_and_the_penalty():
 
 def test_broken_bound_terminates():
     weak = {"a": 1.0, "c": 1.0, "w2": 20.0}  # too weak to hold a 5 mrad bound
-    env = gym.make("PPCTracking-v0", **{**ARM_KWARGS, "w1": 0.005}, terminate_on_domain_violation=False,
-                   initial_gains=weak)
+    env = gym.make(
+        "PPCTracking-v0", **{**ARM_KWARGS, "w1": 0.005}, terminate_on_domain_violation=False, initial_gains=weak
+    )
     _, _, infos, terminated = run_episode(env, env.unwrapped.gains_to_action(**weak))
     info = infos[-1]
     assert terminated and info["terminated_by"] == "bound" and info["cost_bound"] == 1.0
@@ -271,12 +289,19 @@ def test_render_fps_follows_the_decision_interval():
 
 
 def test_rgb_array_rendering_headless():
-    code = ("import gymnasium as gym, ppc_gym, numpy as np; "
-            f"env = gym.make('PPCTracking-v0', model_xml={str(ARM)!r}, reference={{'t': [0, 1], "
-            "'q_d': [[0, 0, 0], [0.2, 0, 0]]}, w1=0.05, render_mode='rgb_array', width=64, height=48); "
-            "env.reset(seed=0); img = env.render(); print(img.shape, img.dtype, int(img.std() > 0)); env.close()")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                         env={**os.environ, "MUJOCO_GL": "egl"})
+    code = (
+        "import gymnasium as gym, ppc_gym, numpy as np; "
+        f"env = gym.make('PPCTracking-v0', model_xml={str(ARM)!r}, reference={{'t': [0, 1], "
+        "'q_d': [[0, 0, 0], [0.2, 0, 0]]}, w1=0.05, render_mode='rgb_array', width=64, height=48); "
+        "env.reset(seed=0); img = env.render(); print(img.shape, img.dtype, int(img.std() > 0)); env.close()"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )
     if out.returncode != 0 and ("EGL" in out.stderr or "gl" in out.stderr.lower()):
         pytest.skip(f"no headless GL here: {out.stderr.strip().splitlines()[-1]}")
     assert out.returncode == 0, out.stderr
@@ -316,10 +341,15 @@ def _arm_env_factory():
 def test_generic_env_plans_and_searches_its_bounds_from_its_own_scene(tmp_path, monkeypatch):
     monkeypatch.setenv("PPC_GYM_CACHE", str(tmp_path))
     start, goal = [0.3, 0.3, 0.2], [-0.8, -0.5, -0.3]
-    reference = {"start": start, "goal": goal, "planner": {"algorithm": "rrtconnect", "time_limit_s": 5.0},
-                 "bounds": {"samples": 300, "configurations": 1, "certify_points": 10, "certify_samples": 10}}
-    env = gym.make("PPCTracking-v0", model_xml=str(ARM), reference=reference, speed_limit=2.0,
-                   terminate_on_domain_violation=False)
+    reference = {
+        "start": start,
+        "goal": goal,
+        "planner": {"algorithm": "rrtconnect", "time_limit_s": 5.0},
+        "bounds": {"samples": 300, "configurations": 1, "certify_points": 10, "certify_samples": 10},
+    }
+    env = gym.make(
+        "PPCTracking-v0", model_xml=str(ARM), reference=reference, speed_limit=2.0, terminate_on_domain_violation=False
+    )
     u = env.unwrapped
     np.testing.assert_allclose(u.reference.q[0], start, atol=1e-9)
     np.testing.assert_allclose(u.reference.q[-1], goal, atol=1e-6)
@@ -328,8 +358,9 @@ def test_generic_env_plans_and_searches_its_bounds_from_its_own_scene(tmp_path, 
     assert not terminated and infos[-1]["t"] == pytest.approx(u.reference.duration)
     assert infos[-1]["min_clearance_m"] > 0
     with pytest.raises(Exception, match="goal is in collision: link .* obstacle 'wall'"):
-        gym.make("PPCTracking-v0", model_xml=str(ARM), reference={**reference, "goal": [1.2, 0.4, 0.2]},
-                 speed_limit=2.0)
+        gym.make(
+            "PPCTracking-v0", model_xml=str(ARM), reference={**reference, "goal": [1.2, 0.4, 0.2]}, speed_limit=2.0
+        )
 
 
 def _cost_from_trace(env) -> dict:
@@ -346,8 +377,14 @@ def _cost_from_trace(env) -> dict:
 def test_cost_counts_every_unsafe_physics_step_with_termination_on_and_off(terminate):
     """Case 1 with the paper's gains and 1.8 kg leaves the law's domain in the start-up: every such physics
     step is cost, per cause, whether or not the episode ends there; the totals match the trace."""
-    env = gym.make("BaxterFreeSinePPC-v0", duration_s=1.0, payload_kg=1.8, record_trace=True,
-                   terminate_on_domain_violation=terminate, terminate_on_bound=terminate)
+    env = gym.make(
+        "BaxterFreeSinePPC-v0",
+        duration_s=1.0,
+        payload_kg=1.8,
+        record_trace=True,
+        terminate_on_domain_violation=terminate,
+        terminate_on_bound=terminate,
+    )
     action = env.unwrapped.gains_to_action(**{g: env.unwrapped.initial_gains[g] for g in ("a", "c", "w2")})
     _, _, infos, terminated = run_episode(env, action)
     expected = _cost_from_trace(env)

@@ -6,6 +6,7 @@ point's distance to the box or cylinder exact.
 Both tests fail today and are marked so: the fix (each candidate pair measured in both orders, the
 smaller kept; ~5-8 % slower min_distance) moves a pinned shelf figure in a fresh planning cache, which
 the lead is to decide on (docs/arms.md, "FCL distances and argument order")."""
+
 from pathlib import Path
 
 import mujoco
@@ -20,11 +21,26 @@ MESH_ARM = str(Path(__file__).parent / "assets" / "mesh_link_arm.xml")
 # the mesh arm's upper-arm capsule to the block, 0.5132 m for a true 0.5015 m
 MESH_ARM_WRONG = [[-1.3642120323331013, 0.6159357234302121]]
 # Baxter's lower_shoulder capsule to the torso cylinder, 0.0689 m for a true 0.0659 m
-SHELF_WRONG = [[0.29169965699270034, -1.2339498996326463, 0.24228513115451153, 1.9446271913792343,
-                -0.16459282009069365, -0.5765913386126751, -0.01410806009883439],
-               [0.29172812407055954, -1.2309322283089426, 0.2685288057511926, 2.310381223975569,
-                0.04216566545072842, -0.5892731431581397, -0.16016218752392392]]
-
+SHELF_WRONG = [
+    [
+        0.29169965699270034,
+        -1.2339498996326463,
+        0.24228513115451153,
+        1.9446271913792343,
+        -0.16459282009069365,
+        -0.5765913386126751,
+        -0.01410806009883439,
+    ],
+    [
+        0.29172812407055954,
+        -1.2309322283089426,
+        0.2685288057511926,
+        2.310381223975569,
+        0.04216566545072842,
+        -0.5892731431581397,
+        -0.16016218752392392,
+    ],
+]
 
 
 def _sampled_capsule_distance(model, data, capsule: int, other: int) -> float:
@@ -37,8 +53,10 @@ def _sampled_capsule_distance(model, data, capsule: int, other: int) -> float:
     if model.geom_type[other] == mujoco.mjtGeom.mjGEOM_BOX:
         gap = np.linalg.norm(np.maximum(np.abs(local) - size, 0.0), axis=1)
     else:  # cylinder: radial and axial gaps
-        gap = np.hypot(np.maximum(np.hypot(local[:, 0], local[:, 1]) - size[0], 0.0),
-                       np.maximum(np.abs(local[:, 2]) - size[1], 0.0))
+        gap = np.hypot(
+            np.maximum(np.hypot(local[:, 0], local[:, 1]) - size[0], 0.0),
+            np.maximum(np.abs(local[:, 2]) - size[1], 0.0),
+        )
     return float(gap.min() - radius)
 
 
@@ -46,9 +64,14 @@ def _mujoco_distances(world):
     """Per link at the posed configuration: MuJoCo's distance to its nearest obstacle (planes left out)."""
     m, d = world.model, world.data
     obstacles = {name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name) for name in world.obstacle_names}
-    return {link: min(mujoco.mj_geomDistance(m, d, link_g, g, 10.0, None) for name, g in obstacles.items()
-                      if (link, name) not in world._skip and m.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE)
-            for link_g, link in zip(world.link_geoms, world.links)}
+    return {
+        link: min(
+            mujoco.mj_geomDistance(m, d, link_g, g, 10.0, None)
+            for name, g in obstacles.items()
+            if (link, name) not in world._skip and m.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE
+        )
+        for link_g, link in zip(world.link_geoms, world.links)
+    }
 
 
 def _assert_true_distances(world, Q):

@@ -1,4 +1,5 @@
 """Gain sets are data: shipped sets load, user files work, malformed files name the key."""
+
 import numpy as np
 import pytest
 
@@ -34,17 +35,23 @@ def test_a_user_file_works(tmp_path):
     assert ctrl.t_u == 0.3 and ctrl.a.tolist() == [5.0] * 7 and ctrl.c.tolist() == [20.0] * 7
 
 
-@pytest.mark.parametrize("text, message", [
-    ("controller: lqr\n", r"bad.yaml: key 'controller': expected one of \['funnel', 'pid', 'ppc'\], given 'lqr'"),
-    ("controller: ppc\nw2: 3\n", r"bad.yaml: missing keys \['a', 'c'\]"),
-    ("controller: ppc\nw2: 3\na: 5\n", r"bad.yaml: missing key 'c'"),
-    ("controller: ppc\nw2: 3\na: 5\nc: 5\nkp: 1\n", "bad.yaml: unknown key 'kp'; known: .*'t_u'"),
-    ("controller: ppc\nw2: 3\na: [5, 5]\nc: 5\n", r"bad.yaml: key 'a': expected 7 entries \(one per joint\), given \[5.0, 5.0\]"),
-    ("controller: ppc\nw2: 3\na: 5\nc: -5\n", "bad.yaml: key 'c': expected a number greater than 0, given -5"),
-    ("controller: ppc\nw2: 3\na: 5\nc: 5\nt_u: soon\n", "t_u"),
-    ("controller: pid\nP: 1\nI: x\nD: 1\n", "'I'"),
-    ("[1, 2", "not valid YAML"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("controller: lqr\n", r"bad.yaml: key 'controller': expected one of \['funnel', 'pid', 'ppc'\], given 'lqr'"),
+        ("controller: ppc\nw2: 3\n", r"bad.yaml: missing keys \['a', 'c'\]"),
+        ("controller: ppc\nw2: 3\na: 5\n", r"bad.yaml: missing key 'c'"),
+        ("controller: ppc\nw2: 3\na: 5\nc: 5\nkp: 1\n", "bad.yaml: unknown key 'kp'; known: .*'t_u'"),
+        (
+            "controller: ppc\nw2: 3\na: [5, 5]\nc: 5\n",
+            r"bad.yaml: key 'a': expected 7 entries \(one per joint\), given \[5.0, 5.0\]",
+        ),
+        ("controller: ppc\nw2: 3\na: 5\nc: -5\n", "bad.yaml: key 'c': expected a number greater than 0, given -5"),
+        ("controller: ppc\nw2: 3\na: 5\nc: 5\nt_u: soon\n", "t_u"),
+        ("controller: pid\nP: 1\nI: x\nD: 1\n", "'I'"),
+        ("[1, 2", "not valid YAML"),
+    ],
+)
 def test_malformed_files_name_the_problem(tmp_path, text, message):
     path = tmp_path / "bad.yaml"
     path.write_text(text)

@@ -1,5 +1,6 @@
 """PPCTracking-v0 on arms that are not Baxter: geared actuators, the MuJoCo-env conventions
 (model, data, dt, frame_skip) and named errors for the generic env's inputs."""
+
 from pathlib import Path
 
 import gymnasium as gym
@@ -81,17 +82,27 @@ def _nan_q_d():
     return q_d
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    ({"w1": [0.1, 0.1, 0.1]}, r"w1 \(rad\) must be a number or a list of 2 finite numbers.*shape \(3,\)"),
-    ({"reference": {"t": T, "q_d": _nan_q_d()}}, r"PPCTracking-v0 kwargs: key 'reference.q_d' entry \(4, 1\): expected a finite number, given nan"),
-    ({"reference": {"t": T[::-1], "q_d": Q_GEARED}}, r"reference 't' must increase strictly, got \[2.0, 1.9"),
-    ({"reference": {"t": T + 0.5, "q_d": Q_GEARED}}, r"reference 't' must start at 0 s.*got t\[0\] = 0.5"),
-    ({"joints": ["shoulder", "shoulder"], "reference": {"t": T, "q_d": Q_GEARED}},
-     r"joints must name each joint once, got \['shoulder'\]"),
-    ({"reference": {"t": T, "q_d": Q_GEARED + [0.0, 3.0]}},
-     r"reference q_d leaves the range of joint 'elbow': it spans \[2.4, 2.8\] rad, the joint allows "
-     r"\[-2.5, 2.5\] rad"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"w1": [0.1, 0.1, 0.1]}, r"w1 \(rad\) must be a number or a list of 2 finite numbers.*shape \(3,\)"),
+        (
+            {"reference": {"t": T, "q_d": _nan_q_d()}},
+            r"PPCTracking-v0 kwargs: key 'reference.q_d' entry \(4, 1\): expected a finite number, given nan",
+        ),
+        ({"reference": {"t": T[::-1], "q_d": Q_GEARED}}, r"reference 't' must increase strictly, got \[2.0, 1.9"),
+        ({"reference": {"t": T + 0.5, "q_d": Q_GEARED}}, r"reference 't' must start at 0 s.*got t\[0\] = 0.5"),
+        (
+            {"joints": ["shoulder", "shoulder"], "reference": {"t": T, "q_d": Q_GEARED}},
+            r"joints must name each joint once, got \['shoulder'\]",
+        ),
+        (
+            {"reference": {"t": T, "q_d": Q_GEARED + [0.0, 3.0]}},
+            r"reference q_d leaves the range of joint 'elbow': it spans \[2.4, 2.8\] rad, the joint allows "
+            r"\[-2.5, 2.5\] rad",
+        ),
+    ],
+)
 def test_bad_generic_inputs_name_the_argument_what_is_accepted_and_what_was_given(kwargs, match):
     with pytest.raises(ValueError, match=match):
         _make(**kwargs)
@@ -99,15 +110,20 @@ def test_bad_generic_inputs_name_the_argument_what_is_accepted_and_what_was_give
 
 def test_planned_start_or_goal_outside_the_joint_range_is_named():
     with pytest.raises(ValueError, match=r"reference goal leaves the range of joint 'wrist'.*\[2.7, 2.7\]"):
-        gym.make("PPCTracking-v0", model_xml=THREE_LINK, reference={"start": [0, 0, 0], "goal": [0, 0, 2.7]},
-                 speed_limit=1.0)
+        gym.make(
+            "PPCTracking-v0", model_xml=THREE_LINK, reference={"start": [0, 0, 0], "goal": [0, 0, 2.7]}, speed_limit=1.0
+        )
 
 
 def test_a_position_servo_arm_is_rejected_by_the_env_naming_the_actuator():
     with pytest.raises(ValueError, match="actuator 'elbow_servo' on joint 'elbow' is not a torque motor"):
         _make(model_xml=str(ASSETS / "servo_two_link.xml"))
-    env = _make(model_xml=str(ASSETS / "servo_two_link.xml"), joints=["shoulder"], w1=0.1,
-                reference={"t": T, "q_d": Q_GEARED[:, :1]})
+    env = _make(
+        model_xml=str(ASSETS / "servo_two_link.xml"),
+        joints=["shoulder"],
+        w1=0.1,
+        reference={"t": T, "q_d": Q_GEARED[:, :1]},
+    )
     assert env.unwrapped.plant.joint_names == ["shoulder"]
 
 
@@ -121,8 +137,9 @@ def _mujoco_clearance(model, qpos_adr, q, links, obstacles) -> float:
 def test_mesh_link_arm_tracks_with_the_zero_action_and_its_clearance_is_mujocos():
     t = np.linspace(0.0, 2.0, 21)
     q_d = np.stack([1.0 + 0.3 * np.sin(np.pi * t), 0.6 + 0.3 * np.sin(np.pi * t)], axis=1)
-    env = gym.make("PPCTracking-v0", model_xml=str(ASSETS / "mesh_link_arm.xml"), reference={"t": t, "q_d": q_d},
-                   w1=0.1)
+    env = gym.make(
+        "PPCTracking-v0", model_xml=str(ASSETS / "mesh_link_arm.xml"), reference={"t": t, "q_d": q_d}, w1=0.1
+    )
     u = env.unwrapped
     model = u.model
     links = [g for g in range(model.ngeom) if model.geom_bodyid[g] >= 2]  # upper arm and the mesh forearm
@@ -130,19 +147,20 @@ def test_mesh_link_arm_tracks_with_the_zero_action_and_its_clearance_is_mujocos(
     assert model.geom_type[links[-1]] == mujoco.mjtGeom.mjGEOM_MESH
     _, info = env.reset(seed=0)
     assert info["min_clearance_m"] == pytest.approx(
-        _mujoco_clearance(model, u.plant.qpos_adr, q_d[0], links, obstacles), abs=1e-9)
+        _mujoco_clearance(model, u.plant.qpos_adr, q_d[0], links, obstacles), abs=1e-9
+    )
     terminated, info = _run_zero_action(env)
     assert not terminated and max(info["max_error_ratio"]) < 1.0
     q_end = u.data.qpos[u.plant.qpos_adr]
     assert u.clearance.min_distance() == pytest.approx(
-        _mujoco_clearance(model, u.plant.qpos_adr, q_end, links, obstacles), abs=1e-9)
+        _mujoco_clearance(model, u.plant.qpos_adr, q_end, links, obstacles), abs=1e-9
+    )
     assert 0.0 < info["min_clearance_m"] < 0.3
 
 
 def test_mesh_link_arm_tracks_a_planned_reference_with_mujocos_distances():
     reference = {"start": [0.6, 0.8], "goal": [1.0, 0.4], "planner": {"collision": "mujoco"}}
-    env = gym.make("PPCTracking-v0", model_xml=str(ASSETS / "mesh_link_arm.xml"), reference=reference,
-                   speed_limit=1.0)
+    env = gym.make("PPCTracking-v0", model_xml=str(ASSETS / "mesh_link_arm.xml"), reference=reference, speed_limit=1.0)
     ref = env.unwrapped.reference
     np.testing.assert_allclose(ref.q[0], [0.6, 0.8], atol=1e-9)
     np.testing.assert_allclose(ref.q[-1], [1.0, 0.4], atol=1e-6)

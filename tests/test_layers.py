@@ -1,5 +1,6 @@
 """Imports point one way (docs/architecture.md, "Layers"): no module of ppc_gym imports, at module level or
 inside a function, a module of a higher layer."""
+
 import ast
 from pathlib import Path
 

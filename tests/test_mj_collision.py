@@ -1,4 +1,5 @@
 """MuJoCo-native collision world against the FCL reference on the shelf task."""
+
 from dataclasses import replace
 
 import numpy as np

@@ -1,6 +1,7 @@
 """Teaching labs: every lab and every solution notebook runs top to bottom in a fresh kernel (with the
 labs' light settings), the solutions pass every self-check, the stored notebooks show their figures,
 and the hand-tuning sliders' callback reruns and replots."""
+
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -56,7 +57,8 @@ def test_five_labs_each_with_a_solution_that_shares_its_self_checks():
         assert solution.is_file(), f"no solutions for {lab.name}"
         a, b = (nbformat.read(p, as_version=4) for p in (lab, solution))
         assert [c.source for c in tagged(a, "self-check")] == [c.source for c in tagged(b, "self-check")], (
-            f"{lab.name} and its solutions must run the same self-checks")
+            f"{lab.name} and its solutions must run the same self-checks"
+        )
         stubs, answers = tagged(a, "exercise"), tagged(b, "exercise")
         assert len(stubs) == len(answers) == len(tagged(a, "self-check"))
         assert all("..." in c.source for c in stubs), f"{lab.name}: an exercise cell gives its answer away"
@@ -68,7 +70,9 @@ def test_stored_notebooks_are_executed_with_figures_and_small():
     for path in LABS + SOLUTIONS:
         nb = nbformat.read(path, as_version=4)
         code = [c for c in nb.cells if c.cell_type == "code"]
-        assert all(c.execution_count for c in code), f"{path.name} is stored unexecuted: python -m ppc_gym.labs --execute"
+        assert all(c.execution_count for c in code), (
+            f"{path.name} is stored unexecuted: python -m ppc_gym.labs --execute"
+        )
         outputs = [o for c in code for o in c.outputs]
         assert not [o for o in outputs if o.output_type == "error"], f"{path.name} is stored with an error"
         assert any("image/png" in o.get("data", {}) for o in outputs), f"{path.name} shows no figure"
@@ -83,7 +87,7 @@ def test_a_self_check_fails_on_a_wrong_answer():
     nb = nbformat.read(ROOT / "lab1_prescribed_performance.ipynb", as_version=4)
     check = tagged(nb, "self-check")[0]
     namespace: dict = {}
-    for cell in nb.cells[:nb.cells.index(check)]:
+    for cell in nb.cells[: nb.cells.index(check)]:
         if cell.cell_type == "code" and "exercise" not in cell.get("metadata", {}).get("tags", []):
             exec(cell.source, namespace)
     namespace["tau_mine"] = np.zeros(2)
@@ -140,8 +144,12 @@ def test_quick_settings_and_the_script_that_stores_outputs(tmp_path, monkeypatch
     assert labs.pick("full", "light") == "light" and labs.task("case1").duration_s == labs.QUICK_DURATION_S
     monkeypatch.delenv(labs.QUICK_ENV)
     path = tmp_path / "tiny.ipynb"
-    nbformat.write(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(
-        "from ppc_gym import labs\nprint('quick:', labs.quick())")]), path)
+    nbformat.write(
+        nbformat.v4.new_notebook(
+            cells=[nbformat.v4.new_code_cell("from ppc_gym import labs\nprint('quick:', labs.quick())")]
+        ),
+        path,
+    )
     labs.main(["--execute", "--quick", str(path)])
     stored = json.loads(path.read_text())
     assert "quick: True" in "".join(stored["cells"][0]["outputs"][0]["text"])

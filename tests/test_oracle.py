@@ -1,5 +1,6 @@
 """The physical-limit oracle: a known optimum on a single torque-limited joint, the replayed optimum
 equal to the reported value, the bracket, the disk cache and the input checks."""
+
 import json
 
 import mujoco
@@ -97,7 +98,9 @@ def test_replayed_optimum_matches_the_reported_value():
 # The same link turning about a horizontal axis with its mass 0.1 m out (0.98 N m of gravity against
 # 2 N m of motor at the start): gravity's moment changes with the angle, so the dynamics are not affine
 # and no cheap valid lower bound is claimed.
-PENDULUM_XML = JOINT_XML.replace('axis="0 0 1"', 'axis="0 -1 0"').replace('inertial pos="0 0 0"', 'inertial pos="0.1 0 0"')
+PENDULUM_XML = JOINT_XML.replace('axis="0 0 1"', 'axis="0 -1 0"').replace(
+    'inertial pos="0 0 0"', 'inertial pos="0.1 0 0"'
+)
 
 
 def test_nonlinear_arm_gets_a_valid_lower_bound_below_the_upper():
@@ -137,10 +140,22 @@ def test_payloads_are_solved_heaviest_first_each_warm_from_the_last(tmp_path, mo
     def fake_limit(make_plant, t, q_d, w1, payload_kg, t_u, t_end, x0=None, multistart=False):
         calls.append((payload_kg, x0 is not None))
         n, steps = len(w1), int(round(t_end / make_plant().dt))
-        return oracle.Limit(lower=0.0, upper=payload_kg / 10, solver_value=payload_kg / 10, converged=True,
-                            status="recorded", iterations=0, wall_s=0.0, t_u=t_u, t_end=t_end,
-                            payload_kg=payload_kg, joints=[], upper_per_joint=[], predicted_decrease=0.0,
-                            tau_cmd=np.zeros((steps, n)))
+        return oracle.Limit(
+            lower=0.0,
+            upper=payload_kg / 10,
+            solver_value=payload_kg / 10,
+            converged=True,
+            status="recorded",
+            iterations=0,
+            wall_s=0.0,
+            t_u=t_u,
+            t_end=t_end,
+            payload_kg=payload_kg,
+            joints=[],
+            upper_per_joint=[],
+            predicted_decrease=0.0,
+            tau_cmd=np.zeros((steps, n)),
+        )
 
     monkeypatch.setattr(oracle, "limit_on_plant", fake_limit)
     limits = oracle.physical_limits("case1", [0.0, 2.2, 1.2])
@@ -195,13 +210,27 @@ def test_comparison_carries_the_limit_row_and_draws_it(tmp_path, monkeypatch):
 
     def fake_rows(task_name, payloads, variants):
         assert task_name == "case1" and sorted(payloads) == sorted(uppers)
-        return [{"tuner": "limit", "variant": v, "payload_kg": p, "worst_error_ratio": uppers[p],
-                 "lower": uppers[p] / 2, "upper": uppers[p], "gap": uppers[p] / 2, "converged": True,
-                 "window_s": [0.1, 0.4], "noise_ignored": False} for v in variants for p in payloads]
+        return [
+            {
+                "tuner": "limit",
+                "variant": v,
+                "payload_kg": p,
+                "worst_error_ratio": uppers[p],
+                "lower": uppers[p] / 2,
+                "upper": uppers[p],
+                "gap": uppers[p] / 2,
+                "converged": True,
+                "window_s": [0.1, 0.4],
+                "noise_ignored": False,
+            }
+            for v in variants
+            for p in payloads
+        ]
 
     monkeypatch.setattr(oracle, "limit_rows", fake_rows)
-    settings = comparison.Settings(task="case1", train_payloads=(0.0, 1.8), held_out_payloads=(0.3, 2.2),
-                                   variants=("ideal", "delay"), limit=True)
+    settings = comparison.Settings(
+        task="case1", train_payloads=(0.0, 1.8), held_out_payloads=(0.3, 2.2), variants=("ideal", "delay"), limit=True
+    )
     board = comparison.limit_board(settings, tmp_path)
     assert [r["variant"] for r in board] == ["ideal", "delay"]
     assert all(r["tuner"] == "limit" for r in board)

@@ -1,5 +1,6 @@
 """The wheel carries the data folders: an installed ppc_gym finds assets/, envs/ and tuning/ without
 a checkout."""
+
 import subprocess
 import sys
 import zipfile
@@ -9,8 +10,11 @@ ROOT = Path(__file__).parents[1]
 
 
 def test_wheel_holds_every_data_file(tmp_path):
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
+        check=True,
+        capture_output=True,
+    )
     wheel = next(tmp_path.glob("ppc_gym-*.whl"))
     names = set(zipfile.ZipFile(wheel).namelist())
     for folder in ("assets", "envs", "tuning"):
@@ -21,13 +25,23 @@ def test_wheel_holds_every_data_file(tmp_path):
 
 
 def test_installed_package_reads_its_data_outside_the_checkout(tmp_path):
-    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(tmp_path / "site"),
-                    str(ROOT)], check=True, capture_output=True)
-    code = ("import ppc_gym, ppc_gym.data as d; from ppc_gym.tasks import load_task; "
-            "assert '_data' in str(d.data_dir('assets')), d.data_dir('assets'); "
-            "t = load_task('case1'); print(t.id, len(t.w1()))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
-                         env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin", "MUJOCO_GL": "egl"})
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(tmp_path / "site"), str(ROOT)],
+        check=True,
+        capture_output=True,
+    )
+    code = (
+        "import ppc_gym, ppc_gym.data as d; from ppc_gym.tasks import load_task; "
+        "assert '_data' in str(d.data_dir('assets')), d.data_dir('assets'); "
+        "t = load_task('case1'); print(t.id, len(t.w1()))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin", "MUJOCO_GL": "egl"},
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.split()[:2] == ["BaxterFreeSinePPC-v0", "7"]
 
@@ -55,9 +69,11 @@ def test_import_leaves_the_environment_alone():
 
 
 def test_rendering_without_a_backend_says_what_to_set():
-    out = _headless("import gymnasium as gym, ppc_gym\n"
-                    "env = gym.make('BaxterFreeSinePPC-v0', render_mode='rgb_array')\n"
-                    "env.reset(seed=0)\n"
-                    "try:\n    env.render()\nexcept RuntimeError as exc:\n    print('ERROR', exc)\n")
+    out = _headless(
+        "import gymnasium as gym, ppc_gym\n"
+        "env = gym.make('BaxterFreeSinePPC-v0', render_mode='rgb_array')\n"
+        "env.reset(seed=0)\n"
+        "try:\n    env.render()\nexcept RuntimeError as exc:\n    print('ERROR', exc)\n"
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("ERROR") and "MUJOCO_GL=egl" in out.stdout and "MUJOCO_GL=unset" in out.stdout

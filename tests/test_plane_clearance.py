@@ -1,5 +1,6 @@
 """MuJoCo planes are half-spaces in the collision world: the clearance of an arm next to a plane
 equals MuJoCo's own distance (mj_geomDistance), wherever the arm is and whatever the plane's size."""
+
 import re
 from pathlib import Path
 
@@ -71,9 +72,14 @@ def _arm_on_a_height_field(tmp_path) -> str:
     xml = ARM.read_text().replace(
         '<geom name="floor" type="plane" size="2 2 0.05" pos="0 0 -0.2" rgba="0.8 0.8 0.8 1" contype="2" '
         'conaffinity="1"/>',
-        '<geom name="terrain" type="hfield" hfield="terrain" pos="0 0 -0.2" contype="2" conaffinity="1"/>')
-    xml = xml.replace("<worldbody>", '<asset><hfield name="terrain" nrow="3" ncol="3" '
-                      'elevation="0 1 0 1 0 1 0 1 0" size="1 1 0.05 0.1"/></asset><worldbody>', 1)
+        '<geom name="terrain" type="hfield" hfield="terrain" pos="0 0 -0.2" contype="2" conaffinity="1"/>',
+    )
+    xml = xml.replace(
+        "<worldbody>",
+        '<asset><hfield name="terrain" nrow="3" ncol="3" '
+        'elevation="0 1 0 1 0 1 0 1 0" size="1 1 0.05 0.1"/></asset><worldbody>',
+        1,
+    )
     assert 'name="terrain"' in xml
     path = tmp_path / "hfield_arm.xml"
     path.write_text(xml)
@@ -97,7 +103,11 @@ def test_a_height_field_fails_only_where_planning_needs_it(tmp_path):
     assert 0.0 < info["min_clearance_m"] == pytest.approx(expected, abs=1e-9)
     _, _, terminated, _, _ = env.step(np.zeros(9))
     assert not terminated
-    with pytest.raises(ValueError, match=r"geom 'terrain' is a hfield, which the collision world does not model "
-                                         r"\(it models box, capsule"):
-        gym.make("PPCTracking-v0", model_xml=path, reference={"start": [0, 0, 0], "goal": [0.3, 0.2, 0.1]},
-                 speed_limit=1.0)
+    with pytest.raises(
+        ValueError,
+        match=r"geom 'terrain' is a hfield, which the collision world does not model "
+        r"\(it models box, capsule",
+    ):
+        gym.make(
+            "PPCTracking-v0", model_xml=path, reference={"start": [0, 0, 0], "goal": [0.3, 0.2, 0.1]}, speed_limit=1.0
+        )

@@ -1,4 +1,5 @@
 """Planning layer: FCL world, OMPL planner, trajectory, Monte Carlo bounds, Case 2 pipeline."""
+
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # read when mujoco is imported: headless rendering
@@ -9,8 +10,14 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 pytest.importorskip("fcl")
 
-from ppc_gym.planning.bounds import (BoundsSettings, closest_configurations, free_along_ray, lever_arms,
-                                     monte_carlo_box, per_joint_limits)
+from ppc_gym.planning.bounds import (
+    BoundsSettings,
+    closest_configurations,
+    free_along_ray,
+    lever_arms,
+    monte_carlo_box,
+    per_joint_limits,
+)
 from ppc_gym.planning.collision import CollisionWorld
 from ppc_gym.planning.planner import PlanningError, Planner, PlannerSettings, interpolate
 
@@ -95,8 +102,11 @@ def test_fcl_world_agrees_with_mujoco_geometry():
         mujoco.mj_kinematics(m, d)
         dist = world.link_distances(q)
         for link, g in zip(world.links, world.link_geoms):
-            pairs = [o for o, name in zip(obstacles, world.obstacle_names) if (link, name) not in world._skip
-                     and m.geom_type[o] != mujoco.mjtGeom.mjGEOM_PLANE]
+            pairs = [
+                o
+                for o, name in zip(obstacles, world.obstacle_names)
+                if (link, name) not in world._skip and m.geom_type[o] != mujoco.mjtGeom.mjGEOM_PLANE
+            ]
             ref = min(mujoco.mj_geomDistance(m, d, g, o, 10.0, None) for o in pairs)
             if ref > 0.002 and dist[link] < 1.0:  # free pairs: MuJoCo's distance is exact there
                 assert dist[link] == pytest.approx(ref, abs=1e-3), link
@@ -141,8 +151,9 @@ def case2_small(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:  # a private cache, for this module only
         mp.setenv("PPC_GYM_CACHE", str(tmp_path_factory.mktemp("cache")))
         task = load_task("case2")
-        bounds = task.bounds.model_copy(update={"samples": 200, "certify_points": 10, "certify_samples": 10,
-                                                "configurations": 2})
+        bounds = task.bounds.model_copy(
+            update={"samples": 200, "certify_points": 10, "certify_samples": 10, "configurations": 2}
+        )
         task = replace(task, bounds=bounds)
         yield task, plan_task(task, 1e-3)
 

@@ -1,4 +1,5 @@
 """The simulated Baxter arm: geometry, gravity compensation, payload, saturation, encoder options."""
+
 import math
 
 import mujoco
@@ -102,8 +103,9 @@ def test_encoder_noise_is_seeded_and_off_by_default():
     clean.reset(Q_INIT)
     q, dq = clean.measure()
     np.testing.assert_array_equal(q, Q_INIT)
-    noisy = [Plant("free_space.xml", options=PlantOptions(q_noise_std=1e-3, dq_noise_std=1e-2), seed=3)
-             for _ in range(2)]
+    noisy = [
+        Plant("free_space.xml", options=PlantOptions(q_noise_std=1e-3, dq_noise_std=1e-2), seed=3) for _ in range(2)
+    ]
     for p in noisy:
         p.reset(Q_INIT)
     a, b = noisy[0].measure(), noisy[1].measure()

@@ -1,5 +1,6 @@
 """The point-cloud path: the depth camera's points lie on the scene's obstacles, and voxel boxes
 built from them stand where the exact geometry is."""
+
 import fcl
 import numpy as np
 import pytest

@@ -1,6 +1,7 @@
 """The documentation's numbers, recomputed: each test reruns what docs/case1.md, docs/shelf.md and
 docs/envs.md quote (the README links there) and checks the figures they print, to the digits printed.
 A change that moves them must update those pages too."""
+
 import numpy as np
 import pytest
 
@@ -29,7 +30,9 @@ def test_case1_payload_threshold():
     assert round(ratios[0.8], 3) == 0.951 and round(ratios[1.0], 3) == 1.004
 
 
-@pytest.mark.parametrize("case, payload, ppc_s0, ppc_e0", [("case2", 0.0, 0.0012, 0.0024), ("case3", 1.8, 0.0013, 0.0039)])
+@pytest.mark.parametrize(
+    "case, payload, ppc_s0, ppc_e0", [("case2", 0.0, 0.0012, 0.0024), ("case3", 1.8, 0.0013, 0.0039)]
+)
 def test_shelf_tables(tmp_path, case, payload, ppc_s0, ppc_e0):
     rows = rows_by(compare(case, ["ppc", "pid", "funnel"], [payload], tmp_path, figures=False))
     ppc = rows["ppc", payload]
@@ -41,8 +44,9 @@ def test_shelf_tables(tmp_path, case, payload, ppc_s0, ppc_e0):
 def test_shelf_with_command_delay_tells_the_papers_pid_story(tmp_path):
     from ppc_gym.plant.sim import PlantOptions
 
-    rows = rows_by(compare("case2", ["ppc", "pid"], [0.0], tmp_path, figures=False,
-                           options=PlantOptions(command_delay=True)))
+    rows = rows_by(
+        compare("case2", ["ppc", "pid"], [0.0], tmp_path, figures=False, options=PlantOptions(command_delay=True))
+    )
     ppc, pid = rows["ppc", 0.0], rows["pid", 0.0]
     assert round(max(ppc["max_error_ratio"]), 3) == 0.498 and not ppc["collision"]
     assert round(max(pid["max_error_ratio"]), 3) == 1.098
@@ -73,6 +77,6 @@ def test_readme_env_example_prints_what_the_readme_says(capsys):
 
     page = (Path(__file__).parents[1] / "docs" / "envs.md").read_text()
     code = re.search(r"```python\n(.*?)```", page, re.S).group(1)
-    claimed = re.search(r"prints `([^`]+)`", page[page.index(code):]).group(1)
+    claimed = re.search(r"prints `([^`]+)`", page[page.index(code) :]).group(1)
     exec(compile(code, "docs/envs.md", "exec"), {})
     assert capsys.readouterr().out.strip() == claimed

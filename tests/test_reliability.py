@@ -1,6 +1,7 @@
 """Nothing half-written, nothing crashes, every bad input named (issue 13): atomic run folders,
 a planning cache that heals, inputs checked at the edge (property-based, hypothesis), and
 faults injected into `ppc-gym run`, `compare` and a cache fill (SIGINT/SIGTERM/SIGKILL)."""
+
 from __future__ import annotations
 
 import csv
@@ -26,22 +27,34 @@ from ppc_gym.results import IncompleteRun, read_run, recompute, run_folders
 
 HERE = Path(__file__).resolve().parent
 ARM = HERE / "assets" / "three_link_arm.xml"
-PLAN = {"start": [0.3, 0.3, 0.2], "goal": [-0.8, -0.5, -0.3],
-        "planner": {"algorithm": "rrtconnect", "time_limit_s": 5.0},
-        "bounds": {"samples": 200, "configurations": 1, "certify_points": 8, "certify_samples": 8}}
+PLAN = {
+    "start": [0.3, 0.3, 0.2],
+    "goal": [-0.8, -0.5, -0.3],
+    "planner": {"algorithm": "rrtconnect", "time_limit_s": 5.0},
+    "bounds": {"samples": 200, "configurations": 1, "certify_points": 8, "certify_samples": 8},
+}
 T = np.linspace(0.0, 2.0, 41)
-ARM_KWARGS = {"model_xml": str(ARM), "w1": 0.05, "duration_s": 0.2,
-              "reference": {"t": T, "q_d": np.stack([0.4 * np.sin(np.pi * T / 2), -0.5 * np.sin(np.pi * T / 2),
-                                                     0.3 * np.sin(np.pi * T)], axis=1)}}
+ARM_KWARGS = {
+    "model_xml": str(ARM),
+    "w1": 0.05,
+    "duration_s": 0.2,
+    "reference": {
+        "t": T,
+        "q_d": np.stack([0.4 * np.sin(np.pi * T / 2), -0.5 * np.sin(np.pi * T / 2), 0.3 * np.sin(np.pi * T)], axis=1),
+    },
+}
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
-PROPERTY = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                          HealthCheck.too_slow])
+PROPERTY = settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+)
 
 
 def strict_json(path: Path) -> dict:
     """results.json read so that NaN or Infinity in it is an error (Python's json accepts them)."""
+
     def refuse(token):
         raise AssertionError(f"{path} holds {token}")
+
     return json.loads(path.read_text(), parse_constant=refuse)
 
 
@@ -52,9 +65,15 @@ def tiny(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("tiny")
     ppc = write_text(d / "ppc3.yaml", "controller: ppc\nt_u: 0.1\nw2: 6.0\na: 2.0\nc: 20.0\n")
     pid = write_text(d / "pid3.yaml", "controller: pid\nP: 200\nI: 0\nD: 10\n")
-    task = {"id": "TinyArmPPC-v0", "model": str(ARM), "joints": ["shoulder", "elbow", "wrist"], "duration_s": 0.4,
-            "reference": {"kind": "sinusoid", "amplitude": [0.3, 0.2, 0.1], "period_s": 2.0, "offset": 0.0},
-            "w1": [0.05, 0.05, 0.05], "gains": {"ppc": str(ppc), "pid": str(pid)}}
+    task = {
+        "id": "TinyArmPPC-v0",
+        "model": str(ARM),
+        "joints": ["shoulder", "elbow", "wrist"],
+        "duration_s": 0.4,
+        "reference": {"kind": "sinusoid", "amplitude": [0.3, 0.2, 0.1], "period_s": 2.0, "offset": 0.0},
+        "w1": [0.05, 0.05, 0.05],
+        "gains": {"ppc": str(ppc), "pid": str(pid)},
+    }
     return write_text(d / "tiny.yaml", json.dumps(task))
 
 
@@ -180,12 +199,19 @@ def _stale(p):
     p.write_text(json.dumps({**entry, "package_version": "0.0.1"}))
 
 
-@pytest.mark.parametrize("suffix, damage, reason", [
-    (".npz", _truncate, "checksum"), (".npz", lambda p: p.write_bytes(os.urandom(5000)), "checksum"),
-    (".npz", _w1_times_ten, "checksum"), (".npz", Path.unlink, "missing"),
-    (".json", lambda p: p.write_bytes(os.urandom(300)), "unreadable"), (".json", _stale, "stale"),
-    (".json", lambda p: p.write_text("[1, 2]"), "stale"), (".json", Path.unlink, "missing"),
-])
+@pytest.mark.parametrize(
+    "suffix, damage, reason",
+    [
+        (".npz", _truncate, "checksum"),
+        (".npz", lambda p: p.write_bytes(os.urandom(5000)), "checksum"),
+        (".npz", _w1_times_ten, "checksum"),
+        (".npz", Path.unlink, "missing"),
+        (".json", lambda p: p.write_bytes(os.urandom(300)), "unreadable"),
+        (".json", _stale, "stale"),
+        (".json", lambda p: p.write_text("[1, 2]"), "stale"),
+        (".json", Path.unlink, "missing"),
+    ],
+)
 def test_a_damaged_cache_entry_is_reported_with_its_path_and_rebuilt(planned, suffix, damage, reason):
     from ppc_gym.planning.pipeline import CacheWarning, plan_task
 
@@ -283,7 +309,10 @@ ACTIONS = st.one_of(
     hnp.arrays(np.float64, 9, elements=st.floats(allow_nan=True, allow_infinity=True)),
     hnp.arrays(ANY_DTYPE, hnp.array_shapes(max_dims=2, max_side=10)),
     st.lists(st.one_of(st.floats(), st.integers(-5, 5), st.text(max_size=3), st.none()), max_size=10),
-    st.none(), st.floats(), st.text(max_size=5))
+    st.none(),
+    st.floats(),
+    st.text(max_size=5),
+)
 
 
 @PROPERTY
@@ -303,10 +332,31 @@ def test_any_action_is_used_or_rejected_by_name_and_the_env_stays_usable(arm_env
     env.reset(seed=0)
 
 
-ODD = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-3, 200), st.booleans(), st.none(),
-                st.text(max_size=4), st.complex_numbers(max_magnitude=10), st.lists(st.floats(-1, 5), max_size=4))
-KWARGS = ("decision_interval", "effort_weight", "violation_penalty", "domain_margin", "t_u", "halt_limit",
-          "payload_kg", "payload_range", "duration_s", "speed_limit", "w1", "a_range", "width", "height")
+ODD = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-3, 200),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=4),
+    st.complex_numbers(max_magnitude=10),
+    st.lists(st.floats(-1, 5), max_size=4),
+)
+KWARGS = (
+    "decision_interval",
+    "effort_weight",
+    "violation_penalty",
+    "domain_margin",
+    "t_u",
+    "halt_limit",
+    "payload_kg",
+    "payload_range",
+    "duration_s",
+    "speed_limit",
+    "w1",
+    "a_range",
+    "width",
+    "height",
+)
 
 
 @PROPERTY
@@ -326,13 +376,21 @@ def test_any_env_kwargs_build_a_working_env_or_a_named_error(kwargs):
     assert np.all(np.isfinite(obs)) and np.isfinite(reward), kwargs
 
 
-GAIN_VALUE = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 50), st.booleans(),
-                       st.text(max_size=3), st.lists(st.floats(allow_nan=True), min_size=1, max_size=8), st.none())
+GAIN_VALUE = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-5, 50),
+    st.booleans(),
+    st.text(max_size=3),
+    st.lists(st.floats(allow_nan=True), min_size=1, max_size=8),
+    st.none(),
+)
 
 
 @PROPERTY
-@given(values=st.fixed_dictionaries({k: GAIN_VALUE for k in ("a", "c", "w2", "t_u")}),
-       drop=st.sets(st.sampled_from(["a", "c", "w2", "t_u"]), max_size=2))
+@given(
+    values=st.fixed_dictionaries({k: GAIN_VALUE for k in ("a", "c", "w2", "t_u")}),
+    drop=st.sets(st.sampled_from(["a", "c", "w2", "t_u"]), max_size=2),
+)
 def test_any_gain_file_gives_finite_gains_or_an_error_naming_the_file_or_key(tmp_path, values, drop):
     import yaml
 
@@ -349,13 +407,16 @@ def test_any_gain_file_gives_finite_gains_or_an_error_naming_the_file_or_key(tmp
     assert all(np.all(np.isfinite(np.asarray(params[k], dtype=float))) for k in ("a", "c", "w2", "t_u")), params
 
 
-FLAG_TEXT = st.one_of(st.sampled_from(["nan", "inf", "-inf", "-1", "0", "0.5", "1e400", "abc", "", "1,2", "3"]),
-                      st.text(alphabet="0123456789.-e,naif", max_size=6))
+FLAG_TEXT = st.one_of(
+    st.sampled_from(["nan", "inf", "-inf", "-1", "0", "0.5", "1e400", "abc", "", "1,2", "3"]),
+    st.text(alphabet="0123456789.-e,naif", max_size=6),
+)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(flags=st.dictionaries(st.sampled_from(["--payload", "--q-noise", "--dq-noise", "--seed"]), FLAG_TEXT,
-                             max_size=3))
+@given(
+    flags=st.dictionaries(st.sampled_from(["--payload", "--q-noise", "--dq-noise", "--seed"]), FLAG_TEXT, max_size=3)
+)
 def test_any_run_flags_run_or_exit_2_with_a_message(tmp_path_factory, tiny, capsys, flags):
     out = tmp_path_factory.mktemp("cli") / "r"
     argv = ["run", str(tiny), "--out", str(out)] + [x for k, v in flags.items() for x in (k, v)]
@@ -393,8 +454,13 @@ def test_the_whole_bad_input_battery():
 
 # ----- fault injection -----------------------------------------------------------------------------------
 def _cli(args, env=None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "ppc_gym.cli", *args], env={**os.environ, **(env or {})},
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "ppc_gym.cli", *args],
+        env={**os.environ, **(env or {})},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _kill_at(proc: subprocess.Popen, sig, moment: float | None, writing: Path | None = None) -> int:
@@ -405,8 +471,12 @@ def _kill_at(proc: subprocess.Popen, sig, moment: float | None, writing: Path | 
         elapsed = time.perf_counter() - start
         if moment is not None and elapsed >= moment:
             break
-        if moment is None and writing is not None and writing.exists() and any(
-                is_leftover(p) for p in writing.rglob(".*")):
+        if (
+            moment is None
+            and writing is not None
+            and writing.exists()
+            and any(is_leftover(p) for p in writing.rglob(".*"))
+        ):
             time.sleep(random.uniform(0.0, 0.3))
             break
         time.sleep(0.005)
@@ -464,8 +534,10 @@ def _fault_compare(tmp_path, tiny, slow):
             assert assert_no_half_written(out) == 2 and (out / "summary.csv").exists()
 
 
-_FILL = ("import gymnasium as gym, ppc_gym, sys, json; "
-         "gym.make('PPCTracking-v0', model_xml=sys.argv[1], reference=json.loads(sys.argv[2]), speed_limit=2.0)")
+_FILL = (
+    "import gymnasium as gym, ppc_gym, sys, json; "
+    "gym.make('PPCTracking-v0', model_xml=sys.argv[1], reference=json.loads(sys.argv[2]), speed_limit=2.0)"
+)
 
 
 def _fault_cache(tmp_path, slow):
@@ -473,9 +545,12 @@ def _fault_cache(tmp_path, slow):
     from ppc_gym.planning import pipeline
 
     def fill(cache: Path):
-        return subprocess.Popen([sys.executable, "-c", _FILL, str(ARM), json.dumps(PLAN)],
-                                env={**os.environ, "PPC_GYM_CACHE": str(cache)}, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+        return subprocess.Popen(
+            [sys.executable, "-c", _FILL, str(ARM), json.dumps(PLAN)],
+            env={**os.environ, "PPC_GYM_CACHE": str(cache)},
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
 
     duration = _duration(fill(tmp_path / "reference") if slow else None, slow)
     task = generic_task(ARM, PLAN, speed_limit=2.0)
@@ -486,7 +561,9 @@ def _fault_cache(tmp_path, slow):
             cache = tmp_path / f"cache{i}"
             moment = None if fraction is None else fraction * duration
             code = _kill_at(fill(cache), sig, moment, writing=cache)
-            print(f"cache fill: {signal.Signals(sig).name} -> exit {code}, entry files {len(list(cache.glob('*_*.*')))}")
+            print(
+                f"cache fill: {signal.Signals(sig).name} -> exit {code}, entry files {len(list(cache.glob('*_*.*')))}"
+            )
             os.environ["PPC_GYM_CACHE"] = str(cache)
             with warnings.catch_warnings(record=True):  # a torn entry warns and is rebuilt
                 warnings.simplefilter("always")

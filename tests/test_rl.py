@@ -1,5 +1,6 @@
 """The RL tuner: the Lagrange multiplier, the start-up schedule, the held-out split, a short training run
 that writes what it promises, and the shipped policies."""
+
 import json
 
 import gymnasium as gym
@@ -51,12 +52,15 @@ def test_multiplier_rises_when_cost_exceeds_budget_and_falls_when_under():
 
 def _penalised_steps(lagrangian: bool, steps: int = 5):
     """A cost-making Case 1 run (the paper's gains leave the law's domain in the start-up) through VecCostPenalty."""
-    def make():
-        return gym.make(CASE1, decision_interval=100, duration_s=0.3, terminate_on_domain_violation=False,
-                        terminate_on_bound=False)
 
-    envs = VecCostPenalty(DummyVecEnv([make]), budget=1.0, lr=0.01, initial=2.0, update_episodes=1,
-                          lagrangian=lagrangian)
+    def make():
+        return gym.make(
+            CASE1, decision_interval=100, duration_s=0.3, terminate_on_domain_violation=False, terminate_on_bound=False
+        )
+
+    envs = VecCostPenalty(
+        DummyVecEnv([make]), budget=1.0, lr=0.01, initial=2.0, update_episodes=1, lagrangian=lagrangian
+    )
     envs.reset()
     paper = load_gain_set("ppc_paper_case1").values
     action = envs.venv.envs[0].unwrapped.gains_to_action(paper["a"], paper["c"], paper["w2"])[None]
@@ -96,8 +100,13 @@ def test_schedule_with_zero_correction_holds_the_base_gains_as_the_plain_env_pol
     """Zero corrections = the base gains throughout. The wrapper runs the held tail as one episode-mode
     step; ScheduledPolicy on the plain env (as compare-tuners runs it) holds decision by decision, where
     the env's projection may touch the held gains: the two agree to within a small fraction."""
-    kwargs = dict(payload_kg=1.8, decision_interval=20, duration_s=2.0, terminate_on_domain_violation=False,
-                  terminate_on_bound=False)
+    kwargs = dict(
+        payload_kg=1.8,
+        decision_interval=20,
+        duration_s=2.0,
+        terminate_on_domain_violation=False,
+        terminate_on_bound=False,
+    )
     schedule = dict(schedule_s=0.8, worst_ratio_weight=0.0, base_gains="ppc_hand_case1")  # as in ppo_lag_case1
     wrapped = StartupSchedule(gym.make(CASE1, **kwargs), **schedule)
     obs, _ = wrapped.reset(seed=0)
@@ -136,8 +145,14 @@ def _hand_run(env, payload: float):
 
 
 def _case1(decision_interval: int):
-    return gym.make(CASE1, decision_interval=decision_interval, duration_s=0.8, payload_range=(0.0, 2.2),
-                    terminate_on_domain_violation=False, terminate_on_bound=False)
+    return gym.make(
+        CASE1,
+        decision_interval=decision_interval,
+        duration_s=0.8,
+        payload_range=(0.0, 2.2),
+        terminate_on_domain_violation=False,
+        terminate_on_bound=False,
+    )
 
 
 def test_domain_guard_keeps_the_hand_set_inside_the_domain_through_the_start_up():
@@ -219,8 +234,9 @@ def test_model_selection_setting_is_checked_and_plant_options_come_from_the_file
     path.write_text("BaxterShelfPPC-v0:\n  n_envs: 1\n  n_timesteps: 10\nppc_gym:\n  select_on: test\n")
     with pytest.raises(ValueError, match="select_on"):
         load_rl_config(path)
-    path.write_text("BaxterShelfPPC-v0:\n  n_envs: 1\n  n_timesteps: 10\n  env_kwargs:\n"
-                    "    plant_options: {delay: true}\n")
+    path.write_text(
+        "BaxterShelfPPC-v0:\n  n_envs: 1\n  n_timesteps: 10\n  env_kwargs:\n    plant_options: {delay: true}\n"
+    )
     with pytest.raises(ValueError, match="plant_options must name PlantOptions fields"):
         load_rl_config(path)
 
@@ -232,12 +248,21 @@ def test_shipped_policies_are_found_by_task_and_tuning_plant():
     assert shipped_name("case1", None) == shipped_name("case1", PlantOptions()) == "ppo_lag_case1"
     assert shipped_name("case2", PlantOptions(command_delay=True)) == "ppo_lag_shelf_delay"
     assert shipped_name("case2", None) is None and shipped_name("case1", PlantOptions(q_noise_std=1e-3)) is None
-    problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=600.0,
-                            plant_options=PlantOptions(command_delay=True))
+    problem = TuningProblem(
+        task=load_task("case1"),
+        train_payloads=(0.0, 1.8),
+        budget_sim_s=600.0,
+        plant_options=PlantOptions(command_delay=True),
+    )
     with pytest.raises(ValueError, match="no RL policy is shipped for task case1 tuned on the delay plant"):
         ShippedRL().tune(problem)
-    shelf = TuningProblem(task=load_task("case2"), train_payloads=(0.0, 1.8), budget_sim_s=600.0,
-                          plant_options=PlantOptions(command_delay=True), seed=1)
+    shelf = TuningProblem(
+        task=load_task("case2"),
+        train_payloads=(0.0, 1.8),
+        budget_sim_s=600.0,
+        plant_options=PlantOptions(command_delay=True),
+        seed=1,
+    )
     with pytest.raises(ValueError, match=r"shipped for seeds \[0\], not seed 1; run the comparison with --seeds 0"):
         ShippedRL().tune(shelf)
 
@@ -245,8 +270,14 @@ def test_shipped_policies_are_found_by_task_and_tuning_plant():
 # ----- a short training run --------------------------------------------------------------------------------
 def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_path):
     config = load_rl_config("ppo_lag_case1")
-    config.update(total_timesteps=128, n_envs=1, eval_freq=64, eval_payloads=[2.1], progress_payloads=[1.8],
-                  hyperparams={**config["hyperparams"], "n_steps": 64, "batch_size": 32, "n_epochs": 2})
+    config.update(
+        total_timesteps=128,
+        n_envs=1,
+        eval_freq=64,
+        eval_payloads=[2.1],
+        progress_payloads=[1.8],
+        hyperparams={**config["hyperparams"], "n_steps": 64, "batch_size": 32, "n_epochs": 2},
+    )
     config["env_kwargs"] = {**config["env_kwargs"], "duration_s": 1.0}
     model = train(config, tmp_path, progress=False)
     for name in ("model.zip", "best_model.zip", "learning_curve.png", "training.json"):
@@ -315,8 +346,12 @@ def test_shipped_policy_runs_a_held_out_episode_as_recorded(seed):
 def _shelf_delay_policy():
     from ppc_gym.plant.sim import PlantOptions
 
-    problem = TuningProblem(task=load_task("case2"), train_payloads=(0.0, 1.8), budget_sim_s=600.0,
-                            plant_options=PlantOptions(command_delay=True))
+    problem = TuningProblem(
+        task=load_task("case2"),
+        train_payloads=(0.0, 1.8),
+        budget_sim_s=600.0,
+        plant_options=PlantOptions(command_delay=True),
+    )
     shipped = ShippedPolicy("ppo_lag_shelf_delay", 0)
     return shipped, ShippedRL().tune(problem)
 
@@ -342,8 +377,9 @@ def test_shelf_delay_policy_is_shipped_small_and_acts_on_the_delayed_plant():
 def test_shelf_delay_policy_reruns_a_held_out_episode_as_recorded():
     shipped, tuned = _shelf_delay_policy()
     record = shipped.record
-    env = evaluation_env(shipped.config(), 2.2, **tuned.env_kwargs, terminate_on_bound=False,
-                         terminate_on_domain_violation=False)
+    env = evaluation_env(
+        shipped.config(), 2.2, **tuned.env_kwargs, terminate_on_bound=False, terminate_on_domain_violation=False
+    )
     outcome = run_episode(tuned.policy, env)
     assert outcome["worst_error_ratio"] == pytest.approx(record["held_out"]["2.2"]["worst_error_ratio"], rel=1e-6)
     assert outcome["episode_cost"] == record["held_out"]["2.2"]["episode_cost"]
@@ -362,7 +398,10 @@ def test_a_simulated_seconds_budget_makes_training_reproducible(tmp_path):
     config.update(sim_budget_s=120.0, eval_payloads=[], progress_payloads=[1.8], eval_freq=1000)
     models = [train(config, tmp_path / f"run{i}", progress=False, seed=3) for i in (0, 1)]
     records = [json.loads((tmp_path / f"run{i}" / "training.json").read_text()) for i in (0, 1)]
-    assert records[0]["timesteps"] == records[1]["timesteps"] and records[0]["episode_costs"] == records[1]["episode_costs"]
+    assert (
+        records[0]["timesteps"] == records[1]["timesteps"]
+        and records[0]["episode_costs"] == records[1]["episode_costs"]
+    )
     for a, b in zip(models[0].policy.parameters(), models[1].policy.parameters()):
         assert np.array_equal(a.detach().numpy(), b.detach().numpy())
 
@@ -382,8 +421,9 @@ def test_rl_train_tuner_stays_within_the_simulated_budget(tmp_path):
     included, never past budget_sim_s."""
     from ppc_gym.tuning.rl import TrainRL
 
-    problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=45.0, seed=0,
-                            out_dir=tmp_path)
+    problem = TuningProblem(
+        task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=45.0, seed=0, out_dir=tmp_path
+    )
     tuned = TrainRL().tune(problem)
     record = json.loads((tmp_path / "training.json").read_text())
     assert record["payload_range"] == [0.0, 1.8] and record["eval_payloads"] == []
@@ -393,5 +433,8 @@ def test_rl_train_tuner_stays_within_the_simulated_budget(tmp_path):
     assert tuned.env_kwargs == {"decision_interval": 20}
     assert callable(tuned.policy)
     with pytest.raises(ValueError, match="sim_budget_s must exceed"):
-        TrainRL().tune(TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=20.0,
-                                     out_dir=tmp_path / "small"))
+        TrainRL().tune(
+            TuningProblem(
+                task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=20.0, out_dir=tmp_path / "small"
+            )
+        )

@@ -1,6 +1,7 @@
 """The one settings layer (ppc_gym.settings): every kind of file fails the same way, naming the file,
 the key, what was expected and what was given; unknown keys are errors; each controller declares its
 gains; a task resolves into a new object; results.json stores the run's outcome."""
+
 import json
 import math
 import re
@@ -44,13 +45,16 @@ def _error(load, path) -> str:
     return message
 
 
-@pytest.mark.parametrize("kind, key, value, given", [
-    ("task", "duration_s", float("nan"), "nan"),
-    ("task", "planner", {"time_limit_s": -1.0}, "-1.0"),
-    ("gains", "t_u", True, "True"),
-    ("space", "violation_penalty", "high", "'high'"),
-    ("rl", "ppc_gym", {"seeds": [0.5]}, "0.5"),
-])
+@pytest.mark.parametrize(
+    "kind, key, value, given",
+    [
+        ("task", "duration_s", float("nan"), "nan"),
+        ("task", "planner", {"time_limit_s": -1.0}, "-1.0"),
+        ("gains", "t_u", True, "True"),
+        ("space", "violation_penalty", "high", "'high'"),
+        ("rl", "ppc_gym", {"seeds": [0.5]}, "0.5"),
+    ],
+)
 def test_every_kind_of_file_fails_in_one_line_naming_file_key_expected_and_given(tmp_path, kind, key, value, given):
     body, load = {
         "task": (lambda: _shipped("envs", "BaxterShelfPPC-v0.yaml"), load_task),
@@ -68,9 +72,11 @@ def test_every_kind_of_file_fails_in_one_line_naming_file_key_expected_and_given
 
 @pytest.mark.parametrize("kind", ["task", "gains", "space"])
 def test_unknown_keys_are_refused_with_the_known_ones(tmp_path, kind):
-    body, load = {"task": (_shipped("envs", "BaxterFreeSinePPC-v0.yaml"), load_task),
-                  "gains": (_shipped("tuning", "gain_sets/pid_paper.yaml"), load_gain_set),
-                  "space": (_shipped("tuning", "search/ppc_shelf.yaml"), load_search_space)}[kind]
+    body, load = {
+        "task": (_shipped("envs", "BaxterFreeSinePPC-v0.yaml"), load_task),
+        "gains": (_shipped("tuning", "gain_sets/pid_paper.yaml"), load_gain_set),
+        "space": (_shipped("tuning", "search/ppc_shelf.yaml"), load_search_space),
+    }[kind]
     path = _file(tmp_path, f"{kind}.yaml", {**body, "colour": "blue"})
     message = _error(load, path)
     assert message.startswith(f"{path}: unknown key 'colour'; known: [")
@@ -86,8 +92,11 @@ def test_a_missing_violation_penalty_names_the_file_and_the_key(tmp_path):
 
 def test_settings_blocks_are_typed_models():
     assert PlannerSettings.from_dict({"algorithm": "RRTConnect"}).algorithm == "RRTConnect"  # any case
-    with pytest.raises(ValueError, match=r"^planner: key 'algorithm': expected one of \['rrt', 'rrtconnect', "
-                                         r"'rrtstar'\], given 'prm'$"):
+    with pytest.raises(
+        ValueError,
+        match=r"^planner: key 'algorithm': expected one of \['rrt', 'rrtconnect', "
+        r"'rrtstar'\], given 'prm'$",
+    ):
         PlannerSettings.from_dict({"algorithm": "prm"}, "planner")
     with pytest.raises(ValueError, match=r"^bounds: key 'samples': expected a whole number, given 2.5$"):
         BoundsSettings.from_dict({"samples": 2.5}, "bounds")

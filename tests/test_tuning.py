@@ -1,5 +1,6 @@
 """Optuna tuning in one process: the paper's trial, resume (also after an interrupt in it), the budget,
 the recorded cost and safety, constraints, exact pruning, CMA-ES; many workers: test_distributed_tuning."""
+
 import numpy as np
 import optuna
 import pytest
@@ -42,8 +43,9 @@ def test_search_space_errors_name_the_key(tmp_path):
     with pytest.raises(ValueError, match="space.yaml: missing key 'violation_penalty'"):
         load_search_space(bad)
     bad.write_text(good + "violation_penalty: 10\ntarget_error_ratio: 1.5\n")
-    with pytest.raises(ValueError, match="space.yaml: key 'target_error_ratio': expected a number less than or equal "
-                                         "to 1, given 1.5"):
+    with pytest.raises(
+        ValueError, match="space.yaml: key 'target_error_ratio': expected a number less than or equal to 1, given 1.5"
+    ):
         load_search_space(bad)
     bad.write_text(good + "violation_penalty: 10\nsampler: tpe\n")
     with pytest.raises(ValueError, match="space.yaml: unknown key 'sampler'; known: .*'violation_penalty'"):
@@ -121,8 +123,9 @@ def test_search_records_cost_and_safety_and_stops_at_the_sim_budget():
         runs = 2 if t.state.name == "COMPLETE" else len(t.intermediate_values)
         assert attrs["sim_s"] == pytest.approx(10.0 * runs, abs=0.01)  # pruned trials count what they ran
         assert attrs["unsafe"] == (attrs["worst_error_ratio"] >= 1 or attrs["domain_fraction"] > 0)
-        assert t.constraints == pytest.approx({"bound": attrs["worst_error_ratio"] - 1,
-                                              "domain": attrs["domain_fraction"]})
+        assert t.constraints == pytest.approx(
+            {"bound": attrs["worst_error_ratio"] - 1, "domain": attrs["domain_fraction"]}
+        )
         if t.state.name == "COMPLETE":
             assert attrs["score"] == pytest.approx(t.value)
     chosen, _ = best_trial(study)
@@ -152,7 +155,8 @@ def test_cmaes_and_plain_tpe_penalise_what_constrained_tpe_constrains(kind):
     paper_tpe, paper_other = (next(t for t in s.trials if t.user_attrs.get("paper")) for s in (tpe, other))
     assert paper_tpe.user_attrs["domain_fraction"] > 0  # the paper's gains leave the domain in the start-up
     assert paper_other.value - paper_tpe.value == pytest.approx(
-        float(space["violation_penalty"]) * paper_tpe.user_attrs["domain_fraction"])
+        float(space["violation_penalty"]) * paper_tpe.user_attrs["domain_fraction"]
+    )
     assert paper_tpe.constraints and not paper_other.constraints
     expected = optuna.samplers.CmaEsSampler if kind["sampler"] == "cmaes" else optuna.samplers.TPESampler
     assert isinstance(other.sampler, expected)
@@ -168,13 +172,16 @@ def test_a_target_error_ratio_below_one_keeps_a_margin():
         assert t.user_attrs["unsafe"] == (worst >= 1 or t.user_attrs["domain_fraction"] > 0)  # the bound is still 1
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({}, "n_trials or budget_sim_s"),
-    ({"n_trials": 0}, "n_trials"),
-    ({"budget_sim_s": -1.0}, "budget_sim_s"),
-    ({"n_trials": 2, "sampler": "random"}, "sampler must be one of"),
-    ({"n_trials": 2, "payloads": []}, "payloads"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({}, "n_trials or budget_sim_s"),
+        ({"n_trials": 0}, "n_trials"),
+        ({"budget_sim_s": -1.0}, "budget_sim_s"),
+        ({"n_trials": 2, "sampler": "random"}, "sampler must be one of"),
+        ({"n_trials": 2, "payloads": []}, "payloads"),
+    ],
+)
 def test_search_rejects_bad_arguments_by_name(kwargs, message):
     with pytest.raises(ValueError, match=message):
         search(load_task("case1"), load_search_space("ppc_default"), **kwargs)
@@ -187,8 +194,12 @@ def test_sampler_seeds_differ_per_worker_and_per_resume():
 
 def test_safety_tiers_put_the_bound_first_then_the_target_then_the_domain():
     def attrs(worst, domain=0.0, target=1.0, halted=False):
-        return {"worst_error_ratio": worst, "domain_fraction": domain, "within_target": worst < target,
-                "halted": halted}
+        return {
+            "worst_error_ratio": worst,
+            "domain_fraction": domain,
+            "within_target": worst < target,
+            "halted": halted,
+        }
 
     assert safety_tier(attrs(0.5)) == 0
     assert safety_tier(attrs(0.5, domain=0.01)) == 1
@@ -203,7 +214,8 @@ def test_margin_objective_adds_the_worst_ratio_and_unknown_objectives_are_named(
     assert score(results, 10.0) == pytest.approx(0.3)
     assert score(results, 10.0, objective="margin") == pytest.approx(0.3 + 0.7)
     bad = tmp_path / "bad.yaml"
-    bad.write_text(data_file("tuning", "search/ppc_default.yaml").read_text()
-                   .replace("objective: rmste", "objective: speed"))
+    bad.write_text(
+        data_file("tuning", "search/ppc_default.yaml").read_text().replace("objective: rmste", "objective: speed")
+    )
     with pytest.raises(ValueError, match=r"bad.yaml: key 'objective': expected 'rmste' or 'margin', given 'speed'"):
         load_search_space(bad)

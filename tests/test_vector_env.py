@@ -1,5 +1,6 @@
 """PPCVecEnv: N PPC envs as one SB3 VecEnv, their physics on worker threads, gives what N single envs
 stepped one after the other (SB3's DummyVecEnv) give, step for step, episode ends and resets included."""
+
 from __future__ import annotations
 
 import gymnasium as gym
@@ -13,9 +14,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 from ppc_gym.envs.vector import PPCVecEnv, make_ppc_vec_env  # noqa: E402
 
-KWARGS = {"BaxterFreeSinePPC-v0": {"duration_s": 0.6, "decision_interval": 20},  # ends early or after 30 steps
-          "BaxterShelfPPC-v0": {"duration_s": 0.5, "terminate_on_domain_violation": False,
-                                "payload_range": (0.0, 2.0)}}
+KWARGS = {
+    "BaxterFreeSinePPC-v0": {"duration_s": 0.6, "decision_interval": 20},  # ends early or after 30 steps
+    "BaxterShelfPPC-v0": {"duration_s": 0.5, "terminate_on_domain_violation": False, "payload_range": (0.0, 2.0)},
+}
 
 
 def _fns(env_id: str, n: int):
@@ -37,8 +39,9 @@ def _same(a, b, where: str) -> None:
         assert a == b or (a != a and b != b), where
 
 
-@pytest.mark.parametrize("env_id, workers", [("BaxterFreeSinePPC-v0", 1), ("BaxterFreeSinePPC-v0", 2),
-                                             ("BaxterShelfPPC-v0", 2)])
+@pytest.mark.parametrize(
+    "env_id, workers", [("BaxterFreeSinePPC-v0", 1), ("BaxterFreeSinePPC-v0", 2), ("BaxterShelfPPC-v0", 2)]
+)
 def test_vector_env_steps_as_dummy_vec_env_of_single_envs(env_id, workers):
     n = 3
     fast, plain = PPCVecEnv(_fns(env_id, n), workers=workers), DummyVecEnv(_fns(env_id, n))

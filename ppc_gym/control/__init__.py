@@ -4,6 +4,7 @@ Every controller maps (t, q, dq, q_d, dq_d) to a joint torque and keeps the flag
 call: `domain_violation` (per joint, the law had to saturate its transformation) and `halted`
 (a safety halt, for laws that have one).
 """
+
 from ppc_gym.control.base import Controller
 from ppc_gym.control.funnel import TwoFunnelPPC
 from ppc_gym.control.pid import PID

@@ -1,4 +1,5 @@
 """The interface every controller implements."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -8,8 +9,11 @@ from ppc_gym.control.law import RATIO_MAX  # the largest |ratio| the laws evalua
 
 def per_joint(value, n: int, name: str) -> np.ndarray:
     """A scalar or length-n sequence as a float array of n entries."""
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy() if np.ndim(value) == 0 \
+    arr = (
+        np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+        if np.ndim(value) == 0
         else np.asarray(value, dtype=float)
+    )
     if arr.shape != (n,):
         raise ValueError(f"{name} must be a scalar or have {n} entries, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):

@@ -10,6 +10,7 @@ See docs/method.md, "The baselines".
 With `scaled=True` each eps is multiplied by 2 / (1 - xi^2), the variant in which the gain grows
 as the error nears its funnel. The robot's safety halt stops the run when |e_j| > halt_limit_j.
 """
+
 from __future__ import annotations
 
 from typing import Literal
@@ -42,8 +43,18 @@ class TwoFunnelPPC(Controller):
         halt_limit: PositivePerJoint = 0.9
         scaled: bool = False
 
-    def __init__(self, K_q, K_y, rho_q, rho_y, rho_q_inf=None, l_q=0.0, scaled: bool = False,
-                 halt_limit=0.9, n: int | None = None):
+    def __init__(
+        self,
+        K_q,
+        K_y,
+        rho_q,
+        rho_y,
+        rho_q_inf=None,
+        l_q=0.0,
+        scaled: bool = False,
+        halt_limit=0.9,
+        n: int | None = None,
+    ):
         n = n if n is not None else int(np.size(K_q))
         super().__init__(n)
         self.K_q, self.K_y = positive(K_q, n, "K_q"), positive(K_y, n, "K_y")
@@ -68,6 +79,14 @@ class TwoFunnelPPC(Controller):
         return -self.K_y * _log_transform(xi_y, self.scaled)
 
     def params(self) -> dict:
-        return {"controller": self.name, "K_q": self.K_q.tolist(), "K_y": self.K_y.tolist(),
-                "rho_q": self.rho_q0.tolist(), "rho_q_inf": self.rho_q_inf.tolist(), "l_q": self.l_q.tolist(),
-                "rho_y": self.rho_y.tolist(), "scaled": self.scaled, "halt_limit": self.halt_limit.tolist()}
+        return {
+            "controller": self.name,
+            "K_q": self.K_q.tolist(),
+            "K_y": self.K_y.tolist(),
+            "rho_q": self.rho_q0.tolist(),
+            "rho_q_inf": self.rho_q_inf.tolist(),
+            "l_q": self.l_q.tolist(),
+            "rho_y": self.rho_y.tolist(),
+            "scaled": self.scaled,
+            "halt_limit": self.halt_limit.tolist(),
+        }

@@ -1,5 +1,6 @@
 """Gain sets: a controller's parameters stored as a YAML file, by name in tuning/gain_sets/ (the paper's
 and the hand-found sets) or at any path, and the controller each one builds."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -37,9 +38,14 @@ def load_gain_set(name_or_path: str | Path) -> GainSet:
         raise SettingsError(str(path), "controller", f"one of {sorted(CONTROLLERS)}", kind)
     checked = CONTROLLERS[kind].Gains.from_dict(raw, str(path)).model_dump(exclude_unset=True)
     common = set(GainFile.model_fields)
-    return GainSet(name=path.stem, controller=kind, values={k: v for k, v in checked.items() if k not in common},
-                   description=checked.get("description", ""), path=str(path),
-                   provenance={k: checked[k] for k in GainFile.PROVENANCE if k in checked})
+    return GainSet(
+        name=path.stem,
+        controller=kind,
+        values={k: v for k, v in checked.items() if k not in common},
+        description=checked.get("description", ""),
+        path=str(path),
+        provenance={k: checked[k] for k in GainFile.PROVENANCE if k in checked},
+    )
 
 
 def build_controller(gains: GainSet, n: int, w1, dt: float, effort_limit=None) -> Controller:
@@ -56,7 +62,8 @@ def build_controller(gains: GainSet, n: int, w1, dt: float, effort_limit=None) -
             value = np.asarray(value, dtype=float)
         values[key] = value
     try:
-        return CONTROLLERS[gains.controller].from_gains(values, n=n, w1=np.asarray(w1, dtype=float), dt=dt,
-                                                        effort_limit=effort_limit)
+        return CONTROLLERS[gains.controller].from_gains(
+            values, n=n, w1=np.asarray(w1, dtype=float), dt=dt, effort_limit=effort_limit
+        )
     except ValueError as exc:
         raise ValueError(f"{source}: {exc}") from None

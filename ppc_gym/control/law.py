@@ -14,6 +14,7 @@ the compiled loop, where `ppc_gym._kernels` applies numba.njit to these same fun
 Outside the domain (|lambda1| >= w1 or |lambda2| >= w2) tan is undefined: the ratio is held at
 +-RATIO_MAX, the torque stays finite, and the `outside` flag says so.
 """
+
 from __future__ import annotations
 
 import math
@@ -84,8 +85,12 @@ def alpha_curve(t, t_u: float) -> np.ndarray:
 
 def chis(lambda1, w1) -> np.ndarray:
     """chi per joint (guarded)."""
-    return np.array([chi(l1, w)[0] for l1, w in zip(np.asarray(lambda1, float).tolist(),
-                                                     np.broadcast_to(w1, np.shape(lambda1)).tolist())])
+    return np.array(
+        [
+            chi(l1, w)[0]
+            for l1, w in zip(np.asarray(lambda1, float).tolist(), np.broadcast_to(w1, np.shape(lambda1)).tolist())
+        ]
+    )
 
 
 def law_over_joints(t: float, q, dq, q_d, w1, w2, a, c, t_u: float):
@@ -93,7 +98,13 @@ def law_over_joints(t: float, q, dq, q_d, w1, w2, a, c, t_u: float):
     alpha_t = alpha(float(t), float(t_u))
     e = (np.asarray(q, float) - q_d).tolist()
     n = len(e)
-    columns = zip(*(joint_law(alpha_t, ej, dqj, w1j, w2j, aj, cj) for ej, dqj, w1j, w2j, aj, cj in zip(
-        e, *(np.broadcast_to(np.asarray(v, float), (n,)).tolist() for v in (dq, w1, w2, a, c)))))
+    columns = zip(
+        *(
+            joint_law(alpha_t, ej, dqj, w1j, w2j, aj, cj)
+            for ej, dqj, w1j, w2j, aj, cj in zip(
+                e, *(np.broadcast_to(np.asarray(v, float), (n,)).tolist() for v in (dq, w1, w2, a, c))
+            )
+        )
+    )
     tau, lambda1, lambda2_, outside = (np.array(col) for col in columns)
     return tau, lambda1, lambda2_, outside.astype(bool)

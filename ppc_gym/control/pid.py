@@ -1,4 +1,5 @@
 """Joint-space PID in torque (docs/method.md, "The baselines"): tau = P e_c + I int(e_c) dt + D de_c, e_c = q_d - q."""
+
 from __future__ import annotations
 
 from typing import Literal
@@ -55,6 +56,12 @@ class PID(Controller):
         return self.P * e_c + self.I * self.integral + self.D * (dq_d - dq)
 
     def params(self) -> dict:
-        return {"controller": self.name, "P": self.P.tolist(), "I": self.I.tolist(), "D": self.D.tolist(),
-                "dt": self.dt, "anti_windup": self.anti_windup,
-                "tau_limit": None if self.tau_limit is None else self.tau_limit.tolist()}
+        return {
+            "controller": self.name,
+            "P": self.P.tolist(),
+            "I": self.I.tolist(),
+            "D": self.D.tolist(),
+            "dt": self.dt,
+            "anti_windup": self.anti_windup,
+            "tau_limit": None if self.tau_limit is None else self.tau_limit.tolist(),
+        }

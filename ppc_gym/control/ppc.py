@@ -3,6 +3,7 @@
 The law itself, with its signs, is `ppc_gym.control.law` (docs/method.md, "The proposed law"); this module
 holds its state between steps and its gains.
 """
+
 from __future__ import annotations
 
 import math
@@ -113,8 +114,9 @@ class ProposedPPC(Controller):
         al = self.alpha(t)
         joint_law = law.joint_law
         tau, lambda1, lambda2, violation = [], [], [], []
-        for qj, q_dj, dqj, w1j, w2j, aj, cj in zip(_floats(q), _floats(q_d), _floats(dq), self.w1.tolist(),
-                                                     self.w2.tolist(), self.a.tolist(), self.c.tolist()):
+        for qj, q_dj, dqj, w1j, w2j, aj, cj in zip(
+            _floats(q), _floats(q_d), _floats(dq), self.w1.tolist(), self.w2.tolist(), self.a.tolist(), self.c.tolist()
+        ):
             tj, l1, l2, outside = joint_law(al, qj - q_dj, dqj, w1j, w2j, aj, cj)
             tau.append(tj)
             lambda1.append(l1)
@@ -125,5 +127,11 @@ class ProposedPPC(Controller):
         return np.array(tau)
 
     def params(self) -> dict:
-        return {"controller": self.name, "t_u": self._t_u, "w1": self.w1.tolist(), "w2": self.w2.tolist(),
-                "a": self.a.tolist(), "c": self.c.tolist()}
+        return {
+            "controller": self.name,
+            "t_u": self._t_u,
+            "w1": self.w1.tolist(),
+            "w2": self.w2.tolist(),
+            "a": self.a.tolist(),
+            "c": self.c.tolist(),
+        }

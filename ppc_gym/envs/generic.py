@@ -1,4 +1,5 @@
 """A Task for any MJCF arm, from the keyword arguments of PPCTracking-v0 (nothing about Baxter)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -22,8 +23,9 @@ def actuated_hinges(model_xml: str | Path) -> list[str]:
 
 def _model_path(model_xml) -> str:
     if model_xml is None:
-        raise ValueError("PPCTracking-v0 needs model_xml=PATH (an MJCF arm with hinge joints driven by "
-                         "torque actuators)")
+        raise ValueError(
+            "PPCTracking-v0 needs model_xml=PATH (an MJCF arm with hinge joints driven by torque actuators)"
+        )
     path = Path(model_xml)
     if not path.exists():
         raise ValueError(f"model_xml {str(path)!r} does not exist")
@@ -39,8 +41,10 @@ def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
     if isinstance(reference, Reference):
         reference = {"t": reference.t, "q_d": reference.q}
     if not isinstance(reference, dict):
-        raise ValueError("reference must be a dict with arrays 't' and 'q_d', or with 'start' and 'goal' "
-                         f"to plan, got {type(reference).__name__}")
+        raise ValueError(
+            "reference must be a dict with arrays 't' and 'q_d', or with 'start' and 'goal' "
+            f"to plan, got {type(reference).__name__}"
+        )
     if "t" in reference and "q_d" in reference:
         t = vector(reference["t"], "reference 't' (s)")
         q_d = np.asarray(reference["q_d"], dtype=object)
@@ -51,7 +55,9 @@ def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
         if np.any(np.diff(t) <= 0):
             raise ValueError(f"reference 't' must increase strictly, got {t.tolist()[:8]}{'...' if t.size > 8 else ''}")
         if t[0] != 0.0:  # the run starts at t = 0 from rest at q_d(0): a later start would be read as 0
-            raise ValueError(f"reference 't' must start at 0 s (the run starts at t = 0 at q_d[0]), got t[0] = {float(t[0])!r}")
+            raise ValueError(
+                f"reference 't' must start at 0 s (the run starts at t = 0 at q_d[0]), got t[0] = {float(t[0])!r}"
+            )
         spec = {"kind": "arrays", "t": t.tolist(), "q_d": q_d.tolist()}  # numbers checked by task_from_dict
         return spec, float(t[-1] - t[0]), {}
     if "start" in reference and "goal" in reference:
@@ -66,8 +72,11 @@ def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
 def _check_joint_range(plant: Plant, spec: dict, extra: dict) -> None:
     """The reference's points (or start and goal) inside the range of every limited joint."""
     limited = plant.model.jnt_limited[plant.joint_ids].astype(bool)
-    given = {"reference q_d": spec["q_d"]} if spec["kind"] == "arrays" else \
-        {f"reference {key}": [extra[key]] for key in ("start", "goal")}
+    given = (
+        {"reference q_d": spec["q_d"]}
+        if spec["kind"] == "arrays"
+        else {f"reference {key}": [extra[key]] for key in ("start", "goal")}
+    )
     for what, values in given.items():
         try:
             q = np.asarray(values, dtype=float)
@@ -77,22 +86,25 @@ def _check_joint_range(plant: Plant, spec: dict, extra: dict) -> None:
             continue  # task_from_dict names the non-finite entries
         outside = limited & ((q < plant.q_lower).any(axis=0) | (q > plant.q_upper).any(axis=0))
         for j in np.flatnonzero(outside):
-            raise ValueError(f"{what} leaves the range of joint {plant.joint_names[j]!r}: it spans "
-                             f"[{q[:, j].min():g}, {q[:, j].max():g}] rad, the joint allows "
-                             f"[{plant.q_lower[j]:g}, {plant.q_upper[j]:g}] rad")
+            raise ValueError(
+                f"{what} leaves the range of joint {plant.joint_names[j]!r}: it spans "
+                f"[{q[:, j].min():g}, {q[:, j].max():g}] rad, the joint allows "
+                f"[{plant.q_lower[j]:g}, {plant.q_upper[j]:g}] rad"
+            )
 
 
 def _w1(w1, n: int, planned: bool):
     if w1 is None or (isinstance(w1, str) and w1 == "search"):
         if not planned:
-            raise ValueError("w1 is needed with a reference given as arrays: give w1=[...] (rad, one per joint), "
-                             "or give reference start/goal so that the bounds are searched from the scene")
+            raise ValueError(
+                "w1 is needed with a reference given as arrays: give w1=[...] (rad, one per joint), "
+                "or give reference start/goal so that the bounds are searched from the scene"
+            )
         return "search"
     return vector(w1, "w1 (rad)", n, low=W1_MIN, broadcast=True).tolist()
 
 
-def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCTracking-v0",
-                 speed_limit=None) -> Task:
+def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCTracking-v0", speed_limit=None) -> Task:
     """The Task of PPCTracking-v0: model, controlled joints, reference and bounds."""
     path = _model_path(model_xml)
     joints = list(joints) if joints is not None else actuated_hinges(path)
@@ -102,13 +114,21 @@ def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCT
     planned = spec["kind"] == "planned"
     if planned:
         extra = {"scene": path, **extra}  # the model is its own scene: its non-arm geoms are the obstacles
-    raw = {"id": env_id, "model": path, "joints": joints, "duration_s": duration, "reference": spec,
-           "w1": _w1(w1, len(joints), planned), **extra}
+    raw = {
+        "id": env_id,
+        "model": path,
+        "joints": joints,
+        "duration_s": duration,
+        "reference": spec,
+        "w1": _w1(w1, len(joints), planned),
+        **extra,
+    }
     if not has_payload_body(plant.model):  # an arm without a payload body carries none (no rated payload otherwise)
         raw["max_payload_kg"] = 0.0
     if speed_limit is not None:
-        raw["speed_limit"] = vector(speed_limit, "speed_limit (rad/s)", len(joints), low=0.0, low_open=True,
-                                    broadcast=True).tolist()
+        raw["speed_limit"] = vector(
+            speed_limit, "speed_limit (rad/s)", len(joints), low=0.0, low_open=True, broadcast=True
+        ).tolist()
     return task_from_dict(raw, f"{env_id} kwargs")
 
 
@@ -145,7 +165,7 @@ def arm_gains(plant: Plant, w1, q0) -> dict[str, np.ndarray]:
     damping = 2.0 * DAMPING_RATIO * held * omega  # K_d
     a = omega / (2.0 * DAMPING_RATIO) * 2.0 * w1 / np.pi  # a' = K_p / K_d = omega / (2 zeta)
     w2 = np.pi * plant.effort_limit / (4.0 * damping)  # the law's torque is tau_max at |lambda2| = w2 / 2
-    c = 2.0 * damping * w2 ** 2 / np.pi
+    c = 2.0 * damping * w2**2 / np.pi
     return {"a": a, "c": c, "w2": w2}
 
 

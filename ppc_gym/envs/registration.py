@@ -3,6 +3,7 @@
 A task file (model, joints, reference, bounds) registers an env on that task. A file with
 `generic: true` registers the generic env, its `kwargs` being the defaults of gym.make.
 """
+
 from __future__ import annotations
 
 import gymnasium as gym

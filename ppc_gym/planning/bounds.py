@@ -8,6 +8,7 @@ of the resulting tube along the whole trajectory (beyond the paper).
      exclude it (the joint with the largest |dq_j| / w_j gets w_j = |dq_j|).
   4. Repeated at a few configurations near q_c and intersected.
 """
+
 from __future__ import annotations
 
 import time
@@ -79,8 +80,9 @@ def lever_arms(world: CollisionWorld, q) -> np.ndarray:
     return np.maximum(levers, 1e-3)
 
 
-def free_along_ray(world: CollisionWorld, q_c, j: int, sign: int, lever: float, d_min: float,
-                   limit: float, min_step: float, tol: float) -> tuple[float, int]:
+def free_along_ray(
+    world: CollisionWorld, q_c, j: int, sign: int, lever: float, d_min: float, limit: float, min_step: float, tol: float
+) -> tuple[float, int]:
     """Largest e in [0, limit] with q_c + sign*e*u_j free for every perturbation up to e.
 
     Steps of (clearance - d_min) / lever (at least min_step) to the first colliding point, then
@@ -123,8 +125,7 @@ def per_joint_limits(world: CollisionWorld, q_c, s: BoundsSettings) -> tuple[np.
     for j in range(len(q_c)):
         sides = []
         for sign, room in ((+1, world.upper[j] - q_c[j]), (-1, q_c[j] - world.lower[j])):
-            e, c = free_along_ray(world, q_c, j, sign, levers[j], s.d_min, min(room, s.w_max),
-                                  s.min_step, s.tol)
+            e, c = free_along_ray(world, q_c, j, sign, levers[j], s.d_min, min(room, s.w_max), s.min_step, s.tol)
             sides.append(e)
             checks += c
         e_m[j] = min(sides)
@@ -155,8 +156,9 @@ def shrink_to_exclude(w: np.ndarray, dq: np.ndarray) -> np.ndarray:
     return w
 
 
-def monte_carlo_box(world: CollisionWorld, q_c, e_m, s: BoundsSettings, rng: np.random.Generator,
-                    clearance: float = float("nan")) -> BoxSearch:
+def monte_carlo_box(
+    world: CollisionWorld, q_c, e_m, s: BoundsSettings, rng: np.random.Generator, clearance: float = float("nan")
+) -> BoxSearch:
     """Sample dq uniformly in the box prod[-w, w], w starting at e_m; every colliding sample
     shrinks the box (docs/method.md, "The bound search", step 3). Budget: s.samples draws, or s.time_s of wall time."""
     q_c, w = np.asarray(q_c, dtype=float), np.asarray(e_m, dtype=float).copy()
@@ -173,9 +175,17 @@ def monte_carlo_box(world: CollisionWorld, q_c, e_m, s: BoundsSettings, rng: np.
             rejected.append(dq)
             history.append((time.perf_counter() - t0, samples, w.tolist()))
     n = len(q_c)
-    return BoxSearch(q_c=q_c, clearance=clearance, e_m=np.asarray(e_m, float), w=w, samples=samples,
-                     rejections=len(rejected), history=history,
-                     rejected=np.asarray(rejected, float).reshape(-1, n), elapsed_s=time.perf_counter() - t0)
+    return BoxSearch(
+        q_c=q_c,
+        clearance=clearance,
+        e_m=np.asarray(e_m, float),
+        w=w,
+        samples=samples,
+        rejections=len(rejected),
+        history=history,
+        rejected=np.asarray(rejected, float).reshape(-1, n),
+        elapsed_s=time.perf_counter() - t0,
+    )
 
 
 def _shrink_compiled(world, q_c, w, s: BoundsSettings, rng, history: list, rejected: list) -> np.ndarray:
@@ -204,8 +214,9 @@ def _budget_left(s: BoundsSettings, samples: int, t0: float) -> bool:
 
 
 # --- 4. intersection over configurations near q_c ---------------------------------------------
-def search_bounds(world: CollisionWorld, cache_q, cache_d, path, settings: BoundsSettings | None = None
-                  ) -> tuple[np.ndarray, list[BoxSearch]]:
+def search_bounds(
+    world: CollisionWorld, cache_q, cache_d, path, settings: BoundsSettings | None = None
+) -> tuple[np.ndarray, list[BoxSearch]]:
     """w1 = elementwise minimum of the boxes found at q_c and its neighbours on the path."""
     s = settings or BoundsSettings()
     rng = np.random.default_rng(s.seed)
@@ -214,8 +225,10 @@ def search_bounds(world: CollisionWorld, cache_q, cache_d, path, settings: Bound
         e_m, _ = per_joint_limits(world, q, s)
         if np.any(e_m <= 0):
             bad = [world.joints[j] for j in np.flatnonzero(e_m <= 0)]
-            raise ValueError(f"configuration {np.round(q, 4).tolist()} (clearance {d:.4f} m) has no free "
-                             f"perturbation for {bad}: lower bounds.d_min or plan with a larger margin")
+            raise ValueError(
+                f"configuration {np.round(q, 4).tolist()} (clearance {d:.4f} m) has no free "
+                f"perturbation for {bad}: lower bounds.d_min or plan with a larger margin"
+            )
         searches.append(monte_carlo_box(world, q, e_m, s, rng, clearance=d))
     w1 = np.min([b.w for b in searches], axis=0)
     return w1, searches
@@ -259,5 +272,12 @@ def certify_tube(world: CollisionWorld, Q, w, s: BoundsSettings, rng: np.random.
         fractions.append(1.0 - hits / max(n, 1))
         if hits == 0 or not s.certify_shrink:
             break
-    return Certificate(w=w, free_fraction=fractions[-1], first_free_fraction=fractions[0], rounds=rounds,
-                       samples=total, collisions=collisions, certified=fractions[-1] == 1.0)
+    return Certificate(
+        w=w,
+        free_fraction=fractions[-1],
+        first_free_fraction=fractions[0],
+        rounds=rounds,
+        samples=total,
+        collisions=collisions,
+        certified=fractions[-1] == 1.0,
+    )

@@ -4,6 +4,7 @@ One source of truth: the obstacles are the scene's geoms whose body is not moved
 joints, the arm's links are its capsules, posed by MuJoCo forward kinematics (mj_kinematics on a
 private MjData). Obstacles may instead come from a point cloud (see `ppc_gym.planning.pointcloud`).
 """
+
 from __future__ import annotations
 
 import math
@@ -53,7 +54,7 @@ def geom_vertices(model, g: int) -> np.ndarray | None:
         return None
     mesh = model.geom_dataid[g]
     start = model.mesh_vertadr[mesh]
-    return np.asarray(model.mesh_vert[start:start + model.mesh_vertnum[mesh]], dtype=float)
+    return np.asarray(model.mesh_vert[start : start + model.mesh_vertnum[mesh]], dtype=float)
 
 
 def fcl_geometry(gtype: int, size: np.ndarray, vertices: np.ndarray | None = None):
@@ -134,8 +135,9 @@ def _distance_both_orders(o1, o2, cdata) -> tuple[bool, float]:
 
 def _collides_with(model, g1: int, g2: int) -> bool:
     """MuJoCo's contype/conaffinity rule, so FCL checks the pairs that MuJoCo checks."""
-    return bool((model.geom_contype[g1] & model.geom_conaffinity[g2])
-                or (model.geom_contype[g2] & model.geom_conaffinity[g1]))
+    return bool(
+        (model.geom_contype[g1] & model.geom_conaffinity[g2]) or (model.geom_contype[g2] & model.geom_conaffinity[g1])
+    )
 
 
 def _excluded_body_pairs(model) -> set[tuple[int, int]]:
@@ -184,15 +186,23 @@ class SceneWorld:
         """Names of the joints of q outside their range."""
         q = self.check_limits(q)
         bad = (q < self.lower - tol) | (q > self.upper + tol)
-        return [f"{self.joints[j]}={q[j]:.4f} not in [{self.lower[j]:.4f}, {self.upper[j]:.4f}]"
-                for j in np.flatnonzero(bad)]
+        return [
+            f"{self.joints[j]}={q[j]:.4f} not in [{self.lower[j]:.4f}, {self.upper[j]:.4f}]"
+            for j in np.flatnonzero(bad)
+        ]
 
 
 class CollisionWorld(SceneWorld):
     """Arm capsules against obstacles, in the joint coordinates of a task (`joints`)."""
 
-    def __init__(self, model, joints: list[str], obstacles: list[tuple[str, object, fcl.Transform]] | None = None,
-                 margin: float = 0.0, allow_empty: bool = False):
+    def __init__(
+        self,
+        model,
+        joints: list[str],
+        obstacles: list[tuple[str, object, fcl.Transform]] | None = None,
+        margin: float = 0.0,
+        allow_empty: bool = False,
+    ):
         self.model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
         self.data = mujoco.MjData(self.model)
         self.joints = list(joints)
@@ -226,9 +236,11 @@ class CollisionWorld(SceneWorld):
             return fcl_geometry(int(self.model.geom_type[g]), self.model.geom_size[g], geom_vertices(self.model, g))
         except ValueError:
             kind = mujoco.mjtGeom(int(self.model.geom_type[g])).name[7:].lower()
-            raise UnsupportedGeom(f"geom {self._geom_name(g)!r} is a {kind}, which the collision world does not model "
-                                  f"(it models {SUPPORTED_GEOMS}); clearance and planning need every collidable "
-                                  "arm and scene geom modelled") from None
+            raise UnsupportedGeom(
+                f"geom {self._geom_name(g)!r} is a {kind}, which the collision world does not model "
+                f"(it models {SUPPORTED_GEOMS}); clearance and planning need every collidable "
+                "arm and scene geom modelled"
+            ) from None
 
     def _mjcf_obstacles(self, geoms) -> list[tuple[str, object, fcl.Transform]]:
         mujoco.mj_kinematics(self.model, self.data)  # obstacles are static: pose them once
@@ -262,8 +274,11 @@ class CollisionWorld(SceneWorld):
         managed = [obj for i, obj in enumerate(self._links) if i not in pairwise]
         self._obstacles_of_link = [self.manager] * len(self.links)
         for i in pairwise:
-            allowed = [obj for name, obj in zip(self.obstacle_names, self._obstacle_objects)
-                       if (self.links[i], name) not in self._skip]
+            allowed = [
+                obj
+                for name, obj in zip(self.obstacle_names, self._obstacle_objects)
+                if (self.links[i], name) not in self._skip
+            ]
             self._obstacles_of_link[i] = _manager(allowed)
         return _manager(managed), pairwise
 

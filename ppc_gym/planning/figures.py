@@ -1,5 +1,6 @@
 """Figures of the shelf cases, rendered offscreen (headless: MUJOCO_GL=egl): the arm in the shelf at a few
 instants (the paper's Figure 10) and the end-effector path in the shelf (Figure 6c)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -56,16 +57,17 @@ def _add_path(scene_view: mujoco.MjvScene, points: np.ndarray, rgba, radius=0.00
         if scene_view.ngeom >= scene_view.maxgeom:
             break
         g = scene_view.geoms[scene_view.ngeom]
-        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.zeros(9),
-                            np.asarray(rgba, dtype=np.float32))
+        mujoco.mjv_initGeom(
+            g, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.zeros(9), np.asarray(rgba, dtype=np.float32)
+        )
         mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, radius, a, b)
         scene_view.ngeom += 1
 
 
-def render_instants(scene, joints, t, Q, instants, path: str | Path, view: dict | None = None,
-                    size=(480, 400)) -> Path:
+def render_instants(scene, joints, t, Q, instants, path: str | Path, view: dict | None = None, size=(480, 400)) -> Path:
     """The arm at the given times (s) of a joint trajectory (t, Q), one panel each (Figure 10)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -75,7 +77,7 @@ def render_instants(scene, joints, t, Q, instants, path: str | Path, view: dict 
     cols = min(3, len(instants))
     rows = int(np.ceil(len(instants) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.4 * rows * size[1] / size[0]), squeeze=False)
-    for ax in axes.flat[len(instants):]:
+    for ax in axes.flat[len(instants) :]:
         ax.axis("off")
     for ax, ti in zip(axes.flat, instants):
         k = int(np.argmin(np.abs(np.asarray(t) - ti)))
@@ -89,11 +91,13 @@ def render_instants(scene, joints, t, Q, instants, path: str | Path, view: dict 
     return _save(fig, path)
 
 
-def render_hand_path(scene, joints, Q, path: str | Path, Q_actual=None, view: dict | None = None,
-                     size=(720, 600)) -> Path:
+def render_hand_path(
+    scene, joints, Q, path: str | Path, Q_actual=None, view: dict | None = None, size=(720, 600)
+) -> Path:
     """The end-effector path of a trajectory drawn in the shelf, the arm at start and goal
     (Figure 6c). Q_actual (a run's q) is drawn too when given."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -107,8 +111,12 @@ def render_hand_path(scene, joints, Q, path: str | Path, Q_actual=None, view: di
         renderer.update_scene(data, cam)
         _add_path(renderer.scene, hand, (0.1, 0.45, 0.95, 1.0))
         if Q_actual is not None:
-            _add_path(renderer.scene, hand_positions(scene, joints, Q_actual[:: max(1, len(Q_actual) // 300)]),
-                      (0.95, 0.5, 0.1, 1.0), radius=0.004)
+            _add_path(
+                renderer.scene,
+                hand_positions(scene, joints, Q_actual[:: max(1, len(Q_actual) // 300)]),
+                (0.95, 0.5, 0.1, 1.0),
+                radius=0.004,
+            )
         images.append(renderer.render())
     renderer.close()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.4))
@@ -139,5 +147,7 @@ def shelf_figures(task, out_dir: str | Path, run_q=None, dt: float = 1e-3) -> li
     T = ref.duration
     instants = np.linspace(0.0, T, 6)
     out = Path(out_dir)
-    return [render_instants(scene, task.joints, ref.t, ref.q, instants, out / "arm_in_shelf.png"),
-            render_hand_path(scene, task.joints, ref.q, out / "hand_path.png", Q_actual=run_q)]
+    return [
+        render_instants(scene, task.joints, ref.t, ref.q, instants, out / "arm_in_shelf.png"),
+        render_hand_path(scene, task.joints, ref.q, out / "hand_path.png", Q_actual=run_q),
+    ]

@@ -7,6 +7,7 @@ Monte Carlo boxes and the same planned path on the shelf task. The pair loop is 
 numba and calls libmujoco (mj_kinematics, mj_geomDistance) directly; each pair's distance is asked
 only up to the smallest one found so far (`distmax`), so far pairs cost a bounding-volume test.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,7 +28,8 @@ if compiled.kernels() is not None:  # numba imported and libmujoco's symbols loa
     _mj_kinematics = types.ExternalFunction("mj_kinematics", types.void(types.intp, types.intp))
     # fromto (the last argument) is NULL: only the distance is needed
     _mj_geom_distance = types.ExternalFunction(
-        "mj_geomDistance", types.float64(types.intp, types.intp, types.intc, types.intc, types.float64, types.intp))
+        "mj_geomDistance", types.float64(types.intp, types.intp, types.intc, types.intc, types.float64, types.intp)
+    )
 
     @njit(cache=True, inline="always")
     def _gap(xpos, rbound, lo, hi, link, obstacle) -> float:
@@ -82,8 +84,27 @@ if compiled.kernels() is not None:  # numba imported and libmujoco's symbols loa
                 out[i] = _smallest(m_addr, d_addr, xpos, rbound, lo, hi, geom1, geom2, closest)
 
     @njit(cache=True, nogil=True)
-    def _shrink_box(m_addr, d_addr, qpos, qpos_adr, xpos, rbound, lo, hi, geom1, geom2, closest,
-                    centers, U, w, lower, upper, d_min, shrink, hit):
+    def _shrink_box(
+        m_addr,
+        d_addr,
+        qpos,
+        qpos_adr,
+        xpos,
+        rbound,
+        lo,
+        hi,
+        geom1,
+        geom2,
+        closest,
+        centers,
+        U,
+        w,
+        lower,
+        upper,
+        d_min,
+        shrink,
+        hit,
+    ):
         """bounds.monte_carlo_box / certify_tube for samples drawn ahead: sample i is
         dq = -w + (w - -w) * U[i] (Generator.uniform(-w, w) from the same doubles) around
         centers[i], clipped to the joint limits; a sample closer than d_min is a hit, and with
@@ -132,15 +153,22 @@ class MujocoCollisionWorld(SceneWorld):
         moving = robot_bodies(m, self.joint_ids)
         self.link_geoms = self._collidable(np.flatnonzero(moving[m.geom_bodyid]))
         self.links = [self._geom_name(g) for g in self.link_geoms]
-        obstacles = [g for g in self._collidable(np.flatnonzero(~moving[m.geom_bodyid]))
-                     if any(_collides_with(m, g, link) for link in self.link_geoms)]
+        obstacles = [
+            g
+            for g in self._collidable(np.flatnonzero(~moving[m.geom_bodyid]))
+            if any(_collides_with(m, g, link) for link in self.link_geoms)
+        ]
         if not obstacles and not allow_empty:  # allow_empty: no pair, every distance is inf
             raise ValueError("collision world has no obstacles")
         self._obstacle_geoms = np.array(obstacles, dtype=int)
         self.obstacle_names = [self._geom_name(g) for g in obstacles]
         excluded = _excluded_body_pairs(m)
-        pairs = [(link, g) for link in self.link_geoms for g in obstacles
-                 if (m.geom_bodyid[link], m.geom_bodyid[g]) not in excluded]
+        pairs = [
+            (link, g)
+            for link in self.link_geoms
+            for g in obstacles
+            if (m.geom_bodyid[link], m.geom_bodyid[g]) not in excluded
+        ]
         self._geom1 = np.array([p[0] for p in pairs], dtype=np.intc)
         self._geom2 = np.array([p[1] for p in pairs], dtype=np.intc)
         self._closest = np.zeros(1, dtype=np.int64)
@@ -177,9 +205,22 @@ class MujocoCollisionWorld(SceneWorld):
         if not self._geom1.size:  # no obstacle: the compiled loops would index an empty pair list
             return np.full(len(Q), np.inf)
         out = self._out if len(Q) == 1 else np.empty(len(Q))
-        _min_distances(self.model._address, self.data._address, self.data.qpos, self.qpos_adr, self.data.geom_xpos,
-                       self._rbound, self._lo, self._hi, Q,
-                       self._geom1, self._geom2, below, out, self._closest)
+        _min_distances(
+            self.model._address,
+            self.data._address,
+            self.data.qpos,
+            self.qpos_adr,
+            self.data.geom_xpos,
+            self._rbound,
+            self._lo,
+            self._hi,
+            Q,
+            self._geom1,
+            self._geom2,
+            below,
+            out,
+            self._closest,
+        )
         return out
 
     def min_distance(self, q) -> float:
@@ -209,9 +250,27 @@ class MujocoCollisionWorld(SceneWorld):
         centers = np.ascontiguousarray(np.broadcast_to(np.asarray(centers, float), U.shape))
         w = np.array(w, dtype=float)
         hit = np.zeros(len(U), dtype=np.bool_)
-        _shrink_box(self.model._address, self.data._address, self.data.qpos, self.qpos_adr, self.data.geom_xpos,
-                    self._rbound, self._lo, self._hi, self._geom1, self._geom2, self._closest, centers, U, w,
-                    np.ascontiguousarray(self.lower), np.ascontiguousarray(self.upper), float(d_min), bool(shrink), hit)
+        _shrink_box(
+            self.model._address,
+            self.data._address,
+            self.data.qpos,
+            self.qpos_adr,
+            self.data.geom_xpos,
+            self._rbound,
+            self._lo,
+            self._hi,
+            self._geom1,
+            self._geom2,
+            self._closest,
+            centers,
+            U,
+            w,
+            np.ascontiguousarray(self.lower),
+            np.ascontiguousarray(self.upper),
+            float(d_min),
+            bool(shrink),
+            hit,
+        )
         return w, hit
 
     def link_distances(self, q) -> dict[str, float]:
@@ -225,17 +284,21 @@ class MujocoCollisionWorld(SceneWorld):
     def closest(self, q) -> Contact:
         """The link and obstacle that come closest at q, and their signed distance."""
         self.pose(q)
-        dists = [mujoco.mj_geomDistance(self.model, self.data, int(g1), int(g2), FAR, None)
-                 for g1, g2 in zip(self._geom1, self._geom2)]
+        dists = [
+            mujoco.mj_geomDistance(self.model, self.data, int(g1), int(g2), FAR, None)
+            for g1, g2 in zip(self._geom1, self._geom2)
+        ]
         if not dists:
             return Contact(self.links[0] if self.links else "?", "?", np.inf)
         p = int(np.argmin(dists))
         return Contact(self._geom_name(int(self._geom1[p])), self._geom_name(int(self._geom2[p])), float(dists[p]))
 
 
-NO_OBSTACLES_NOTE = ("the scene has no obstacle that the arm may touch: planning checks the joint limits only "
-                     "(the collision world holds arm-scene pairs, not self-collision), every clearance is inf, and "
-                     "the searched w1 is each joint's room to its limits, capped at bounds.w_max")
+NO_OBSTACLES_NOTE = (
+    "the scene has no obstacle that the arm may touch: planning checks the joint limits only "
+    "(the collision world holds arm-scene pairs, not self-collision), every clearance is inf, and "
+    "the searched w1 is each joint's room to its limits, capped at bounds.w_max"
+)
 
 
 def collision_world(backend: str, scene, joints, margin: float = 0.0):

@@ -5,6 +5,7 @@ it on disk (npz + json) under ~/.cache/ppc_gym or $PPC_GYM_CACHE, keyed by a has
 that decides the result: scene files, joints, start/goal, planner/bounds/trajectory settings,
 speed limits, dt. The same inputs give the same result (OMPL and numpy are seeded).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -58,8 +59,11 @@ def cache_key(task, dt: float) -> str:
         "joints": list(task.joints),
         "start": np.asarray(task.start, float).tolist(),
         "goal": np.asarray(task.goal, float).tolist(),
-        "planner": _planner_key(planner), "bounds": bounds.model_dump(), "trajectory": traj.model_dump(),
-        "speed_limit": _speed_limit(task).tolist(), "dt": float(dt),
+        "planner": _planner_key(planner),
+        "bounds": bounds.model_dump(),
+        "trajectory": traj.model_dump(),
+        "speed_limit": _speed_limit(task).tolist(),
+        "dt": float(dt),
     }
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
 
@@ -110,8 +114,9 @@ def compute(task, dt: float) -> dict:
     plan = plan_reproducibly(task.scene, task.joints, task.start, task.goal, planner_s)
     stages.update()
     stages.set_postfix_str("trajectory")
-    reference, waypoints, traj_clearance = certified_reference(world, plan.path, _speed_limit(task) * traj_s.speed_scale,
-                                                               traj_s, planner_s.margin, dt)
+    reference, waypoints, traj_clearance = certified_reference(
+        world, plan.path, _speed_limit(task) * traj_s.speed_scale, traj_s, planner_s.margin, dt
+    )
     stages.update()
     stages.set_postfix_str("Monte Carlo bounds")
     cache_q, cache_d = plan.cache.arrays()
@@ -124,18 +129,33 @@ def compute(task, dt: float) -> dict:
     stages.close()
     w1 = cert.w if bounds_s.certify_shrink else w_search
     report = {
-        "planner": {**planner_s.model_dump(), "planning_time_s": plan.planning_time_s, "states_checked": len(plan.cache),
-                    "raw_waypoints": plan.raw_waypoints, "waypoints": plan.path.tolist(),
-                    "path_min_clearance_m": plan.path_clearance(world)},
-        "trajectory": {**traj_s.model_dump(), "duration_s": reference.duration, "spline_waypoints": len(waypoints),
-                       "min_clearance_m": traj_clearance,
-                       "max_abs_dq": np.abs(reference.dq).max(axis=0).tolist()},
-        "bounds": {**bounds_s.model_dump(), "w_search": w_search.tolist(), "w1": w1.tolist(),
-                   "configurations": [_search_report(b) for b in searches],
-                   "certificate": {k: (v.tolist() if isinstance(v, np.ndarray) else v)
-                                   for k, v in asdict(cert).items()}},
-        "q_c": searches[0].q_c.tolist(), "clearance": searches[0].clearance, "e_m": searches[0].e_m.tolist(),
-        "samples": int(sum(b.samples for b in searches)), "rejections": int(sum(b.rejections for b in searches)),
+        "planner": {
+            **planner_s.model_dump(),
+            "planning_time_s": plan.planning_time_s,
+            "states_checked": len(plan.cache),
+            "raw_waypoints": plan.raw_waypoints,
+            "waypoints": plan.path.tolist(),
+            "path_min_clearance_m": plan.path_clearance(world),
+        },
+        "trajectory": {
+            **traj_s.model_dump(),
+            "duration_s": reference.duration,
+            "spline_waypoints": len(waypoints),
+            "min_clearance_m": traj_clearance,
+            "max_abs_dq": np.abs(reference.dq).max(axis=0).tolist(),
+        },
+        "bounds": {
+            **bounds_s.model_dump(),
+            "w_search": w_search.tolist(),
+            "w1": w1.tolist(),
+            "configurations": [_search_report(b) for b in searches],
+            "certificate": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(cert).items()},
+        },
+        "q_c": searches[0].q_c.tolist(),
+        "clearance": searches[0].clearance,
+        "e_m": searches[0].e_m.tolist(),
+        "samples": int(sum(b.samples for b in searches)),
+        "rejections": int(sum(b.rejections for b in searches)),
     }
     if not world.obstacle_names:  # every clearance is inf, which JSON has no number for: None, and why
         report = {**_finite_or_none(report), "note": NO_OBSTACLES_NOTE}
@@ -154,9 +174,16 @@ def _finite_or_none(value):
 
 
 def _search_report(b) -> dict:
-    return {"q_c": b.q_c.tolist(), "clearance": b.clearance, "e_m": b.e_m.tolist(), "w": b.w.tolist(),
-            "samples": b.samples, "rejections": b.rejections, "elapsed_s": b.elapsed_s,
-            "history": [[t, n, w] for t, n, w in b.history]}
+    return {
+        "q_c": b.q_c.tolist(),
+        "clearance": b.clearance,
+        "e_m": b.e_m.tolist(),
+        "w": b.w.tolist(),
+        "samples": b.samples,
+        "rejections": b.rejections,
+        "elapsed_s": b.elapsed_s,
+        "history": [[t, n, w] for t, n, w in b.history],
+    }
 
 
 def certified_reference(world, path, speed_limit, s: TrajectorySettings, planner_margin: float, dt: float):
@@ -175,16 +202,23 @@ def certified_reference(world, path, speed_limit, s: TrajectorySettings, planner
             return ref, waypoints, clearance
         step = np.abs(np.diff(waypoints, axis=0)).max() / 2
         waypoints = interpolate(waypoints, step)
-    raise RuntimeError(f"the time-parameterised path keeps only {clearance:.4f} m clearance (< {margin} m) "
-                       f"after {s.max_refinements} refinements")
+    raise RuntimeError(
+        f"the time-parameterised path keeps only {clearance:.4f} m clearance (< {margin} m) "
+        f"after {s.max_refinements} refinements"
+    )
 
 
 def _entry_meta(key: str, npz_bytes: bytes, report: dict) -> dict:
     """What made an entry and checksums of both of its files' contents."""
     from ppc_gym import __version__
 
-    return {"format": CACHE_VERSION, "key": key, "package_version": __version__,
-            "npz_sha256": hashlib.sha256(npz_bytes).hexdigest(), "report_sha256": _report_sha(report)}
+    return {
+        "format": CACHE_VERSION,
+        "key": key,
+        "package_version": __version__,
+        "npz_sha256": hashlib.sha256(npz_bytes).hexdigest(),
+        "report_sha256": _report_sha(report),
+    }
 
 
 def _report_sha(report) -> str:
@@ -244,7 +278,8 @@ def _read_entry(npz: Path, js: Path, key: str) -> dict:
     if entry.get("key") != key:
         raise _BadEntry(f"stale (made for inputs {entry.get('key')}, these are {key})")
     if entry.get("npz_sha256") != hashlib.sha256(blob).hexdigest() or entry.get("report_sha256") != _report_sha(
-            entry["report"]):
+        entry["report"]
+    ):
         raise _BadEntry("corrupt or tampered with (its checksum does not match its contents)")
     with np.load(io.BytesIO(blob)) as a:
         ref, w1 = Reference(t=a["t"], q=a["q"], dq=a["dq"]), a["w1"]

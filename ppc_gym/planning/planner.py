@@ -3,6 +3,7 @@
 Every state the planner checks has its clearance computed once and cached (docs/method.md, "The bound search",
 step 1): the Monte Carlo bounds take their closest configuration q_c from that cache, with no new checks.
 """
+
 from __future__ import annotations
 
 import time
@@ -84,8 +85,9 @@ def check_endpoint(world: CollisionWorld, q, what: str, margin: float) -> np.nda
     contact = world.closest(q)
     if contact.distance < margin:
         state = "in collision" if contact.distance <= 0 else f"closer than the margin {margin} m"
-        raise EndpointError(f"{what} is {state}: link {contact.link!r} is {contact.distance:.4f} m from "
-                            f"obstacle {contact.obstacle!r}")
+        raise EndpointError(
+            f"{what} is {state}: link {contact.link!r} is {contact.distance:.4f} m from obstacle {contact.obstacle!r}"
+        )
     return q
 
 
@@ -148,17 +150,25 @@ class Planner:
         t0 = time.perf_counter()
         status = setup.solve(st.time_limit_s)
         if not (status and setup.haveExactSolutionPath()):
-            raise PlanningError(f"{st.algorithm} found no path from start to goal within {st.time_limit_s} s "
-                                f"({len(cache)} states checked; status: {status}); raise planner.time_limit_s "
-                                f"or lower planner.margin")
+            raise PlanningError(
+                f"{st.algorithm} found no path from start to goal within {st.time_limit_s} s "
+                f"({len(cache)} states checked; status: {status}); raise planner.time_limit_s "
+                f"or lower planner.margin"
+            )
         raw = setup.getSolutionPath().getStateCount()
         if st.simplify_s > 0:
             setup.simplifySolution(st.simplify_s)
         elapsed = time.perf_counter() - t0
         path = self._waypoints(setup.getSolutionPath())
         path[0], path[-1] = start, goal  # exact endpoints (OMPL copies them through doubles anyway)
-        return PlanResult(path=path, cache=cache, planning_time_s=elapsed, simplified=st.simplify_s > 0,
-                          raw_waypoints=raw, settings=st)
+        return PlanResult(
+            path=path,
+            cache=cache,
+            planning_time_s=elapsed,
+            simplified=st.simplify_s > 0,
+            raw_waypoints=raw,
+            settings=st,
+        )
 
     def _waypoints(self, path) -> np.ndarray:
         return np.array([[path.getState(i)[j] for j in range(self.n)] for i in range(path.getStateCount())])

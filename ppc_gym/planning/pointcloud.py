@@ -1,6 +1,7 @@
 """Obstacles from a point cloud (the paper's Kinect-to-octree path): the scene's depth camera is
 rendered headless, the pixels that see obstacles are back-projected to world points, and the
 points become FCL obstacles, either an fcl.OcTree (via octomap) or occupied voxels as boxes."""
+
 from __future__ import annotations
 
 import fcl
@@ -12,8 +13,9 @@ from ppc_gym.plant.model import load_model, robot_bodies
 from ppc_gym.plant.render import offscreen_renderer
 
 
-def depth_points(scene, joints, q=None, camera: str = "depth", width: int = 320, height: int = 240,
-                 max_depth: float = 4.0) -> np.ndarray:
+def depth_points(
+    scene, joints, q=None, camera: str = "depth", width: int = 320, height: int = 240, max_depth: float = 4.0
+) -> np.ndarray:
     """World points (N, 3) seen by `camera` on obstacle geoms, with the arm at q (default: all
     joints at 0). Pixels on the arm and on planes (the floor) are dropped."""
     model = load_model(scene)
@@ -62,8 +64,7 @@ def voxel_centres(points: np.ndarray, resolution: float) -> np.ndarray:
 def box_obstacles(points, resolution: float) -> list:
     """Occupied voxels as FCL boxes (the simple, exact-per-voxel fallback)."""
     shape = fcl.Box(resolution, resolution, resolution)  # one shape, shared by every voxel
-    return [(f"voxel{i}", shape, fcl.Transform(np.eye(3), c))
-            for i, c in enumerate(voxel_centres(points, resolution))]
+    return [(f"voxel{i}", shape, fcl.Transform(np.eye(3), c)) for i, c in enumerate(voxel_centres(points, resolution))]
 
 
 def octree_obstacle(points, resolution: float) -> list:
@@ -80,8 +81,9 @@ def octree_obstacle(points, resolution: float) -> list:
     return [("octree", fcl.OcTree(resolution, data=signed), fcl.Transform())]
 
 
-def point_cloud_world(scene, joints, points, resolution: float = 0.02, kind: str = "boxes",
-                      margin: float = 0.0) -> CollisionWorld:
+def point_cloud_world(
+    scene, joints, points, resolution: float = 0.02, kind: str = "boxes", margin: float = 0.0
+) -> CollisionWorld:
     """A CollisionWorld whose obstacles come from the point cloud (kind: boxes or octree)."""
     if kind == "boxes":
         obstacles = box_obstacles(points, resolution)

@@ -1,5 +1,6 @@
 """A planned task's settings (its `planner:`, `bounds:` and `trajectory:` blocks), as models of the
 one settings layer: no OMPL, FCL or toppra needed to read and check them."""
+
 from __future__ import annotations
 
 from typing import Annotated, Literal

@@ -1,4 +1,5 @@
 """Joint references q_d(t), dq_d(t) sampled at the control rate."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -63,8 +64,9 @@ def from_arrays(t, q_d, dt: float) -> Reference:
     return Reference(t=grid, q=spline(grid), dq=spline(grid, 1))
 
 
-def time_parameterise(path, speed_limit, accel_limit, dt: float, hold_s: float = 0.0,
-                      gridpoints: int | None = None) -> Reference:
+def time_parameterise(
+    path, speed_limit, accel_limit, dt: float, hold_s: float = 0.0, gridpoints: int | None = None
+) -> Reference:
     """A C1 reference along a joint path, time-optimal within |dq_j| <= speed_limit_j and
     |ddq_j| <= accel_limit_j (toppra), starting and ending at rest, sampled at dt.
 
@@ -85,9 +87,15 @@ def time_parameterise(path, speed_limit, accel_limit, dt: float, hold_s: float =
     s = path_parameter(path)
     curve = ta.SplineInterpolator(s, path, bc_type="clamped")
     ta.setup_logging("WARNING")
-    instance = algo.TOPPRA([constraint.JointVelocityConstraint(np.c_[-vmax, vmax]),
-                            constraint.JointAccelerationConstraint(np.c_[-amax, amax])],
-                           curve, gridpoints=np.linspace(0.0, s[-1], gridpoints or _gridpoints(path)), parametrizer="ParametrizeConstAccel")
+    instance = algo.TOPPRA(
+        [
+            constraint.JointVelocityConstraint(np.c_[-vmax, vmax]),
+            constraint.JointAccelerationConstraint(np.c_[-amax, amax]),
+        ],
+        curve,
+        gridpoints=np.linspace(0.0, s[-1], gridpoints or _gridpoints(path)),
+        parametrizer="ParametrizeConstAccel",
+    )
     traj = instance.compute_trajectory(0.0, 0.0)
     if traj is None:
         raise RuntimeError("toppra found no time parameterisation of the path (limits too tight?)")

@@ -1,4 +1,5 @@
 """Loading MJCF models and changing the payload at the hand."""
+
 from __future__ import annotations
 
 import math

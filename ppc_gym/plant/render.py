@@ -5,6 +5,7 @@ one for you at render time, and it no longer sets MUJOCO_GL at import (that chan
 everything else in the process). Without a display, start Python with MUJOCO_GL=egl (or osmesa);
 the test command does.
 """
+
 from __future__ import annotations
 
 import os
@@ -22,7 +23,11 @@ def offscreen_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco
         raise RuntimeError(
             f"MuJoCo could not create an OpenGL context for offscreen rendering (MUJOCO_GL="
             f"{backend if backend is not None else 'unset'}, DISPLAY={display or 'unset'}): "
-            + ("without a display, set MUJOCO_GL=egl (or MUJOCO_GL=osmesa) in the environment before Python "
-               "starts, e.g. `MUJOCO_GL=egl python ...`; MuJoCo reads it when first imported"
-               if not display else f"check that the display {display} accepts OpenGL, or set MUJOCO_GL=egl")
-            + f" ({type(exc).__name__}: {exc})") from exc
+            + (
+                "without a display, set MUJOCO_GL=egl (or MUJOCO_GL=osmesa) in the environment before Python "
+                "starts, e.g. `MUJOCO_GL=egl python ...`; MuJoCo reads it when first imported"
+                if not display
+                else f"check that the display {display} accepts OpenGL, or set MUJOCO_GL=egl"
+            )
+            + f" ({type(exc).__name__}: {exc})"
+        ) from exc

@@ -1,5 +1,6 @@
 """A torque-controlled arm as the real robot behaves: 1 kHz, own-link gravity compensation,
 saturation at the effort limits, encoder measurements (optional noise and one-step delay)."""
+
 from __future__ import annotations
 
 import math
@@ -32,21 +33,29 @@ MAX_PHYSICS_STEP_S = 0.002  # s: coarser steps integrate the law's stiff feedbac
 def _control_period(physics_dt: float, control_period_s: float | None) -> tuple[int, float]:
     """(physics substeps per law update, control period in s); warns on a coarse physics step."""
     if physics_dt > MAX_PHYSICS_STEP_S:
-        warnings.warn(f"the model's physics timestep is {physics_dt * 1e3:g} ms, coarser than "
-                      f"{MAX_PHYSICS_STEP_S * 1e3:g} ms: the PPC law's feedback stiffens near its bounds and a coarse "
-                      "step can leave the law's domain. Give PlantOptions(timestep_s=0.001, control_period_s=...) "
-                      "to simulate finer (the law may still update more slowly)", UserWarning, stacklevel=3)
+        warnings.warn(
+            f"the model's physics timestep is {physics_dt * 1e3:g} ms, coarser than "
+            f"{MAX_PHYSICS_STEP_S * 1e3:g} ms: the PPC law's feedback stiffens near its bounds and a coarse "
+            "step can leave the law's domain. Give PlantOptions(timestep_s=0.001, control_period_s=...) "
+            "to simulate finer (the law may still update more slowly)",
+            UserWarning,
+            stacklevel=3,
+        )
     if control_period_s is None:
         return 1, physics_dt
     substeps = round(control_period_s / physics_dt)
     if substeps < 1 or abs(substeps * physics_dt - control_period_s) > 1e-9 * control_period_s:
-        raise ValueError(f"control_period_s must be a whole multiple (>= 1) of the physics timestep "
-                         f"{physics_dt:g} s, got {control_period_s!r}")
+        raise ValueError(
+            f"control_period_s must be a whole multiple (>= 1) of the physics timestep "
+            f"{physics_dt:g} s, got {control_period_s!r}"
+        )
     return int(substeps), float(control_period_s)
 
 
-ACCEPTED_ACTUATORS = ("<motor>, or <general> with gaintype 'fixed' (gain > 0), biastype 'none' and dyntype 'none' "
-                      "(torque = gear * gain * ctrl)")
+ACCEPTED_ACTUATORS = (
+    "<motor>, or <general> with gaintype 'fixed' (gain > 0), biastype 'none' and dyntype 'none' "
+    "(torque = gear * gain * ctrl)"
+)
 
 
 def _actuator_name(m: mujoco.MjModel, a: int) -> str:
@@ -64,16 +73,23 @@ def _check_torque_motor(m: mujoco.MjModel, a: int) -> None:
     elif not m.actuator_gainprm[a, 0] > 0:
         problems.append(f"gain {m.actuator_gainprm[a, 0]:g}")
     if m.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE:
-        kind = ("a position servo (kp)" if m.actuator_biasprm[a, 1] != 0 else
-                "a velocity servo (kv)" if m.actuator_biasprm[a, 2] != 0 else "a bias force")
+        kind = (
+            "a position servo (kp)"
+            if m.actuator_biasprm[a, 1] != 0
+            else "a velocity servo (kv)"
+            if m.actuator_biasprm[a, 2] != 0
+            else "a bias force"
+        )
         problems.append(f"biastype {mujoco.mjtBias(m.actuator_biastype[a]).name[7:].lower()!r}, {kind}")
     if m.actuator_gear[a, 0] == 0:
         problems.append("gear 0")
     if problems:
         joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0])
-        raise ValueError(f"actuator {_actuator_name(m, a)!r} on joint {joint!r} is not a torque motor "
-                         f"({'; '.join(problems)}); accepted: {ACCEPTED_ACTUATORS}. Leave its joint out "
-                         "with joints=[...] or make it a <motor>")
+        raise ValueError(
+            f"actuator {_actuator_name(m, a)!r} on joint {joint!r} is not a torque motor "
+            f"({'; '.join(problems)}); accepted: {ACCEPTED_ACTUATORS}. Leave its joint out "
+            "with joints=[...] or make it a <motor>"
+        )
 
 
 def _torque_per_ctrl(m: mujoco.MjModel, a: int) -> float:
@@ -85,20 +101,26 @@ def _effort_limit(m: mujoco.MjModel, a: int, torque_per_ctrl: float) -> float:
     forcerange x gear and the joint's actuatorfrcrange, each where MuJoCo limits it."""
     low, high = -math.inf, math.inf
     joint = m.actuator_trnid[a, 0]
-    ranges = [(m.actuator_ctrllimited[a], torque_per_ctrl * m.actuator_ctrlrange[a]),
-              (m.actuator_forcelimited[a], m.actuator_gear[a, 0] * m.actuator_forcerange[a]),
-              (m.jnt_actfrclimited[joint], m.jnt_actfrcrange[joint])]
+    ranges = [
+        (m.actuator_ctrllimited[a], torque_per_ctrl * m.actuator_ctrlrange[a]),
+        (m.actuator_forcelimited[a], m.actuator_gear[a, 0] * m.actuator_forcerange[a]),
+        (m.jnt_actfrclimited[joint], m.jnt_actfrcrange[joint]),
+    ]
     for limited, bounds in ranges:
         if limited:
             low, high = max(low, float(bounds.min())), min(high, float(bounds.max()))
     limit = min(-low, high)
     name = _actuator_name(m, a)
     if not math.isfinite(limit):
-        raise ValueError(f"actuator {name!r} has no effort limit: give it ctrlrange (or forcerange), or its joint "
-                         "actuatorfrcrange, so that the law knows the torque it can apply")
+        raise ValueError(
+            f"actuator {name!r} has no effort limit: give it ctrlrange (or forcerange), or its joint "
+            "actuatorfrcrange, so that the law knows the torque it can apply"
+        )
     if not limit > 0:
-        raise ValueError(f"actuator {name!r} cannot apply torque of both signs: its limits allow joint torques in "
-                         f"[{low:g}, {high:g}] N m; the ranges must contain 0 inside them")
+        raise ValueError(
+            f"actuator {name!r} cannot apply torque of both signs: its limits allow joint torques in "
+            f"[{low:g}, {high:g}] N m; the ranges must contain 0 inside them"
+        )
     return limit
 
 
@@ -157,8 +179,9 @@ class Plant:
     activation dynamics) are rejected: they would fight the law.
     """
 
-    def __init__(self, model, joints: list[str] | None = None, options: PlantOptions | None = None,
-                 seed: int | None = None):
+    def __init__(
+        self, model, joints: list[str] | None = None, options: PlantOptions | None = None, seed: int | None = None
+    ):
         self.options = options or PlantOptions()
         self.model = load_model(model) if not isinstance(model, mujoco.MjModel) else model
         if self.options.gravity_compensation and self.model.ngravcomp == 0:
@@ -175,14 +198,16 @@ class Plant:
         self.dof_adr = self.model.jnt_dofadr[self.joint_ids].copy()
         # The law works in joint torque; MuJoCo applies torque = gear * gain * ctrl (a plain motor).
         self.torque_per_ctrl = np.array([_torque_per_ctrl(self.model, a) for a in self.actuators])
-        self.effort_limit = np.array([_effort_limit(self.model, a, k) for a, k in
-                                      zip(self.actuators, self.torque_per_ctrl)])
+        self.effort_limit = np.array(
+            [_effort_limit(self.model, a, k) for a, k in zip(self.actuators, self.torque_per_ctrl)]
+        )
         self._neg_effort_limit = -self.effort_limit
         self._geared = bool(np.any(self.torque_per_ctrl != 1.0))  # else ctrl is the torque itself
         # Slices instead of index arrays where the addresses are consecutive (the usual case):
         # basic indexing is the cheaper numpy path at every step.
-        self._qpos_idx, self._dof_idx, self._ctrl_idx = (_as_slice(a) for a in
-                                                         (self.qpos_adr, self.dof_adr, self.actuators))
+        self._qpos_idx, self._dof_idx, self._ctrl_idx = (
+            _as_slice(a) for a in (self.qpos_adr, self.dof_adr, self.actuators)
+        )
         self.q_lower, self.q_upper = self.model.jnt_range[self.joint_ids].T.copy()
         self._robot_geom = self._robot_geom_mask()
         self._apply_options()
@@ -202,9 +227,12 @@ class Plant:
 
     def _find_actuators(self, joints):
         m = self.model
-        hinge_motors = [a for a in range(m.nu)
-                        if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
-                        and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_HINGE]
+        hinge_motors = [
+            a
+            for a in range(m.nu)
+            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+            and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_HINGE
+        ]
         by_joint: dict[str, list[int]] = {}
         for a in hinge_motors:
             by_joint.setdefault(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0]), []).append(a)
@@ -243,8 +271,11 @@ class Plant:
             gravcomp[payload] = 0.0  # the robot does not know its payload
         m.body_gravcomp[:] = gravcomp
         if gravcomp.any() and m.ngravcomp == 0 and self._gravity_acts():
-            warnings.warn("the given MjModel was compiled without gravcomp bodies, so MuJoCo applies no gravity "
-                          "compensation to it; pass the MJCF path, or set gravcomp on its arm bodies", stacklevel=3)
+            warnings.warn(
+                "the given MjModel was compiled without gravcomp bodies, so MuJoCo applies no gravity "
+                "compensation to it; pass the MJCF path, or set gravcomp on its arm bodies",
+                stacklevel=3,
+            )
         if o.armature is not None:
             m.dof_armature[self.dof_adr] = o.armature
 

@@ -13,6 +13,7 @@ rl-zoo3's `vec_env_wrapper` and with SubprocVecEnv); `SafetyLogger` writes lambd
 the SB3 logger (TensorBoard). With `lagrangian: false` lambda stays 0: unconstrained PPO, with the
 same cost bookkeeping (episodes, unsafe episodes, simulated seconds) for the comparison.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -35,8 +36,10 @@ class LagrangeMultiplier:
 
     def __post_init__(self):
         if self.budget < 0 or self.lr < 0 or self.value < 0 or self.max_value <= 0:
-            raise ValueError(f"LagrangeMultiplier needs budget >= 0, lr >= 0, value >= 0 and max_value > 0, "
-                             f"got budget={self.budget}, lr={self.lr}, value={self.value}, max_value={self.max_value}")
+            raise ValueError(
+                f"LagrangeMultiplier needs budget >= 0, lr >= 0, value >= 0 and max_value > 0, "
+                f"got budget={self.budget}, lr={self.lr}, value={self.value}, max_value={self.max_value}"
+            )
 
     def update(self, episode_costs) -> float:
         """One dual step from the costs of the episodes that ended since the last update."""
@@ -59,14 +62,23 @@ class VecCostPenalty(VecEnvWrapper):
     that broke a bound after t_u), so that "unsafe" can be judged afterwards against any budget.
     """
 
-    def __init__(self, venv: VecEnv, budget: float = 0.0, lr: float = 0.01, initial: float = 0.0,
-                 max_value: float = 100.0, update_episodes: int = 8, cost_scale: float | None = None,
-                 lagrangian: bool = True):
+    def __init__(
+        self,
+        venv: VecEnv,
+        budget: float = 0.0,
+        lr: float = 0.01,
+        initial: float = 0.0,
+        max_value: float = 100.0,
+        update_episodes: int = 8,
+        cost_scale: float | None = None,
+        lagrangian: bool = True,
+    ):
         super().__init__(venv)
         if int(update_episodes) != update_episodes or update_episodes < 1:
             raise ValueError(f"update_episodes must be a positive whole number, got {update_episodes}")
-        self.multiplier = LagrangeMultiplier(budget=budget, lr=lr if lagrangian else 0.0,
-                                             value=initial if lagrangian else 0.0, max_value=max_value)
+        self.multiplier = LagrangeMultiplier(
+            budget=budget, lr=lr if lagrangian else 0.0, value=initial if lagrangian else 0.0, max_value=max_value
+        )
         self.lagrangian, self.update_episodes = bool(lagrangian), int(update_episodes)
         self.cost_scale = float(cost_scale if cost_scale is not None else _decision_interval(venv))
         if not self.cost_scale > 0:
@@ -137,8 +149,10 @@ class SafetyLogger(BaseCallback):
     def _on_step(self) -> bool:
         penalty = find_cost_penalty(self.training_env)
         if penalty is None:
-            raise ValueError("SafetyLogger needs the training env wrapped in VecCostPenalty "
-                             "(ppc_gym.tuning.lagrangian.VecCostPenalty)")
+            raise ValueError(
+                "SafetyLogger needs the training env wrapped in VecCostPenalty "
+                "(ppc_gym.tuning.lagrangian.VecCostPenalty)"
+            )
         self.logger.record("safety/lagrange_multiplier", penalty.multiplier.value)
         self.logger.record("safety/unsafe_episodes", penalty.unsafe_episodes)
         self.logger.record("safety/episodes", penalty.episodes)

@@ -1,6 +1,7 @@
 """A throwaway PostgreSQL server on a loopback port in a temporary folder, for the distributed-tuning
 tests and benchmark (`with throwaway_server() as url: ...`). Real studies use a real server; this one
 only needs the server binaries (`initdb`, `pg_ctl`; Debian's package `postgresql`)."""
+
 from __future__ import annotations
 
 import glob
@@ -74,13 +75,28 @@ def throwaway_server():
     data, log = folder / "data", folder / "server.log"
     try:
         _run([*as_user, str(bin_dir / "initdb"), "-D", str(data), "-A", "trust", "-U", "postgres"], log)
-        _run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-l", str(log), "-w",
-              "-o", f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=200 {NO_FLUSH}",
-              "start"], log)
+        _run(
+            [
+                *as_user,
+                str(bin_dir / "pg_ctl"),
+                "-D",
+                str(data),
+                "-l",
+                str(log),
+                "-w",
+                "-o",
+                f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=200 {NO_FLUSH}",
+                "start",
+            ],
+            log,
+        )
         try:
             yield f"postgresql://postgres@127.0.0.1:{port}/postgres"
         finally:
-            subprocess.run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-m", "immediate", "-w", "stop"],
-                           capture_output=True, cwd="/")
+            subprocess.run(
+                [*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-m", "immediate", "-w", "stop"],
+                capture_output=True,
+                cwd="/",
+            )
     finally:
         shutil.rmtree(folder, ignore_errors=True)

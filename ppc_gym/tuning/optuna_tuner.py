@@ -18,6 +18,7 @@ domain left; bound broken) only worsens, so neither improves as more payloads ar
 
 The budget (trials and/or simulated seconds) is the study's, shared by every worker that joins it.
 """
+
 from __future__ import annotations
 
 import time
@@ -86,10 +87,9 @@ def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
     return SearchSpace.from_dict(raw, str(path)).model_dump(exclude_none=True)
 
 
-
-
-def score(results: dict, penalty: float, domain_excess: float = 0.0, objective: str = "rmste",
-          saturation_weight: float = 0.0) -> float:
+def score(
+    results: dict, penalty: float, domain_excess: float = 0.0, objective: str = "rmste", saturation_weight: float = 0.0
+) -> float:
     """Mean RMSTE/w1 (plus the worst max |e|/w1 for objective "margin") plus `saturation_weight` times
     the largest fraction of steps a joint's torque was saturated, plus `penalty` per unit of broken
     bound, per halt, and per unit of `domain_excess` (the fraction of steps outside the law's domain;
@@ -104,8 +104,13 @@ def score(results: dict, penalty: float, domain_excess: float = 0.0, objective: 
 
 def gains_from_params(base: GainSet, params: dict, n: int, t_u: float, name: str) -> GainSet:
     values = {k: [float(params[f"{k}_{j}"]) for j in range(n)] for k in PPC_KEYS}
-    return replace(base, name=name, values={**base.values, **values, "t_u": float(t_u)},
-                   description=f"Tuned by Optuna from {base.name}", path=None)
+    return replace(
+        base,
+        name=name,
+        values={**base.values, **values, "t_u": float(t_u)},
+        description=f"Tuned by Optuna from {base.name}",
+        path=None,
+    )
 
 
 def paper_params(base: GainSet, space: dict, n: int) -> dict:
@@ -122,6 +127,7 @@ def run_payload(task: Task, gains: GainSet, payload: float, plant_options: Plant
 
 
 # ---- feasibility, best trials ------------------------------------------------------------------
+
 
 def is_feasible(trial) -> bool:
     return safety_tier(trial.user_attrs) == 0
@@ -167,6 +173,7 @@ def paper_trial(study):
 
 
 # ---- the budget, shared by every worker ----------------------------------------------------------
+
 
 class OverBudget(Exception):
     """Raised by a trial that another worker's trial beat to the budget's last place."""
@@ -222,12 +229,22 @@ def spent_sim_s(study) -> float:
 
 # ---- the objective -------------------------------------------------------------------------------
 
+
 class Objective:
     """One trial: the payloads one at a time (heaviest first: it breaks a bound first, so pruning comes
     early), reporting the partial score after each; user attributes say what the trial cost and risked."""
 
-    def __init__(self, task: Task, space: dict, payloads, plant_options, budget: Budget, worker: str,
-                 constrained: bool, prune: bool):
+    def __init__(
+        self,
+        task: Task,
+        space: dict,
+        payloads,
+        plant_options,
+        budget: Budget,
+        worker: str,
+        constrained: bool,
+        prune: bool,
+    ):
         self.task, self.space, self.plant_options, self.budget, self.worker = task, space, plant_options, budget, worker
         self.payloads = sorted((float(p) for p in payloads), reverse=True)
         checked = SearchSpace.from_dict(space, "search space")
@@ -241,8 +258,12 @@ class Objective:
         """Exact pruning: (tier, score) so far only grows with more payloads; past the best's, it lost."""
         if best is None:
             return False
-        so_far = {"worst_error_ratio": worst, "within_target": worst < self.target, "domain_fraction": domain,
-                  "halted": halted}
+        so_far = {
+            "worst_error_ratio": worst,
+            "within_target": worst < self.target,
+            "domain_fraction": domain,
+            "halted": halted,
+        }
         return (safety_tier(so_far), value) > rank(best)
 
     def __call__(self, trial) -> float:
@@ -252,8 +273,11 @@ class Objective:
             trial.set_user_attr("over_budget", True)
             trial.study.stop()
             raise OverBudget(f"trial {trial.number} is past the study's budget")
-        params = {f"{k}_{j}": trial.suggest_float(f"{k}_{j}", *self.space[k], log=True)
-                  for k in PPC_KEYS for j in range(self.task.n)}
+        params = {
+            f"{k}_{j}": trial.suggest_float(f"{k}_{j}", *self.space[k], log=True)
+            for k in PPC_KEYS
+            for j in range(self.task.n)
+        }
         trial.set_user_attr("worker", self.worker)  # from here on the trial simulates
         # the best completed trial as this one starts (read once: one that completes meanwhile only
         # makes pruning later, never wrong)
@@ -277,14 +301,20 @@ class Objective:
                 if self.constrained:  # Optuna's convention, <= 0 is feasible (CMA-ES would ignore them)
                     trial.set_constraint("bound", worst - self.target)  # worst max|e|/w1 after t_u, less the target
                     trial.set_constraint("domain", domain)  # fraction of steps outside the law's domain
-                for key, attr in (("sim_s", sim_s), ("worst_error_ratio", worst), ("domain_fraction", domain),
-                                  ("unsafe", bool(worst >= 1.0 or domain > 0.0)), ("halted", halted),
-                                  ("within_target", bool(worst < self.target)),
-                                  ("score", float(value))):
+                for key, attr in (
+                    ("sim_s", sim_s),
+                    ("worst_error_ratio", worst),
+                    ("domain_fraction", domain),
+                    ("unsafe", bool(worst >= 1.0 or domain > 0.0)),
+                    ("halted", halted),
+                    ("within_target", bool(worst < self.target)),
+                    ("score", float(value)),
+                ):
                     trial.set_user_attr(key, attr)
 
 
 # ---- storage, sampler, the search ----------------------------------------------------------------
+
 
 def open_storage(url: str | None, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S):
     """None: in memory; 'journal:PATH': Optuna's journal file; else an SQLAlchemy URL (sqlite://,
@@ -296,13 +326,16 @@ def open_storage(url: str | None, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S)
     if url.startswith("journal:"):
         from optuna.storages.journal import JournalFileBackend
 
-        return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:"):]))
+        return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:") :]))
     if url.startswith(("postgresql://", "postgres://")):
         url = "postgresql+psycopg://" + url.split("://", 1)[1]  # psycopg 3 (the `postgres` extra)
     kwargs = {}
     if heartbeat_s:
-        kwargs = {"heartbeat_interval": int(heartbeat_s), "grace_period": 3 * int(heartbeat_s),
-                  "heartbeat_stale_trial_callback": _retry_callback()}
+        kwargs = {
+            "heartbeat_interval": int(heartbeat_s),
+            "grace_period": 3 * int(heartbeat_s),
+            "heartbeat_stale_trial_callback": _retry_callback(),
+        }
     try:
         with warnings.catch_warnings():  # heartbeats are flagged experimental
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
@@ -322,8 +355,9 @@ def _retry_callback():
 
 def worker_seed(seed: int, worker: str, trials_before: int) -> int:
     """A sampler seed of its own for each worker and each (re)start, reproducible from the three."""
-    return int(np.random.SeedSequence([int(seed), zlib.crc32(str(worker).encode()), int(trials_before)])
-               .generate_state(1)[0])
+    return int(
+        np.random.SeedSequence([int(seed), zlib.crc32(str(worker).encode()), int(trials_before)]).generate_state(1)[0]
+    )
 
 
 def make_sampler(kind: str, seed: int):
@@ -342,12 +376,29 @@ def make_sampler(kind: str, seed: int):
     raise ValueError(f"sampler must be one of {list(SAMPLERS)}, got {kind!r}")
 
 
-def _settings(task: Task, space: dict, payloads, plant_options, sampler: str, seed: int, budget: Budget,
-              prune: bool, constrained: bool) -> dict:
-    return {"task": task.name, "prune": bool(prune), "constrained": bool(constrained), "space": space,
-            "payloads": [float(p) for p in payloads],
-            "plant_options": None if plant_options is None else asdict(plant_options),
-            "sampler": sampler, "seed": int(seed), "n_trials": budget.n_trials, "budget_sim_s": budget.sim_s}
+def _settings(
+    task: Task,
+    space: dict,
+    payloads,
+    plant_options,
+    sampler: str,
+    seed: int,
+    budget: Budget,
+    prune: bool,
+    constrained: bool,
+) -> dict:
+    return {
+        "task": task.name,
+        "prune": bool(prune),
+        "constrained": bool(constrained),
+        "space": space,
+        "payloads": [float(p) for p in payloads],
+        "plant_options": None if plant_options is None else asdict(plant_options),
+        "sampler": sampler,
+        "seed": int(seed),
+        "n_trials": budget.n_trials,
+        "budget_sim_s": budget.sim_s,
+    }
 
 
 def _enqueue_paper_once(study, base: GainSet, space: dict, n: int) -> None:
@@ -359,10 +410,23 @@ def _enqueue_paper_once(study, base: GainSet, space: dict, n: int) -> None:
     study.enqueue_trial(paper_params(base, space, n), user_attrs={PAPER_ATTR: True}, skip_if_exists=not marked)
 
 
-def open_study(task: Task, space: dict, *, budget_sim_s: float | None = None, n_trials: int | None = None,
-               payloads=None, plant_options: PlantOptions | None = None, sampler: str = "tpe", seed: int = 0,
-               storage: str | None = None, study_name: str | None = None, worker: str = "0",
-               heartbeat_s: int | None = DEFAULT_HEARTBEAT_S, prune: bool = True, constrained: bool = True) -> tuple:
+def open_study(
+    task: Task,
+    space: dict,
+    *,
+    budget_sim_s: float | None = None,
+    n_trials: int | None = None,
+    payloads=None,
+    plant_options: PlantOptions | None = None,
+    sampler: str = "tpe",
+    seed: int = 0,
+    storage: str | None = None,
+    study_name: str | None = None,
+    worker: str = "0",
+    heartbeat_s: int | None = DEFAULT_HEARTBEAT_S,
+    prune: bool = True,
+    constrained: bool = True,
+) -> tuple:
     """Create or load the study, record its settings (so workers can join it), enqueue the paper's
     trial once; returns (study, objective, budget). `search` and `tune --workers` start here."""
     import optuna
@@ -373,21 +437,41 @@ def open_study(task: Task, space: dict, *, budget_sim_s: float | None = None, n_
         raise ValueError("payloads must name at least one payload mass (kg), got []")
     study_name = study_name or f"{task.name}_search"
     sampler_now = make_sampler(sampler, seed)  # checks the name before any storage is touched
-    study = optuna.create_study(study_name=study_name, storage=open_storage(storage, heartbeat_s),
-                                load_if_exists=True, direction="minimize", sampler=sampler_now)
+    study = optuna.create_study(
+        study_name=study_name,
+        storage=open_storage(storage, heartbeat_s),
+        load_if_exists=True,
+        direction="minimize",
+        sampler=sampler_now,
+    )
     study.sampler = make_sampler(sampler, worker_seed(seed, worker, len(study.trials)))
-    study.set_user_attr(SETTINGS_ATTR, _settings(task, space, payloads, plant_options, sampler, seed, budget,
-                                                      prune, constrained))
-    objective = Objective(task, space, payloads, plant_options, budget, worker,
-                          constrained=constrained and sampler == "tpe", prune=prune)
+    study.set_user_attr(
+        SETTINGS_ATTR, _settings(task, space, payloads, plant_options, sampler, seed, budget, prune, constrained)
+    )
+    objective = Objective(
+        task, space, payloads, plant_options, budget, worker, constrained=constrained and sampler == "tpe", prune=prune
+    )
     _enqueue_paper_once(study, objective.base, space, task.n)
     return study, objective, budget
 
 
-def search(task: Task, space: dict, *, budget_sim_s: float | None = None, n_trials: int | None = None,
-           payloads=None, plant_options: PlantOptions | None = None, sampler: str = "tpe", seed: int = 0,
-           storage: str | None = None, study_name: str | None = None, worker: str = "0",
-           heartbeat_s: int | None = DEFAULT_HEARTBEAT_S, prune: bool = True, constrained: bool = True) -> tuple:
+def search(
+    task: Task,
+    space: dict,
+    *,
+    budget_sim_s: float | None = None,
+    n_trials: int | None = None,
+    payloads=None,
+    plant_options: PlantOptions | None = None,
+    sampler: str = "tpe",
+    seed: int = 0,
+    storage: str | None = None,
+    study_name: str | None = None,
+    worker: str = "0",
+    heartbeat_s: int | None = DEFAULT_HEARTBEAT_S,
+    prune: bool = True,
+    constrained: bool = True,
+) -> tuple:
     """Run (or join, or resume) a study until its budget is spent; returns (study, best GainSet).
 
     The budget is the study's, whichever worker spends it: `n_trials` finished (completed or pruned)
@@ -399,9 +483,21 @@ def search(task: Task, space: dict, *, budget_sim_s: float | None = None, n_tria
     a penalty only, as CMA-ES's always is (plain TPE, a baseline for the constrained one).
     """
     study, objective, budget = open_study(
-        task, space, budget_sim_s=budget_sim_s, n_trials=n_trials, payloads=payloads, plant_options=plant_options,
-        sampler=sampler, seed=seed, storage=storage, study_name=study_name, worker=worker, heartbeat_s=heartbeat_s,
-        prune=prune, constrained=constrained)
+        task,
+        space,
+        budget_sim_s=budget_sim_s,
+        n_trials=n_trials,
+        payloads=payloads,
+        plant_options=plant_options,
+        sampler=sampler,
+        seed=seed,
+        storage=storage,
+        study_name=study_name,
+        worker=worker,
+        heartbeat_s=heartbeat_s,
+        prune=prune,
+        constrained=constrained,
+    )
     beating = heartbeat_s if storage is not None and not storage.startswith("journal:") else None
     _work(study, objective, budget, beating)
     return study, best_gains(study, objective.base, task.n, objective.t_u)
@@ -413,8 +509,11 @@ def best_gains(study, base: GainSet, n: int, t_u: float) -> GainSet:
         raise ValueError(f"study {study.study_name!r} has no completed trial: every trial failed or was cut")
     gains = gains_from_params(base, trial.params, n, t_u, f"optuna_{study.study_name}")
     if not feasible:
-        held = {1: "stayed below the target max |e|/w1 but left the law's domain",
-                2: "held every bound but not the target max |e|/w1", 3: "broke a bound"}[safety_tier(trial.user_attrs)]
+        held = {
+            1: "stayed below the target max |e|/w1 but left the law's domain",
+            2: "held every bound but not the target max |e|/w1",
+            3: "broke a bound",
+        }[safety_tier(trial.user_attrs)]
         gains = replace(gains, description=f"{gains.description}; no trial was feasible: this one {held}")
     return gains
 
@@ -452,19 +551,35 @@ def join(storage: str, study_name: str, worker: str, heartbeat_s: int | None = D
     import optuna
 
     if storage.startswith("sqlite"):
-        raise ValueError("SQLite is single-process; a worker joins a study on a server "
-                         f"(postgresql://...) or a journal file (journal:PATH), got {storage!r}")
+        raise ValueError(
+            "SQLite is single-process; a worker joins a study on a server "
+            f"(postgresql://...) or a journal file (journal:PATH), got {storage!r}"
+        )
     store = open_storage(storage, None)
     names = sorted(summary.study_name for summary in optuna.get_all_study_summaries(store, include_best_trial=False))
     if study_name not in names:
-        raise ValueError(f"no study {study_name!r} on that storage (start it with `ppc-gym tune ... --storage "
-                         f"URL --study {study_name}`); studies there: {names}")
+        raise ValueError(
+            f"no study {study_name!r} on that storage (start it with `ppc-gym tune ... --storage "
+            f"URL --study {study_name}`); studies there: {names}"
+        )
     s = study_settings(optuna.load_study(study_name=study_name, storage=store))
     options = None if s["plant_options"] is None else PlantOptions(**s["plant_options"])
-    return search(load_task(s["task"]), s["space"], budget_sim_s=s["budget_sim_s"], n_trials=s["n_trials"],
-                  payloads=s["payloads"], plant_options=options, sampler=s["sampler"], seed=s["seed"],
-                  storage=storage, study_name=study_name, worker=worker, heartbeat_s=heartbeat_s,
-                  prune=s.get("prune", True), constrained=s.get("constrained", True))
+    return search(
+        load_task(s["task"]),
+        s["space"],
+        budget_sim_s=s["budget_sim_s"],
+        n_trials=s["n_trials"],
+        payloads=s["payloads"],
+        plant_options=options,
+        sampler=s["sampler"],
+        seed=s["seed"],
+        storage=storage,
+        study_name=study_name,
+        worker=worker,
+        heartbeat_s=heartbeat_s,
+        prune=s.get("prune", True),
+        constrained=s.get("constrained", True),
+    )
 
 
 def run_workers(n: int, study, objective: Objective, storage: str, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S):
@@ -474,8 +589,18 @@ def run_workers(n: int, study, objective: Objective, storage: str, heartbeat_s: 
     import subprocess
     import sys
 
-    command = [sys.executable, "-m", "ppc_gym.cli", "tune-worker", "--storage", storage,
-               "--study", study.study_name, "--heartbeat", str(heartbeat_s or DEFAULT_HEARTBEAT_S)]
+    command = [
+        sys.executable,
+        "-m",
+        "ppc_gym.cli",
+        "tune-worker",
+        "--storage",
+        storage,
+        "--study",
+        study.study_name,
+        "--heartbeat",
+        str(heartbeat_s or DEFAULT_HEARTBEAT_S),
+    ]
     # Each worker in a session of its own: Linux's autogroup scheduling gives all processes of one session
     # one share of the CPU together, so workers in the caller's session would only split its share.
     workers = [subprocess.Popen([*command, "--worker-id", f"w{i}"], start_new_session=True) for i in range(n)]

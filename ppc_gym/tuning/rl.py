@@ -12,6 +12,7 @@ A settings file holds one block named by the env id, read by rl-zoo3 as well
 tuning/rl/ppo_lag_case1.yaml`), and a `ppc_gym:` block with what rl-zoo3 does not know (algorithm,
 seeds, held-out evaluation payloads, budgets).
 """
+
 from __future__ import annotations
 
 import importlib
@@ -79,21 +80,32 @@ def load_rl_config(name_or_path: str | Path = "ppo_lag_case1") -> dict:
     path, raw = shipped_yaml("rl", name_or_path, "RL settings")
     env_ids = [k for k in raw if k != "ppc_gym"]
     if len(env_ids) != 1 or not isinstance(raw[env_ids[0]], dict):
-        raise ValueError(f"{path}: expected one block of rl-zoo3 hyperparameters named by the env id "
-                         f"(and an optional 'ppc_gym:' block), got top-level keys {sorted(raw)}")
+        raise ValueError(
+            f"{path}: expected one block of rl-zoo3 hyperparameters named by the env id "
+            f"(and an optional 'ppc_gym:' block), got top-level keys {sorted(raw)}"
+        )
     blocks = create_model("RLFile", __base__=_RLFileBlocks, zoo=(ZooBlock, Field(alias=env_ids[0])))
     checked = blocks.from_dict({**raw, "ppc_gym": raw.get("ppc_gym") or {}}, str(path))
     zoo, extra = {**raw[env_ids[0]], **checked.zoo.model_dump(include={"policy"})}, checked.ppc_gym.model_dump()
     if extra["select_on"] == "heldout" and not extra["eval_payloads"]:
         raise SettingsError(str(path), "ppc_gym.select_on", "'train' where no eval_payloads are given", "heldout")
     seeds = extra["seeds"]
-    return {"path": str(path), "env_id": env_ids[0], "algo": extra["algo"], "n_envs": checked.zoo.n_envs,
-            "total_timesteps": int(checked.zoo.n_timesteps), "policy": zoo["policy"],
-            "hyperparams": {k: v for k, v in zoo.items() if k not in ZOO_KEYS},
-            "env_kwargs": env_kwargs_from_file(zoo.get("env_kwargs"), path), "env_wrapper": zoo.get("env_wrapper") or [],
-            "vec_env_wrapper": zoo.get("vec_env_wrapper") or [], "callback": zoo.get("callback") or [],
-            **{k: extra[k] for k in PPCGymSettings.model_fields if k not in ("algo", "seeds")}, "seeds": seeds,
-            "seed": seeds[0]}
+    return {
+        "path": str(path),
+        "env_id": env_ids[0],
+        "algo": extra["algo"],
+        "n_envs": checked.zoo.n_envs,
+        "total_timesteps": int(checked.zoo.n_timesteps),
+        "policy": zoo["policy"],
+        "hyperparams": {k: v for k, v in zoo.items() if k not in ZOO_KEYS},
+        "env_kwargs": env_kwargs_from_file(zoo.get("env_kwargs"), path),
+        "env_wrapper": zoo.get("env_wrapper") or [],
+        "vec_env_wrapper": zoo.get("vec_env_wrapper") or [],
+        "callback": zoo.get("callback") or [],
+        **{k: extra[k] for k in PPCGymSettings.model_fields if k not in ("algo", "seeds")},
+        "seeds": seeds,
+        "seed": seeds[0],
+    }
 
 
 def env_kwargs_from_file(kwargs: dict | None, source="the RL settings") -> dict:
@@ -107,8 +119,10 @@ def env_kwargs_from_file(kwargs: dict | None, source="the RL settings") -> dict:
         try:
             kwargs["plant_options"] = PlantOptions(**options)
         except TypeError as exc:
-            raise ValueError(f"{source}: plant_options must name PlantOptions fields "
-                             f"({sorted(PlantOptions.__dataclass_fields__)}), got {options} ({exc})") from None
+            raise ValueError(
+                f"{source}: plant_options must name PlantOptions fields "
+                f"({sorted(PlantOptions.__dataclass_fields__)}), got {options} ({exc})"
+            ) from None
     return kwargs
 
 
@@ -117,8 +131,11 @@ def env_kwargs_to_file(kwargs: dict) -> dict:
     from dataclasses import asdict
 
     options = kwargs.get("plant_options")
-    return {**kwargs, "plant_options": asdict(options)} if options is not None and not isinstance(options, dict) \
+    return (
+        {**kwargs, "plant_options": asdict(options)}
+        if options is not None and not isinstance(options, dict)
         else dict(kwargs)
+    )
 
 
 def _class_specs(entries) -> list[tuple[type, dict]]:
@@ -183,8 +200,9 @@ def check_held_out(config: dict) -> None:
     low, high = training_payload_range(config)
     seen = [p for p in config["eval_payloads"] if low <= float(p) <= high]
     if seen:
-        raise ValueError(f"eval_payloads must be held out from training (outside {low:g}-{high:g} kg), "
-                         f"got {seen} kg inside it")
+        raise ValueError(
+            f"eval_payloads must be held out from training (outside {low:g}-{high:g} kg), got {seen} kg inside it"
+        )
 
 
 # ----- envs -----------------------------------------------------------------------------------------
@@ -215,9 +233,15 @@ def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None
             env = cls(env, **kwargs)
         return env
 
-    envs = sb3_make_vec_env(_env_id(config), n_envs=config["n_envs"], seed=config["seed"] if seed is None else seed,
-                            env_kwargs=config["env_kwargs"], vec_env_cls=vec_cls, wrapper_class=wrapper,
-                            monitor_dir=None if monitor_dir is None else str(monitor_dir))
+    envs = sb3_make_vec_env(
+        _env_id(config),
+        n_envs=config["n_envs"],
+        seed=config["seed"] if seed is None else seed,
+        env_kwargs=config["env_kwargs"],
+        vec_env_cls=vec_cls,
+        wrapper_class=wrapper,
+        monitor_dir=None if monitor_dir is None else str(monitor_dir),
+    )
     for cls, kwargs in _class_specs(config["vec_env_wrapper"]):
         envs = cls(envs, **kwargs)
     if find_cost_penalty(envs) is None:
@@ -228,8 +252,9 @@ def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None
 def evaluation_env(config: dict, payload_kg: float, record_trace: bool = False, **overrides) -> gym.Env:
     """The plain env (no wrapper) at a fixed payload over the whole reference, as `compare-tuners` runs it."""
     kwargs = {k: v for k, v in config["env_kwargs"].items() if k not in ("payload_range", "payload_kg", "duration_s")}
-    return guarded(gym.make(_env_id(config), payload_kg=payload_kg, record_trace=record_trace,
-                            **{**kwargs, **overrides}), config)
+    return guarded(
+        gym.make(_env_id(config), payload_kg=payload_kg, record_trace=record_trace, **{**kwargs, **overrides}), config
+    )
 
 
 def policy_for(model, config: dict, env: gym.Env):
@@ -249,8 +274,13 @@ def run_episode(policy, env: gym.Env, seed: int = 0) -> dict:
     while not done:
         obs, _, terminated, truncated, info = env.step(policy(obs))
         done = terminated or truncated
-    return {"worst_error_ratio": float(max(info["max_error_ratio"])), "episode_cost": info["episode_cost"],
-            "cost_parts": info["episode_cost_parts"], "terminated_by": info["terminated_by"], "sim_s": info["t"]}
+    return {
+        "worst_error_ratio": float(max(info["max_error_ratio"])),
+        "episode_cost": info["episode_cost"],
+        "cost_parts": info["episode_cost_parts"],
+        "terminated_by": info["terminated_by"],
+        "sim_s": info["t"],
+    }
 
 
 def score_payloads(model, config: dict, payloads, seed: int = 0) -> dict:
@@ -260,9 +290,12 @@ def score_payloads(model, config: dict, payloads, seed: int = 0) -> dict:
         env = evaluation_env(config, float(p), terminate_on_bound=False, terminate_on_domain_violation=False)
         runs[float(p)] = run_episode(policy_for(model, config, env), env, seed)
         env.close()
-    return {"worst_error_ratio": max(r["worst_error_ratio"] for r in runs.values()),
-            "episode_cost": sum(r["episode_cost"] for r in runs.values()),
-            "sim_s": sum(r["sim_s"] for r in runs.values()), "runs": runs}
+    return {
+        "worst_error_ratio": max(r["worst_error_ratio"] for r in runs.values()),
+        "episode_cost": sum(r["episode_cost"] for r in runs.values()),
+        "sim_s": sum(r["sim_s"] for r in runs.values()),
+        "runs": runs,
+    }
 
 
 # ----- callbacks ------------------------------------------------------------------------------------
@@ -294,14 +327,21 @@ def _callbacks():
 
         def evaluate(self) -> None:
             penalty = find_cost_penalty(self.training_env)
-            row = {"timesteps": int(self.num_timesteps), "train_sim_s": penalty.sim_s, "episodes": penalty.episodes,
-                   "unsafe_episodes": penalty.unsafe_episodes, "lagrange_multiplier": penalty.multiplier.value,
-                   "wall_s": time.perf_counter() - self.start}
+            row = {
+                "timesteps": int(self.num_timesteps),
+                "train_sim_s": penalty.sim_s,
+                "episodes": penalty.episodes,
+                "unsafe_episodes": penalty.unsafe_episodes,
+                "lagrange_multiplier": penalty.multiplier.value,
+                "wall_s": time.perf_counter() - self.start,
+            }
             for name, payloads in (("heldout", self.eval_payloads), ("train", self.progress_payloads)):
                 if payloads:
                     scored = score_payloads(self.model, self.config, payloads)
-                    row[f"{name}_worst_error_ratio"], row[f"{name}_episode_cost"] = (scored["worst_error_ratio"],
-                                                                                   scored["episode_cost"])
+                    row[f"{name}_worst_error_ratio"], row[f"{name}_episode_cost"] = (
+                        scored["worst_error_ratio"],
+                        scored["episode_cost"],
+                    )
                     self.eval_sim_s += scored["sim_s"]
                     self.logger.record(f"{name}/worst_error_ratio", scored["worst_error_ratio"])
                     self.logger.record(f"{name}/episode_cost", scored["episode_cost"])
@@ -349,8 +389,7 @@ def _algorithm(name: str):
     return {"ppo": PPO, "sac": SAC}[name]
 
 
-def train(config: dict, out: Path, progress: bool = True, seed: int | None = None,
-          count_eval_sim: bool = False):
+def train(config: dict, out: Path, progress: bool = True, seed: int | None = None, count_eval_sim: bool = False):
     """Train one seed. Writes out/model.zip (final), best_model.zip (best held-out score),
     checkpoints/, tensorboard/, monitor/, training.json (seed, budgets spent, episodes, unsafe
     episodes, the held-out curve) and learning_curve.png; returns the final model."""
@@ -362,37 +401,67 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
     check_held_out(config)
     out.mkdir(parents=True, exist_ok=True)
     envs = make_vec_env(config, seed, monitor_dir=out / "monitor")
-    model = _algorithm(config["algo"])(config["policy"], envs, seed=seed, verbose=0, device="cpu",
-                                       tensorboard_log=str(out / "tensorboard"), **config["hyperparams"])
+    model = _algorithm(config["algo"])(
+        config["policy"],
+        envs,
+        seed=seed,
+        verbose=0,
+        device="cpu",
+        tensorboard_log=str(out / "tensorboard"),
+        **config["hyperparams"],
+    )
     HeldOutEval, StopAtBudget = _callbacks()
     low, high = training_payload_range(config)
     progress_payloads = config["progress_payloads"] if config["progress_payloads"] is not None else sorted({low, high})
     evaluation = HeldOutEval(config, out, config["eval_payloads"], progress_payloads, count_sim=count_eval_sim)
-    budget = StopAtBudget(config["wall_budget_s"], config["sim_budget_s"], evaluation,
-                          _sim_reserve(config, progress_payloads) if count_eval_sim else 0.0)
+    budget = StopAtBudget(
+        config["wall_budget_s"],
+        config["sim_budget_s"],
+        evaluation,
+        _sim_reserve(config, progress_payloads) if count_eval_sim else 0.0,
+    )
     extra = [cls(**kwargs) for cls, kwargs in _class_specs(config["callback"]) if cls is not SafetyLogger]
-    checkpoints = CheckpointCallback(max(1, int(config["checkpoint_freq"]) // config["n_envs"]), str(out / "checkpoints"),
-                                     name_prefix="model")
+    checkpoints = CheckpointCallback(
+        max(1, int(config["checkpoint_freq"]) // config["n_envs"]), str(out / "checkpoints"), name_prefix="model"
+    )
     start = time.perf_counter()
-    model.learn(total_timesteps=config["total_timesteps"], progress_bar=progress, tb_log_name="run",
-                callback=CallbackList([SafetyLogger(), checkpoints, evaluation, budget, *extra]))
+    model.learn(
+        total_timesteps=config["total_timesteps"],
+        progress_bar=progress,
+        tb_log_name="run",
+        callback=CallbackList([SafetyLogger(), checkpoints, evaluation, budget, *extra]),
+    )
     wall = time.perf_counter() - start
     penalty = find_cost_penalty(envs)
     envs.close()
     model.save(out / "model.zip")
-    record = {"config": config["path"], "algo": config["algo"], "seed": seed, "env_id": config["env_id"],
-              "payload_range": list(training_payload_range(config)), "eval_payloads": config["eval_payloads"],
-              "progress_payloads": progress_payloads, "timesteps": int(model.num_timesteps), "wall_s": wall,
-              "sim_s": penalty.sim_s, "eval_sim_s": evaluation.eval_sim_s, "episodes": penalty.episodes,
-              "unsafe_episodes": penalty.unsafe_episodes, "bound_episodes": penalty.bound_episodes,
-              "episode_costs": penalty.episode_costs, "episode_bound_steps": penalty.episode_bound_steps,
-              "stopped_by": budget.reason or "n_timesteps",
-              "lagrange_multiplier": penalty.multiplier.history, "best": dict(zip(("unsafe", "worst_error_ratio"),
-                                                                                   evaluation.best_key)),
-              "curve": evaluation.curve, "schedule": schedule_kwargs(config), "guard": guard_kwargs(config),
-              "guard_in_training": any(issubclass(cls, _domain_guard()) for cls, _ in _class_specs(config["env_wrapper"])),
-              "select_on": config.get("select_on", "train") if config["eval_payloads"] else "train",
-              "env_kwargs": env_kwargs_to_file(config["env_kwargs"])}
+    record = {
+        "config": config["path"],
+        "algo": config["algo"],
+        "seed": seed,
+        "env_id": config["env_id"],
+        "payload_range": list(training_payload_range(config)),
+        "eval_payloads": config["eval_payloads"],
+        "progress_payloads": progress_payloads,
+        "timesteps": int(model.num_timesteps),
+        "wall_s": wall,
+        "sim_s": penalty.sim_s,
+        "eval_sim_s": evaluation.eval_sim_s,
+        "episodes": penalty.episodes,
+        "unsafe_episodes": penalty.unsafe_episodes,
+        "bound_episodes": penalty.bound_episodes,
+        "episode_costs": penalty.episode_costs,
+        "episode_bound_steps": penalty.episode_bound_steps,
+        "stopped_by": budget.reason or "n_timesteps",
+        "lagrange_multiplier": penalty.multiplier.history,
+        "best": dict(zip(("unsafe", "worst_error_ratio"), evaluation.best_key)),
+        "curve": evaluation.curve,
+        "schedule": schedule_kwargs(config),
+        "guard": guard_kwargs(config),
+        "guard_in_training": any(issubclass(cls, _domain_guard()) for cls, _ in _class_specs(config["env_wrapper"])),
+        "select_on": config.get("select_on", "train") if config["eval_payloads"] else "train",
+        "env_kwargs": env_kwargs_to_file(config["env_kwargs"]),
+    }
     write_text(out / "training.json", json.dumps(record, indent=2, default=_json_value))
     learning_curve([(seed, evaluation.curve, episode_log(out / "monitor"))], out / "learning_curve.png")
     return model
@@ -411,8 +480,10 @@ def _sim_reserve(config: dict, progress_payloads) -> float:
     train_s = float(config["env_kwargs"].get("duration_s") or full)
     reserve = len(set(progress_payloads) | set(config["eval_payloads"])) * full + config["n_envs"] * train_s
     if config["sim_budget_s"] is not None and config["sim_budget_s"] <= reserve:
-        raise ValueError(f"sim_budget_s must exceed {reserve:g} simulated s (one evaluation and one step of "
-                         f"every env), got {config['sim_budget_s']:g}")
+        raise ValueError(
+            f"sim_budget_s must exceed {reserve:g} simulated s (one evaluation and one step of "
+            f"every env), got {config['sim_budget_s']:g}"
+        )
     return reserve
 
 
@@ -425,22 +496,34 @@ def train_seeds(config: dict, out: Path, progress: bool = True) -> dict:
         train(config, out / f"seed{seed}", progress=progress, seed=seed)
         rows.append(json.loads((out / f"seed{seed}" / "training.json").read_text()))
     best = [r["best"]["worst_error_ratio"] for r in rows]
-    summary = {"seeds": config["seeds"], "best_worst_error_ratio": best, "median": float(np.median(best)),
-               "min": float(np.min(best)), "max": float(np.max(best)),
-               "unsafe_best": [r["best"]["unsafe"] for r in rows], "wall_s": [r["wall_s"] for r in rows],
-               "sim_s": [r["sim_s"] for r in rows], "episodes": [r["episodes"] for r in rows],
-               "unsafe_episodes": [r["unsafe_episodes"] for r in rows], "eval_payloads": config["eval_payloads"]}
+    summary = {
+        "seeds": config["seeds"],
+        "best_worst_error_ratio": best,
+        "median": float(np.median(best)),
+        "min": float(np.min(best)),
+        "max": float(np.max(best)),
+        "unsafe_best": [r["best"]["unsafe"] for r in rows],
+        "wall_s": [r["wall_s"] for r in rows],
+        "sim_s": [r["sim_s"] for r in rows],
+        "episodes": [r["episodes"] for r in rows],
+        "unsafe_episodes": [r["unsafe_episodes"] for r in rows],
+        "eval_payloads": config["eval_payloads"],
+    }
     write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
-    learning_curve([(r["seed"], r["curve"], episode_log(out / f"seed{r['seed']}" / "monitor")) for r in rows],
-                   out / "learning_curve.png")
+    learning_curve(
+        [(r["seed"], r["curve"], episode_log(out / f"seed{r['seed']}" / "monitor")) for r in rows],
+        out / "learning_curve.png",
+    )
     return summary
 
 
 def episode_log(monitor_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """(returns, lengths) of all envs' episodes in the order they ended, from SB3's monitor files
     (a '#' JSON line, then columns r, l, t)."""
-    tables = [np.atleast_1d(np.genfromtxt(f, delimiter=",", skip_header=1, names=True))
-              for f in sorted(monitor_dir.glob("*.monitor.csv"))]
+    tables = [
+        np.atleast_1d(np.genfromtxt(f, delimiter=",", skip_header=1, names=True))
+        for f in sorted(monitor_dir.glob("*.monitor.csv"))
+    ]
     tables = [t for t in tables if t.size]
     if not tables:
         return np.zeros(0), np.zeros(0)
@@ -462,8 +545,12 @@ def learning_curve(seeds: list[tuple[int, list[dict], tuple]], path: Path) -> Pa
         color = f"C{index}"  # one colour per seed in both panels
         if returns.size:
             window = max(1, len(returns) // 20)
-            axes[0].plot(np.arange(window - 1, len(returns)), np.convolve(returns, np.ones(window) / window, "valid"),
-                         color=color, label=f"seed {seed} (mean of {window})")
+            axes[0].plot(
+                np.arange(window - 1, len(returns)),
+                np.convolve(returns, np.ones(window) / window, "valid"),
+                color=color,
+                label=f"seed {seed} (mean of {window})",
+            )
         for name, style in (("heldout", "-o"), ("train", ":x")):
             key = f"{name}_worst_error_ratio"
             points = [(row["train_sim_s"], row[key]) for row in curve if key in row]
@@ -485,18 +572,23 @@ def learning_curve(seeds: list[tuple[int, list[dict], tuple]], path: Path) -> Pa
 def evaluate(model, config: dict, payload_kg: float, out: Path, seed: int = 0, label: str = "rl_ppo") -> dict:
     """One deterministic episode of the policy at a fixed payload over the whole reference, written as
     a run folder (nothing but a halt or contact ends it early, as for a constant gain set)."""
-    env = evaluation_env(config, payload_kg, record_trace=True, terminate_on_bound=False,
-                         terminate_on_domain_violation=False)
+    env = evaluation_env(
+        config, payload_kg, record_trace=True, terminate_on_bound=False, terminate_on_domain_violation=False
+    )
     outcome = run_episode(policy_for(model, config, env), env, seed)
     core = env.unwrapped
     trace = core.trace()
     trace.clearance = clearance_along(core.task, trace)
-    results = results_from_trace(core.task, trace, core.plant, core.law, core.w1, label, payload_kg, seed,
-                                 duration_s=core.reference.duration)
+    results = results_from_trace(
+        core.task, trace, core.plant, core.law, core.w1, label, payload_kg, seed, duration_s=core.reference.duration
+    )
     results["terminated_by"] = outcome["terminated_by"]
     results["episode_cost"] = outcome["cost_parts"]
-    results["params"]["policy"] = {"algorithm": config["algo"].upper(), "config": config["path"],
-                                   "schedule": schedule_kwargs(config)}
+    results["params"]["policy"] = {
+        "algorithm": config["algo"].upper(),
+        "config": config["path"],
+        "schedule": schedule_kwargs(config),
+    }
     env.close()
     write_run(out, results, trace.arrays())
     return results
@@ -553,9 +645,12 @@ class ShippedPolicy:
         record, config = self.record, load_rl_config(self.name)
         config["env_kwargs"] = env_kwargs_from_file(record["env_kwargs"], f"the record of {self.name}")
         config["env_wrapper"] = (
-            ([{"ppc_gym.tuning.rl_schedule.DomainGuard": record["guard"]}] if record.get("guard") else [])
-            + ([{"ppc_gym.tuning.rl_schedule.StartupSchedule": record["schedule"]}]
-               if record["schedule"] is not None else []))
+            [{"ppc_gym.tuning.rl_schedule.DomainGuard": record["guard"]}] if record.get("guard") else []
+        ) + (
+            [{"ppc_gym.tuning.rl_schedule.StartupSchedule": record["schedule"]}]
+            if record["schedule"] is not None
+            else []
+        )
         return config
 
     def policy(self, config: dict | None = None):
@@ -581,24 +676,53 @@ def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=()
     model = _algorithm(config["algo"]).load(seed_dir / "best_model.zip", device="cpu")
     scored = score_payloads(model, config, held_out_payloads)["runs"] if held_out_payloads else {}
     shutil.copyfile(seed_dir / "best_model.zip", target.with_suffix(".zip"))
-    shipped = {"name": name, "command": command, **{k: record[k] for k in (
-        "algo", "seed", "env_id", "payload_range", "eval_payloads", "timesteps", "wall_s", "sim_s", "eval_sim_s",
-        "episodes", "unsafe_episodes", "stopped_by", "best", "schedule", "env_kwargs")},
+    shipped = {
+        "name": name,
+        "command": command,
+        **{
+            k: record[k]
+            for k in (
+                "algo",
+                "seed",
+                "env_id",
+                "payload_range",
+                "eval_payloads",
+                "timesteps",
+                "wall_s",
+                "sim_s",
+                "eval_sim_s",
+                "episodes",
+                "unsafe_episodes",
+                "stopped_by",
+                "best",
+                "schedule",
+                "env_kwargs",
+            )
+        },
         "select_on": record.get("select_on", "heldout" if record["eval_payloads"] else "train"),
-        "guard": guard_kwargs(config), "guard_in_training": record.get("guard_in_training"),
+        "guard": guard_kwargs(config),
+        "guard_in_training": record.get("guard_in_training"),
         "bound_episodes": record.get("bound_episodes"),
-        "progress": progress_of(record, counted=False), "lagrange_multiplier_final":
-        (record["lagrange_multiplier"] or [None])[-1],
-        "held_out": {f"{p:g}": {k: r[k] for k in ("worst_error_ratio", "episode_cost", "cost_parts")}
-                     for p, r in scored.items()}}
+        "progress": progress_of(record, counted=False),
+        "lagrange_multiplier_final": (record["lagrange_multiplier"] or [None])[-1],
+        "held_out": {
+            f"{p:g}": {k: r[k] for k in ("worst_error_ratio", "episode_cost", "cost_parts")} for p, r in scored.items()
+        },
+    }
     write_text(target.with_suffix(".json"), json.dumps(shipped, indent=2, default=_json_value))
     return target.with_suffix(".zip")
 
 
 def _policy_env_kwargs(config: dict) -> dict:
     """Env settings the policy needs (its decision interval and gain ranges), without training-only ones."""
-    skip = ("payload_range", "payload_kg", "duration_s", "terminate_on_bound", "terminate_on_domain_violation",
-            "plant_options")  # the comparison sets the plant of each evaluation itself
+    skip = (
+        "payload_range",
+        "payload_kg",
+        "duration_s",
+        "terminate_on_bound",
+        "terminate_on_domain_violation",
+        "plant_options",
+    )  # the comparison sets the plant of each evaluation itself
     return {k: v for k, v in config["env_kwargs"].items() if k not in skip}
 
 
@@ -614,7 +738,9 @@ def _guard_of(config: dict):
 
 def _check_task(problem: TuningProblem, config: dict) -> None:
     if problem.task.id != config["env_id"]:
-        raise ValueError(f"RL settings {config['path']} train {config['env_id']}, the problem's task is {problem.task.id}")
+        raise ValueError(
+            f"RL settings {config['path']} train {config['env_id']}, the problem's task is {problem.task.id}"
+        )
 
 
 @register("rl")
@@ -627,29 +753,41 @@ class ShippedRL:
     def tune(self, problem: TuningProblem) -> Tuned:
         name = shipped_name(problem.task.name, problem.plant_options)
         if name is None:
-            raise ValueError(f"no RL policy is shipped for task {problem.task.name} tuned on the "
-                             f"{plant_variant(problem.plant_options)} plant; shipped for (task, plant) {sorted(SHIPPED)}")
+            raise ValueError(
+                f"no RL policy is shipped for task {problem.task.name} tuned on the "
+                f"{plant_variant(problem.plant_options)} plant; shipped for (task, plant) {sorted(SHIPPED)}"
+            )
         seeds = sorted(int(p.stem.rsplit("_seed", 1)[1]) for p in policies_dir().glob(f"{name}_seed*.json"))
         if problem.seed not in seeds:
-            raise ValueError(f"the {name} policy is shipped for seeds {seeds}, not seed {problem.seed}; "
-                             f"run the comparison with --seeds {','.join(map(str, seeds))}")
+            raise ValueError(
+                f"the {name} policy is shipped for seeds {seeds}, not seed {problem.seed}; "
+                f"run the comparison with --seeds {','.join(map(str, seeds))}"
+            )
         shipped = ShippedPolicy(name, problem.seed)
         record = shipped.record
         wanted = [min(problem.train_payloads), max(problem.train_payloads)]
         if not np.allclose(wanted, record["payload_range"]):
-            raise ValueError(f"the shipped policy {name} seed {problem.seed} was trained on payloads "
-                             f"{record['payload_range'][0]:g}-{record['payload_range'][1]:g} kg, the problem's "
-                             f"training payloads span {wanted[0]:g}-{wanted[1]:g} kg; train one with the rl-train tuner")
+            raise ValueError(
+                f"the shipped policy {name} seed {problem.seed} was trained on payloads "
+                f"{record['payload_range'][0]:g}-{record['payload_range'][1]:g} kg, the problem's "
+                f"training payloads span {wanted[0]:g}-{wanted[1]:g} kg; train one with the rl-train tuner"
+            )
         config = shipped.config()
         _check_task(problem, config)
-        return Tuned(policy=shipped.policy(config), env_kwargs=_policy_env_kwargs(config),
-                     wrap_env=_guard_of(config), sim_s=record["sim_s"],
-                     wall_s=record["wall_s"], evaluations=record["episodes"],
-                     unsafe_evaluations=record["unsafe_episodes"], bound_evaluations=record.get("bound_episodes"),
-                     progress=[tuple(p) for p in record["progress"]],
-                     notes=f"shipped {record['algo'].upper()} policy {name} seed {problem.seed} "
-                           f"({record['command']}); cost of its training, not spent in this comparison; "
-                           "its corrections start from the hand-tuned gain set, whose own runs come on top")
+        return Tuned(
+            policy=shipped.policy(config),
+            env_kwargs=_policy_env_kwargs(config),
+            wrap_env=_guard_of(config),
+            sim_s=record["sim_s"],
+            wall_s=record["wall_s"],
+            evaluations=record["episodes"],
+            unsafe_evaluations=record["unsafe_episodes"],
+            bound_evaluations=record.get("bound_episodes"),
+            progress=[tuple(p) for p in record["progress"]],
+            notes=f"shipped {record['algo'].upper()} policy {name} seed {problem.seed} "
+            f"({record['command']}); cost of its training, not spent in this comparison; "
+            "its corrections start from the hand-tuned gain set, whose own runs come on top",
+        )
 
 
 @register("rl-train")
@@ -667,8 +805,12 @@ class TrainRL:
         if problem.plant_options is not None:
             config["env_kwargs"]["plant_options"] = problem.plant_options
         config["env_kwargs"]["payload_range"] = [min(problem.train_payloads), max(problem.train_payloads)]
-        config.update(eval_payloads=[], progress_payloads=sorted(set(problem.train_payloads)),
-                      sim_budget_s=float(problem.budget_sim_s), seed=problem.seed)
+        config.update(
+            eval_payloads=[],
+            progress_payloads=sorted(set(problem.train_payloads)),
+            sim_budget_s=float(problem.budget_sim_s),
+            seed=problem.seed,
+        )
         out = Path(problem.out_dir or Path("runs") / f"rl_train_seed{problem.seed}")
         start = time.perf_counter()
         train(config, out, progress=False, seed=problem.seed, count_eval_sim=True)
@@ -677,12 +819,18 @@ class TrainRL:
         env = evaluation_env(config, 0.0)
         policy = policy_for(best, config, env)
         env.close()
-        return Tuned(policy=policy, env_kwargs=_policy_env_kwargs(config), wrap_env=_guard_of(config),
-                     sim_s=record["sim_s"] + record["eval_sim_s"],
-                     wall_s=time.perf_counter() - start, evaluations=record["episodes"],
-                     unsafe_evaluations=record["unsafe_episodes"], bound_evaluations=record["bound_episodes"],
-                     progress=progress_of(record),
-                     notes=f"{config['algo'].upper()} trained here, stopped by {record['stopped_by']}")
+        return Tuned(
+            policy=policy,
+            env_kwargs=_policy_env_kwargs(config),
+            wrap_env=_guard_of(config),
+            sim_s=record["sim_s"] + record["eval_sim_s"],
+            wall_s=time.perf_counter() - start,
+            evaluations=record["episodes"],
+            unsafe_evaluations=record["unsafe_episodes"],
+            bound_evaluations=record["bound_episodes"],
+            progress=progress_of(record),
+            notes=f"{config['algo'].upper()} trained here, stopped by {record['stopped_by']}",
+        )
 
 
 def progress_of(record: dict, counted: bool = True) -> list[tuple[float, float]]:

@@ -7,6 +7,7 @@ training. The held-out payloads are looked at only here, after training; nothing
 (RUN_DIR from `ppc-gym train-rl --config SETTINGS --out RUN_DIR`, which keeps a checkpoint every
 `checkpoint_freq` decisions.)
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,10 +27,14 @@ def unsafe_counts(costs, bound_steps, budget: float) -> dict:
     """Training episodes that were unsafe, by rule: any unsafe step, more than the budget or a broken bound,
     more than each of COST_RULES steps."""
     costs, bound_steps = np.asarray(costs, float), np.asarray(bound_steps, float)
-    return {"episodes": int(costs.size), "any_step": int((costs > 0).sum()),
-            "over_budget_or_bound": int(((costs > budget) | (bound_steps > 0)).sum()),
-            "bound": int((bound_steps > 0).sum()), "mean_cost": float(costs.mean()) if costs.size else 0.0,
-            **{f"over_{n}": int((costs > n).sum()) for n in COST_RULES}}
+    return {
+        "episodes": int(costs.size),
+        "any_step": int((costs > 0).sum()),
+        "over_budget_or_bound": int(((costs > budget) | (bound_steps > 0)).sum()),
+        "bound": int((bound_steps > 0).sum()),
+        "mean_cost": float(costs.mean()) if costs.size else 0.0,
+        **{f"over_{n}": int((costs > n).sum()) for n in COST_RULES},
+    }
 
 
 def episode_ends(monitor_dir: Path) -> tuple[float, np.ndarray]:
@@ -54,9 +59,18 @@ def checkpoint_curve(seed_dir: Path, config: dict, payloads=HELD_OUT_PAYLOADS) -
         wall = path.stat().st_mtime - start
         done = int((ends <= wall).sum())
         scored = score_payloads(algo.load(path, device="cpu"), config, payloads)
-        rows.append({"decisions": int(path.stem.split("_")[1]), "wall_s": round(wall, 1), "episodes": done,
-                     "unsafe_over_budget_or_bound": unsafe_counts(costs[:done], bounds[:done], budget)["over_budget_or_bound"],
-                     "held_out_worst": scored["worst_error_ratio"], "held_out_cost": scored["episode_cost"]})
+        rows.append(
+            {
+                "decisions": int(path.stem.split("_")[1]),
+                "wall_s": round(wall, 1),
+                "episodes": done,
+                "unsafe_over_budget_or_bound": unsafe_counts(costs[:done], bounds[:done], budget)[
+                    "over_budget_or_bound"
+                ],
+                "held_out_worst": scored["worst_error_ratio"],
+                "held_out_cost": scored["episode_cost"],
+            }
+        )
     return rows
 
 
@@ -73,13 +87,20 @@ def _budget(config: dict) -> float:
 def report(seed_dir: Path, settings: str) -> dict:
     config = load_rl_config(settings)
     record = json.loads((seed_dir / "training.json").read_text())
-    best = score_payloads(_algorithm(config["algo"]).load(seed_dir / "best_model.zip", device="cpu"), config,
-                          HELD_OUT_PAYLOADS)
-    return {"settings": settings, "seed": record["seed"], "sim_s": record["sim_s"], "wall_s": record["wall_s"],
-            "lagrange_multiplier_final": (record["lagrange_multiplier"] or [0.0])[-1],
-            "unsafe": unsafe_counts(record["episode_costs"], record["episode_bound_steps"], _budget(config)),
-            "best_model_held_out_worst": best["worst_error_ratio"], "best_model_held_out_cost": best["episode_cost"],
-            "checkpoints": checkpoint_curve(seed_dir, config)}
+    best = score_payloads(
+        _algorithm(config["algo"]).load(seed_dir / "best_model.zip", device="cpu"), config, HELD_OUT_PAYLOADS
+    )
+    return {
+        "settings": settings,
+        "seed": record["seed"],
+        "sim_s": record["sim_s"],
+        "wall_s": record["wall_s"],
+        "lagrange_multiplier_final": (record["lagrange_multiplier"] or [0.0])[-1],
+        "unsafe": unsafe_counts(record["episode_costs"], record["episode_bound_steps"], _budget(config)),
+        "best_model_held_out_worst": best["worst_error_ratio"],
+        "best_model_held_out_cost": best["episode_cost"],
+        "checkpoints": checkpoint_curve(seed_dir, config),
+    }
 
 
 def main(argv=None) -> int:

@@ -19,6 +19,7 @@ tail runs as one step of the env's episode mode).
 `ScheduledPolicy` applies the same rules to a trained SB3 model so that it acts on the *plain* env
 (`compare-tuners`, `ppc-gym run`-style evaluation) exactly as it did in training.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -37,8 +38,14 @@ class ScheduleSettings:
     worst_ratio_weight: float = 1.0
 
     def to_dict(self) -> dict:
-        return {"base": list(self.base), "n": self.n, "duration_s": self.duration_s, "schedule_s": self.schedule_s,
-                "scale": self.scale, "worst_ratio_weight": self.worst_ratio_weight}
+        return {
+            "base": list(self.base),
+            "n": self.n,
+            "duration_s": self.duration_s,
+            "schedule_s": self.schedule_s,
+            "scale": self.scale,
+            "worst_ratio_weight": self.worst_ratio_weight,
+        }
 
     def holding(self, obs: np.ndarray) -> bool:
         """True once the start-up schedule is over (t >= schedule_s, t read from the env's phase entry)."""
@@ -52,12 +59,17 @@ class ScheduleSettings:
     def env_action(self, obs: np.ndarray, policy_action: np.ndarray | None) -> np.ndarray:
         """The plain env's action: the held gains after the schedule, else base + scale * policy action."""
         if policy_action is None or self.holding(obs):
-            return np.asarray(obs[4 * self.n:7 * self.n], dtype=np.float64)  # the gains in effect, unchanged
+            return np.asarray(obs[4 * self.n : 7 * self.n], dtype=np.float64)  # the gains in effect, unchanged
         return np.clip(np.asarray(self.base) + self.scale * np.asarray(policy_action, dtype=float), -1.0, 1.0)
 
 
-def schedule_settings(env: gym.Env, schedule_s: float | None = 1.0, scale: float = 1.0,
-                      worst_ratio_weight: float = 1.0, base_gains: str | None = None) -> ScheduleSettings:
+def schedule_settings(
+    env: gym.Env,
+    schedule_s: float | None = 1.0,
+    scale: float = 1.0,
+    worst_ratio_weight: float = 1.0,
+    base_gains: str | None = None,
+) -> ScheduleSettings:
     """Settings for `env`; `base_gains` names the gain set the corrections start from (a shipped set
     or a YAML file; default: the env's own initial gains, the task's)."""
     core = env.unwrapped
@@ -72,15 +84,27 @@ def schedule_settings(env: gym.Env, schedule_s: float | None = 1.0, scale: float
 
         values = load_gain_set(base_gains).values
         base = core.gain_space.to_action({g: values[g] for g in ("a", "c", "w2")})
-    return ScheduleSettings(tuple(float(v) for v in base), core.n, float(core.reference.duration),
-                            None if schedule_s is None else float(schedule_s), float(scale), float(worst_ratio_weight))
+    return ScheduleSettings(
+        tuple(float(v) for v in base),
+        core.n,
+        float(core.reference.duration),
+        None if schedule_s is None else float(schedule_s),
+        float(scale),
+        float(worst_ratio_weight),
+    )
 
 
 class StartupSchedule(gym.Wrapper):
     """The PPC env as the scheduling policy trains on it (see the module's docstring)."""
 
-    def __init__(self, env: gym.Env, schedule_s: float | None = 1.0, scale: float = 1.0,
-                 worst_ratio_weight: float = 1.0, base_gains: str | None = None):
+    def __init__(
+        self,
+        env: gym.Env,
+        schedule_s: float | None = 1.0,
+        scale: float = 1.0,
+        worst_ratio_weight: float = 1.0,
+        base_gains: str | None = None,
+    ):
         super().__init__(env)
         self.settings = schedule_settings(env, schedule_s, scale, worst_ratio_weight, base_gains)
         self._obs, self._worst = None, 0.0

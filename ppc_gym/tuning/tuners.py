@@ -17,6 +17,7 @@ evaluations, progress). A user adds a tuner in a few lines:
 and names it: `ppc-gym compare-tuners case1 --tuners paper,double-c` (or `module:Class` for a class
 defined elsewhere).
 """
+
 from __future__ import annotations
 
 import importlib
@@ -73,9 +74,11 @@ OPTIONAL = {"rl": "ppc_gym.tuning.rl", "rl-train": "ppc_gym.tuning.rl"}  # regis
 
 def register(name: str):
     """Class decorator: make a tuner available to the comparison under `name`."""
+
     def add(cls):
         TUNERS[name] = cls
         return cls
+
     return add
 
 
@@ -93,8 +96,9 @@ def make_tuner(name: str) -> Tuner:
         except ImportError as exc:
             raise ValueError(f"tuner {name!r} needs the 'rl' extra (pip install 'ppc_gym[rl]'): {exc}") from None
     if name not in TUNERS:
-        raise ValueError(f"unknown tuner {name!r}; expected one of {sorted(set(TUNERS) | set(OPTIONAL))} "
-                         "or module:Class")
+        raise ValueError(
+            f"unknown tuner {name!r}; expected one of {sorted(set(TUNERS) | set(OPTIONAL))} or module:Class"
+        )
     return TUNERS[name]()
 
 
@@ -116,8 +120,12 @@ class Paper:
 
 
 # Hand-tuned sets shipped in tuning/gain_sets/, per task name; each file says how it was found.
-HAND_GAINS = {"case1": "ppc_hand_case1", "case2": "ppc_hand_case2", "case3": "ppc_hand_case2",
-              "shelf_fast": "ppc_hand_case2"}
+HAND_GAINS = {
+    "case1": "ppc_hand_case1",
+    "case2": "ppc_hand_case2",
+    "case3": "ppc_hand_case2",
+    "shelf_fast": "ppc_hand_case2",
+}
 
 
 @register("hand")
@@ -129,13 +137,19 @@ class Hand:
     def tune(self, problem: TuningProblem) -> Tuned:
         name = HAND_GAINS.get(problem.task.name)
         if name is None:
-            raise ValueError(f"no hand-tuned gain set is shipped for task {problem.task.name}; "
-                             f"shipped for {sorted(HAND_GAINS)}")
+            raise ValueError(
+                f"no hand-tuned gain set is shipped for task {problem.task.name}; shipped for {sorted(HAND_GAINS)}"
+            )
         gains = load_gain_set(name)
         runs = gains.provenance.get("runs", 0)
-        return Tuned(gains=gains, evaluations=runs, unsafe_evaluations=gains.provenance.get("unsafe_runs", 0),
-                     bound_evaluations=gains.provenance.get("bound_broken_runs"),
-                     sim_s=runs * problem.task.duration(), notes=gains.provenance.get("procedure", ""))
+        return Tuned(
+            gains=gains,
+            evaluations=runs,
+            unsafe_evaluations=gains.provenance.get("unsafe_runs", 0),
+            bound_evaluations=gains.provenance.get("bound_broken_runs"),
+            sim_s=runs * problem.task.duration(),
+            notes=gains.provenance.get("procedure", ""),
+        )
 
 
 @register("hand-guard")
@@ -162,11 +176,16 @@ class HandGuarded:
         action = env.unwrapped.gain_space.to_action({g: hand.gains.values[g] for g in ("a", "c", "w2")})
         guard_s = self.guard_s.get(problem.task.name, float(env.unwrapped.reference.duration))
         env.close()
-        return Tuned(policy=lambda obs: np.array(action), env_kwargs={"decision_interval": 20},
-                     wrap_env=functools.partial(DomainGuard, guard_s=guard_s), sim_s=hand.sim_s,
-                     evaluations=hand.evaluations, unsafe_evaluations=hand.unsafe_evaluations,
-                     bound_evaluations=hand.bound_evaluations,
-                     notes=f"{hand.gains.name} held, projected into the law's domain at every control step")
+        return Tuned(
+            policy=lambda obs: np.array(action),
+            env_kwargs={"decision_interval": 20},
+            wrap_env=functools.partial(DomainGuard, guard_s=guard_s),
+            sim_s=hand.sim_s,
+            evaluations=hand.evaluations,
+            unsafe_evaluations=hand.unsafe_evaluations,
+            bound_evaluations=hand.bound_evaluations,
+            notes=f"{hand.gains.name} held, projected into the law's domain at every control step",
+        )
 
 
 @register("optuna")
@@ -189,12 +208,22 @@ class OptunaTPE:
         if self.objective is not None:
             space = {**space, "objective": self.objective}
         start = time.perf_counter()
-        study, best = search(problem.task, space, budget_sim_s=problem.budget_sim_s,
-                             payloads=list(problem.train_payloads), plant_options=problem.plant_options,
-                             sampler=self.sampler, seed=problem.seed, constrained=self.constrained)
-        return Tuned(gains=best, wall_s=time.perf_counter() - start, **study_cost(study),
-                     notes=f"Optuna {self.sampler}{'' if self.constrained else ' (unconstrained)'}, "
-                           f"{len(study.trials)} trials")
+        study, best = search(
+            problem.task,
+            space,
+            budget_sim_s=problem.budget_sim_s,
+            payloads=list(problem.train_payloads),
+            plant_options=problem.plant_options,
+            sampler=self.sampler,
+            seed=problem.seed,
+            constrained=self.constrained,
+        )
+        return Tuned(
+            gains=best,
+            wall_s=time.perf_counter() - start,
+            **study_cost(study),
+            notes=f"Optuna {self.sampler}{'' if self.constrained else ' (unconstrained)'}, {len(study.trials)} trials",
+        )
 
 
 @register("optuna-plain")
@@ -238,5 +267,10 @@ def study_cost(study) -> dict:
         if trial.state.name == "COMPLETE":  # the search's own score (an unsafe trial's carries its penalty)
             best = min(best, float(attrs.get("score", trial.value)))
         progress.append((sim, best))
-    return {"sim_s": sim, "evaluations": count, "unsafe_evaluations": unsafe, "bound_evaluations": broke,
-            "progress": progress}
+    return {
+        "sim_s": sim,
+        "evaluations": count,
+        "unsafe_evaluations": unsafe,
+        "bound_evaluations": broke,
+        "progress": progress,
+    }
