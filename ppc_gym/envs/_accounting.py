@@ -217,11 +217,13 @@ def links_in_doubt(m_addr, d_addr, qpos, qpos_adr, q, ref_q, ref_d, reach, geoms
 # gathered into three compiled calls around numpy's exp and log (numba's exp and log differ from
 # numpy's in the last bit on some values, so the action <-> gain maps keep numpy's).
 @njit(cache=True, nogil=True)
-def decide(action, qpos, qvel, qpos_adr, dof_adr, q_d, t, t_u, w1, log_low, log_span, x, exponent, alpha_dq, chi):
+def decide(action, qpos, qvel, qpos_adr, dof_adr, ref_q, ref_t, k, t_u, w1, log_low, log_span, x, exponent, alpha_dq,
+           chi):
     """The action's checks and the projection's inputs in one call: x, the action as float64 clipped
     into [-1, 1]; exponent = log_low + 0.5 (x + 1) log_span, each gain's log (GainSpace.to_gains
-    before its exp); alpha_dq and chi of the true state now (as `transformed`). Returns -1 when some
-    entry is not finite (x and the rest unset: the caller raises), 1 when some |entry| > 1, else 0."""
+    before its exp); alpha_dq and chi of the true state now against the reference's step k (as
+    `transformed`). Returns -1 when some entry is not finite (x and the rest unset: the caller
+    raises), 1 when some |entry| > 1, else 0."""
     clipped = 0
     for i in range(action.size):
         v = float(action[i])
@@ -232,9 +234,9 @@ def decide(action, qpos, qvel, qpos_adr, dof_adr, q_d, t, t_u, w1, log_low, log_
         x[i] = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
     for i in range(x.size):
         exponent[i] = log_low[i] + 0.5 * (x[i] + 1.0) * log_span[i]
-    al = _alpha(t, t_u)
-    for j in range(q_d.size):
-        chi[j] = _chi(al * (qpos[qpos_adr[j]] - q_d[j]), w1[j])[0]
+    al = _alpha(ref_t[k], t_u)
+    for j in range(w1.size):
+        chi[j] = _chi(al * (qpos[qpos_adr[j]] - ref_q[k, j]), w1[j])[0]
         alpha_dq[j] = al * qvel[dof_adr[j]]
     return clipped
 

@@ -362,6 +362,7 @@ class PPCTrackingEnv(gym.Env):
         self._phase_scale = max(self.reference.duration, 1e-12)
         self._fast_dtypes = (np.dtype(np.float64), np.dtype(np.float32))
         self._action_shape = (3 * n,)
+        self._last_step = self.loop.steps - 1  # the reference's last step (the observation's at the end)
 
     def _decide_fast(self, action):
         """_validated, _admissible and to_gains in two compiled calls and numpy's exp and log (the same
@@ -369,12 +370,11 @@ class PPCTrackingEnv(gym.Env):
         ndarray of shape (3n,), or not finite: the plain path then raises the error)."""
         if type(action) is not np.ndarray or action.shape != self._action_shape or action.dtype not in self._fast_dtypes:
             return None
-        k = min(self.loop.k, self.loop.steps - 1)
         (low, high, log_low, log_span), (x, exponent, alpha_dq, chi, held) = self._flat, self._scratch
         data = self.plant.data
-        code = self._kernels.decide(action, data.qpos, data.qvel, *self._adr, self.reference.q[k],
-                                    float(self.reference.t[k]), self.t_u, self.w1, log_low, log_span, x, exponent,
-                                    alpha_dq, chi)
+        code = self._kernels.decide(action, data.qpos, data.qvel, *self._adr, self.reference.q, self.reference.t,
+                                    min(self.loop.k, self._last_step), self.t_u, self.w1, log_low, log_span, x,
+                                    exponent, alpha_dq, chi)
         if code < 0:
             return None
         gains = np.exp(exponent)
@@ -397,7 +397,7 @@ class PPCTrackingEnv(gym.Env):
         s.count += k1 - k0
         obs = np.empty(7 * self.n + 2, dtype=np.float32)
         args = (loop.records("q"), loop.records("tau"), loop.records("saturated"), self.reference.q, self.reference.dq,
-                self.reference.t, k0, k1, min(k1, loop.steps - 1), self.w1, p.effort_limit, self.effort_weight,
+                self.reference.t, k0, k1, min(k1, self._last_step), self.w1, p.effort_limit, self.effort_weight,
                 self.t_u, s.sum_sq, s.max_ratio, s.saturated_steps, self._rates, s.count, p.data.qpos, p.data.qvel,
                 *self._adr, self._gain_array, self._gain_logs, self._flat[2], self._flat[3], self.speed_scale,
                 self._phase_scale, OBS_CLIP, obs, self._figures)
