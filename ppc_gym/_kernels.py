@@ -1,5 +1,6 @@
 """The numba kernels of `ppc_gym.compiled` (imported on first use: numba takes ~0.5 s to import,
 which a process that never runs the compiled loop should not pay)."""
+
 from __future__ import annotations
 
 import math
@@ -32,16 +33,36 @@ if not _load_libmujoco():
     raise ImportError("no libmujoco library next to the mujoco bindings")
 
 
+def drop_stale_cache(module_file: str) -> None:
+    """numba's on-disk cache of a module checks that module's source stamp only, not law.py's, whose
+    compiled functions its kernels inline: entries older than law.py are deleted, so an edit of the law
+    recompiles them (best effort: a cache folder that cannot be written is left as it is)."""
+    law_mtime = os.stat(_law_source.__file__).st_mtime
+    folder = os.path.join(os.path.dirname(module_file), "__pycache__")
+    stem = os.path.splitext(os.path.basename(module_file))[0] + "."
+    try:
+        names = [n for n in os.listdir(folder) if n.startswith(stem) and n.endswith((".nbi", ".nbc"))]
+        for name in names:
+            path = os.path.join(folder, name)
+            if os.stat(path).st_mtime < law_mtime:
+                os.remove(path)
+    except OSError:
+        pass
+
+
+drop_stale_cache(__file__)
+
 
 def _compile_law() -> dict:
     """numba.njit applied to the law's own functions (ppc_gym.control.law), each compiled in a namespace
-    where the law functions it calls are the compiled ones: one source for the Python and compiled loops.
-    (numba's cache checks only the source file of the function it loads: after editing law.py, delete
-    the __pycache__ entries of this module and of law.py.)"""
+    where the law functions it calls are the compiled ones: one source for the Python and compiled loops
+    (their cache entries are checked against law.py itself; this module's, by drop_stale_cache)."""
     namespace = dict(vars(_law_source))
     for name in _law_source.NUMBA_ORDER:
         source = getattr(_law_source, name)
-        namespace[name] = njit(cache=True, nogil=True)(FunctionType(source.__code__, namespace, name, source.__defaults__))
+        namespace[name] = njit(cache=True, nogil=True)(
+            FunctionType(source.__code__, namespace, name, source.__defaults__)
+        )
     return {name: namespace[name] for name in _law_source.NUMBA_ORDER}
 
 
@@ -77,12 +98,55 @@ def replay(m_addr, d_addr, ctrl, ctrl_adr, tau):
 
 
 @njit(cache=True, nogil=True)  # nogil: batches run one MjData per thread (ppc_gym.batch)
-def run_ppc(m_addr, d_addr, qpos, qvel, ctrl, qpos_adr, dof_adr, ctrl_adr,
-            ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom,
-            t_ref, qd_ref, k0, k1, w1, w2, a, c, t_u, effort_limit, torque_per_ctrl, substeps, command_delay, tau_prev,
-            q_noise, dq_noise, saturated_now,
-            rec_q, rec_dq, rec_tau, rec_tau_cmd, rec_sat, rec_viol, rec_contact, rec_l1, rec_l2,
-            check_events, t_judge, stop_on_bound, stop_on_domain, halt_limit, counts):
+def run_ppc(
+    m_addr,
+    d_addr,
+    qpos,
+    qvel,
+    ctrl,
+    qpos_adr,
+    dof_adr,
+    ctrl_adr,
+    ncon,
+    contact_ptr,
+    arena_addr,
+    arena,
+    stride,
+    geom_offset,
+    robot_geom,
+    t_ref,
+    qd_ref,
+    k0,
+    k1,
+    w1,
+    w2,
+    a,
+    c,
+    t_u,
+    effort_limit,
+    torque_per_ctrl,
+    substeps,
+    command_delay,
+    tau_prev,
+    q_noise,
+    dq_noise,
+    saturated_now,
+    rec_q,
+    rec_dq,
+    rec_tau,
+    rec_tau_cmd,
+    rec_sat,
+    rec_viol,
+    rec_contact,
+    rec_l1,
+    rec_l2,
+    check_events,
+    t_judge,
+    stop_on_bound,
+    stop_on_domain,
+    halt_limit,
+    counts,
+):
     """Control steps k0..k1-1 of the PPC closed loop (each `substeps` physics steps with the command
     held); returns (k, cause) with k the index after the last step run. With check_events, steps are judged as the env judges them (counts per
     cause: bound, domain, contact, halt) and the loop stops after the first terminating one."""

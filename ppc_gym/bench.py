@@ -12,6 +12,7 @@ Every figure of issue 10 as a ratio measured in this run, with its aim beside it
 
 Best of `--repeat` for the short figures; times vary with the machine's load, ratios much less.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -80,8 +81,11 @@ def closed_loop(task, repeat: int) -> dict:
             ctrl[adr] = row
             mujoco.mj_step(m, d)
 
-    best = _interleaved({"loop": lambda: run(fast), "bare_c": bare_c, "loop_py": lambda: run(slow),
-                         "bare_py": bare_py}, repeat, _single_thread_clock)
+    best = _interleaved(
+        {"loop": lambda: run(fast), "bare_c": bare_c, "loop_py": lambda: run(slow), "bare_py": bare_py},
+        repeat,
+        _single_thread_clock,
+    )
     return {"steps": len(tau), **best}
 
 
@@ -131,8 +135,14 @@ def batch_figures(task, n: int, seconds: float) -> dict:
 
     short = replace(task, duration_s=seconds)
     base = resolve_gains(task, "ppc")
-    gains = [replace(base, name=f"{base.name}_{i}", values={**base.values, "c": (np.asarray(base.values["c"], float)
-             * f).tolist()}) for i, f in enumerate(np.linspace(0.8, 1.2, n))]
+    gains = [
+        replace(
+            base,
+            name=f"{base.name}_{i}",
+            values={**base.values, "c": (np.asarray(base.values["c"], float) * f).tolist()},
+        )
+        for i, f in enumerate(np.linspace(0.8, 1.2, n))
+    ]
     evaluate_many(short, gains[:1], [0.0])  # plan and compile outside the timing
     steps = n * short.reference(1e-3).steps
     out = {"n": n, "steps": steps}
@@ -186,14 +196,19 @@ def vector_figures(env_id: str, n_envs: int, steps: int, repeat: int) -> dict:
     fns = [lambda: gym.make(f"ppc_gym:{env_id}", **kwargs) for _ in range(n_envs)]  # a subprocess imports ppc_gym
     probe = gym.make(env_id, **kwargs).unwrapped
     actions = np.tile(probe.gains_to_action(**probe.initial_gains), (n_envs, 1))
-    venvs = {"ppc_1": PPCVecEnv(fns, workers=1), "ppc_2": PPCVecEnv(fns, workers=2), "dummy": DummyVecEnv(fns),
-             "subproc": SubprocVecEnv(fns)}
+    venvs = {
+        "ppc_1": PPCVecEnv(fns, workers=1),
+        "ppc_2": PPCVecEnv(fns, workers=2),
+        "dummy": DummyVecEnv(fns),
+        "subproc": SubprocVecEnv(fns),
+    }
 
     def stepping(venv):
         def go():
             venv.reset()
             for _ in range(steps):
                 venv.step(actions)
+
         return go
 
     for venv in venvs.values():
@@ -202,8 +217,12 @@ def vector_figures(env_id: str, n_envs: int, steps: int, repeat: int) -> dict:
     for venv in venvs.values():
         venv.close()
     e = env_figures(env_id, steps * probe.dt, repeat, time.perf_counter)  # bare stepping of one env's steps, in C
-    return {"n_envs": n_envs, "steps": steps, "bare": e["bare_c"] * n_envs * steps * probe.frame_skip / e["steps"],
-            **best}
+    return {
+        "n_envs": n_envs,
+        "steps": steps,
+        "bare": e["bare_c"] * n_envs * steps * probe.frame_skip / e["steps"],
+        **best,
+    }
 
 
 def trial_figures(task, repeat: int) -> dict:
@@ -232,8 +251,9 @@ def bounds_figures(task, with_fcl: bool) -> dict:
     from ppc_gym.planning.planner import plan_reproducibly
 
     bounds_s = task.bounds
-    plan = plan_reproducibly(task.scene, task.joints, task.start, task.goal,
-                             task.planner.model_copy(update={"collision": "mujoco"}))
+    plan = plan_reproducibly(
+        task.scene, task.joints, task.start, task.goal, task.planner.model_copy(update={"collision": "mujoco"})
+    )
     cache_q, cache_d = plan.cache.arrays()
     reference = task.reference(1e-3)
     out = {}
@@ -254,16 +274,17 @@ def _plan_in_fresh_process(task, settings):
     from ppc_gym.planning.planner import plan_in_process
 
     with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
-        return pool.submit(plan_in_process, task.scene, task.joints, task.start, task.goal,
-                           settings).result()
+        return pool.submit(plan_in_process, task.scene, task.joints, task.start, task.goal, settings).result()
 
 
 def planning_figures(task, seeds: int, with_fcl: bool) -> dict:
     """Figure 6: RRTConnect planning times with MuJoCo validity over seeds (each in a fresh
     process, so that OMPL's seed holds), and FCL's for seed 0 with its path."""
     settings = task.planner.model_copy(update={"algorithm": "rrtconnect"})
-    mj = [_plan_in_fresh_process(task, settings.model_copy(update={"collision": "mujoco", "seed": s}))
-          for s in range(seeds)]
+    mj = [
+        _plan_in_fresh_process(task, settings.model_copy(update={"collision": "mujoco", "seed": s}))
+        for s in range(seeds)
+    ]
     out = {"mujoco": [p.planning_time_s for p in mj], "states": [len(p.cache) for p in mj]}
     if with_fcl:
         ref = _plan_in_fresh_process(task, settings.model_copy(update={"collision": "fcl", "seed": 0}))
@@ -282,8 +303,12 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=3, help="planning seeds (MuJoCo validity)")
     p.add_argument("--vec-envs", type=int, default=8, help="env copies of the vector-env figure")
     p.add_argument("--quick", action="store_true", help="skip the FCL references (bounds, planning)")
-    p.add_argument("--clock", choices=sorted(CLOCKS), default="cpu",
-                   help="clock of the one-thread figures 1 and 2 (default cpu: holds under load); the others use wall")
+    p.add_argument(
+        "--clock",
+        choices=sorted(CLOCKS),
+        default="cpu",
+        help="clock of the one-thread figures 1 and 2 (default cpu: holds under load); the others use wall",
+    )
     args = p.parse_args(argv)
     global _single_thread_clock
     _single_thread_clock = CLOCKS[args.clock]
@@ -294,31 +319,43 @@ def main(argv=None) -> int:
     us = 1e6 / r["steps"]
     print(f"1. closed loop, Case 1, {r['steps']} steps (best of {args.repeat}, {args.clock} time):")
     print(f"   bare mj_step in C {r['bare_c'] * us:5.1f} us/step, in a Python loop {r['bare_py'] * us:5.1f}")
-    print(f"   compiled loop     {r['loop'] * us:5.1f} us/step  {r['loop'] / r['bare_c']:5.2f}x bare in C"
-          "    (aim <= 1.1x)")
-    print(f"   Python loop       {r['loop_py'] * us:5.1f} us/step  {r['loop_py'] / r['bare_py']:5.2f}x bare in Python "
-          f"({r['loop_py'] / r['loop']:.1f}x the compiled loop)")
+    print(
+        f"   compiled loop     {r['loop'] * us:5.1f} us/step  {r['loop'] / r['bare_c']:5.2f}x bare in C"
+        "    (aim <= 1.1x)"
+    )
+    print(
+        f"   Python loop       {r['loop_py'] * us:5.1f} us/step  {r['loop_py'] / r['bare_py']:5.2f}x bare in Python "
+        f"({r['loop_py'] / r['loop']:.1f}x the compiled loop)"
+    )
 
     e = env_figures("BaxterFreeSinePPC-v0", 10.0, args.repeat)
     print(f"2. env, decision interval {e['decision_interval']} steps, {e['steps']} steps ({args.clock} time):")
     print(f"   env episode       {e['env'] / e['bare_c']:5.2f}x bare in C    (aim <= 1.3x)")
-    print(f"   compiled chunks   {e['chunks'] / e['bare_c']:5.2f}x bare in C"
-          "    (ClosedLoop.run_chunk per decision alone: the env's inner loop)")
+    print(
+        f"   compiled chunks   {e['chunks'] / e['bare_c']:5.2f}x bare in C"
+        "    (ClosedLoop.run_chunk per decision alone: the env's inner loop)"
+    )
 
     b = batch_figures(case1, args.batch, args.batch_seconds)
     one, two = b["steps"] / b[1], b["steps"] / b[2]
-    print(f"3. evaluate_many, N = {b['n']} gain sets x {args.batch_seconds:g} s: {one:,.0f} physics steps/s "
-          f"on 1 thread (aim >= 100k per core); 2 threads {two:,.0f}/s = {two / one:.2f}x of 1 "
-          "(aim >= 1.8x; cores shared)")
+    print(
+        f"3. evaluate_many, N = {b['n']} gain sets x {args.batch_seconds:g} s: {one:,.0f} physics steps/s "
+        f"on 1 thread (aim >= 100k per core); 2 threads {two:,.0f}/s = {two / one:.2f}x of 1 "
+        "(aim >= 1.8x; cores shared)"
+    )
 
     th = thread_figures(case1, 8, args.batch_seconds, args.repeat)
-    print(f"   compiled loops alone, {th['n']} runs x {args.batch_seconds:g} s: 1 thread {th['steps'] / th[1]:,.0f} "
-          f"physics steps/s, 2 threads {th[1] / th[2]:.2f}x of 1 (aim >= 1.8x); CPU s per wall s the process got: "
-          f"{th['cpu'][1]:.2f} on 1 thread, {th['cpu'][2]:.2f} on 2 (2.0 = two free cores)")
+    print(
+        f"   compiled loops alone, {th['n']} runs x {args.batch_seconds:g} s: 1 thread {th['steps'] / th[1]:,.0f} "
+        f"physics steps/s, 2 threads {th[1] / th[2]:.2f}x of 1 (aim >= 1.8x); CPU s per wall s the process got: "
+        f"{th['cpu'][1]:.2f} on 1 thread, {th['cpu'][2]:.2f} on 2 (2.0 = two free cores)"
+    )
 
     t = trial_figures(case1, args.repeat)
-    print(f"4. Case 1 trial (2 payloads x 10 s) through evaluate_many: {t['trial']:.3f} s (aim <= 0.25 s); "
-          f"the Python loop's two runs alone {t['python_loops']:.3f} s ({t['python_loops'] / t['trial']:.1f}x)")
+    print(
+        f"4. Case 1 trial (2 payloads x 10 s) through evaluate_many: {t['trial']:.3f} s (aim <= 0.25 s); "
+        f"the Python loop's two runs alone {t['python_loops']:.3f} s ({t['python_loops'] / t['trial']:.1f}x)"
+    )
 
     bf = bounds_figures(shelf, with_fcl)
     line = f"5. bound search + certificate, shelf: MuJoCo world {bf['mujoco'][0]:.3f} s (aim <= 0.4 s)"
@@ -328,18 +365,24 @@ def main(argv=None) -> int:
     print(line)
 
     pl = planning_figures(shelf, args.seeds, with_fcl)
-    line = (f"6. RRTConnect, shelf, MuJoCo validity: median {np.median(pl['mujoco']):.3f} s over {args.seeds} seeds "
-            f"(aim <= 0.2 s; states checked {pl['states']})")
+    line = (
+        f"6. RRTConnect, shelf, MuJoCo validity: median {np.median(pl['mujoco']):.3f} s over {args.seeds} seeds "
+        f"(aim <= 0.2 s; states checked {pl['states']})"
+    )
     if with_fcl:
-        line += (f"; FCL seed 0 {pl['fcl0']:.2f} s ({pl['fcl0'] / pl['mujoco'][0]:.0f}x of MuJoCo's), "
-                 f"same path: {pl['same_path']}")
+        line += (
+            f"; FCL seed 0 {pl['fcl0']:.2f} s ({pl['fcl0'] / pl['mujoco'][0]:.0f}x of MuJoCo's), "
+            f"same path: {pl['same_path']}"
+        )
     print(line)
 
     v = vector_figures("BaxterFreeSinePPC-v0", args.vec_envs, 100, max(2, args.repeat // 2))
-    print(f"7. vector env, {v['n_envs']} copies x {v['steps']} steps: PPCVecEnv {v['ppc_1'] / v['bare']:.2f}x bare in C "
-          f"on 1 thread, {v['ppc_2'] / v['bare']:.2f}x on 2; DummyVecEnv {v['dummy'] / v['bare']:.2f}x, "
-          f"SubprocVecEnv {v['subproc'] / v['bare']:.2f}x; PPCVecEnv (2 threads) is {v['dummy'] / v['ppc_2']:.2f}x as "
-          f"fast as DummyVecEnv, {v['subproc'] / v['ppc_2']:.2f}x as SubprocVecEnv")
+    print(
+        f"7. vector env, {v['n_envs']} copies x {v['steps']} steps: PPCVecEnv {v['ppc_1'] / v['bare']:.2f}x bare in C "
+        f"on 1 thread, {v['ppc_2'] / v['bare']:.2f}x on 2; DummyVecEnv {v['dummy'] / v['bare']:.2f}x, "
+        f"SubprocVecEnv {v['subproc'] / v['bare']:.2f}x; PPCVecEnv (2 threads) is {v['dummy'] / v['ppc_2']:.2f}x as "
+        f"fast as DummyVecEnv, {v['subproc'] / v['ppc_2']:.2f}x as SubprocVecEnv"
+    )
     return 0
 
 

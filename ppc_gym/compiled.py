@@ -20,6 +20,7 @@ loop around mj_step. A MuJoCo fatal error inside mj_step (mju_error, e.g. an exh
 which the Python bindings turn into mujoco.FatalError, cannot unwind through compiled frames and
 ends the process; the arm models here stay far from such limits.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -36,7 +37,8 @@ CAUSES = {NONE: None, BOUND: "bound", DOMAIN: "domain", CONTACT: "contact", HALT
 # count in the header (islands, constraints) at some step.
 _PROBE_XML = """<mujoco><worldbody><geom type="plane" size="5 5 .1"/>
 <body pos="-2 0 .11"><freejoint/><geom type="box" size=".1 .1 .1"/></body>{}</worldbody></mujoco>""".format(
-    "".join(f'<body pos="{i} 0 {0.12 + 0.05 * i}"><freejoint/><geom size=".1"/></body>' for i in range(4)))
+    "".join(f'<body pos="{i} 0 {0.12 + 0.05 * i}"><freejoint/><geom size=".1"/></body>' for i in range(4))
+)
 
 
 def _u64(address: int) -> int:
@@ -52,8 +54,9 @@ def _layout() -> dict | None:
     base = d._address
     header = d.energy.ctypes.data - base  # the info header ends after energy (qpos and co. follow)
     words = _view(ctypes.c_uint64, base, header // 8 + 1008)  # the header and 1000 pointer fields
-    qpos_field = [8 * int(i) for i in np.flatnonzero(words[:-1] == d.qpos.ctypes.data)
-                  if words[i + 1] == d.qvel.ctypes.data]
+    qpos_field = [
+        8 * int(i) for i in np.flatnonzero(words[:-1] == d.qpos.ctypes.data) if words[i + 1] == d.qvel.ctypes.data
+    ]
     if len(qpos_field) != 1:
         return None
     qpos_field = qpos_field[0]
@@ -69,7 +72,7 @@ def _layout() -> dict | None:
         if d.ncon:
             contact = d.contact.dist.ctypes.data  # dist is mjContact's first field
             if contact_field is None:
-                fields = np.flatnonzero(words[qpos_field // 8 + 1:] == contact)
+                fields = np.flatnonzero(words[qpos_field // 8 + 1 :] == contact)
                 if len(fields) != 1:
                     return None
                 contact_field = qpos_field + 8 * (int(fields[0]) + 1)
@@ -81,8 +84,13 @@ def _layout() -> dict | None:
     if contact_field is None or len(seen) < 4 or not ncon_candidates or len(ncon_candidates) != 1:
         return None
     geom = d.contact.geom
-    return {"ncon": 4 * ncon_candidates.pop(), "contact": contact_field, "arena": arena_field,
-            "contact_size": geom.strides[0], "geom_offset": geom.ctypes.data - d.contact.dist.ctypes.data}
+    return {
+        "ncon": 4 * ncon_candidates.pop(),
+        "contact": contact_field,
+        "arena": arena_field,
+        "contact_size": geom.strides[0],
+        "geom_offset": geom.ctypes.data - d.contact.dist.ctypes.data,
+    }
 
 
 def _view(ctype, address: int, count: int) -> np.ndarray:

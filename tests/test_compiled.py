@@ -173,3 +173,24 @@ def test_compiled_true_for_a_law_it_does_not_compile_is_an_error():
     with pytest.raises(ValueError, match="compiled=True needs the ProposedPPC law"):
         ClosedLoop(plant, pid, task.reference(plant.dt), compiled=True)
     assert ClosedLoop(plant, pid, task.reference(plant.dt)).compiled is False
+
+
+def test_kernel_cache_entries_older_than_the_law_are_dropped(tmp_path):
+    """A kernel inlining law.py must recompile after a law edit: numba would check the kernel's file only."""
+    import os
+
+    from ppc_gym._kernels import drop_stale_cache
+    from ppc_gym.control import law
+
+    module = tmp_path / "kernels.py"
+    module.write_text("")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    law_mtime = os.stat(law.__file__).st_mtime
+    stale, fresh, other = cache / "kernels.f-1.py311.nbi", cache / "kernels.f-1.py311.1.nbc", cache / "law.g-2.nbi"
+    for path, mtime in ((stale, law_mtime - 10), (fresh, law_mtime + 10), (other, law_mtime - 10)):
+        path.write_text("")
+        os.utime(path, (mtime, mtime))
+    drop_stale_cache(str(module))
+    assert not stale.exists() and fresh.exists() and other.exists()
+    drop_stale_cache(str(tmp_path / "absent" / "kernels.py"))  # no cache folder: nothing to do, no error

@@ -7,17 +7,21 @@ sums follow numpy's own orders (pairwise along a contiguous row, as `np.sum` and
 after row down a column, as `np.sum(axis=0)` does), and no fast-math. tests/test_env_speed.py holds
 the two paths equal. Imported on first use, as ppc_gym._kernels (numba's import costs ~0.5 s).
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit, types
 
-from ppc_gym._kernels import LAW  # the law's own functions (ppc_gym.control.law), compiled
+from ppc_gym._kernels import LAW, drop_stale_cache  # LAW: the law's own functions (ppc_gym.control.law), compiled
+
+drop_stale_cache(__file__)  # these kernels inline LAW
 
 _alpha, _chi, _lambda2 = LAW["alpha"], LAW["chi"], LAW["lambda2"]
 # libmujoco's, loaded by _kernels; fromto (the last argument) NULL: only the distance
 _mj_geom_distance = types.ExternalFunction(
-    "mj_geomDistance", types.float64(types.intp, types.intp, types.intc, types.intc, types.float64, types.intp))
+    "mj_geomDistance", types.float64(types.intp, types.intp, types.intc, types.intc, types.float64, types.intp)
+)
 _mj_kinematics = types.ExternalFunction("mj_kinematics", types.void(types.intp, types.intp))
 
 _BLOCK = 128  # numpy's PW_BLOCKSIZE: below it, 8 partial sums; above it, halves
@@ -87,8 +91,9 @@ def pairwise_sum(a, start, n):
 
 
 @njit(cache=True, nogil=True)
-def account(q, tau, saturated, q_d, t, k0, k1, w1, effort_limit, effort_weight, t_u,
-            sum_sq, max_ratio, saturated_steps, rates):
+def account(
+    q, tau, saturated, q_d, t, k0, k1, w1, effort_limit, effort_weight, t_u, sum_sq, max_ratio, saturated_steps, rates
+):
     """Physics steps k0..k1-1 of the records: returns (sum of the cost rates, any joint saturated);
     adds to sum_sq (e^2 per joint), saturated_steps, and raises max_ratio (|e|/w1 for t >= t_u) in
     place. rates: scratch of at least k1 - k0 entries."""
@@ -170,8 +175,29 @@ def links_within(m_addr, d_addr, pair_link, geom1, geom2, ask, floor, near):
 
 
 @njit(cache=True, nogil=True)
-def links_in_doubt(m_addr, d_addr, qpos, qpos_adr, q, ref_q, ref_d, reach, geoms, xpos, xmat, ref_x, ref_r, rbound,
-                   pair_link, geom1, geom2, floor, mj_floor, ask, near):
+def links_in_doubt(
+    m_addr,
+    d_addr,
+    qpos,
+    qpos_adr,
+    q,
+    ref_q,
+    ref_d,
+    reach,
+    geoms,
+    xpos,
+    xmat,
+    ref_x,
+    ref_r,
+    rbound,
+    pair_link,
+    geom1,
+    geom2,
+    floor,
+    mj_floor,
+    ask,
+    near,
+):
     """Clearance.running_min's skip test in one call: ask[i] stays True for the links FCL must be
     asked about. Link i is skipped when ref_d[i] less reach[i] . |q - ref_q[i]| stays above floor,
     else when ref_d[i] less the motion of its points since (forward kinematics of q: |dc| +
@@ -217,8 +243,9 @@ def links_in_doubt(m_addr, d_addr, qpos, qpos_adr, q, ref_q, ref_d, reach, geoms
 # gathered into three compiled calls around numpy's exp and log (numba's exp and log differ from
 # numpy's in the last bit on some values, so the action <-> gain maps keep numpy's).
 @njit(cache=True, nogil=True)
-def decide(action, qpos, qvel, qpos_adr, dof_adr, ref_q, ref_t, k, t_u, w1, log_low, log_span, x, exponent, alpha_dq,
-           chi):
+def decide(
+    action, qpos, qvel, qpos_adr, dof_adr, ref_q, ref_t, k, t_u, w1, log_low, log_span, x, exponent, alpha_dq, chi
+):
     """The action's checks and the projection's inputs in one call: x, the action as float64 clipped
     into [-1, 1]; exponent = log_low + 0.5 (x + 1) log_span, each gain's log (GainSpace.to_gains
     before its exp); alpha_dq and chi of the true state now against the reference's step k (as
@@ -259,16 +286,61 @@ def inadmissible(gains, alpha_dq, chi, margin, low, high, held, changed):
 
 
 @njit(cache=True, nogil=True)
-def finish(q, tau, saturated, q_d, dq_d, t, k0, k1, k, w1, effort_limit, effort_weight, t_u, sum_sq, max_ratio,
-           saturated_steps, rates, count, qpos, qvel, qpos_adr, dof_adr, gains, gain_logs, log_low, log_span, speed,
-           duration, limit, obs, figures):
+def finish(
+    q,
+    tau,
+    saturated,
+    q_d,
+    dq_d,
+    t,
+    k0,
+    k1,
+    k,
+    w1,
+    effort_limit,
+    effort_weight,
+    t_u,
+    sum_sq,
+    max_ratio,
+    saturated_steps,
+    rates,
+    count,
+    qpos,
+    qvel,
+    qpos_adr,
+    dof_adr,
+    gains,
+    gain_logs,
+    log_low,
+    log_span,
+    speed,
+    duration,
+    limit,
+    obs,
+    figures,
+):
     """After a decision's physics steps: `account` of steps k0..k1-1, the observation at step k into
     obs (`transformed` and `observation`, the gain coordinates from gain_logs = log of the gains held
     in range, as GainSpace.to_action), and figures[0] = RMSTE, figures[1] = saturated fraction over
     `count` steps (RunningFigures.rmste, saturation_fraction). Returns (sum of the cost rates, any
     joint saturated, every entry of obs finite)."""
-    total, any_saturated = account(q, tau, saturated, q_d, t, k0, k1, w1, effort_limit, effort_weight, t_u,
-                                   sum_sq, max_ratio, saturated_steps, rates)
+    total, any_saturated = account(
+        q,
+        tau,
+        saturated,
+        q_d,
+        t,
+        k0,
+        k1,
+        w1,
+        effort_limit,
+        effort_weight,
+        t_u,
+        sum_sq,
+        max_ratio,
+        saturated_steps,
+        rates,
+    )
     n = w1.size
     q_now, dq_now = np.empty(n), np.empty(n)
     for j in range(n):
@@ -278,8 +350,9 @@ def finish(q, tau, saturated, q_d, dq_d, t, k0, k1, k, w1, effort_limit, effort_
     coords = np.empty(3 * n)
     for i in range(3 * n):
         coords[i] = _clipped(2.0 * (gain_logs[i] - log_low[i]) / log_span[i] - 1.0, 1.0)
-    observation(q_now, dq_now, q_d[k], dq_d[k], w1, gains[2 * n:], lambda2, speed, coords, t[k] / duration, al,
-                limit, obs)
+    observation(
+        q_now, dq_now, q_d[k], dq_d[k], w1, gains[2 * n :], lambda2, speed, coords, t[k] / duration, al, limit, obs
+    )
     finite = True
     for i in range(obs.size):
         finite = finite and np.isfinite(obs[i])
@@ -290,20 +363,102 @@ def finish(q, tau, saturated, q_d, dq_d, t, k0, k1, k, w1, effort_limit, effort_
 
 
 @njit(cache=True, nogil=True)
-def finish_and_skip(q, tau, saturated, q_d, dq_d, t, k0, k1, k, w1, effort_limit, effort_weight, t_u, sum_sq,
-                    max_ratio, saturated_steps, rates, count, qpos, qvel, qpos_adr, dof_adr, gains, gain_logs, log_low,
-                    log_span, speed, duration, limit, obs, figures, skip, floor, mj_floor):
+def finish_and_skip(
+    q,
+    tau,
+    saturated,
+    q_d,
+    dq_d,
+    t,
+    k0,
+    k1,
+    k,
+    w1,
+    effort_limit,
+    effort_weight,
+    t_u,
+    sum_sq,
+    max_ratio,
+    saturated_steps,
+    rates,
+    count,
+    qpos,
+    qvel,
+    qpos_adr,
+    dof_adr,
+    gains,
+    gain_logs,
+    log_low,
+    log_span,
+    speed,
+    duration,
+    limit,
+    obs,
+    figures,
+    skip,
+    floor,
+    mj_floor,
+):
     """`finish`, then Clearance.running_min's skip test (`links_in_doubt`) on the plant's configuration
     with skip = Clearance.compiled_skip's arguments: one call less a decision. Returns finish's three
     values and whether some link is in doubt (skip's ask marks them)."""
-    total, any_saturated, finite = finish(q, tau, saturated, q_d, dq_d, t, k0, k1, k, w1, effort_limit, effort_weight,
-                                          t_u, sum_sq, max_ratio, saturated_steps, rates, count, qpos, qvel, qpos_adr,
-                                          dof_adr, gains, gain_logs, log_low, log_span, speed, duration, limit, obs,
-                                          figures)
+    total, any_saturated, finite = finish(
+        q,
+        tau,
+        saturated,
+        q_d,
+        dq_d,
+        t,
+        k0,
+        k1,
+        k,
+        w1,
+        effort_limit,
+        effort_weight,
+        t_u,
+        sum_sq,
+        max_ratio,
+        saturated_steps,
+        rates,
+        count,
+        qpos,
+        qvel,
+        qpos_adr,
+        dof_adr,
+        gains,
+        gain_logs,
+        log_low,
+        log_span,
+        speed,
+        duration,
+        limit,
+        obs,
+        figures,
+    )
     q_now = np.empty(qpos_adr.size)
     for j in range(qpos_adr.size):
         q_now[j] = qpos[qpos_adr[j]]
-    doubt = links_in_doubt(skip[0], skip[1], skip[2], skip[3], q_now, skip[4], skip[5], skip[6], skip[7], skip[8],
-                           skip[9], skip[10], skip[11], skip[12], skip[13], skip[14], skip[15], floor, mj_floor,
-                           skip[16], skip[17])
+    doubt = links_in_doubt(
+        skip[0],
+        skip[1],
+        skip[2],
+        skip[3],
+        q_now,
+        skip[4],
+        skip[5],
+        skip[6],
+        skip[7],
+        skip[8],
+        skip[9],
+        skip[10],
+        skip[11],
+        skip[12],
+        skip[13],
+        skip[14],
+        skip[15],
+        floor,
+        mj_floor,
+        skip[16],
+        skip[17],
+    )
     return total, any_saturated, finite, doubt

@@ -1,5 +1,6 @@
 """The action space of the PPC envs: normalised actions <-> the law's gains (a, c, w2), and the
 projection of gains that would put the law outside its domain at once."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,8 +35,9 @@ class GainSpace:
     def __init__(self, n: int, a_range=None, c_range=None, w2_range=None):
         self.n = int(n)
         given = {"a": a_range, "c": c_range, "w2": w2_range}
-        self.ranges = {g: _range(DEFAULT_RANGES[g] if given[g] is None else given[g], self.n, f"{g}_range")
-                       for g in GAINS}
+        self.ranges = {
+            g: _range(DEFAULT_RANGES[g] if given[g] is None else given[g], self.n, f"{g}_range") for g in GAINS
+        }
         self._log_low = {g: np.log(r[:, 0]) for g, r in self.ranges.items()}
         self._log_span = {g: np.log(r[:, 1]) - np.log(r[:, 0]) for g, r in self.ranges.items()}
 
@@ -62,9 +64,15 @@ class GainSpace:
     def _stacked(self) -> tuple[np.ndarray, ...]:
         """(low, high, log low, log span), each (3, n) in the order of GAINS."""
         if getattr(self, "_stacked_cache", None) is None:
-            self._stacked_cache = tuple(np.stack([column[g] for g in GAINS]) for column in (
-                {g: r[:, 0] for g, r in self.ranges.items()}, {g: r[:, 1] for g, r in self.ranges.items()},
-                self._log_low, self._log_span))
+            self._stacked_cache = tuple(
+                np.stack([column[g] for g in GAINS])
+                for column in (
+                    {g: r[:, 0] for g, r in self.ranges.items()},
+                    {g: r[:, 1] for g, r in self.ranges.items()},
+                    self._log_low,
+                    self._log_span,
+                )
+            )
         return self._stacked_cache
 
     def value(self, g: str, x) -> np.ndarray:
@@ -74,7 +82,9 @@ class GainSpace:
     def _coord(self, g: str, value) -> np.ndarray:
         return np.clip(2.0 * (np.log(value) - self._log_low[g]) / self._log_span[g] - 1.0, -1.0, 1.0)
 
-    def project(self, x: np.ndarray, alpha_dq: np.ndarray, chi: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    def project(
+        self, x: np.ndarray, alpha_dq: np.ndarray, chi: np.ndarray, margin: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Nearest action (Euclidean, in action coordinates) whose gains keep the law inside its domain.
 
         The new gains take effect at a state where lambda2_j = alpha dq_j + a_j chi_j; the action is

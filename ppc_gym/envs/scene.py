@@ -1,4 +1,5 @@
 """What the env needs from the scene besides the plant: arm-to-scene clearance and a renderer."""
+
 from __future__ import annotations
 
 import warnings
@@ -65,10 +66,29 @@ class Clearance:
         elif self._pairs is not None:  # the three skip tests in one compiled call
             kernels, pair_link, geom1, geom2, near, ask, qpos_adr = self._pairs
             d, m = world.data, world.model
-            if not kernels.links_in_doubt(m._address, d._address, d.qpos, qpos_adr, q,
-                                          self._ref_q, self._ref_d, self._reach, world.link_geoms, d.geom_xpos,
-                                          d.geom_xmat, self._ref_x, self._ref_r, m.geom_rbound, pair_link, geom1,
-                                          geom2, current + SKIP_MARGIN_M, current + MUJOCO_MARGIN_M, ask, near):
+            if not kernels.links_in_doubt(
+                m._address,
+                d._address,
+                d.qpos,
+                qpos_adr,
+                q,
+                self._ref_q,
+                self._ref_d,
+                self._reach,
+                world.link_geoms,
+                d.geom_xpos,
+                d.geom_xmat,
+                self._ref_x,
+                self._ref_r,
+                m.geom_rbound,
+                pair_link,
+                geom1,
+                geom2,
+                current + SKIP_MARGIN_M,
+                current + MUJOCO_MARGIN_M,
+                ask,
+                near,
+            ):
                 return current
         else:  # the two motion bounds in numpy (where numba is missing)
             floor = current + SKIP_MARGIN_M  # "not above" rather than "below": NaN asks FCL (which rejects it)
@@ -91,9 +111,26 @@ class Clearance:
             kernels, pair_link, geom1, geom2, near, ask, qpos_adr = self._pairs
             world = self.world
             d, m = world.data, world.model
-            self._skip_args = (m._address, d._address, d.qpos, qpos_adr, self._ref_q, self._ref_d, self._reach,
-                               world.link_geoms, d.geom_xpos, d.geom_xmat, self._ref_x, self._ref_r, m.geom_rbound,
-                               pair_link, geom1, geom2, ask, near)
+            self._skip_args = (
+                m._address,
+                d._address,
+                d.qpos,
+                qpos_adr,
+                self._ref_q,
+                self._ref_d,
+                self._reach,
+                world.link_geoms,
+                d.geom_xpos,
+                d.geom_xmat,
+                self._ref_x,
+                self._ref_r,
+                m.geom_rbound,
+                pair_link,
+                geom1,
+                geom2,
+                ask,
+                near,
+            )
         return self._skip_args, current + SKIP_MARGIN_M, current + MUJOCO_MARGIN_M
 
     def asked_min(self, current: float | None, ask: np.ndarray) -> float:
@@ -162,9 +199,15 @@ def _mujoco_pairs(world):
     if not rows:
         return None
     pair_link, geom1, geom2 = (np.array(column) for column in zip(*rows))
-    return (_accounting, pair_link.astype(np.int64), geom1.astype(np.int32), geom2.astype(np.int32),
-            np.zeros(len(world.links), dtype=bool), np.zeros(len(world.links), dtype=bool),
-            world.qpos_adr.astype(np.int64))
+    return (
+        _accounting,
+        pair_link.astype(np.int64),
+        geom1.astype(np.int32),
+        geom2.astype(np.int32),
+        np.zeros(len(world.links), dtype=bool),
+        np.zeros(len(world.links), dtype=bool),
+        world.qpos_adr.astype(np.int64),
+    )
 
 
 def _reach_bounds(world) -> np.ndarray | None:

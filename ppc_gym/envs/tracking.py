@@ -1,4 +1,5 @@
 """PPCTrackingEnv: safe trajectory tracking in which the proposed PPC law is the inner loop."""
+
 from __future__ import annotations
 
 import os
@@ -128,17 +129,45 @@ class PPCTrackingEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
 
-    def __init__(self, task: str | Task | None = None, *, model_xml=None, joints=None, reference=None, w1=None,
-                 gravity_compensation: bool = True, plant_options: PlantOptions | None = None,
-                 decision_interval: int = 50, decision: str = "step", a_range=None, c_range=None, w2_range=None,
-                 t_u: float | None = None, initial_gains: dict | None = None, payload_kg: float | None = None,
-                 payload_range=None, duration_s: float | None = None, speed_limit=None,
-                 effort_weight: float = 0.01, violation_penalty: float = 100.0, domain_margin: float = 0.9,
-                 terminate_on_domain_violation: bool = True, terminate_on_bound: bool = True, halt_limit=None, record_trace: bool = False,
-                 render_mode: str | None = None, width: int = 640, height: int = 480):
-        _check_kwarg_types(plant_options, gravity_compensation=gravity_compensation, record_trace=record_trace,
-                           terminate_on_domain_violation=terminate_on_domain_violation,
-                           terminate_on_bound=terminate_on_bound)
+    def __init__(
+        self,
+        task: str | Task | None = None,
+        *,
+        model_xml=None,
+        joints=None,
+        reference=None,
+        w1=None,
+        gravity_compensation: bool = True,
+        plant_options: PlantOptions | None = None,
+        decision_interval: int = 50,
+        decision: str = "step",
+        a_range=None,
+        c_range=None,
+        w2_range=None,
+        t_u: float | None = None,
+        initial_gains: dict | None = None,
+        payload_kg: float | None = None,
+        payload_range=None,
+        duration_s: float | None = None,
+        speed_limit=None,
+        effort_weight: float = 0.01,
+        violation_penalty: float = 100.0,
+        domain_margin: float = 0.9,
+        terminate_on_domain_violation: bool = True,
+        terminate_on_bound: bool = True,
+        halt_limit=None,
+        record_trace: bool = False,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+    ):
+        _check_kwarg_types(
+            plant_options,
+            gravity_compensation=gravity_compensation,
+            record_trace=record_trace,
+            terminate_on_domain_violation=terminate_on_domain_violation,
+            terminate_on_bound=terminate_on_bound,
+        )
         self.task = _resolve_task(task, model_xml, joints, reference, w1, speed_limit)
         options = plant_options or PlantOptions()
         if gravity_compensation != options.gravity_compensation:
@@ -147,17 +176,21 @@ class PPCTrackingEnv(gym.Env):
         self.reference = _cut(self.task.reference(self.plant.dt), duration_s)
         self.w1 = np.asarray(self.task.w1(self.plant.dt), dtype=float)
         n = self.n = self.plant.n
-        self._check_settings(decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode,
-                             width, height)
+        self._check_settings(
+            decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode, width, height
+        )
         self.decision_interval, self.decision = int(decision_interval), decision
         # a task with a gain set (Baxter's) keeps it and DEFAULT_RANGES; any other arm gets gains fitted to it
         fitted = None if "ppc" in self.task.gains else arm_gains(self.plant, self.w1, self.reference.q[0])
         given = {"a": a_range, "c": c_range, "w2": w2_range}
-        ranges = given if fitted is None else {g: arm_ranges(fitted)[g] if given[g] is None else given[g] for g in GAINS}
+        ranges = (
+            given if fitted is None else {g: arm_ranges(fitted)[g] if given[g] is None else given[g] for g in GAINS}
+        )
         self.gain_space = GainSpace(n, ranges["a"], ranges["c"], ranges["w2"])
         defaults = _task_gains(self.task) if fitted is None else dict(fitted)
-        self.t_u = number(t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U), "t_u (s)", low=0.0,
-                          low_open=True)
+        self.t_u = number(
+            t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U), "t_u (s)", low=0.0, low_open=True
+        )
         self.initial_gains = self._initial_gains(initial_gains or defaults)
         self.law = ProposedPPC(w1=self.w1, t_u=self.t_u, **self.initial_gains)
         self.loop = ClosedLoop(self.plant, self.law, self.reference, record_lambda=record_trace)
@@ -167,8 +200,11 @@ class PPCTrackingEnv(gym.Env):
         self.domain_margin = float(domain_margin)
         self.terminate_on_domain_violation = bool(terminate_on_domain_violation)
         self.terminate_on_bound = bool(terminate_on_bound)
-        self.halt_limit = None if halt_limit is None else vector(halt_limit, "halt_limit (rad)", n, low=0.0,
-                                                                 low_open=True, broadcast=True)
+        self.halt_limit = (
+            None
+            if halt_limit is None
+            else vector(halt_limit, "halt_limit (rad)", n, low=0.0, low_open=True, broadcast=True)
+        )
         self.record_trace = bool(record_trace)
         self.clearance = Clearance(self.plant, self.task.scene or self.task.model)
         self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
@@ -184,13 +220,18 @@ class PPCTrackingEnv(gym.Env):
         self._gain_logs = None  # fast path: log of the gains held in range (GainSpace.to_action's), per decision
         if self.fast:
             self._fast_constants()
-        self._events = EventRule(t_u=self.t_u, stop_on_bound=self.terminate_on_bound,
-                                 stop_on_domain=self.terminate_on_domain_violation, halt_limit=self.halt_limit)
+        self._events = EventRule(
+            t_u=self.t_u,
+            stop_on_bound=self.terminate_on_bound,
+            stop_on_domain=self.terminate_on_domain_violation,
+            halt_limit=self.halt_limit,
+        )
 
     # ----- settings -------------------------------------------------------------------------------
     @staticmethod
-    def _check_settings(decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode,
-                        width=640, height=480):
+    def _check_settings(
+        decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode, width=640, height=480
+    ):
         for name, value in (("decision_interval", decision_interval), ("width", width), ("height", height)):
             if number(value, name, low=1) != int(value):
                 raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
@@ -202,11 +243,16 @@ class PPCTrackingEnv(gym.Env):
         number(violation_penalty, "violation_penalty", 0.0, 1e9)
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
-        if render_mode == "human" and sys.platform.startswith("linux") and not (
-                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        if (
+            render_mode == "human"
+            and sys.platform.startswith("linux")
+            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        ):
             # MuJoCo's viewer would end the process (GLFW) on a headless machine
-            raise ValueError("render_mode='human' needs a display, and DISPLAY is not set on this machine; "
-                             "use render_mode='rgb_array' for frames without one")
+            raise ValueError(
+                "render_mode='human' needs a display, and DISPLAY is not set on this machine; "
+                "use render_mode='rgb_array' for frames without one"
+            )
 
     def _initial_gains(self, gains: dict) -> dict[str, np.ndarray]:
         """Gains in effect before the first action (shown in the first observation), within range."""
@@ -214,8 +260,14 @@ class PPCTrackingEnv(gym.Env):
         if missing:
             raise ValueError(f"initial_gains needs {list(GAINS)}, missing {missing}")
         space = self.gain_space
-        return {g: np.clip(vector(gains[g], f"initial_gains[{g!r}]", self.n, low=0.0, low_open=True, broadcast=True),
-                           space.ranges[g][:, 0], space.ranges[g][:, 1]) for g in GAINS}
+        return {
+            g: np.clip(
+                vector(gains[g], f"initial_gains[{g!r}]", self.n, low=0.0, low_open=True, broadcast=True),
+                space.ranges[g][:, 0],
+                space.ranges[g][:, 1],
+            )
+            for g in GAINS
+        }
 
     # ----- MuJoCo-env conventions (as gymnasium.envs.mujoco.MujocoEnv) ----------------------------
     @property
@@ -328,15 +380,19 @@ class PPCTrackingEnv(gym.Env):
         raw = np.asarray(action) if isinstance(action, (np.ndarray, list, tuple)) else None
         if raw is None or raw.dtype.kind not in "iuf":  # strings, complex, bool, objects: never converted
             kind = type(action).__name__ if raw is None else f"{type(action).__name__} of dtype {raw.dtype}"
-            raise ValueError(f"action must be a real array of shape ({3 * self.n},) (a, c, w2 per joint), "
-                             f"got a {kind}: {np.array2string(np.asarray(action, dtype=object), threshold=12)}")
+            raise ValueError(
+                f"action must be a real array of shape ({3 * self.n},) (a, c, w2 per joint), "
+                f"got a {kind}: {np.array2string(np.asarray(action, dtype=object), threshold=12)}"
+            )
         x = raw.astype(float)
         if x.shape != (3 * self.n,):
             raise ValueError(f"action must have shape ({3 * self.n},) (a, c, w2 per joint), got {x.shape}")
         if not np.isfinite(x).all():
             bad = np.flatnonzero(~np.isfinite(x))
-            raise ValueError(f"action entries {bad.tolist()} are not finite ({x[bad].tolist()}); "
-                             "actions must be finite numbers (values outside [-1, 1] are clipped)")
+            raise ValueError(
+                f"action entries {bad.tolist()} are not finite ({x[bad].tolist()}); "
+                "actions must be finite numbers (values outside [-1, 1] are clipped)"
+            )
         clipped = bool((np.abs(x) > 1.0).any())
         return np.clip(x, -1.0, 1.0), clipped
 
@@ -355,9 +411,17 @@ class PPCTrackingEnv(gym.Env):
         """What _decide_fast and _finish_fast pass to the compiled calls, made once: the gain space's
         (3, n) columns flat, the state's addresses, scratch arrays."""
         n, p = self.n, self.plant
-        self._flat = tuple(np.ascontiguousarray(c).reshape(-1) for c in self.gain_space._stacked)  # low, high, log low, log span
+        self._flat = tuple(
+            np.ascontiguousarray(c).reshape(-1) for c in self.gain_space._stacked
+        )  # low, high, log low, log span
         self._adr = p.qpos_adr.astype(np.int64), p.dof_adr.astype(np.int64)
-        self._scratch = np.empty(3 * n), np.empty(3 * n), np.empty(n), np.empty(n), np.empty(3 * n)  # x, exponent, alpha dq, chi, held
+        self._scratch = (
+            np.empty(3 * n),
+            np.empty(3 * n),
+            np.empty(n),
+            np.empty(n),
+            np.empty(3 * n),
+        )  # x, exponent, alpha dq, chi, held
         self._figures = np.empty((2, n))  # RMSTE and saturated fraction of the episode so far
         self._phase_scale = max(self.reference.duration, 1e-12)
         self._fast_dtypes = (np.dtype(np.float64), np.dtype(np.float32))
@@ -368,13 +432,31 @@ class PPCTrackingEnv(gym.Env):
         """_validated, _admissible and to_gains in two compiled calls and numpy's exp and log (the same
         numbers): (clipped, projected, gains), or None for an action it does not take (not a float
         ndarray of shape (3n,), or not finite: the plain path then raises the error)."""
-        if type(action) is not np.ndarray or action.shape != self._action_shape or action.dtype not in self._fast_dtypes:
+        if (
+            type(action) is not np.ndarray
+            or action.shape != self._action_shape
+            or action.dtype not in self._fast_dtypes
+        ):
             return None
         (low, high, log_low, log_span), (x, exponent, alpha_dq, chi, held) = self._flat, self._scratch
         data = self.plant.data
-        code = self._kernels.decide(action, data.qpos, data.qvel, *self._adr, self.reference.q, self.reference.t,
-                                    min(self.loop.k, self._last_step), self.t_u, self.w1, log_low, log_span, x,
-                                    exponent, alpha_dq, chi)
+        code = self._kernels.decide(
+            action,
+            data.qpos,
+            data.qvel,
+            *self._adr,
+            self.reference.q,
+            self.reference.t,
+            min(self.loop.k, self._last_step),
+            self.t_u,
+            self.w1,
+            log_low,
+            log_span,
+            x,
+            exponent,
+            alpha_dq,
+            chi,
+        )
         if code < 0:
             return None
         gains = np.exp(exponent)
@@ -385,7 +467,7 @@ class PPCTrackingEnv(gym.Env):
             held = np.clip(gains, low, high)
         self._gain_logs = np.log(held)
         n = self.n
-        self._gains = {"a": gains[:n], "c": gains[n:2 * n], "w2": gains[2 * n:]}
+        self._gains = {"a": gains[:n], "c": gains[n : 2 * n], "w2": gains[2 * n :]}
         self._gain_array = gains
         return code == 1, projected, self._gains
 
@@ -396,11 +478,38 @@ class PPCTrackingEnv(gym.Env):
         k1 = loop.k
         s.count += k1 - k0
         obs = np.empty(7 * self.n + 2, dtype=np.float32)
-        args = (loop.records("q"), loop.records("tau"), loop.records("saturated"), self.reference.q, self.reference.dq,
-                self.reference.t, k0, k1, min(k1, self._last_step), self.w1, p.effort_limit, self.effort_weight,
-                self.t_u, s.sum_sq, s.max_ratio, s.saturated_steps, self._rates, s.count, p.data.qpos, p.data.qvel,
-                *self._adr, self._gain_array, self._gain_logs, self._flat[2], self._flat[3], self.speed_scale,
-                self._phase_scale, OBS_CLIP, obs, self._figures)
+        args = (
+            loop.records("q"),
+            loop.records("tau"),
+            loop.records("saturated"),
+            self.reference.q,
+            self.reference.dq,
+            self.reference.t,
+            k0,
+            k1,
+            min(k1, self._last_step),
+            self.w1,
+            p.effort_limit,
+            self.effort_weight,
+            self.t_u,
+            s.sum_sq,
+            s.max_ratio,
+            s.saturated_steps,
+            self._rates,
+            s.count,
+            p.data.qpos,
+            p.data.qvel,
+            *self._adr,
+            self._gain_array,
+            self._gain_logs,
+            self._flat[2],
+            self._flat[3],
+            self.speed_scale,
+            self._phase_scale,
+            OBS_CLIP,
+            obs,
+            self._figures,
+        )
         skip = self.clearance.compiled_skip(s.min_clearance)
         if skip is None:
             total, saturated, finite = self._kernels.finish(*args)
@@ -428,9 +537,22 @@ class PPCTrackingEnv(gym.Env):
             return self._account_numpy(k0, cause)
         k1, s, loop = self.loop.k, self._stats, self.loop
         total, saturated = self._kernels.account(
-            loop.records("q"), loop.records("tau"), loop.records("saturated"), self.reference.q, self.reference.t,
-            k0, k1, self.w1, self.plant.effort_limit, self.effort_weight, self.t_u,
-            s.sum_sq, s.max_ratio, s.saturated_steps, self._rates)
+            loop.records("q"),
+            loop.records("tau"),
+            loop.records("saturated"),
+            self.reference.q,
+            self.reference.t,
+            k0,
+            k1,
+            self.w1,
+            self.plant.effort_limit,
+            self.effort_weight,
+            self.t_u,
+            s.sum_sq,
+            s.max_ratio,
+            s.saturated_steps,
+            self._rates,
+        )
         s.count += k1 - k0
         s.saturated_last = bool(saturated)
         s.min_clearance = self.clearance.running_min(s.min_clearance)
@@ -463,8 +585,18 @@ class PPCTrackingEnv(gym.Env):
         k = min(self.loop.k, self.loop.steps - 1)
         q, dq = self._state()
         alpha_dq, chi, lambda2 = np.empty(self.n), np.empty(self.n), np.empty(self.n)
-        al = self._kernels.transformed(q, dq, self.reference.q[k], self.w1, self.law.a, float(self.reference.t[k]),
-                                       self.t_u, alpha_dq, chi, lambda2)
+        al = self._kernels.transformed(
+            q,
+            dq,
+            self.reference.q[k],
+            self.w1,
+            self.law.a,
+            float(self.reference.t[k]),
+            self.t_u,
+            alpha_dq,
+            chi,
+            lambda2,
+        )
         return al, alpha_dq, chi, lambda2
 
     def _observation(self) -> np.ndarray:
@@ -476,10 +608,21 @@ class PPCTrackingEnv(gym.Env):
         al, _, _, lambda2 = self._transformed()
         p = self.plant
         obs = np.empty(7 * self.n + 2, dtype=np.float32)
-        self._kernels.observation(p.data.qpos[p.qpos_adr], p.data.qvel[p.dof_adr], self.reference.q[k],
-                                  self.reference.dq[k], self.w1, self.law.w2, lambda2, self.speed_scale,
-                                  self.gain_space.to_action(self._gains), t / max(self.reference.duration, 1e-12),
-                                  al, OBS_CLIP, obs)
+        self._kernels.observation(
+            p.data.qpos[p.qpos_adr],
+            p.data.qvel[p.dof_adr],
+            self.reference.q[k],
+            self.reference.dq[k],
+            self.w1,
+            self.law.w2,
+            lambda2,
+            self.speed_scale,
+            self.gain_space.to_action(self._gains),
+            t / max(self.reference.duration, 1e-12),
+            al,
+            OBS_CLIP,
+            obs,
+        )
         return obs
 
     def _observation_numpy(self) -> np.ndarray:
@@ -488,13 +631,26 @@ class PPCTrackingEnv(gym.Env):
         q, dq = self._state()
         lambda1, lambda2 = self.law.transformed_errors(t, q, dq, self.reference.q[k])
         gain_coords = self.gain_space.to_action(self._gains)
-        obs = np.concatenate([(q - self.reference.q[k]) / self.w1, lambda2 / self.law.w2, dq / self.speed_scale,
-                              self.reference.dq[k] / self.speed_scale, gain_coords,
-                              [t / max(self.reference.duration, 1e-12), self.law.alpha(t)]])
+        obs = np.concatenate(
+            [
+                (q - self.reference.q[k]) / self.w1,
+                lambda2 / self.law.w2,
+                dq / self.speed_scale,
+                self.reference.dq[k] / self.speed_scale,
+                gain_coords,
+                [t / max(self.reference.duration, 1e-12), self.law.alpha(t)],
+            ]
+        )
         return np.clip(obs, -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
-    def _info(self, clipped: bool, projected: np.ndarray, counts: dict[str, int], cause: str | None,
-              figures: np.ndarray | None = None) -> dict:
+    def _info(
+        self,
+        clipped: bool,
+        projected: np.ndarray,
+        counts: dict[str, int],
+        cause: str | None,
+        figures: np.ndarray | None = None,
+    ) -> dict:
         """The step's info; figures: (RMSTE, saturated fraction) as _finish_fast computed them, else
         computed here."""
         s = self._stats
@@ -505,12 +661,20 @@ class PPCTrackingEnv(gym.Env):
         else:
             gains = dict(zip(GAINS, self._gain_array.reshape(3, self.n).tolist()))
             rmste, saturation = figures.tolist()
-        return {"t": float(self.reference.t[k]), "gains": gains,
-                "action_clipped": clipped, "projected": projected, "terminated_by": cause,
-                **cost_info(counts),
-                "rmste": rmste, "max_error_ratio": s.max_ratio.tolist(), "min_clearance_m": s.min_clearance,
-                "saturation_fraction": saturation, "saturated": s.saturated_last,
-                "payload_kg": s.payload_kg}
+        return {
+            "t": float(self.reference.t[k]),
+            "gains": gains,
+            "action_clipped": clipped,
+            "projected": projected,
+            "terminated_by": cause,
+            **cost_info(counts),
+            "rmste": rmste,
+            "max_error_ratio": s.max_ratio.tolist(),
+            "min_clearance_m": s.min_clearance,
+            "saturation_fraction": saturation,
+            "saturated": s.saturated_last,
+            "payload_kg": s.payload_kg,
+        }
 
     # ----- helpers for users ----------------------------------------------------------------------------
     def gains_to_action(self, a, c, w2) -> np.ndarray:
@@ -605,8 +769,9 @@ def _payload_settings(task: Task, payload_kg, payload_range):
     if payload_range is not None:
         low, high = vector(payload_range, "payload_range (kg, low and high)", 2, 0.0, task.max_payload_kg)
         if not low <= high:
-            raise ValueError(f"payload_range must satisfy 0 <= low <= high <= {task.max_payload_kg:g} kg, "
-                             f"got {payload_range}")
+            raise ValueError(
+                f"payload_range must satisfy 0 <= low <= high <= {task.max_payload_kg:g} kg, got {payload_range}"
+            )
         return task.payload_kg, (float(low), float(high))
     payload = task.payload_kg if payload_kg is None else task.payload(payload_kg)
     return payload, None

@@ -12,6 +12,7 @@ results are those of N single envs stepped one after the other (tests/test_vecto
 
 `python -m ppc_gym.bench` measures it against DummyVecEnv and SubprocVecEnv.
 """
+
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
@@ -35,8 +36,9 @@ class PPCVecEnv(DummyVecEnv):
         bad = sorted({type(env).__name__ for env in self._ppc if not isinstance(env, PPCTrackingEnv)})
         if bad:
             self.close()
-            raise ValueError(f"PPCVecEnv takes PPC envs (PPCTrackingEnv, e.g. gym.make('BaxterFreeSinePPC-v0')), "
-                             f"got {bad}")
+            raise ValueError(
+                f"PPCVecEnv takes PPC envs (PPCTrackingEnv, e.g. gym.make('BaxterFreeSinePPC-v0')), got {bad}"
+            )
         self.workers = min(int(workers), self.num_envs)
         self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
 
@@ -74,8 +76,9 @@ class PPCVecEnv(DummyVecEnv):
         super().close()
 
 
-def make_ppc_vec_env(env_id: str, n_envs: int, *, workers: int = 1, seed: int | None = None,
-                     env_kwargs: dict | None = None) -> PPCVecEnv:
+def make_ppc_vec_env(
+    env_id: str, n_envs: int, *, workers: int = 1, seed: int | None = None, env_kwargs: dict | None = None
+) -> PPCVecEnv:
     """n_envs copies of gym.make(env_id, **env_kwargs) in a PPCVecEnv, seeded seed, seed + 1, ...
     as SB3's make_vec_env seeds them."""
     if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
