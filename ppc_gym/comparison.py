@@ -233,19 +233,9 @@ def evaluate_all(settings: Settings, task: Task, tuned: dict[str, Tuned], out: P
 # ----- the leaderboard, from run folders alone ---------------------------------------------------
 def run_figures(results: dict, arrays: dict) -> dict:
     """The per-run figures of the leaderboard, from a run's results.json and trace.npz."""
-    from ppc_gym.results import metrics
+    from ppc_gym.results import run_metrics
 
-    m = metrics(
-        arrays["t"],
-        arrays["e"],
-        results["w1"],
-        arrays["saturated"],
-        arrays["contact"],
-        results["t_u"],
-        results["duration_requested_s"],
-        clearance=arrays.get("clearance"),
-        halted=results["halted"],
-    )
+    m = run_metrics(results, arrays)
     t = np.asarray(arrays["t"])
     dt = float(t[1] - t[0]) if t.size > 1 else 0.0
     effort = np.asarray(arrays["tau"]) / np.asarray(results["params"]["plant"]["effort_limit"])

@@ -190,15 +190,19 @@ def read_run(run_dir: str | Path) -> tuple[dict, dict]:
 
 def recompute(run_dir: str | Path) -> dict:
     """The metrics of a run folder recomputed from its trace.npz (to check results.json)."""
-    results, a = read_run(run_dir)
+    return run_metrics(*read_run(run_dir))
+
+
+def run_metrics(results: dict, arrays: dict) -> dict:
+    """The metrics of a run from its results.json mapping and its trace arrays."""
     return metrics(
-        a["t"],
-        a["e"],
+        arrays["t"],
+        arrays["e"],
         results["w1"],
-        a["saturated"],
-        a["contact"],
+        arrays["saturated"],
+        arrays["contact"],
         results["t_u"],
         results["duration_requested_s"],
-        clearance=a.get("clearance"),
+        clearance=arrays.get("clearance"),
         halted=results["halted"],
     )
