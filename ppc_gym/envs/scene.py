@@ -64,31 +64,9 @@ class Clearance:
         if self._ref_q is None or current is None or not current > 0.0:
             ask = np.ones(len(world.links), dtype=bool)
         elif self._pairs is not None:  # the three skip tests in one compiled call
-            kernels, pair_link, geom1, geom2, near, ask, qpos_adr = self._pairs
-            d, m = world.data, world.model
-            if not kernels.links_in_doubt(
-                m._address,
-                d._address,
-                d.qpos,
-                qpos_adr,
-                q,
-                self._ref_q,
-                self._ref_d,
-                self._reach,
-                world.link_geoms,
-                d.geom_xpos,
-                d.geom_xmat,
-                self._ref_x,
-                self._ref_r,
-                m.geom_rbound,
-                pair_link,
-                geom1,
-                geom2,
-                current + SKIP_MARGIN_M,
-                current + MUJOCO_MARGIN_M,
-                ask,
-                near,
-            ):
+            args, floor, mj_floor = self.compiled_skip(current)
+            ask = args[16]
+            if not self._pairs[0].links_in_doubt(*args[:4], q, *args[4:16], floor, mj_floor, *args[16:]):
                 return current
         else:  # the two motion bounds in numpy (where numba is missing)
             floor = current + SKIP_MARGIN_M  # "not above" rather than "below": NaN asks FCL (which rejects it)
