@@ -192,7 +192,7 @@ def run_ppc(
         contact = False
         for _ in range(substeps):  # Plant.step: the command is held over the physics substeps
             _mj_step(m_addr, d_addr)
-            contact = _in_contact(ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom) or contact
+            contact = contact or _in_contact(ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom)
         rec_contact[k] = contact
         if check_events:
             cause = NONE

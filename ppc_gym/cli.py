@@ -532,6 +532,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="if this worker finishes the study's budget, write the summary here")
     p.set_defaults(func=cmd_tune_worker)
 
+    from ppc_gym.comparison import DEFAULT_SEEDS, DEFAULT_TUNERS, HELD_OUT_PAYLOADS, TRAIN_PAYLOADS, VARIANTS, Settings
+
     p = sub.add_parser(
         "train-rl",
         help="train PPO(-Lagrangian) or SAC agents that set the PPC gains online, "
@@ -553,15 +555,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--ship-payloads",
         type=_floats,
-        default=[0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2],
+        default=list(HELD_OUT_PAYLOADS),
         help="held-out payloads measured into the shipped record (default: the comparison's)",
     )
     _add_common_flags(
         p, "output folder (default: runs/rl_CONFIG)", plant=False, seed_help="seed of the evaluation episodes"
     )
     p.set_defaults(func=cmd_train_rl)
-
-    from ppc_gym.comparison import DEFAULT_SEEDS, DEFAULT_TUNERS, HELD_OUT_PAYLOADS, TRAIN_PAYLOADS, VARIANTS, Settings
 
     p = sub.add_parser("compare-tuners", help="the paper's gains vs hand, Optuna and RL tuning, on held-out payloads")
     p.add_argument("task", help="case1, case2, an env id or a task YAML file")

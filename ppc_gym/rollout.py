@@ -134,10 +134,7 @@ class ClosedLoop:
             for key in self.KEYS
         }
         self._noise, self._noise_pos = None, 0  # encoder noise drawn ahead for the compiled loop
-        self._rec_args = tuple(
-            self._rec[key]
-            for key in ("q", "dq", "tau", "tau_cmd", "saturated", "domain_violation", "contact", "lambda1", "lambda2")
-        )  # run_ppc's order
+        self._rec_args = tuple(self._rec[key] for key in self.KEYS)  # KEYS is run_ppc's order of its records
 
     def reset(self, q0=None, payload_kg: float = 0.0, seed: int | None = None) -> None:
         """Arm at rest at q0 (default q_d(0)), controller reset, records emptied."""

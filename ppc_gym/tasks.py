@@ -22,7 +22,7 @@ from ppc_gym.data import data_dir
 from ppc_gym.planning.pipeline import plan_task
 from ppc_gym.planning.settings import BoundsSettings, PlannerSettings, TrajectorySettings
 from ppc_gym.planning.trajectory import Reference, from_arrays, sinusoid
-from ppc_gym.settings import Described, NonNegative, Positive, Settings, SettingsError
+from ppc_gym.settings import Described, NonNegative, PerJoint, Positive, PositivePerJoint, Settings, SettingsError
 
 W1_MIN = 1e-6  # rad: a tighter error bound is no bound a simulation can keep (and (e/w1)^2 overflows)
 CASES = {
@@ -122,15 +122,13 @@ def _resolve(task: Task, dt: float) -> ResolvedTask:
 
 
 # ----- the task file ------------------------------------------------------------------------------
-Numbers = Annotated[float, Field()] | list[float]  # one per joint, or one for every joint
-PositiveNumbers = Positive | list[Positive]
 
 
 class SinusoidReference(Settings):
     kind: Literal["sinusoid"]
-    amplitude: Numbers  # rad
-    period_s: PositiveNumbers
-    offset: Numbers  # rad
+    amplitude: PerJoint  # rad
+    period_s: PositivePerJoint
+    offset: PerJoint  # rad
 
 
 class ArraysReference(Settings):
@@ -266,8 +264,8 @@ def load_task(name: str) -> Task:
     """A task by case name (case1..case3), env id, or path to a YAML file."""
     payload = None
     if name in CASES:
-        name, payload = CASES[name]
-        case = [k for k, v in CASES.items() if v == (name, payload)][0]
+        case = name
+        name, payload = CASES[case]
     files = task_files()
     path = Path(name) if Path(name).suffix in (".yaml", ".yml") else files.get(name)
     if path is None or not path.exists():

@@ -128,9 +128,6 @@ def account(
     return pairwise_sum(rates, 0, k1 - k0), any_saturated
 
 
-# Cached as ppc_gym._kernels.run_ppc is, with its caveat: numba's cache checks only this file, so
-# after an edit of law.py delete this module's __pycache__ entries too (tests/test_env_speed.py,
-# fast against plain, fails on a stale one).
 @njit(cache=True, nogil=True)
 def transformed(q, dq, q_d, w1, a, t, t_u, alpha_dq, chi, lambda2):
     """ProposedPPC.transformed_errors at time t, into alpha_dq (alpha dq), chi and lambda2 per
