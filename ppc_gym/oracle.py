@@ -724,11 +724,12 @@ def cache_key(
     """A hash of everything the limit depends on: model file, joints, reference rows, w1, payload,
     plant options, window, solver settings and this module's format (payload None: the key of the
     group of entries that differ in payload alone, whose optima warm-start each other)."""
-    from ppc_gym.data import data_file
+    from ppc_gym.planning.pipeline import scene_files
 
     blob = {
         "format": ORACLE_FORMAT,
-        "model_sha256": hashlib.sha256(data_file("assets", task.model).read_bytes()).hexdigest(),
+        # the model and the files it includes (an edit of the arm that a shelf scene includes counts)
+        "model_sha256": [hashlib.sha256(f.read_bytes()).hexdigest() for f in scene_files(task.model)],
         "joints": list(task.joints),
         "q_d_sha256": hashlib.sha256(np.ascontiguousarray(q_d).tobytes()).hexdigest(),
         "w1": np.asarray(w1, float).tolist(),
