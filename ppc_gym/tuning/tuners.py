@@ -159,8 +159,9 @@ class HandGuarded:
     hand set's."""
 
     stochastic = False
-    # seconds guarded per task: Case 1's unsafe steps all fall in its start-up (the first 0.73 s at 2.2 kg,
-    # docs/rl.md), as for the RL policies; elsewhere the whole run
+    # seconds guarded per task, as for the RL policies (eval_guard_s): on Case 1's training payloads the hand
+    # set's last step outside the domain is at 0.345 s (0 kg) and 0.701 s (1.8 kg), so 0.8 s with a margin;
+    # elsewhere the whole run
     guard_s = {"case1": 0.8}
 
     def tune(self, problem: TuningProblem) -> Tuned:
