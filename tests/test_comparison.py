@@ -233,6 +233,9 @@ def test_readme_leaderboard_reruns_as_shipped(tmp_path):
     assert rerun.keys() == shipped.keys()
     for key, row in shipped.items():
         for field, value in row.items():
-            if field in ("tuning_wall_s",) or field in ("tuner", "variant", "contact"):
+            if field in ("tuning_wall_s", "tuner", "variant"):
+                continue
+            if field == "contact":
+                assert rerun[key][field] == value, (key, field)
                 continue
             assert float(rerun[key][field]) == pytest.approx(float(value), rel=1e-9, nan_ok=True), (key, field)

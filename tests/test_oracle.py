@@ -103,13 +103,15 @@ PENDULUM_XML = JOINT_XML.replace('axis="0 0 1"', 'axis="0 -1 0"').replace(
 )
 
 
-def test_nonlinear_arm_gets_a_valid_lower_bound_below_the_upper():
+def test_nonlinear_arm_claims_no_lower_bound_and_its_upper_bound_replays():
     t, q_d = ramp(0.2)
     plant = lambda: Plant(mujoco.MjModel.from_xml_string(PENDULUM_XML))  # noqa: E731
     limit = oracle.limit_on_plant(plant, t, q_d, [W1], t_u=0.05, t_end=0.2)
     assert limit.converged, limit.status
     assert limit.lower_method.startswith("none") and limit.lower == 0.0
-    assert 0.0 < limit.upper and limit.lower <= limit.upper
+    # the upper bound is achieved: the returned torques, replayed from rest, give it
+    e = np.abs(oracle.replay_errors(plant(), limit.tau_cmd, q_d, np.array([W1]), 0.0))[:, 0]
+    assert 0.0 < limit.upper == pytest.approx(e[t >= 0.05].max(), abs=1e-12)
     # gravity fights the start (the reference raises the link from horizontal): a higher limit than without
     free = oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.05, t_end=0.2)
     assert limit.upper > free.upper
