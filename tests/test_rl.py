@@ -294,6 +294,9 @@ def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_pat
     assert record["sim_s"] == pytest.approx(record["episodes"] * 1.0, abs=1.0)  # whole 1 s episodes, plus a part
     assert [row["timesteps"] for row in record["curve"]] == [64, 128]
     assert all(row["heldout_worst_error_ratio"] > 0 for row in record["curve"])
+    # the best model is chosen on the training payloads (select_on: train), safe checkpoints first
+    chosen = min((r["train_episode_cost"] > 0, r["train_worst_error_ratio"]) for r in record["curve"])
+    assert record["best"] == {"unsafe": chosen[0], "worst_error_ratio": chosen[1]}
     results = evaluate(model, config, 2.2, tmp_path / "eval")
     saved, _ = read_run(tmp_path / "eval")
     assert saved["payload_kg"] == 2.2 and saved["params"]["policy"]["algorithm"] == "PPO"
