@@ -1,6 +1,9 @@
 """Optuna tuning in one process: the paper's trial, resume (also after an interrupt in it), the budget,
 the recorded cost and safety, constraints, exact pruning, CMA-ES; many workers: test_distributed_tuning."""
 
+import os
+import signal
+
 import numpy as np
 import optuna
 import pytest
@@ -219,3 +222,29 @@ def test_margin_objective_adds_the_worst_ratio_and_unknown_objectives_are_named(
     )
     with pytest.raises(ValueError, match=r"bad.yaml: key 'objective': expected 'rmste' or 'margin', given 'speed'"):
         load_search_space(bad)
+
+
+class _InterruptInAsk(optuna.samplers.RandomSampler):
+    """Ctrl-C arrives inside study.ask(), after the trial was created: where Optuna's own handling of
+    the objective's exceptions cannot reach it."""
+
+    def before_trial(self, study, trial):
+        if trial.number == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+        super().before_trial(study, trial)
+
+
+def test_ctrl_c_inside_the_sampler_leaves_no_trial_running():
+    from ppc_gym.tuning.optuna_tuner import Budget, _work
+
+    study = optuna.create_study(sampler=_InterruptInAsk(seed=0))
+    ran = []
+
+    def objective(trial):
+        ran.append(trial.number)
+        return trial.suggest_float("x", 0.0, 1.0)
+
+    with pytest.raises(KeyboardInterrupt):
+        _work(study, objective, Budget(n_trials=5, sim_s=None), None)
+    states = [t.state.name for t in study.get_trials(deepcopy=False)]
+    assert states == ["COMPLETE", "FAIL"] and ran == [0]  # trial 1 never ran its objective, and ended FAIL

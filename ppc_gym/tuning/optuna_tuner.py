@@ -21,9 +21,12 @@ The budget (trials and/or simulated seconds) is the study's, shared by every wor
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 import warnings
 import zlib
+from contextlib import contextmanager
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Annotated, Literal
@@ -518,10 +521,56 @@ def best_gains(study, base: GainSet, n: int, t_u: float) -> GainSet:
     return gains
 
 
+@contextmanager
+def _ctrl_c_inside_trials():
+    """Ctrl-C is held back until the objective runs, where Optuna ends the trial FAIL. Raised inside
+    `study.ask()` (the sampler runs there, after the trial was created and before its first heartbeat),
+    it would leave a RUNNING trial that no stale-trial check ever fails. Yields (wrap, check): `wrap`
+    makes an objective that raises a held Ctrl-C, `check` raises it between trials."""
+    state = {"inside": False, "held": False}
+
+    def handler(signum, frame):
+        if state["inside"]:
+            raise KeyboardInterrupt
+        state["held"] = True
+
+    def check():
+        if state["held"]:
+            raise KeyboardInterrupt
+
+    def wrap(objective):
+        def guarded(trial):
+            state["inside"] = True
+            try:
+                check()
+                return objective(trial)
+            finally:
+                state["inside"] = False
+
+        return guarded
+
+    in_main_thread = threading.current_thread() is threading.main_thread()  # handlers can only be set there
+    if not in_main_thread or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield (lambda objective: objective), (lambda: None)  # Ctrl-C ignored or handled by the caller
+        return
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield wrap, check
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    check()
+
+
 def _work(study, objective: Objective, budget: Budget, heartbeat_s: int | None) -> None:
+    with _ctrl_c_inside_trials() as (wrap, check):
+        _work_until_done(study, wrap(objective), budget, heartbeat_s, check)
+
+
+def _work_until_done(study, objective, budget: Budget, heartbeat_s: int | None, check) -> None:
     """Trials until the budget is spent and no trial is waiting; with heartbeats, also until every
     running trial (of any worker) has finished or been failed as stale, and its retry run."""
     while True:
+        check()
         if _trials(study, "WAITING") or not budget.reached(study):
             study.optimize(objective, callbacks=budget.callbacks(), catch=(OverBudget,))
             continue
@@ -585,7 +634,6 @@ def join(storage: str, study_name: str, worker: str, heartbeat_s: int | None = D
 def run_workers(n: int, study, objective: Objective, storage: str, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S):
     """`n` local worker processes (`ppc-gym tune-worker`) on a study made by `open_study`; whatever
     they leave (a worker that died) this process finishes. Returns (study, best GainSet)."""
-    import signal
     import subprocess
     import sys
 
