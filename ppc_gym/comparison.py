@@ -191,7 +191,8 @@ def policy_run(task: Task, tuned: Tuned, payload: float, options: PlantOptions, 
         "terminate_on_domain_violation": False,
         "terminate_on_bound": False,
     }
-    kwargs.pop("payload_range", None)
+    for key in ("payload_range", "payload_choices"):
+        kwargs.pop(key, None)
     env = gym.make(f"ppc_gym:{task.id}", **kwargs)
     if tuned.wrap_env is not None:
         env = tuned.wrap_env(env)

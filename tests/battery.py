@@ -144,6 +144,7 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
         "halt_limit": [-1.0, 0.0, NAN, [0.1, 0.1]],
         "payload_kg": [NAN, -1.0, 99.0, "x", INF],
         "payload_range": [(NAN, 1.0), (2.0, 1.0), "ab", (0.0, INF)],
+        "payload_choices": [[], [NAN], [0.0, -1.0], "ab", 1.0, [0.0, 99.0]],
         "duration_s": [NAN, -1.0, 0.0, "x"],
         "speed_limit": [NAN, -1.0, 0.0, "x", INF],
         "w1": [NAN, -1.0, 0.0, INF, "x"],

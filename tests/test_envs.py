@@ -283,6 +283,15 @@ def test_payload_from_options_or_range_sets_mass_and_inertia():
         env.reset(options={"mass": 1.0})
 
 
+def test_payload_choices_draw_only_the_given_payloads_each_as_likely():
+    env = gym.make("BaxterFreeSinePPC-v0", **SHORT, payload_choices=[0.0, 1.8])
+    drawn = [env.reset(seed=s)[1]["payload_kg"] for s in range(40)]
+    assert set(drawn) == {0.0, 1.8} and 10 <= drawn.count(1.8) <= 30  # nothing between them
+    assert drawn == [env.reset(seed=s)[1]["payload_kg"] for s in range(40)]  # the seed decides
+    with pytest.raises(ValueError, match="payload_kg and payload_choices"):
+        gym.make("BaxterFreeSinePPC-v0", **SHORT, payload_kg=1.0, payload_choices=[0.0])
+
+
 def test_render_fps_follows_the_decision_interval():
     assert gym.make("PPCTracking-v0", **ARM_KWARGS).metadata["render_fps"] == 20
     assert gym.make("PPCTracking-v0", **ARM_KWARGS, decision_interval=10).metadata["render_fps"] == 100

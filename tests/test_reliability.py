@@ -350,6 +350,7 @@ KWARGS = (
     "halt_limit",
     "payload_kg",
     "payload_range",
+    "payload_choices",
     "duration_s",
     "speed_limit",
     "w1",

@@ -30,7 +30,7 @@ from ppc_gym.tuning.rl import (  # noqa: E402
     train,
 )
 from ppc_gym.tuning.rl_schedule import DomainGuard, ScheduledPolicy, StartupSchedule, schedule_settings  # noqa: E402
-from ppc_gym.tuning.tuners import TuningProblem  # noqa: E402
+from ppc_gym.tuning.tuners import Hand, TuningProblem  # noqa: E402
 
 CASE1 = "BaxterFreeSinePPC-v0"
 
@@ -198,9 +198,8 @@ def test_hand_guard_tuner_runs_the_hand_set_inside_the_domain_in_the_comparison(
 @pytest.mark.parametrize("name", ["ppo_lag_case1", "ppo_case1", "sac_lag_case1"])
 def test_case1_settings_evaluate_on_held_out_payloads_only(name):
     config = load_rl_config(name)
-    low, high = config["env_kwargs"]["payload_range"]
-    assert (low, high) == (0.0, 1.8) and config["eval_payloads"]
-    assert all(p > high for p in config["eval_payloads"])  # never a training payload
+    assert config["env_kwargs"]["payload_choices"] == [0.0, 1.8] and config["eval_payloads"]  # the tuners' payloads
+    assert all(p > 1.8 for p in config["eval_payloads"])  # never a training payload
     assert not set(config["eval_payloads"]) & set(HELD_OUT_PAYLOADS)  # nor the comparison's test payloads
     assert len(config["seeds"]) == 3
 
@@ -323,7 +322,7 @@ def test_three_seeds_are_shipped_small_with_their_training_record():
     for seed in SHIPPED_SEEDS:
         record = ShippedPolicy("ppo_lag_case1", seed).record
         assert (policies_dir() / f"ppo_lag_case1_seed{seed}.zip").stat().st_size < 400_000
-        assert record["seed"] == seed and record["payload_range"] == [0.0, 1.8]
+        assert record["seed"] == seed and record["payload_choices"] == [0.0, 1.8]
         assert record["command"].startswith("ppc-gym train-rl") and record["sim_s"] > 0
         assert 0 <= record["unsafe_episodes"] <= record["episodes"]
 
@@ -335,9 +334,11 @@ def test_shipped_policy_runs_a_held_out_episode_as_recorded(seed):
     problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=600.0, seed=seed)
     tuned = ShippedRL().tune(problem)
     record = ShippedPolicy("ppo_lag_case1", seed).record
-    assert tuned.sim_s == record["sim_s"] and tuned.unsafe_evaluations == record["unsafe_episodes"]
+    hand = Hand().tune(problem)  # the gain set its corrections start from: its runs are part of the cost
+    assert tuned.sim_s == pytest.approx(record["sim_s"] + record["selection_sim_s"] + hand.sim_s)
+    assert tuned.unsafe_evaluations == record["unsafe_episodes"] + hand.unsafe_evaluations
     config = ShippedPolicy("ppo_lag_case1", seed).config()
-    assert config["env_kwargs"]["payload_range"] == [0.0, 1.8]
+    assert config["env_kwargs"]["payload_choices"] == [0.0, 1.8]
     env = evaluation_env(config, 2.2, **tuned.env_kwargs, terminate_on_bound=False, terminate_on_domain_violation=False)
     assert isinstance(env, DomainGuard) and tuned.wrap_env is not None  # the policy acts through the guard
     outcome = run_episode(tuned.policy, env)
@@ -366,7 +367,7 @@ def test_shelf_delay_policy_is_shipped_small_and_acts_on_the_delayed_plant():
     record = shipped.record
     assert (policies_dir() / "ppo_lag_shelf_delay_seed0.zip").stat().st_size < 400_000
     assert record["command"].startswith("ppc-gym train-rl --config ppo_lag_shelf_delay") and record["seed"] == 0
-    assert record["env_kwargs"]["plant_options"]["command_delay"] is True and record["payload_range"] == [0.0, 1.8]
+    assert record["env_kwargs"]["plant_options"]["command_delay"] is True and record["payload_choices"] == [0.0, 1.8]
     env = evaluation_env(shipped.config(), 2.2, **tuned.env_kwargs)
     assert isinstance(env, DomainGuard) and env.unwrapped.plant.options.command_delay
     obs, _ = env.reset(seed=0)
@@ -390,7 +391,7 @@ def test_shelf_delay_policy_reruns_a_held_out_episode_as_recorded():
 
 def test_shipped_policy_refuses_other_training_payloads():
     problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.1, 2.2), budget_sim_s=600.0, seed=0)
-    with pytest.raises(ValueError, match="trained on payloads 0-1.8 kg.*0-2.2 kg"):
+    with pytest.raises(ValueError, match=r"trained on payloads \[0.0, 1.8\] kg.*\[0.0, 1.1, 2.2\] kg"):
         ShippedRL().tune(problem)
 
 
@@ -425,19 +426,22 @@ def test_rl_train_tuner_stays_within_the_simulated_budget(tmp_path):
     from ppc_gym.tuning.rl import TrainRL
 
     problem = TuningProblem(
-        task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=45.0, seed=0, out_dir=tmp_path
+        task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=285.0, seed=0, out_dir=tmp_path
     )
     tuned = TrainRL().tune(problem)
+    hand = Hand().tune(problem)  # the base gain set's 24 runs (240 s) are spent first
     record = json.loads((tmp_path / "training.json").read_text())
-    assert record["payload_range"] == [0.0, 1.8] and record["eval_payloads"] == []
-    assert record["progress_payloads"] == [0.0, 1.8]
-    assert 0 < tuned.sim_s <= 45.0 and tuned.sim_s == pytest.approx(record["sim_s"] + record["eval_sim_s"])
-    assert tuned.evaluations == record["episodes"] >= 1 and tuned.progress
+    assert record["payload_choices"] == [0.0, 1.8] and record["eval_payloads"] == []
+    assert record["progress_payloads"] == [0.0, 1.8] and record["selection_sim_s"] == record["eval_sim_s"] > 0
+    assert tuned.sim_s == pytest.approx(record["sim_s"] + record["selection_sim_s"] + hand.sim_s)
+    assert hand.sim_s < tuned.sim_s <= 285.0
+    assert tuned.evaluations == record["episodes"] + hand.evaluations and tuned.progress[0][0] > hand.sim_s
     assert tuned.env_kwargs == {"decision_interval": 20}
     assert callable(tuned.policy)
-    with pytest.raises(ValueError, match="sim_budget_s must exceed"):
-        TrainRL().tune(
-            TuningProblem(
-                task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=20.0, out_dir=tmp_path / "small"
+    for budget, message in ((260.0, "sim_budget_s must exceed"), (200.0, "must exceed the 240 simulated s")):
+        with pytest.raises(ValueError, match=message):
+            TrainRL().tune(
+                TuningProblem(
+                    task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=budget, out_dir=tmp_path / "s"
+                )
             )
-        )

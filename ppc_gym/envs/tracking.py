@@ -118,8 +118,9 @@ class PPCTrackingEnv(gym.Env):
     `task` (env id, case name or Task) or, for any arm, `model_xml`, `joints`, `reference`, `w1`
     (see `ppc_gym.envs.generic`); `gravity_compensation`, `plant_options` (also the physics `timestep_s`
     and the law's `control_period_s`); `decision_interval` (control steps, default 50), `decision` ("step" or "episode"); `a_range`, `c_range`,
-    `w2_range`; `t_u`; `initial_gains`; `payload_kg` or `payload_range` (sampled per episode from
-    the env's RNG; `reset(options={"payload": kg})` overrides); `duration_s` (cut the reference);
+    `w2_range`; `t_u`; `initial_gains`; `payload_kg`, `payload_range` (drawn uniformly per episode
+    from the env's RNG) or `payload_choices` (one of these kg per episode, each as likely: a tuner's
+    training payloads and nothing between them); `reset(options={"payload": kg})` overrides; `duration_s` (cut the reference);
     `speed_limit`; reward and termination settings above; `record_trace` (keep the full trace,
     `trace()`); `render_mode` ("rgb_array", "human"), `width`, `height`.
 
@@ -148,6 +149,7 @@ class PPCTrackingEnv(gym.Env):
         initial_gains: dict | None = None,
         payload_kg: float | None = None,
         payload_range=None,
+        payload_choices=None,
         duration_s: float | None = None,
         speed_limit=None,
         effort_weight: float = 0.01,
@@ -194,7 +196,9 @@ class PPCTrackingEnv(gym.Env):
         self.initial_gains = self._initial_gains(initial_gains or defaults)
         self.law = ProposedPPC(w1=self.w1, t_u=self.t_u, **self.initial_gains)
         self.loop = ClosedLoop(self.plant, self.law, self.reference, record_lambda=record_trace)
-        self.payload_kg, self.payload_range = _payload_settings(self.task, payload_kg, payload_range)
+        self.payload_kg, self.payload_range, self.payload_choices = _payload_settings(
+            self.task, payload_kg, payload_range, payload_choices
+        )
         self.speed_scale = _speed_scale(self.task, self.reference, speed_limit)
         self.effort_weight, self.violation_penalty = float(effort_weight), float(violation_penalty)
         self.domain_margin = float(domain_margin)
@@ -690,6 +694,8 @@ class PPCTrackingEnv(gym.Env):
 
     def _episode_payload(self, payload) -> float:
         if payload is None:
+            if self.payload_choices is not None:
+                return self.payload_choices[int(self.np_random.integers(len(self.payload_choices)))]
             if self.payload_range is None:
                 return self.payload_kg
             low, high = self.payload_range
@@ -763,18 +769,33 @@ def _check_kwarg_types(plant_options, **flags) -> None:
         flag(value, name)
 
 
-def _payload_settings(task: Task, payload_kg, payload_range):
-    if payload_kg is not None and payload_range is not None:
-        raise ValueError("give payload_kg or payload_range, not both")
+def _payload_settings(task: Task, payload_kg, payload_range, payload_choices):
+    """(payload_kg, payload_range or None, payload_choices or None)"""
+    given = [
+        name
+        for name, v in (
+            ("payload_kg", payload_kg),
+            ("payload_range", payload_range),
+            ("payload_choices", payload_choices),
+        )
+        if v is not None
+    ]
+    if len(given) > 1:
+        raise ValueError(f"give one of payload_kg, payload_range and payload_choices, got {' and '.join(given)}")
+    if payload_choices is not None:
+        if isinstance(payload_choices, (str, bytes)) or not hasattr(payload_choices, "__len__") or not payload_choices:
+            raise ValueError(f"payload_choices must be a non-empty list of payloads (kg), got {payload_choices!r}")
+        choices = tuple(task.payload(p, "payload_choices") for p in payload_choices)
+        return task.payload_kg, None, choices
     if payload_range is not None:
         low, high = vector(payload_range, "payload_range (kg, low and high)", 2, 0.0, task.max_payload_kg)
         if not low <= high:
             raise ValueError(
                 f"payload_range must satisfy 0 <= low <= high <= {task.max_payload_kg:g} kg, got {payload_range}"
             )
-        return task.payload_kg, (float(low), float(high))
+        return task.payload_kg, (float(low), float(high)), None
     payload = task.payload_kg if payload_kg is None else task.payload(payload_kg)
-    return payload, None
+    return payload, None, None
 
 
 def _speed_scale(task: Task, reference: Reference, speed_limit) -> np.ndarray:

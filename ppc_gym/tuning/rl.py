@@ -32,7 +32,8 @@ from ppc_gym.data import data_dir
 from ppc_gym.experiment import clearance_along, results_from_trace
 from ppc_gym.results import write_run
 from ppc_gym.settings import Count, NonNegative, NonNegativeInt, Positive, Settings, SettingsError
-from ppc_gym.tuning.tuners import Tuned, TuningProblem, register
+from ppc_gym.control.gain_sets import load_gain_set
+from ppc_gym.tuning.tuners import Tuned, TuningProblem, found_by_hand, register
 
 ALGORITHMS = ("ppo", "sac")
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "env_kwargs", "env_wrapper", "vec_env_wrapper", "callback")
@@ -51,6 +52,9 @@ class PPCGymSettings(Settings):
     checkpoint_freq: Count = 50000
     wall_budget_s: Positive | None = None  # per seed
     sim_budget_s: Positive | None = None  # simulated seconds of training episodes
+    # true: the evaluations on the payloads that pick best_model.zip (the training ones) spend sim_budget_s
+    # too, as every run of a constant-gain tuner spends its budget; the held-out curve's never does
+    sim_budget_counts_selection: bool = False
     progress_payloads: list[NonNegative] | None = None
     select_on: Literal[SELECT_ON] = "train"
     # s: evaluations (the EvalCallback's, the shipped record's, compare-tuners') run the policy through the
@@ -186,8 +190,21 @@ def guarded(env: gym.Env, config: dict) -> gym.Env:
     return env if kwargs is None else DomainGuard(env, **kwargs)
 
 
+PAYLOAD_KWARGS = ("payload_kg", "payload_range", "payload_choices")  # how training draws its payload
+
+
+def training_payload_choices(config: dict) -> list[float] | None:
+    """The payloads training episodes are drawn from when the settings name them (payload_choices)."""
+    choices = config["env_kwargs"].get("payload_choices")
+    return None if choices is None else sorted(float(p) for p in choices)
+
+
 def training_payload_range(config: dict) -> tuple[float, float]:
+    """The span of the training payloads (a range, the choices' lowest and highest, or one payload)."""
     kwargs = config["env_kwargs"]
+    if training_payload_choices(config) is not None:
+        choices = training_payload_choices(config)
+        return choices[0], choices[-1]
     if "payload_range" in kwargs:
         low, high = kwargs["payload_range"]
         return float(low), float(high)
@@ -251,7 +268,7 @@ def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None
 
 def evaluation_env(config: dict, payload_kg: float, record_trace: bool = False, **overrides) -> gym.Env:
     """The plain env (no wrapper) at a fixed payload over the whole reference, as `compare-tuners` runs it."""
-    kwargs = {k: v for k, v in config["env_kwargs"].items() if k not in ("payload_range", "payload_kg", "duration_s")}
+    kwargs = {k: v for k, v in config["env_kwargs"].items() if k not in (*PAYLOAD_KWARGS, "duration_s")}
     return guarded(
         gym.make(_env_id(config), payload_kg=payload_kg, record_trace=record_trace, **{**kwargs, **overrides}), config
     )
@@ -309,11 +326,12 @@ def _callbacks():
         payload; the model with the lowest (unsafe, worst |e|/w1) is saved as best_model.zip. Also scores
         `progress_payloads` (the training ones) for a held-out-free progress curve. Logged as heldout/*."""
 
-        def __init__(self, config: dict, out: Path, eval_payloads, progress_payloads=(), count_sim: bool = False):
+        def __init__(self, config: dict, out: Path, eval_payloads, progress_payloads=()):
             super().__init__()
             self.config, self.out, self.eval_freq = config, out, max(1, int(config["eval_freq"]) // config["n_envs"])
             self.eval_payloads, self.progress_payloads = list(eval_payloads), list(progress_payloads)
-            self.count_sim, self.eval_sim_s = count_sim, 0.0
+            self.select = self.config.get("select_on", "train") if self.eval_payloads else "train"
+            self.eval_sim_s = self.selection_sim_s = 0.0  # all evaluations; those that pick the best model
             self.curve, self.best_key = [], None
 
         def _on_step(self) -> bool:
@@ -343,12 +361,12 @@ def _callbacks():
                         scored["episode_cost"],
                     )
                     self.eval_sim_s += scored["sim_s"]
+                    self.selection_sim_s += scored["sim_s"] if name == self.select else 0.0
                     self.logger.record(f"{name}/worst_error_ratio", scored["worst_error_ratio"])
                     self.logger.record(f"{name}/episode_cost", scored["episode_cost"])
-            row["eval_sim_s"] = self.eval_sim_s
+            row["eval_sim_s"], row["selection_sim_s"] = self.eval_sim_s, self.selection_sim_s
             self.curve.append(row)
-            select = self.config.get("select_on", "train") if self.eval_payloads else "train"
-            key = (row[f"{select}_episode_cost"] > 0, row[f"{select}_worst_error_ratio"])
+            key = (row[f"{self.select}_episode_cost"] > 0, row[f"{self.select}_worst_error_ratio"])
             if self.best_key is None or key < self.best_key:
                 self.best_key = key
                 self.model.save(self.out / "best_model.zip")
@@ -369,7 +387,8 @@ def _callbacks():
             self.start = time.perf_counter()
 
         def spent_sim_s(self) -> float:
-            extra = self.evaluation.eval_sim_s if self.evaluation is not None and self.evaluation.count_sim else 0.0
+            counted = self.evaluation is not None and self.evaluation.config["sim_budget_counts_selection"]
+            extra = self.evaluation.selection_sim_s if counted else 0.0
             return find_cost_penalty(self.training_env).sim_s + extra
 
         def _on_step(self) -> bool:
@@ -389,7 +408,7 @@ def _algorithm(name: str):
     return {"ppo": PPO, "sac": SAC}[name]
 
 
-def train(config: dict, out: Path, progress: bool = True, seed: int | None = None, count_eval_sim: bool = False):
+def train(config: dict, out: Path, progress: bool = True, seed: int | None = None):
     """Train one seed. Writes out/model.zip (final), best_model.zip (best held-out score),
     checkpoints/, tensorboard/, monitor/, training.json (seed, budgets spent, episodes, unsafe
     episodes, the held-out curve) and learning_curve.png; returns the final model."""
@@ -412,13 +431,15 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
     )
     HeldOutEval, StopAtBudget = _callbacks()
     low, high = training_payload_range(config)
-    progress_payloads = config["progress_payloads"] if config["progress_payloads"] is not None else sorted({low, high})
-    evaluation = HeldOutEval(config, out, config["eval_payloads"], progress_payloads, count_sim=count_eval_sim)
+    progress_payloads = config["progress_payloads"]
+    if progress_payloads is None:
+        progress_payloads = training_payload_choices(config) or sorted({low, high})
+    evaluation = HeldOutEval(config, out, config["eval_payloads"], progress_payloads)
     budget = StopAtBudget(
         config["wall_budget_s"],
         config["sim_budget_s"],
         evaluation,
-        _sim_reserve(config, progress_payloads) if count_eval_sim else 0.0,
+        _sim_reserve(config, progress_payloads) if config["sim_budget_counts_selection"] else 0.0,
     )
     extra = [cls(**kwargs) for cls, kwargs in _class_specs(config["callback"]) if cls is not SafetyLogger]
     checkpoints = CheckpointCallback(
@@ -441,12 +462,15 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
         "seed": seed,
         "env_id": config["env_id"],
         "payload_range": list(training_payload_range(config)),
+        "payload_choices": training_payload_choices(config),
         "eval_payloads": config["eval_payloads"],
         "progress_payloads": progress_payloads,
         "timesteps": int(model.num_timesteps),
         "wall_s": wall,
         "sim_s": penalty.sim_s,
         "eval_sim_s": evaluation.eval_sim_s,
+        "selection_sim_s": evaluation.selection_sim_s,
+        "sim_budget_counts_selection": config["sim_budget_counts_selection"],
         "episodes": penalty.episodes,
         "unsafe_episodes": penalty.unsafe_episodes,
         "bound_episodes": penalty.bound_episodes,
@@ -686,11 +710,13 @@ def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=()
                 "seed",
                 "env_id",
                 "payload_range",
+                "payload_choices",
                 "eval_payloads",
                 "timesteps",
                 "wall_s",
                 "sim_s",
                 "eval_sim_s",
+                "selection_sim_s",
                 "episodes",
                 "unsafe_episodes",
                 "stopped_by",
@@ -703,7 +729,7 @@ def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=()
         "guard": guard_kwargs(config),
         "guard_in_training": record.get("guard_in_training"),
         "bound_episodes": record.get("bound_episodes"),
-        "progress": progress_of(record, counted=False),
+        "progress": progress_of(record),
         "lagrange_multiplier_final": (record["lagrange_multiplier"] or [None])[-1],
         "held_out": {
             f"{p:g}": {k: r[k] for k in ("worst_error_ratio", "episode_cost", "cost_parts")} for p, r in scored.items()
@@ -716,8 +742,7 @@ def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=()
 def _policy_env_kwargs(config: dict) -> dict:
     """Env settings the policy needs (its decision interval and gain ranges), without training-only ones."""
     skip = (
-        "payload_range",
-        "payload_kg",
+        *PAYLOAD_KWARGS,
         "duration_s",
         "terminate_on_bound",
         "terminate_on_domain_violation",
@@ -765,29 +790,55 @@ class ShippedRL:
             )
         shipped = ShippedPolicy(name, problem.seed)
         record = shipped.record
-        wanted = [min(problem.train_payloads), max(problem.train_payloads)]
-        if not np.allclose(wanted, record["payload_range"]):
+        wanted = sorted(set(map(float, problem.train_payloads)))
+        trained_on = record.get("payload_choices")  # None: drawn from a range, which no constant tuner had
+        if trained_on is None or not np.array_equal(wanted, trained_on):
+            seen = trained_on or f"{record['payload_range'][0]:g}-{record['payload_range'][1]:g} (a range)"
             raise ValueError(
-                f"the shipped policy {name} seed {problem.seed} was trained on payloads "
-                f"{record['payload_range'][0]:g}-{record['payload_range'][1]:g} kg, the problem's "
-                f"training payloads span {wanted[0]:g}-{wanted[1]:g} kg; train one with the rl-train tuner"
+                f"the shipped policy {name} seed {problem.seed} was trained on payloads {seen} kg, the "
+                f"problem's training payloads are {wanted} kg; train one with the rl-train tuner"
             )
         config = shipped.config()
         _check_task(problem, config)
-        return Tuned(
-            policy=shipped.policy(config),
-            env_kwargs=_policy_env_kwargs(config),
-            wrap_env=_guard_of(config),
-            sim_s=record["sim_s"],
-            wall_s=record["wall_s"],
-            evaluations=record["episodes"],
-            unsafe_evaluations=record["unsafe_episodes"],
-            bound_evaluations=record.get("bound_episodes"),
-            progress=[tuple(p) for p in record["progress"]],
-            notes=f"shipped {record['algo'].upper()} policy {name} seed {problem.seed} "
-            f"({record['command']}); cost of its training, not spent in this comparison; "
-            "its corrections start from the hand-tuned gain set, whose own runs come on top",
+        return _with_base_cost(
+            Tuned(
+                policy=shipped.policy(config),
+                env_kwargs=_policy_env_kwargs(config),
+                wrap_env=_guard_of(config),
+                sim_s=record["sim_s"] + record.get("selection_sim_s", 0.0),
+                wall_s=record["wall_s"],
+                evaluations=record["episodes"],
+                unsafe_evaluations=record["unsafe_episodes"],
+                bound_evaluations=record.get("bound_episodes"),
+                progress=[tuple(p) for p in record["progress"]],
+                notes=f"shipped {record['algo'].upper()} policy {name} seed {problem.seed} "
+                f"({record['command']}); cost of its training, not spent in this comparison",
+            ),
+            config,
+            problem,
         )
+
+
+def base_cost(config: dict, problem: TuningProblem) -> Tuned | None:
+    """The cost of the gain set the policy's corrections start from (the runs its file records), or None."""
+    schedule = schedule_kwargs(config) or {}
+    name = schedule.get("base_gains")
+    return None if name is None else found_by_hand(load_gain_set(name), problem.task)
+
+
+def _with_base_cost(tuned: Tuned, config: dict, problem: TuningProblem) -> Tuned:
+    """Training's cost plus its base gain set's: the policy's budget is the two together."""
+    base = base_cost(config, problem)
+    if base is None:
+        return tuned
+    tuned.sim_s += base.sim_s
+    tuned.evaluations += base.evaluations
+    tuned.unsafe_evaluations += base.unsafe_evaluations
+    if tuned.bound_evaluations is not None and base.bound_evaluations is not None:
+        tuned.bound_evaluations += base.bound_evaluations
+    tuned.progress = [(s + base.sim_s, v) for s, v in tuned.progress]
+    tuned.notes += f"; with the {base.evaluations} runs that found its base gain set {base.gains.name}"
+    return tuned
 
 
 @register("rl-train")
@@ -804,26 +855,36 @@ class TrainRL:
         _check_task(problem, config)
         if problem.plant_options is not None:
             config["env_kwargs"]["plant_options"] = problem.plant_options
-        config["env_kwargs"]["payload_range"] = [min(problem.train_payloads), max(problem.train_payloads)]
+        for key in PAYLOAD_KWARGS:
+            config["env_kwargs"].pop(key, None)
+        config["env_kwargs"]["payload_choices"] = sorted(set(problem.train_payloads))  # those payloads alone
+        base = base_cost(config, problem)
+        budget = float(problem.budget_sim_s) - (0.0 if base is None else base.sim_s)
+        if not budget > 0:
+            raise ValueError(
+                f"budget_sim_s must exceed the {base.sim_s:g} simulated s its base gain set "
+                f"{base.gains.name} cost, got {problem.budget_sim_s:g}"
+            )
         config.update(
             eval_payloads=[],
             progress_payloads=sorted(set(problem.train_payloads)),
-            sim_budget_s=float(problem.budget_sim_s),
+            sim_budget_s=budget,
+            sim_budget_counts_selection=True,
             seed=problem.seed,
         )
         out = Path(problem.out_dir or Path("runs") / f"rl_train_seed{problem.seed}")
         start = time.perf_counter()
-        train(config, out, progress=False, seed=problem.seed, count_eval_sim=True)
+        train(config, out, progress=False, seed=problem.seed)
         record = json.loads((out / "training.json").read_text())
         best = _algorithm(config["algo"]).load(out / "best_model.zip", device="cpu")
         env = evaluation_env(config, 0.0)
         policy = policy_for(best, config, env)
         env.close()
-        return Tuned(
+        trained = Tuned(
             policy=policy,
             env_kwargs=_policy_env_kwargs(config),
             wrap_env=_guard_of(config),
-            sim_s=record["sim_s"] + record["eval_sim_s"],
+            sim_s=record["sim_s"] + record["selection_sim_s"],
             wall_s=time.perf_counter() - start,
             evaluations=record["episodes"],
             unsafe_evaluations=record["unsafe_episodes"],
@@ -831,15 +892,15 @@ class TrainRL:
             progress=progress_of(record),
             notes=f"{config['algo'].upper()} trained here, stopped by {record['stopped_by']}",
         )
+        return _with_base_cost(trained, config, problem)
 
 
-def progress_of(record: dict, counted: bool = True) -> list[tuple[float, float]]:
+def progress_of(record: dict) -> list[tuple[float, float]]:
     """(simulated seconds so far, best worst |e|/w1 on the training payloads so far: no held-out payload
-    enters it); `counted`: the evaluation episodes' simulated seconds count too (they ran on training
-    payloads)."""
+    enters it); the seconds of the evaluations that pick the model (on training payloads) count."""
     best, progress = float("inf"), []
     for row in record["curve"]:
         if "train_worst_error_ratio" in row:
             best = min(best, row["train_worst_error_ratio"])
-        progress.append((row["train_sim_s"] + (row["eval_sim_s"] if counted else 0.0), best))
+        progress.append((row["train_sim_s"] + row.get("selection_sim_s", 0.0), best))
     return progress

@@ -140,16 +140,20 @@ class Hand:
             raise ValueError(
                 f"no hand-tuned gain set is shipped for task {problem.task.name}; shipped for {sorted(HAND_GAINS)}"
             )
-        gains = load_gain_set(name)
-        runs = gains.provenance.get("runs", 0)
-        return Tuned(
-            gains=gains,
-            evaluations=runs,
-            unsafe_evaluations=gains.provenance.get("unsafe_runs", 0),
-            bound_evaluations=gains.provenance.get("bound_broken_runs"),
-            sim_s=runs * problem.task.duration(),
-            notes=gains.provenance.get("procedure", ""),
-        )
+        return found_by_hand(load_gain_set(name), problem.task)
+
+
+def found_by_hand(gains: GainSet, task: Task) -> Tuned:
+    """A gain set with the cost its file records (the runs of the task it took to find it)."""
+    runs = gains.provenance.get("runs", 0)
+    return Tuned(
+        gains=gains,
+        evaluations=runs,
+        unsafe_evaluations=gains.provenance.get("unsafe_runs", 0),
+        bound_evaluations=gains.provenance.get("bound_broken_runs"),
+        sim_s=runs * task.duration(),
+        notes=gains.provenance.get("procedure", ""),
+    )
 
 
 @register("hand-guard")

@@ -1,4 +1,4 @@
-# Unconstrained PPO (the same settings with lambda held at 0) gain scheduling on Case 1 (free-space sinusoids) under payloads 0-1.8 kg.
+# Unconstrained PPO (the same settings with lambda held at 0) gain scheduling on Case 1 (free-space sinusoids) on the training payloads 0 and 1.8 kg.
 # The block named by the env id is rl-baselines3-zoo's hyperparameter format: rl-zoo3 trains with it as is,
 #   python -m rl_zoo3.train --algo ppo --env BaxterFreeSinePPC-v0 --gym-packages ppc_gym \
 #     --conf-file tuning/rl/ppo_case1.yaml --vec-env subproc -n 100000 --eval-freq 8000 --eval-episodes 1 \
@@ -25,7 +25,7 @@ BaxterFreeSinePPC-v0:
     net_arch: [64, 64]
   env_kwargs:
     decision_interval: 20         # physics steps per decision (20 ms): the start-up transient lasts ~0.6 s
-    payload_range: [0.0, 1.8]     # kg, drawn per episode: the training payloads
+    payload_choices: [0.0, 1.8]   # kg, one per episode: the training payloads, nothing between
     duration_s: 3.0               # training episodes: the start-up and 2.2 s after the schedule (evaluation: all 10 s)
     terminate_on_domain_violation: false   # unsafe steps are the Lagrangian's cost, not the end of the episode
     terminate_on_bound: false

@@ -1,4 +1,4 @@
-# PPO-Lagrangian gain scheduling on Case 1 (free-space sinusoids) under payloads 0-1.8 kg.
+# PPO-Lagrangian gain scheduling on Case 1 (free-space sinusoids) on the training payloads 0 and 1.8 kg.
 # The block named by the env id is rl-baselines3-zoo's hyperparameter format: rl-zoo3 trains with it as is,
 #   python -m rl_zoo3.train --algo ppo --env BaxterFreeSinePPC-v0 --gym-packages ppc_gym \
 #     --conf-file tuning/rl/ppo_lag_case1.yaml --vec-env subproc -n 100000 --eval-freq 8000 --eval-episodes 1 \
@@ -25,7 +25,7 @@ BaxterFreeSinePPC-v0:
     net_arch: [64, 64]
   env_kwargs:
     decision_interval: 20         # physics steps per decision (20 ms): the start-up transient lasts ~0.6 s
-    payload_range: [0.0, 1.8]     # kg, drawn per episode: the training payloads
+    payload_choices: [0.0, 1.8]   # kg, one per episode: the training payloads of every tuner, nothing between
     duration_s: 3.0               # training episodes: the start-up and 2.2 s after the schedule (evaluation: all 10 s)
     terminate_on_domain_violation: false   # unsafe steps are the Lagrangian's cost, not the end of the episode
     terminate_on_bound: false
@@ -56,4 +56,7 @@ ppc_gym:
   eval_freq: 8000                 # decisions between evaluations
   checkpoint_freq: 4000            # decisions between checkpoints (scored afterwards for the time-to-result curve)
   wall_budget_s: null
-  sim_budget_s: 2000              # simulated seconds of training episodes per seed: reproducible (same seed, same policy)
+  # simulated seconds per seed, reproducible (same seed, same policy): with the hand set's 24 runs (240 s),
+  # the 3000 s every tuner of `compare-tuners case1` gets; the evaluations that pick the model count too
+  sim_budget_s: 2760
+  sim_budget_counts_selection: true

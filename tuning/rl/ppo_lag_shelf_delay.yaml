@@ -24,7 +24,7 @@ BaxterShelfPPC-v0:
     net_arch: [64, 64]
   env_kwargs:
     decision_interval: 50         # physics steps per decision (50 ms): 123 decisions per 6.1 s run
-    payload_range: [0.0, 1.8]     # kg, drawn per episode: the training payloads
+    payload_choices: [0.0, 1.8]   # kg, one per episode: the training payloads, nothing between
     plant_options: {command_delay: true}   # each torque applied one 1 ms step late
     terminate_on_domain_violation: false   # unsafe steps are the Lagrangian's cost, not the end of the episode
     terminate_on_bound: false
@@ -53,3 +53,4 @@ ppc_gym:
   checkpoint_freq: 50000
   wall_budget_s: null
   sim_budget_s: 1500              # simulated seconds of training episodes: reproducible (same seed, same policy)
+  sim_budget_counts_selection: true  # the evaluations on the training payloads that pick the model count too

@@ -21,7 +21,7 @@ BaxterFreeSinePPC-v0:
     net_arch: [64, 64]
   env_kwargs:
     decision_interval: 20
-    payload_range: [0.0, 1.8]
+    payload_choices: [0.0, 1.8]   # kg, one per episode: the training payloads, nothing between
     duration_s: 3.0
     terminate_on_domain_violation: false
     terminate_on_bound: false
