@@ -108,6 +108,7 @@ class ClosedLoop:
         self._adr = tuple(a.astype(np.int64) for a in (plant.qpos_adr, plant.dof_adr, plant.actuators))
         self._no_halt_limit = np.zeros(0)
         self._fixed_args = None  # _run_compiled's arguments that never change, made on first use
+        self._event_args = None  # (EventRule or None, run_ppc's arguments for it), made once per rule
         self._no_noise = np.zeros((0, plant.n))
         self._qd = np.ascontiguousarray(reference.q, dtype=float)
         self._t_ref = np.ascontiguousarray(reference.t, dtype=float)
@@ -163,7 +164,7 @@ class ClosedLoop:
         p = self.plant
         stds = (p.options.q_noise_std, p.options.dq_noise_std)
         empty = self._no_noise
-        if max(stds) <= 0:
+        if stds[0] <= 0 and stds[1] <= 0:
             return empty, empty
         left = np.zeros((0, 2, p.n)) if self._noise is None else self._noise[self._noise_pos :]
         if len(left) < rows:
@@ -236,39 +237,28 @@ class ClosedLoop:
 
     def _run_compiled(self, stop: int, events: EventRule | None):
         """Steps k..stop-1 in ppc_gym.compiled's loop (judged by events, if given)."""
-        k0, plant, ctrl, rec, v = self.k, self.plant, self.controller, self._rec, self._views
-        if k0 >= stop:
+        chunk = self.compiled_chunk(stop, events)
+        if chunk is None:
             return None, dict.fromkeys(EVENTS, 0)
+        fixed, k0, stop, rest, _ = chunk
+        k, code = self._run_ppc(*fixed, k0, stop, *rest)
+        return self.compiled_chunk_done(chunk, k, code)
+
+    def compiled_chunk(self, stop: int, events: EventRule | None) -> tuple | None:
+        """The compiled loop's arguments for steps k..stop-1 (judged by events, if given), as (fixed, k0,
+        stop, rest, noisy): `_kernels.run_ppc(*fixed, k0, stop, *rest)` runs them, here or inside a
+        caller's own compiled call (the env's decision), and compiled_chunk_done(chunk, k, code) after it
+        brings the loop up to date. None when no step is left."""
+        k0, plant, ctrl = self.k, self.plant, self.controller
+        if k0 >= stop:
+            return None
         q_noise, dq_noise = self._noise_rows(stop - k0)
-        counts = np.zeros(4, dtype=np.int64)
-        halt_limit = (
-            self._no_halt_limit
-            if events is None or events.halt_limit is None
-            else np.ascontiguousarray(np.broadcast_to(np.asarray(events.halt_limit, float), (plant.n,)))
-        )
         if self._fixed_args is None:  # the plant's model, data, views, addresses and the reference: the same objects
-            m, d = plant.model, plant.data  # for the loop's life; looked up once, not at every chunk
-            self._fixed_args = (
-                m._address,
-                d._address,
-                d.qpos,
-                d.qvel,
-                d.ctrl,
-                *self._adr,
-                v.ncon,
-                v.contact_ptr,
-                v.arena_addr,
-                v.arena,
-                v.contact_stride,
-                v.geom_offset,
-                plant._robot_geom,
-                self._t_ref,
-                self._qd,
-            )
-        k, code = fast.run_ppc(
-            *self._fixed_args,
-            k0,
-            stop,
+            self._fixed_args = self._compiled_fixed_args()  # for the loop's life; looked up once, not at every chunk
+            self._run_ppc = fast.run_ppc
+        if self._event_args is None or self._event_args[0] is not events:  # a rule is frozen: made once
+            self._event_args = (events, self._compiled_event_args(events))
+        rest = (
             ctrl.w1,
             ctrl.w2,
             ctrl.a,
@@ -283,14 +273,18 @@ class ClosedLoop:
             dq_noise,
             plant.saturated,
             *self._rec_args,
-            events is not None,
-            0.0 if events is None else float(events.t_u),
-            events is None or events.stop_on_bound,
-            events is None or events.stop_on_domain,
-            halt_limit,
-            counts,
+            *self._event_args[1],
+            np.zeros(4, dtype=np.int64),  # the steps of each kind in EVENTS
         )
-        if q_noise.size or dq_noise.size:
+        return self._fixed_args, k0, stop, rest, bool(q_noise.size or dq_noise.size)
+
+    def compiled_chunk_done(self, chunk: tuple, k: int, code: int) -> tuple[str | None, dict[str, int]]:
+        """After a compiled_chunk ran up to step k with `code`: the loop's step, noise rows, controller
+        and plant as after the same Python steps; returns (cause, the steps of each kind in EVENTS).
+        Raises ValueError for a torque command that is not finite, as Plant.step does."""
+        _, k0, _, rest, noisy = chunk
+        plant, ctrl, rec = self.plant, self.controller, self._rec
+        if noisy:
             self._noise_pos += k - k0  # the rows of the steps run are used up
         if code == fast.NONFINITE:
             raise ValueError(f"torque command must be finite, got {rec['tau_cmd'][k]}")
@@ -300,7 +294,39 @@ class ClosedLoop:
             ctrl._violation = rec["domain_violation"][k - 1].tolist()
             ctrl.violated = True in ctrl._violation
             plant.contact = bool(rec["contact"][k - 1])
-        return fast.CAUSES[int(code)], dict(zip(EVENTS, counts.tolist()))
+        return fast.CAUSES[int(code)], dict(zip(EVENTS, rest[-1].tolist()))
+
+    def _compiled_fixed_args(self) -> tuple:
+        """run_ppc's arguments that stay the same for the loop's life, in its order."""
+        m, d, v = self.plant.model, self.plant.data, self._views
+        return (
+            m._address,
+            d._address,
+            d.qpos,
+            d.qvel,
+            d.ctrl,
+            *self._adr,
+            v.ncon,
+            v.contact_ptr,
+            v.arena_addr,
+            v.arena,
+            v.contact_stride,
+            v.geom_offset,
+            self.plant._robot_geom,
+            self._t_ref,
+            self._qd,
+        )
+
+    def _compiled_event_args(self, events: EventRule | None) -> tuple:
+        """run_ppc's arguments of an EventRule (None: no judging), in its order; halt_limit as n floats."""
+        if events is None:
+            return False, 0.0, True, True, self._no_halt_limit
+        halt_limit = (
+            self._no_halt_limit
+            if events.halt_limit is None
+            else np.ascontiguousarray(np.broadcast_to(np.asarray(events.halt_limit, float), (self.plant.n,)))
+        )
+        return True, float(events.t_u), events.stop_on_bound, events.stop_on_domain, halt_limit
 
     def last(self, key: str):
         """The record of the last step for key (one of KEYS)."""

@@ -241,7 +241,7 @@ def links_in_doubt(
 # numpy's in the last bit on some values, so the action <-> gain maps keep numpy's).
 @njit(cache=True, nogil=True)
 def decide(
-    action, qpos, qvel, qpos_adr, dof_adr, ref_q, ref_t, k, t_u, w1, log_low, log_span, x, exponent, alpha_dq, chi
+    action, k, qpos, qvel, qpos_adr, dof_adr, ref_q, ref_t, t_u, w1, log_low, log_span, x, exponent, alpha_dq, chi
 ):
     """The action's checks and the projection's inputs in one call: x, the action as float64 clipped
     into [-1, 1]; exponent = log_low + 0.5 (x + 1) log_span, each gain's log (GainSpace.to_gains
@@ -266,7 +266,7 @@ def decide(
 
 
 @njit(cache=True, nogil=True)
-def inadmissible(gains, alpha_dq, chi, margin, low, high, held, changed):
+def inadmissible(gains, changed, margin, alpha_dq, chi, low, high, held):
     """GainSpace.project's test of the gains (a, c, w2 flat): changed[j] where |lambda2_j| / margin
     > w2_j; held = the gains clipped into [low, high] (GainSpace.to_action before its log). Returns
     whether any joint needs the projection."""
@@ -284,27 +284,28 @@ def inadmissible(gains, alpha_dq, chi, margin, low, high, held, changed):
 
 @njit(cache=True, nogil=True)
 def finish(
+    qpos,
+    qpos_adr,
     q,
     tau,
     saturated,
-    q_d,
-    dq_d,
-    t,
     k0,
     k1,
     k,
-    w1,
-    effort_limit,
-    effort_weight,
-    t_u,
     sum_sq,
     max_ratio,
     saturated_steps,
-    rates,
     count,
-    qpos,
+    effort_weight,
+    obs,
+    q_d,
+    dq_d,
+    t,
+    w1,
+    effort_limit,
+    t_u,
+    rates,
     qvel,
-    qpos_adr,
     dof_adr,
     gains,
     gain_logs,
@@ -313,14 +314,15 @@ def finish(
     speed,
     duration,
     limit,
-    obs,
     figures,
 ):
     """After a decision's physics steps: `account` of steps k0..k1-1, the observation at step k into
     obs (`transformed` and `observation`, the gain coordinates from gain_logs = log of the gains held
     in range, as GainSpace.to_action), and figures[0] = RMSTE, figures[1] = saturated fraction over
     `count` steps (RunningFigures.rmste, saturation_fraction). Returns (sum of the cost rates, any
-    joint saturated, every entry of obs finite)."""
+    joint saturated, every entry of obs finite). The arguments go in the order PPCTrackingEnv keeps
+    them: what changes per episode (the plant's qpos and its addresses first, which finish_and_skip
+    reads), per decision, then what stays for the env's life."""
     total, any_saturated = account(
         q,
         tau,
@@ -360,78 +362,13 @@ def finish(
 
 
 @njit(cache=True, nogil=True)
-def finish_and_skip(
-    q,
-    tau,
-    saturated,
-    q_d,
-    dq_d,
-    t,
-    k0,
-    k1,
-    k,
-    w1,
-    effort_limit,
-    effort_weight,
-    t_u,
-    sum_sq,
-    max_ratio,
-    saturated_steps,
-    rates,
-    count,
-    qpos,
-    qvel,
-    qpos_adr,
-    dof_adr,
-    gains,
-    gain_logs,
-    log_low,
-    log_span,
-    speed,
-    duration,
-    limit,
-    obs,
-    figures,
-    skip,
-    floor,
-    mj_floor,
-):
-    """`finish`, then Clearance.running_min's skip test (`links_in_doubt`) on the plant's configuration
-    with skip = Clearance.compiled_skip's arguments: one call less a decision. Returns finish's three
-    values and whether some link is in doubt (skip's ask marks them)."""
-    total, any_saturated, finite = finish(
-        q,
-        tau,
-        saturated,
-        q_d,
-        dq_d,
-        t,
-        k0,
-        k1,
-        k,
-        w1,
-        effort_limit,
-        effort_weight,
-        t_u,
-        sum_sq,
-        max_ratio,
-        saturated_steps,
-        rates,
-        count,
-        qpos,
-        qvel,
-        qpos_adr,
-        dof_adr,
-        gains,
-        gain_logs,
-        log_low,
-        log_span,
-        speed,
-        duration,
-        limit,
-        obs,
-        figures,
-    )
+def finish_and_skip(skip, floor, mj_floor, *finish_args):
+    """`finish(*finish_args)`, then Clearance.running_min's skip test (`links_in_doubt`) on the plant's
+    configuration (finish's first two arguments: qpos and its addresses), with (skip, floor, mj_floor)
+    = Clearance.compiled_skip's: one call less a decision. Returns finish's three values and whether
+    some link is in doubt (skip's ask marks them)."""
+    total, any_saturated, finite = finish(*finish_args)
+    qpos, qpos_adr = finish_args[0], finish_args[1]
     q_now = np.empty(qpos_adr.size)
     for j in range(qpos_adr.size):
         q_now[j] = qpos[qpos_adr[j]]

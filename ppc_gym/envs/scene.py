@@ -111,24 +111,27 @@ class Clearance:
             )
         return self._skip_args, current + SKIP_MARGIN_M, current + MUJOCO_MARGIN_M
 
-    def asked_min(self, current: float | None, ask: np.ndarray) -> float:
+    def asked_min(self, current: float | None, ask: np.ndarray, posed: bool = False) -> float:
         """min(current, FCL's distance of the links with ask[i] at the plant's configuration now), each
-        asked link's query kept as its reference for the skip tests: running_min's last part."""
+        asked link's query kept as its reference for the skip tests: running_min's last part. posed: the
+        world's kinematics are at that configuration already (the compiled skip test ran them when it
+        found doubt), so only the asked links' FCL objects are moved."""
         q, world = self.plant.data.qpos[self.plant.qpos_adr], self.world
+        links = np.flatnonzero(ask).tolist()
         if self._ref_q is None:
             world.pose(q)
+            n_links = len(world.links)
+            self._ref_q, self._ref_d = np.zeros((n_links, q.size)), np.zeros(n_links)
+            self._ref_x, self._ref_r = np.zeros((n_links, 3)), np.zeros((n_links, 9))
         else:
-            _pose_links(world, q, np.flatnonzero(ask).tolist())
-        if self._ref_q is None:
-            links = len(world.links)
-            self._ref_q, self._ref_d = np.zeros((links, q.size)), np.zeros(links)
-            self._ref_x, self._ref_r = np.zeros((links, 3)), np.zeros((links, 9))
+            _pose_links(world, q, links, kinematics=not posed)
         now = np.inf
-        for i in np.flatnonzero(ask).tolist():
-            d = world.link_distance(i)[0]
+        xpos, xmat = world._poses
+        for i in links:
+            d = world.link_clearance(i)
             now = min(now, d)
             g = world.link_geoms[i]
-            self._ref_q[i], self._ref_x[i], self._ref_r[i] = q, world.data.geom_xpos[g], world.data.geom_xmat[g]
+            self._ref_q[i], self._ref_x[i], self._ref_r[i] = q, xpos[g], xmat[g]
             self._ref_d[i] = d if d >= 0.0 else -np.inf  # a penetration depth is only a lower bound: no skip
         now = float(now)  # with every link asked, as world.min_distance(q)
         return now if current is None else min(current, now)
@@ -145,16 +148,20 @@ class Clearance:
         return np.linalg.norm(x - self._ref_x, axis=1) + turn * world.model.geom_rbound[links]
 
 
-def _pose_links(world, q, links: list[int]) -> None:
+def _pose_links(world, q, links: list[int], kinematics: bool = True) -> None:
     """world.pose(q) for these links of a CollisionWorld only (8-15 us less for a link or two of a
     Baxter arm): the FCL distance of a link reads its own object's pose alone, and every query of the
-    world's own poses the whole arm first."""
-    world.data.qpos[world.qpos_adr] = world.check_limits(q)
-    mujoco.mj_kinematics(world.model, world.data)
+    world's own poses the whole arm first. kinematics=False: the world's MjData is at q already (q is
+    still checked: FCL ends the process on a NaN pose)."""
+    q = world.check_limits(q)
+    if kinematics:
+        world.data.qpos[world.qpos_adr] = q
+        mujoco.mj_kinematics(world.model, world.data)
+    xpos, xmat = world._poses
     for i in links:
         g = world.link_geoms[i]
-        world._links[i].setRotation(world.data.geom_xmat[g].reshape(3, 3))
-        world._links[i].setTranslation(world.data.geom_xpos[g])
+        world._links[i].setRotation(xmat[g].reshape(3, 3))
+        world._links[i].setTranslation(xpos[g])
 
 
 def _mujoco_pairs(world):

@@ -221,7 +221,10 @@ class PPCTrackingEnv(gym.Env):
         self._kernels = _accounting_kernels()
         self.fast = self._kernels is not None
         self._rates = np.empty(self.loop.steps)  # the cost rate of each physics step of a decision
-        self._gain_logs = None  # fast path: log of the gains held in range (GainSpace.to_action's), per decision
+        self._last_step = self.loop.steps - 1  # the reference's last step (the observation's at the end)
+        self._t_list = self.reference.t.tolist()  # the info's time, a float without a numpy call
+        self._gain_array = None  # the gains in effect, (a, c, w2) flat; the law's are views of it
+        self._fast_decision = False  # the last decision took the fast path (its accounting follows it)
         if self.fast:
             self._fast_constants()
         self._events = EventRule(
@@ -310,9 +313,12 @@ class PPCTrackingEnv(gym.Env):
             raise ValueError(f"unknown reset option(s) {sorted(options)}; known: ['payload']")
         payload = self._episode_payload(payload)
         self.loop.reset(payload_kg=payload, seed=int(self.np_random.integers(2**31)))
-        self._gains = {g: v.copy() for g, v in self.initial_gains.items()}
+        self._gain_array = np.concatenate([self.initial_gains[g] for g in GAINS])
         self.law.set_gains(**self._gains)
+        self._fast_decision = False
         self._stats = _EpisodeStats(self.n, payload, self.clearance.min_distance())
+        if self.fast:
+            self._fast_episode()
         return self._observation(), self._info(False, np.zeros(self.n, bool), dict.fromkeys(COST_PARTS, 0), None)
 
     def step(self, action):
@@ -323,29 +329,32 @@ class PPCTrackingEnv(gym.Env):
     # envs' decisions together: the action's gains, the physics steps (_run), the accounting.
     def _begin_step(self, action) -> tuple[bool, np.ndarray, int, int]:
         """Check and apply the action; returns (clipped, projected, physics steps to run, first step)."""
-        if self._stats is None:
+        s, loop = self._stats, self.loop
+        if s is None:
             raise RuntimeError("call reset() before step()")
-        if self.loop.k >= self.loop.steps or self._stats.over:
+        if loop.k >= loop.steps or s.over:
             raise RuntimeError("the episode is over: call reset()")
         decided = self._decide_fast(action) if self.fast else None
+        self._fast_decision = decided is not None
         if decided is None:  # the plain path, and any action the fast one does not take (it raises here)
             x, clipped = self._validated(action)
             x, projected = self._admissible(x)
-            self._gains = g = self.gain_space.to_gains(x)
-            self._gain_logs = None  # _end_step takes the plain accounting too
+            self._gain_array = np.concatenate(list(self.gain_space.to_gains(x).values()))
         else:
-            clipped, projected, g = decided
-        # as law.set_gains(**g) without its checks (16 us a decision): to_gains gives finite, positive
+            clipped, projected = decided
+        # as law.set_gains(**gains) without its checks (16 us a decision): the gains are finite, positive
         # float arrays of n entries by construction, which set_gains would keep as they are
-        self.law.a, self.law.c, self.law.w2 = g["a"], g["c"], g["w2"]
-        k0 = self.loop.k
-        steps = self.loop.steps - k0 if self.decision == "episode" else self.decision_interval
+        g, n, law = self._gain_array, self.n, self.law
+        law.a, law.c, law.w2 = g[:n], g[n : 2 * n], g[2 * n :]
+        k0 = loop.k
+        steps = loop.steps - k0 if self.decision == "episode" else self.decision_interval
         return clipped, projected, steps, k0
 
     def _end_step(self, decision: tuple, cause: str | None, counts: dict[str, int]):
         """The step's (obs, reward, terminated, truncated, info) after its physics steps ran."""
         clipped, projected, _, k0 = decision
-        if self.fast and self._gain_logs is not None:
+        fast = self.fast and self._fast_decision
+        if fast:
             reward, obs, finite = self._finish_fast(k0, cause)
         else:
             reward = self._account(k0, cause)
@@ -354,14 +363,15 @@ class PPCTrackingEnv(gym.Env):
         if cause is None and not finite:
             cause, counts["unstable"] = "unstable", 1
             reward -= self.violation_penalty
+        s = self._stats
         terminated = cause is not None
         truncated = not terminated and self.loop.k >= self.loop.steps
-        self._stats.over = terminated or truncated
-        self._stats.add_cost(counts)
-        info = self._info(clipped, projected, counts, cause, self._figures if self._gain_logs is not None else None)
-        if self._stats.over:  # episode totals, as safe-RL loggers read them
-            info["episode_cost"] = self._stats.cost_total
-            info["episode_cost_parts"] = dict(self._stats.cost_parts)
+        s.over = terminated or truncated
+        s.add_cost(counts)
+        info = self._info(clipped, projected, counts, cause, self._figures if fast else None)
+        if s.over:  # episode totals, as safe-RL loggers read them
+            info["episode_cost"] = s.cost_total
+            info["episode_cost_parts"] = dict(s.cost_parts)
         return (obs if finite else np.nan_to_num(obs, nan=0.0)), reward, terminated, truncated, info
 
     def render(self):
@@ -405,123 +415,106 @@ class PPCTrackingEnv(gym.Env):
         if self.fast:
             _, alpha_dq, chi, _ = self._transformed()
             return self.gain_space.project(x, alpha_dq, chi, self.domain_margin)
-        k = min(self.loop.k, self.loop.steps - 1)
+        k = self._ref_step
         q, dq = self._state()
         al = self.law.alpha(float(self.reference.t[k]))
         chi = chi_at(al * (q - self.reference.q[k]), self.w1)
         return self.gain_space.project(x, al * dq, chi, self.domain_margin)
 
+    @property
+    def _gains(self) -> dict[str, np.ndarray]:
+        """The gains in effect by name: views of the one flat array (a, c, w2) the law's gains view too."""
+        return dict(zip(GAINS, self._gain_array.reshape(3, self.n)))
+
+    @property
+    def _ref_step(self) -> int:
+        """The reference's step of the state now (its last step once the episode has run to the end)."""
+        return min(self.loop.k, self._last_step)
+
     def _fast_constants(self) -> None:
-        """What _decide_fast and _finish_fast pass to the compiled calls, made once: the gain space's
-        (3, n) columns flat, the state's addresses, scratch arrays."""
-        n, p = self.n, self.plant
-        self._flat = tuple(
-            np.ascontiguousarray(c).reshape(-1) for c in self.gain_space._stacked
-        )  # low, high, log low, log span
+        """What the fast path passes to its compiled calls, made once (the plant's data, the reference
+        and the scratch are the same objects for the env's life; a numba call pays ~0.1 us for each
+        argument, more for each looked up and packed at every decision): the gain space's (3, n)
+        columns flat, the state's addresses, the fast path's gains and logs, scratch arrays."""
+        n, p, ref = self.n, self.plant, self.reference
+        low, high, log_low, log_span = (np.ascontiguousarray(c).reshape(-1) for c in self.gain_space._stacked)
         self._adr = p.qpos_adr.astype(np.int64), p.dof_adr.astype(np.int64)
-        self._scratch = (
-            np.empty(3 * n),
-            np.empty(3 * n),
-            np.empty(n),
-            np.empty(n),
-            np.empty(3 * n),
-        )  # x, exponent, alpha dq, chi, held
+        x, exponent, held = np.empty(3 * n), np.empty(3 * n), np.empty(3 * n)
+        alpha_dq, chi = np.empty(n), np.empty(n)
+        # the gains of a fast decision and the log of those held in range (GainSpace.to_action's)
+        self._fast_gains, self._fast_logs = np.empty(3 * n), np.empty(3 * n)
         self._figures = np.empty((2, n))  # RMSTE and saturated fraction of the episode so far
-        self._phase_scale = max(self.reference.duration, 1e-12)
+        self._fast_scratch = x, alpha_dq, chi, held
+        self._fast_ranges = low, high, log_low, log_span
         self._fast_dtypes = (np.dtype(np.float64), np.dtype(np.float32))
-        self._action_shape = (3 * n,)
-        self._last_step = self.loop.steps - 1  # the reference's last step (the observation's at the end)
+        self._action_shape, self._obs_size = (3 * n,), 7 * n + 2
+        data = p.data
+        self._decide_args = (data.qpos, data.qvel, *self._adr, ref.q, ref.t, self.t_u, self.w1, log_low, log_span)
+        self._decide_args += (x, exponent, alpha_dq, chi)
+        self._exponent = exponent
+        self._admit_args = (alpha_dq, chi, low, high, held)
+        self._finish_tail = (ref.q, ref.dq, ref.t, self.w1, p.effort_limit, self.t_u, self._rates, data.qvel)
+        self._finish_tail += (self._adr[1], self._fast_gains, self._fast_logs, log_low, log_span, self.speed_scale)
+        self._finish_tail += (max(ref.duration, 1e-12), OBS_CLIP, self._figures)
+        self._finish_head = None  # made at reset: the loop's records are new arrays every episode
+
+    def _fast_episode(self) -> None:
+        """The fast path's arguments that change per episode: the loop's records."""
+        loop = self.loop
+        self._finish_head = (
+            self.plant.data.qpos,
+            self._adr[0],
+            *(loop.records(key) for key in ("q", "tau", "saturated")),
+        )
 
     def _decide_fast(self, action):
         """_validated, _admissible and to_gains in two compiled calls and numpy's exp and log (the same
-        numbers): (clipped, projected, gains), or None for an action it does not take (not a float
-        ndarray of shape (3n,), or not finite: the plain path then raises the error)."""
-        if (
-            type(action) is not np.ndarray
-            or action.shape != self._action_shape
-            or action.dtype not in self._fast_dtypes
-        ):
+        numbers): (clipped, projected), the gains in self._gain_array; or None for an action it does not
+        take (not real, not of shape (3n,), or not finite: the plain path then raises the error). A list,
+        tuple or integer array is made float64 first, as the plain checks make it."""
+        if type(action) is not np.ndarray:
+            if type(action) is not list and type(action) is not tuple:
+                return None
+            action = np.asarray(action)  # as _validated
+        if action.dtype not in self._fast_dtypes:
+            if action.dtype.kind not in "iu":  # bool, complex, float16, strings, objects: the plain checks
+                return None
+            action = action.astype(np.float64)
+        if action.shape != self._action_shape:
             return None
-        (low, high, log_low, log_span), (x, exponent, alpha_dq, chi, held) = self._flat, self._scratch
-        data = self.plant.data
-        code = self._kernels.decide(
-            action,
-            data.qpos,
-            data.qvel,
-            *self._adr,
-            self.reference.q,
-            self.reference.t,
-            min(self.loop.k, self._last_step),
-            self.t_u,
-            self.w1,
-            log_low,
-            log_span,
-            x,
-            exponent,
-            alpha_dq,
-            chi,
-        )
+        kernels = self._kernels
+        code = kernels.decide(action, min(self.loop.k, self._last_step), *self._decide_args)
         if code < 0:
             return None
-        gains = np.exp(exponent)
+        gains, (x, alpha_dq, chi, held) = self._fast_gains, self._fast_scratch
+        np.exp(self._exponent, out=gains)
         projected = np.empty(self.n, dtype=bool)
-        if self._kernels.inadmissible(gains, alpha_dq, chi, self.domain_margin, low, high, held, projected):
+        if kernels.inadmissible(gains, projected, self.domain_margin, *self._admit_args):
+            low, high, log_low, log_span = self._fast_ranges
             x, projected = self.gain_space.project(x, alpha_dq, chi, self.domain_margin)
-            gains = np.exp(log_low + 0.5 * (x + 1.0) * log_span)  # to_gains, flat
-            held = np.clip(gains, low, high)
-        self._gain_logs = np.log(held)
-        n = self.n
-        self._gains = {"a": gains[:n], "c": gains[n : 2 * n], "w2": gains[2 * n :]}
+            np.exp(log_low + 0.5 * (x + 1.0) * log_span, out=gains)  # to_gains, flat
+            np.clip(gains, low, high, out=held)
+        np.log(held, out=self._fast_logs)
         self._gain_array = gains
-        return code == 1, projected, self._gains
+        return code == 1, projected
 
     def _finish_fast(self, k0: int, cause: str | None) -> tuple[float, np.ndarray, bool]:
-        """_account and _observation in one compiled call (the same numbers): (reward, obs, finite);
-        fills self._figures for _info."""
-        s, loop, p = self._stats, self.loop, self.plant
-        k1 = loop.k
+        """_account and _observation in one compiled call (the same numbers), with the clearance's
+        skip test where it runs: (reward, obs, finite); fills self._figures for _info."""
+        s, clearance = self._stats, self.clearance
+        k1 = self.loop.k
         s.count += k1 - k0
-        obs = np.empty(7 * self.n + 2, dtype=np.float32)
-        args = (
-            loop.records("q"),
-            loop.records("tau"),
-            loop.records("saturated"),
-            self.reference.q,
-            self.reference.dq,
-            self.reference.t,
-            k0,
-            k1,
-            min(k1, self._last_step),
-            self.w1,
-            p.effort_limit,
-            self.effort_weight,
-            self.t_u,
-            s.sum_sq,
-            s.max_ratio,
-            s.saturated_steps,
-            self._rates,
-            s.count,
-            p.data.qpos,
-            p.data.qvel,
-            *self._adr,
-            self._gain_array,
-            self._gain_logs,
-            self._flat[2],
-            self._flat[3],
-            self.speed_scale,
-            self._phase_scale,
-            OBS_CLIP,
-            obs,
-            self._figures,
-        )
-        skip = self.clearance.compiled_skip(s.min_clearance)
+        obs = np.empty(self._obs_size, dtype=np.float32)
+        args = (*self._finish_head, k0, k1, min(k1, self._last_step), s.sum_sq, s.max_ratio, s.saturated_steps)
+        args += (s.count, self.effort_weight, obs, *self._finish_tail)
+        skip = clearance.compiled_skip(s.min_clearance)
         if skip is None:
             total, saturated, finite = self._kernels.finish(*args)
-            s.min_clearance = self.clearance.running_min(s.min_clearance)
+            s.min_clearance = clearance.running_min(s.min_clearance)
         else:  # the clearance's skip test in the same call; FCL only where it leaves a link in doubt
-            total, saturated, finite, doubt = self._kernels.finish_and_skip(*args, *skip)
+            total, saturated, finite, doubt = self._kernels.finish_and_skip(*skip, *args)
             if doubt:
-                s.min_clearance = self.clearance.asked_min(s.min_clearance, skip[0][-2])
+                s.min_clearance = clearance.asked_min(s.min_clearance, skip[0][-2], posed=True)
         s.saturated_last = bool(saturated)
         reward = -float(total) / self.decision_interval
         if cause is not None:
@@ -586,7 +579,7 @@ class PPCTrackingEnv(gym.Env):
 
     def _transformed(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         """(alpha, alpha dq, chi, lambda2) of the true state now, by the law's compiled functions."""
-        k = min(self.loop.k, self.loop.steps - 1)
+        k = self._ref_step
         q, dq = self._state()
         alpha_dq, chi, lambda2 = np.empty(self.n), np.empty(self.n), np.empty(self.n)
         al = self._kernels.transformed(
@@ -607,7 +600,7 @@ class PPCTrackingEnv(gym.Env):
         """The observation (the table above): compiled when `fast`, else `_observation_numpy`."""
         if not self.fast:
             return self._observation_numpy()
-        k = min(self.loop.k, self.loop.steps - 1)
+        k = self._ref_step
         t = float(self.reference.t[k])
         al, _, _, lambda2 = self._transformed()
         p = self.plant
@@ -630,7 +623,7 @@ class PPCTrackingEnv(gym.Env):
         return obs
 
     def _observation_numpy(self) -> np.ndarray:
-        k = min(self.loop.k, self.loop.steps - 1)
+        k = self._ref_step
         t = float(self.reference.t[k])
         q, dq = self._state()
         lambda1, lambda2 = self.law.transformed_errors(t, q, dq, self.reference.q[k])
@@ -658,16 +651,10 @@ class PPCTrackingEnv(gym.Env):
         """The step's info; figures: (RMSTE, saturated fraction) as _finish_fast computed them, else
         computed here."""
         s = self._stats
-        k = min(self.loop.k, self.loop.steps - 1)
-        if figures is None:
-            gains = {g: v.tolist() for g, v in self._gains.items()}
-            rmste, saturation = s.rmste(), s.saturation_fraction()
-        else:
-            gains = dict(zip(GAINS, self._gain_array.reshape(3, self.n).tolist()))
-            rmste, saturation = figures.tolist()
+        rmste, saturation = (s.rmste(), s.saturation_fraction()) if figures is None else figures.tolist()
         return {
-            "t": float(self.reference.t[k]),
-            "gains": gains,
+            "t": self._t_list[min(self.loop.k, self._last_step)],
+            "gains": dict(zip(GAINS, self._gain_array.reshape(3, self.n).tolist())),
             "action_clipped": clipped,
             "projected": projected,
             "terminated_by": cause,

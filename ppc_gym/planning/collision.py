@@ -229,6 +229,8 @@ class CollisionWorld(SceneWorld):
         self._skip = self._skipped_pairs()
         self.manager = _manager(self._obstacle_objects)
         self._link_manager, self._pairwise_links = self._split_links()
+        self._link_rows = None  # link_clearance's per-link constants, made on first use
+        self._poses = (self.data.geom_xpos, self.data.geom_xmat)  # views of the MjData, made once
 
     # --- building -------------------------------------------------------------------------------
     def _fcl_shape(self, g: int):
@@ -315,6 +317,37 @@ class CollisionWorld(SceneWorld):
             d = float(normal @ centre) - offset - support_extent(gtype, size, -(R.T @ normal), vertices)
             best = min(best, (d, name))
         return best
+
+    def link_clearance(self, i: int) -> float:
+        """link_distance(i)[0] (the link as posed): the same FCL query and plane arithmetic without the
+        names, the link's planes and shape looked up once, for a caller that asks at every env step."""
+        if self._link_rows is None:
+            self._link_rows = [self._plane_rows(j) for j in range(len(self.links))]
+            self._request = fcl.DistanceRequest(enable_signed_distance=True)
+        if self._obstacle_objects:
+            data = fcl.DistanceData(request=self._request)
+            self._obstacles_of_link[i].distance(self._links[i], data, _distance_both_orders)
+            fcl_distance = float(data.result.min_distance)
+        else:
+            fcl_distance = np.inf
+        g, gtype, size, vertices, planes = self._link_rows[i]
+        best = np.inf
+        if planes:
+            xpos, xmat = self._poses
+            R, centre = xmat[g].reshape(3, 3), xpos[g]
+            for normal, offset in planes:  # as _plane_distance
+                best = min(
+                    best, float(normal @ centre) - offset - support_extent(gtype, size, -(R.T @ normal), vertices)
+                )
+        return min(fcl_distance, best)
+
+    def _plane_rows(self, i: int) -> tuple:
+        """(geom, type, size, vertices, [(normal, offset) of each plane link i may touch]) for link_clearance."""
+        g = self.link_geoms[i]
+        planes = [
+            (normal, offset) for name, _, normal, offset in self._planes if (self.links[i], name) not in self._skip
+        ]
+        return g, int(self.model.geom_type[g]), self.model.geom_size[g], self._link_vertices[i], planes
 
     def _fcl_link_distance(self, i: int) -> tuple[float, str]:
         data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
