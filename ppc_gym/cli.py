@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import signal
 import sys
@@ -16,6 +17,13 @@ from ppc_gym.results import outcome
 from ppc_gym.runs import compare, run_one
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the usage text is one --help away)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _finite(text: str) -> float:
     """A float flag: NaN and inf are usage errors (they would reach the plant and the results)."""
     try:
@@ -27,15 +35,51 @@ def _finite(text: str) -> float:
     return value
 
 
-def _seed(text: str) -> int:
-    """A seed: a whole number >= 0 (NumPy's generators take no negative seed)."""
+def _at_least(low: float, strict: bool = False):
+    """A finite-number flag >= low (> low when strict): noise levels, budgets, times."""
+    accepted = f"a finite number {'>' if strict else '>='} {low:g}"
+
+    def check(text: str) -> float:
+        try:
+            value = _finite(text)
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}") from None
+        if value < low or (strict and value == low):
+            raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}")
+        return value
+
+    return check
+
+
+def _whole(low: int):
+    """A whole-number flag >= low: counts (trials, workers, points, timesteps), seconds, seeds."""
+    accepted = f"a whole number >= {low}"
+
+    def check(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}")
+        return value
+
+    return check
+
+
+_seed = _whole(0)  # NumPy's generators take no negative seed
+
+
+def _seeds(text: str) -> list[int]:
+    """Comma-separated distinct seeds, each a whole number >= 0 (one run folder per seed)."""
+    accepted = "comma-separated distinct whole numbers >= 0"
     try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
-    return value
+        values = [_seed(v.strip()) for v in text.split(",") if v.strip()]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}") from None
+    if not values or len(set(values)) < len(values):
+        raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}")
+    return values
 
 
 def _floats(text: str) -> list[float]:
@@ -72,21 +116,34 @@ def _storage_url(text: str) -> str:
     return text
 
 
+def _names_from(choices):
+    """Comma-separated names, each one of `choices`."""
+    accepted = f"comma-separated names from {','.join(choices)}"
+
+    def check(text: str) -> list[str]:
+        try:
+            names = _names(text)
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}") from None
+        if not set(names) <= set(choices):
+            raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}")
+        return names
+
+    return check
+
+
+def _nonempty(text: str) -> str:
+    """A name or path flag: an empty one would silently mean the default."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a non-empty name or path, got {text!r}")
+    return text
+
+
 def _names(text: str) -> list[str]:
     names = [v.strip() for v in text.split(",") if v.strip()]
     if not names:
-        raise argparse.ArgumentTypeError("expected at least one name")
+        raise argparse.ArgumentTypeError(f"expected comma-separated names, got {text!r}")
     return names
-
-
-def _ints(text: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated whole numbers, got {text!r}") from None
-    if not values:
-        raise argparse.ArgumentTypeError("expected at least one whole number")
-    return values
 
 
 def table(results: dict) -> str:
@@ -127,6 +184,15 @@ def output_dir(args, default: Path) -> Path:
     return out.parent / f"{out.name}_{k}"
 
 
+def check_out_file(path: str | Path) -> Path:
+    """An --out that names a file (oracle's JSON): not a folder, and in a folder that can be written."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"--out must be a file, got {str(path)!r}, which is an existing folder")
+    check_writable(path.parent, what=f"--out {str(path)!r}: its folder")
+    return path
+
+
 def plant_options(args):
     """PlantOptions from the --command-delay / --q-noise / --dq-noise flags (None: the ideal plant)."""
     from ppc_gym.plant.sim import PlantOptions
@@ -141,22 +207,25 @@ def plant_options(args):
     return PlantOptions(command_delay=args.command_delay, q_noise_std=args.q_noise, dq_noise_std=args.dq_noise)
 
 
-def _add_common_flags(p, out_help: str, plant: bool = True, seed_help: str | None = None) -> None:
-    """--seed, --out, --overwrite, and the plant's fidelity flags."""
+def _add_common_flags(
+    p, out_help: str, plant: bool = True, seed_help: str | None = None, overwrite: bool = True
+) -> None:
+    """--seed, --out, --overwrite (unless the command resumes what --out holds), and the plant's fidelity flags."""
     p.add_argument("--seed", type=_seed, default=0, help=seed_help)
-    p.add_argument("--out", help=out_help)
-    p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
+    p.add_argument("--out", type=_nonempty, help=out_help)
+    if overwrite:
+        p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     if plant:
         p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")
-        p.add_argument("--q-noise", type=_finite, default=0.0, help="encoder position noise, rad (std)")
-        p.add_argument("--dq-noise", type=_finite, default=0.0, help="encoder velocity noise, rad/s (std)")
+        p.add_argument("--q-noise", type=_at_least(0), default=0.0, help="encoder position noise, rad (std)")
+        p.add_argument("--dq-noise", type=_at_least(0), default=0.0, help="encoder velocity noise, rad/s (std)")
 
 
 def cmd_run(args) -> int:
     from ppc_gym.tasks import load_task
 
     task = load_task(args.task)
-    payload = task.payload_kg if args.payload is None else args.payload
+    payload = task.payload_kg if args.payload is None else task.payload(args.payload, "--payload")
     controller = args.controller or ("ppc" if args.gains is None else None)
     name = controller or Path(args.gains).stem
     out = output_dir(args, Path("runs") / task.name / f"{name}_{payload:g}kg_seed{args.seed}")
@@ -184,6 +253,8 @@ def cmd_compare(args) -> int:
     from ppc_gym.tasks import load_task
 
     task = load_task(args.task)
+    for payload in args.payload or ():  # named by its flag, before any run
+        task.payload(payload, "--payload")
     out = output_dir(args, Path("runs") / f"compare_{task.name}")
     rows = compare(args.task, args.controllers, args.payload, out, seed=args.seed, options=plant_options(args))
     print(compare_table(rows))
@@ -194,13 +265,17 @@ def cmd_compare(args) -> int:
 def cmd_sweep(args) -> int:
     from ppc_gym.tasks import load_task
 
-    if args.max is None:  # the arm's rated payload (Baxter's 2.2 kg, from its task file)
-        args.max = load_task(args.task).max_payload_kg
-        if not math.isfinite(args.max):
+    task = load_task(args.task)
+    heaviest = args.max
+    if heaviest is None:  # the arm's rated payload (Baxter's 2.2 kg, from its task file)
+        heaviest = task.max_payload_kg
+        if not math.isfinite(heaviest):
             raise ValueError(f"task {args.task} declares no max_payload_kg: give the sweep's --max (kg)")
-    if args.points < 2 or not args.min < args.max:
-        raise ValueError(f"a sweep needs --points >= 2 and --min < --max, got {args.points}, {args.min}, {args.max}")
-    payloads = list(np.round(np.linspace(args.min, args.max, args.points), 4))
+    task.payload(args.min, "--min")
+    task.payload(heaviest, "--max")
+    if not args.min < heaviest:
+        raise ValueError(f"a sweep needs --min < --max (kg), got --min {args.min:g}, --max {heaviest:g}")
+    payloads = np.round(np.linspace(args.min, heaviest, args.points), 4).tolist()  # floats, for messages
     out = output_dir(args, Path("runs") / f"sweep_{args.task}")
     rows = compare(args.task, args.controllers, payloads, out, seed=args.seed, options=plant_options(args))
     print(compare_table(rows))
@@ -243,10 +318,7 @@ def cmd_tune(args) -> int:
     from ppc_gym.tasks import load_task
     from ppc_gym.tuning.optuna_tuner import load_search_space, open_study, run_workers, search
 
-    if args.trials is not None and args.trials < 1:
-        raise ValueError(f"--trials must be >= 1, got {args.trials}")
-    if args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    _no_traceback_for_interrupted_trials()
     task = load_task(args.task)
     space = load_search_space(args.space)
     out = Path(args.out or Path("runs") / f"tune_{task.name}")
@@ -275,6 +347,25 @@ def cmd_tune(args) -> int:
         study, best = run_workers(args.workers, study, objective, storage, args.heartbeat)
     _tune_outputs(study, best, settings["plant_options"], out, args.seed)
     return 0
+
+
+class _InterruptWithoutTraceback(logging.Filter):
+    """Drops the traceback of a log record about a KeyboardInterrupt (the record itself stays)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt):
+            record.exc_info, record.exc_text = None, None
+        return True
+
+
+def _no_traceback_for_interrupted_trials() -> None:
+    """Optuna logs a trial ended by Ctrl-C with the KeyboardInterrupt's traceback, dozens of lines
+    for what the one-line 'interrupted' message says; its log handler exists once optuna is imported."""
+    import optuna  # noqa: F401
+
+    for handler in logging.getLogger("optuna").handlers:
+        if not any(isinstance(f, _InterruptWithoutTraceback) for f in handler.filters):
+            handler.addFilter(_InterruptWithoutTraceback())
 
 
 def _tune_outputs(study, best, options, out: Path, seed: int) -> None:
@@ -316,6 +407,7 @@ def cmd_tune_worker(args) -> int:
     from ppc_gym.plant.sim import PlantOptions
     from ppc_gym.tuning.optuna_tuner import finished_last, join, study_settings
 
+    _no_traceback_for_interrupted_trials()
     worker = args.worker_id or f"{socket.gethostname()}:{__import__('os').getpid()}"
     study, best = join(args.storage, args.study, worker, args.heartbeat)
     if args.out and finished_last(study, worker):  # whoever finishes the budget writes the summary
@@ -329,15 +421,6 @@ def cmd_tune_worker(args) -> int:
 def cmd_train_rl(args) -> int:
     from ppc_gym.tuning.rl import evaluate, load_rl_config, ship_policy, train_seeds, training_payload_range
 
-    for flag, value in (
-        ("--timesteps", args.timesteps),
-        ("--wall-budget", args.wall_budget),
-        ("--sim-budget", args.sim_budget),
-    ):
-        if value is not None and not value > 0:
-            raise ValueError(f"{flag} must be > 0, got {value}")
-    if args.seeds is not None and any(s != int(s) or s < 0 for s in args.seeds):
-        raise ValueError(f"--seeds must be whole numbers >= 0, got {args.seeds}")
     config = load_rl_config(args.config)
     for key, value in (
         ("total_timesteps", args.timesteps),
@@ -346,7 +429,7 @@ def cmd_train_rl(args) -> int:
         ("seeds", args.seeds),
     ):
         if value is not None:
-            config[key] = [int(v) for v in value] if key == "seeds" else value
+            config[key] = value
     out = output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}")
     summary = train_seeds(config, out)
     low, high = training_payload_range(config)
@@ -392,24 +475,19 @@ def cmd_compare_tuners(args) -> int:
     from ppc_gym.comparison import DEFAULT_TUNERS, Settings, aims, compare_tuners, markdown
     from ppc_gym.tasks import load_task
 
-    args.tuners_default = args.tuners is None
-    args.tuners = list(DEFAULT_TUNERS) if args.tuners is None else args.tuners
-
-    tuners = args.tuners
-    if args.tuners_default and "rl" in tuners:
-        from ppc_gym.comparison import VARIANTS
-        from ppc_gym.tuning.rl import shipped_name
-
-        if (
-            args.tune_variant in VARIANTS
-            and shipped_name(load_task(args.task).name, VARIANTS[args.tune_variant]) is None
-        ):
-            tuners = [t for t in tuners if t != "rl"]  # said, not silently dropped
-            print(
-                f"note: no RL policy is shipped for {args.task} tuned on the {args.tune_variant} plant; the default tuners leave 'rl' out "
-                "(--tuners ...,rl-train trains one within the budget)",
-                file=sys.stderr,
-            )
+    task = load_task(args.task)
+    for flag, payloads in (("--train-payloads", args.train_payloads), ("--held-out", args.held_out)):
+        for payload in payloads:  # named by its flag, before any tuning
+            task.payload(payload, flag)
+    _no_traceback_for_interrupted_trials()
+    tuners = list(DEFAULT_TUNERS) if args.tuners is None else list(args.tuners)
+    if args.tuners is None and "rl" in tuners and not _rl_shipped(args.task, args.tune_variant):
+        tuners.remove("rl")  # said, not silently dropped
+        print(
+            f"note: no RL policy is shipped for {args.task} tuned on the {args.tune_variant} plant; the default "
+            "tuners leave 'rl' out (--tuners ...,rl-train trains one within the budget)",
+            file=sys.stderr,
+        )
     settings = Settings(
         task=args.task,
         tuners=tuple(tuners),
@@ -422,7 +500,7 @@ def cmd_compare_tuners(args) -> int:
         jobs=args.jobs,
         limit=args.limit,
     )
-    out = output_dir(args, Path("runs") / f"tuners_{load_task(args.task).name}")
+    out = output_dir(args, Path("runs") / f"tuners_{task.name}")
     with atomic_dir(out) as tmp:  # the folder appears whole, or not at all
         board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
     print(markdown(board, settings))
@@ -431,31 +509,41 @@ def cmd_compare_tuners(args) -> int:
     return 0
 
 
+def _rl_shipped(task_name: str, tune_variant: str) -> bool:
+    """Whether a policy is shipped for the task tuned on that plant variant (an unknown variant: True,
+    so that Settings names it in its error)."""
+    from ppc_gym.comparison import VARIANTS
+    from ppc_gym.tasks import load_task
+    from ppc_gym.tuning.rl import shipped_name
+
+    return tune_variant not in VARIANTS or shipped_name(load_task(task_name).name, VARIANTS[tune_variant]) is not None
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="ppc-gym", description=__doc__)
+    parser = _Parser(prog="ppc-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run one controller on a task and write its run folder")
-    p.add_argument("task", help="case1, case2, case3, an env id, or a task YAML file")
-    p.add_argument("--controller", help="ppc, pid, funnel, or a gain set's name (default: ppc)")
-    p.add_argument("--gains", help="a gain-set YAML file or a shipped set's name")
+    p.add_argument("task", type=_nonempty, help="case1, case2, case3, an env id, or a task YAML file")
+    p.add_argument("--controller", type=_nonempty, help="ppc, pid, funnel, or a gain set's name (default: ppc)")
+    p.add_argument("--gains", type=_nonempty, help="a gain-set YAML file or a shipped set's name")
     p.add_argument("--payload", type=_finite, help="payload at the hand, kg (default: the task's)")
     _add_common_flags(p, "run folder (default: runs/TASK/CONTROLLER_PAYLOADkg_seedN)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("compare", help="several controllers x payloads on one task, with summary.csv")
-    p.add_argument("task")
+    p.add_argument("task", type=_nonempty)
     p.add_argument("--controllers", type=_names, default=["ppc", "pid", "funnel"])
     p.add_argument("--payload", type=_floats, help="comma-separated payloads in kg (default: the task's)")
     _add_common_flags(p, "output folder (default: runs/compare_TASK)")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("sweep", help="payload sweep: max |e|/w1 against payload per controller")
-    p.add_argument("task")
+    p.add_argument("task", type=_nonempty)
     p.add_argument("--controllers", type=_names, default=["ppc", "pid", "funnel"])
     p.add_argument("--min", type=_finite, default=0.0)
     p.add_argument("--max", type=_finite, help="heaviest payload, kg (default: the task's max_payload_kg)")
-    p.add_argument("--points", type=int, default=12)
+    p.add_argument("--points", type=_whole(2), default=12, help="payloads from --min to --max (default: 12)")
     _add_common_flags(p, "output folder (default: runs/sweep_TASK)")
     p.set_defaults(func=cmd_sweep)
 
@@ -464,7 +552,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the physical limit: the start-up error no torque sequence within the effort "
         "limits can beat, bracketed (trajectory optimisation; needs the oracle extra)",
     )
-    p.add_argument("task", help="case1, case2, an env id or a task YAML file")
+    p.add_argument("task", type=_nonempty, help="case1, case2, an env id or a task YAML file")
     p.add_argument("--payload", type=_floats, default=[0.0], help="comma-separated payloads, kg (default: 0)")
     p.add_argument("--t-u", type=_finite, default=0.1, help="errors are judged from this time, s (default: 0.1)")
     p.add_argument("--t-end", type=_finite, default=0.4, help="... to this time, s (default: 0.4)")
@@ -476,60 +564,60 @@ def build_parser() -> argparse.ArgumentParser:
         help="also solve every payload from the cold start and keep "
         "the better optimum (evidence of a global one; slower)",
     )
-    p.add_argument("--out", help="also write the limits as JSON to this file")
-    p.set_defaults(func=cmd_oracle)
+    p.add_argument("--out", type=_nonempty, help="also write the limits as JSON to this file")
+    p.set_defaults(func=cmd_oracle, out_is_file=True)
 
     p = sub.add_parser(
         "tune", help="Optuna search of the PPC gains (SQLite study by default, resumable; PostgreSQL for many workers)"
     )
-    p.add_argument("task")
-    p.add_argument("--space", default="ppc_default", help="search-space YAML or a name in tuning/search/")
+    p.add_argument("task", type=_nonempty)
+    p.add_argument(
+        "--space", type=_nonempty, default="ppc_default", help="search-space YAML or a name in tuning/search/"
+    )
     p.add_argument(
         "--trials",
-        type=int,
+        type=_whole(1),
         help="the study's budget of finished trials, over every worker and "
         "every resume (default 30 unless --budget-sim-s is given)",
     )
-    p.add_argument("--budget-sim-s", type=float, help="stop once the trials have simulated this many seconds")
+    p.add_argument(
+        "--budget-sim-s", type=_at_least(0, strict=True), help="stop once the trials have simulated this many seconds"
+    )
     p.add_argument(
         "--sampler",
         choices=("tpe", "cmaes"),
         default="tpe",
         help="tpe: safety as constraints; cmaes: safety as a penalty only",
     )
-    p.add_argument("--workers", type=int, default=1, help="local worker processes on the study (needs a server)")
+    p.add_argument("--workers", type=_whole(1), default=1, help="local worker processes on the study (needs a server)")
     p.add_argument(
         "--storage",
         type=_storage_url,
         help="Optuna storage: sqlite:///F.db (default OUT/optuna.db), postgresql://USER@HOST:PORT/DB, or journal:PATH",
     )
-    p.add_argument("--study", help="study name (default: TASK_SPACE); an existing study is resumed")
+    p.add_argument("--study", type=_nonempty, help="study name (default: TASK_SPACE); an existing study is resumed")
     p.add_argument(
         "--heartbeat",
-        type=int,
+        type=_whole(1),
         default=10,
         help="seconds between a trial's heartbeats; a trial silent for 3 of them is failed and retried",
     )
-    p.add_argument(
-        "--seed",
-        type=_seed,
-        default=0,
-        help="the study's sampler seed (each worker and resume derives its own from it)",
+    _add_common_flags(
+        p,
+        "output folder (default: runs/tune_TASK); an existing study there is resumed",
+        seed_help="the study's sampler seed (each worker and resume derives its own from it)",
+        overwrite=False,
     )
-    p.add_argument("--out", help="output folder (default: runs/tune_TASK); an existing study there is resumed")
-    p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")
-    p.add_argument("--q-noise", type=float, default=0.0, help="encoder position noise, rad (std)")
-    p.add_argument("--dq-noise", type=float, default=0.0, help="encoder velocity noise, rad/s (std)")
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("tune-worker", help="join a running `tune` study from this machine (PostgreSQL URL)")
     p.add_argument(
         "--storage", type=_storage_url, required=True, help="the study's storage URL (postgresql://... or journal:PATH)"
     )
-    p.add_argument("--study", required=True, help="the study's name")
-    p.add_argument("--worker-id", help="this worker's name in the study (default: HOST:PID)")
-    p.add_argument("--heartbeat", type=int, default=10, help="seconds between a trial's heartbeats")
-    p.add_argument("--out", help="if this worker finishes the study's budget, write the summary here")
+    p.add_argument("--study", type=_nonempty, required=True, help="the study's name")
+    p.add_argument("--worker-id", type=_nonempty, help="this worker's name in the study (default: HOST:PID)")
+    p.add_argument("--heartbeat", type=_whole(1), default=10, help="seconds between a trial's heartbeats")
+    p.add_argument("--out", type=_nonempty, help="if this worker finishes the study's budget, write the summary here")
     p.set_defaults(func=cmd_tune_worker)
 
     from ppc_gym.comparison import DEFAULT_SEEDS, DEFAULT_TUNERS, HELD_OUT_PAYLOADS, TRAIN_PAYLOADS, VARIANTS, Settings
@@ -541,14 +629,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--config",
+        type=_nonempty,
         default="ppo_lag_case1",
         help="RL settings YAML or a name in tuning/rl/ "
         "(ppo_lag_case1, ppo_case1 (unconstrained), sac_lag_case1, ppo_shelf)",
     )
-    p.add_argument("--timesteps", type=int, help="override n_timesteps (decisions per seed)")
-    p.add_argument("--seeds", type=_floats, help="comma-separated training seeds (default: the settings', 0,1,2)")
-    p.add_argument("--wall-budget", type=float, help="wall-clock seconds per seed (default: the settings')")
-    p.add_argument("--sim-budget", type=float, help="simulated seconds of training per seed (default: the settings')")
+    p.add_argument("--timesteps", type=_whole(1), help="override n_timesteps (decisions per seed)")
+    p.add_argument("--seeds", type=_seeds, help="comma-separated training seeds (default: the settings', 0,1,2)")
+    p.add_argument(
+        "--wall-budget", type=_at_least(0, strict=True), help="wall-clock seconds per seed (default: the settings')"
+    )
+    p.add_argument(
+        "--sim-budget",
+        type=_at_least(0, strict=True),
+        help="simulated seconds of training per seed (default: the settings')",
+    )
     p.add_argument(
         "--ship", action="store_true", help="copy each seed's best model to tuning/rl/policies/ with its record"
     )
@@ -564,7 +659,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train_rl)
 
     p = sub.add_parser("compare-tuners", help="the paper's gains vs hand, Optuna and RL tuning, on held-out payloads")
-    p.add_argument("task", help="case1, case2, an env id or a task YAML file")
+    p.add_argument("task", type=_nonempty, help="case1, case2, an env id or a task YAML file")
     p.add_argument(
         "--tuners",
         type=_names,
@@ -573,18 +668,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--budget",
-        type=float,
+        type=_at_least(0, strict=True),
         default=Settings.budget_sim_s,
         help=f"simulated seconds each tuner may spend on the training payloads (default: {Settings.budget_sim_s:g})",
     )
     p.add_argument("--train-payloads", type=_floats, default=list(TRAIN_PAYLOADS), help="kg, the tuners' only payloads")
     p.add_argument("--held-out", type=_floats, default=list(HELD_OUT_PAYLOADS), help="kg, never a training payload")
-    p.add_argument("--seeds", type=_ints, default=list(DEFAULT_SEEDS), help="seeds of the stochastic tuners")
+    p.add_argument("--seeds", type=_seeds, default=list(DEFAULT_SEEDS), help="seeds of the stochastic tuners")
     p.add_argument(
-        "--variants", type=_names, default=list(VARIANTS), help=f"plant variants evaluated ({','.join(VARIANTS)})"
+        "--variants",
+        type=_names_from(list(VARIANTS)),
+        default=list(VARIANTS),
+        help=f"plant variants evaluated ({','.join(VARIANTS)})",
     )
-    p.add_argument("--tune-variant", default="ideal", help="plant variant the tuners simulate (default: ideal)")
-    p.add_argument("--jobs", type=int, default=2, help="processes for the evaluation runs (default: 2)")
+    p.add_argument(
+        "--tune-variant",
+        choices=list(VARIANTS),
+        default="ideal",
+        help="plant variant the tuners simulate (default: ideal)",
+    )
+    p.add_argument("--jobs", type=_whole(1), default=2, help="processes for the evaluation runs (default: 2)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument(
         "--limit",
@@ -592,7 +695,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="add the physical limit (ppc-gym oracle) as a 'limit' row and "
         "in the figure; minutes per payload until cached",
     )
-    p.add_argument("--out", help="output folder (default: runs/tuners_TASK)")
+    p.add_argument("--out", type=_nonempty, help="output folder (default: runs/tuners_TASK)")
     p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     p.set_defaults(func=cmd_compare_tuners)
     return parser
@@ -609,12 +712,15 @@ def main(argv: list[str] | None = None) -> int:
     from ppc_gym.planning.planner import PlanningError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
+        return exc.code
     in_main_thread = threading.current_thread() is threading.main_thread()  # signals can only be set there
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     try:
         if getattr(args, "out", None):  # before any simulation: a run must be able to keep its results
-            check_writable(args.out)
+            check_out_file(args.out) if getattr(args, "out_is_file", False) else check_writable(args.out)
         return args.func(args)
     except (ValueError, FileNotFoundError, KeyError, PlanningError, yaml.YAMLError) as exc:
         print(f"ppc-gym: error: {exc}", file=sys.stderr)

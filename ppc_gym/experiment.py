@@ -112,9 +112,8 @@ def results_from_trace(
             "controller": controller.params(),
             "plant": {
                 **asdict(plant.options),
-                "dt": plant.dt,
                 "timestep_s": plant.physics_dt,
-                "control_period_s": plant.dt,
+                "control_period_s": plant.dt,  # also the run's top-level dt; not stored a third time
                 "substeps": plant.substeps,
                 "model": task.model,
                 "effort_limit": plant.effort_limit.tolist(),

@@ -79,9 +79,8 @@ def metrics(
 def outcome(results: dict) -> str:
     """One word for how a run went, the worst first: halted, collision, out-of-bounds, incomplete,
     domain-left (inside the bounds, but the law left its domain on the way, so its guarantee did
-    not hold throughout) or ok. Stored in results.json; computed for files written before it was."""
-    if "outcome" in results:
-        return results["outcome"]
+    not hold throughout) or ok. Always derived from the run's figures: the word stored in results.json
+    is never read back, so a stale or edited one cannot be reported (recompute() derives it from the trace)."""
     if results["halted"]:
         return "halted"
     if results["collision"]:
@@ -150,7 +149,8 @@ def _results(run: Path) -> dict:
 
 
 def check_run(run_dir: str | Path) -> dict:
-    """The results of a complete run folder; IncompleteRun (naming the folder) otherwise."""
+    """The results of a complete run folder; IncompleteRun (naming the folder) otherwise. Its outcome is
+    the one its figures give, whatever word the file stores (files older than the word have none)."""
     run = Path(run_dir)
     results = _results(run)
     trace = run / "trace.npz"
@@ -159,7 +159,10 @@ def check_run(run_dir: str | Path) -> dict:
     expected = results.get("trace_sha256")
     if expected is not None and _sha256(trace) != expected:
         raise IncompleteRun(f"run folder {run}: trace.npz does not match the checksum in results.json")
-    return results
+    try:
+        return {**results, "outcome": outcome(results)}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise IncompleteRun(f"run folder {run}: results.json lacks a run's figures ({exc!r})") from None
 
 
 def is_complete(run_dir: str | Path) -> bool:
@@ -194,8 +197,9 @@ def recompute(run_dir: str | Path) -> dict:
 
 
 def run_metrics(results: dict, arrays: dict) -> dict:
-    """The metrics of a run from its results.json mapping and its trace arrays."""
-    return metrics(
+    """The metrics of a run from its results.json mapping and its trace arrays, with the outcome they give
+    (and domain_violation, from the trace where it has the array)."""
+    figures = metrics(
         arrays["t"],
         arrays["e"],
         results["w1"],
@@ -206,3 +210,7 @@ def run_metrics(results: dict, arrays: dict) -> dict:
         clearance=arrays.get("clearance"),
         halted=results["halted"],
     )
+    if "domain_violation" in arrays:
+        figures["domain_violation"] = np.asarray(arrays["domain_violation"], dtype=bool).any(axis=0).tolist()
+    figures["outcome"] = outcome({**results, **figures})
+    return figures
