@@ -431,7 +431,8 @@ def cmd_train_rl(args) -> int:
         if value is not None:
             config[key] = value
     out = output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}")
-    summary = train_seeds(config, out)
+    with atomic_dir(out) as tmp:  # every seed trained, or no folder: an interrupted training leaves none
+        summary = train_seeds(config, tmp)
     low, high = training_payload_range(config)
     payloads = sorted({low, high, *config["eval_payloads"]})
     evaluation, rl_rows = out / "evaluation", []

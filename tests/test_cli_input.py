@@ -215,3 +215,19 @@ def test_ctrl_c_during_a_run_exits_130_and_leaves_no_folder(tmp_path):
 def test_main_returns_the_usage_error_code_instead_of_exiting():
     assert main(["run", "case1", "--seed", "-1"]) == 2
     assert main(["run", "--help"]) == 0
+
+
+def test_an_interrupted_training_leaves_no_output_folder(tmp_path, monkeypatch, capsys):
+    """train-rl trains every seed into a temporary sibling: Ctrl-C mid-training leaves no half-written --out."""
+    import ppc_gym.tuning.rl as rl
+
+    def interrupted(config, out, progress=True):
+        (out / "seed0" / "checkpoints").mkdir(parents=True)
+        (out / "seed0" / "monitor.csv").write_text("r,l,t\n")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rl, "train_seeds", interrupted)
+    out = tmp_path / "rl"
+    assert main(["train-rl", "--timesteps", "10", "--out", str(out)]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert os.listdir(tmp_path) == []
