@@ -33,11 +33,12 @@ if not _load_libmujoco():
     raise ImportError("no libmujoco library next to the mujoco bindings")
 
 
-def drop_stale_cache(module_file: str) -> None:
+def drop_stale_cache(module_file: str, *sources: str) -> None:
     """numba's on-disk cache of a module checks that module's source stamp only, not law.py's, whose
-    compiled functions its kernels inline: entries older than law.py are deleted, so an edit of the law
-    recompiles them (best effort: a cache folder that cannot be written is left as it is)."""
-    law_mtime = os.stat(_law_source.__file__).st_mtime
+    compiled functions its kernels inline (nor those of `sources`, other modules whose kernels it
+    calls): entries older than law.py or a source are deleted, so an edit of one recompiles them (best
+    effort: a cache folder that cannot be written is left as it is)."""
+    law_mtime = max(os.stat(path).st_mtime for path in (_law_source.__file__, *sources))
     folder = os.path.join(os.path.dirname(module_file), "__pycache__")
     stem = os.path.splitext(os.path.basename(module_file))[0] + "."
     try:

@@ -13,9 +13,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, types
 
-from ppc_gym._kernels import LAW, drop_stale_cache  # LAW: the law's own functions (ppc_gym.control.law), compiled
+from ppc_gym import _kernels
+from ppc_gym._kernels import LAW, drop_stale_cache, run_ppc  # LAW: the law's own functions (ppc_gym.control.law)
+from ppc_gym.compiled import NONFINITE
 
-drop_stale_cache(__file__)  # these kernels inline LAW
+drop_stale_cache(__file__, _kernels.__file__)  # these kernels inline LAW and the compiled loop (decision)
 
 _alpha, _chi, _lambda2 = LAW["alpha"], LAW["chi"], LAW["lambda2"]
 # libmujoco's, loaded by _kernels; fromto (the last argument) NULL: only the distance
@@ -266,16 +268,23 @@ def decide(
 
 
 @njit(cache=True, nogil=True)
-def inadmissible(gains, changed, margin, alpha_dq, chi, low, high, held):
+def needs_projection(gains, changed, margin, alpha_dq, chi):
     """GainSpace.project's test of the gains (a, c, w2 flat): changed[j] where |lambda2_j| / margin
-    > w2_j; held = the gains clipped into [low, high] (GainSpace.to_action before its log). Returns
-    whether any joint needs the projection."""
+    > w2_j. Returns whether any joint needs the projection."""
     n = chi.size
     any_changed = False
     for j in range(n):
         need = abs(_lambda2(alpha_dq[j], gains[j], chi[j])) / margin
         changed[j] = need > gains[2 * n + j]
         any_changed = any_changed or changed[j]
+    return any_changed
+
+
+@njit(cache=True, nogil=True)
+def inadmissible(gains, changed, margin, alpha_dq, chi, low, high, held):
+    """needs_projection, and held = the gains clipped into [low, high] (GainSpace.to_action before
+    its log)."""
+    any_changed = needs_projection(gains, changed, margin, alpha_dq, chi)
     for i in range(gains.size):
         v = gains[i]
         held[i] = low[i] if v < low[i] else (high[i] if v > high[i] else v)
@@ -362,17 +371,14 @@ def finish(
 
 
 @njit(cache=True, nogil=True)
-def finish_and_skip(skip, floor, mj_floor, *finish_args):
-    """`finish(*finish_args)`, then Clearance.running_min's skip test (`links_in_doubt`) on the plant's
-    configuration (finish's first two arguments: qpos and its addresses), with (skip, floor, mj_floor)
-    = Clearance.compiled_skip's: one call less a decision. Returns finish's three values and whether
-    some link is in doubt (skip's ask marks them)."""
-    total, any_saturated, finite = finish(*finish_args)
-    qpos, qpos_adr = finish_args[0], finish_args[1]
+def _skip_test(skip, floor, mj_floor, qpos, qpos_adr):
+    """Clearance.running_min's skip test (`links_in_doubt`) on the plant's configuration qpos[qpos_adr],
+    with (skip, floor, mj_floor) = Clearance.compiled_skip's. Returns whether some link is in doubt
+    (skip's ask marks them)."""
     q_now = np.empty(qpos_adr.size)
     for j in range(qpos_adr.size):
         q_now[j] = qpos[qpos_adr[j]]
-    doubt = links_in_doubt(
+    return links_in_doubt(
         skip[0],
         skip[1],
         skip[2],
@@ -395,4 +401,31 @@ def finish_and_skip(skip, floor, mj_floor, *finish_args):
         skip[16],
         skip[17],
     )
-    return total, any_saturated, finite, doubt
+
+
+@njit(cache=True, nogil=True)
+def finish_and_skip(skip, floor, mj_floor, *finish_args):
+    """`finish(*finish_args)`, then the clearance's skip test (`_skip_test`) on the plant's configuration
+    (finish's first two arguments: qpos and its addresses): one call less a decision. Returns finish's
+    three values and whether some link is in doubt."""
+    total, any_saturated, finite = finish(*finish_args)
+    return total, any_saturated, finite, _skip_test(skip, floor, mj_floor, finish_args[0], finish_args[1])
+
+
+@njit(cache=True, nogil=True)
+def decision(admit, skip, floor, mj_floor, fixed, k0, stop, rest, head, stats, count, last, effort_weight, obs, tail):
+    """A whole env decision after its gains are set, in one call: needs_projection(*admit[1:]) where
+    admit[0] (gains that need the projection return before any step runs), the compiled loop's steps
+    k0..stop-1 (`run_ppc(*fixed, k0, stop, *rest)`, as ClosedLoop.compiled_chunk gives them), then
+    finish_and_skip of the steps run (finish(*head, k0, k, min(k, last), *stats, count + k - k0,
+    effort_weight, obs, *tail): PPCTrackingEnv._step_fused's order). Returns (k, run_ppc's code, needs
+    projection, sum of the cost rates, any joint saturated, obs finite, a link in doubt); a torque
+    command that is not finite (NONFINITE) returns before the accounting."""
+    if admit[0] and needs_projection(admit[1], admit[2], admit[3], admit[4], admit[5]):
+        return k0, 0, True, 0.0, False, True, False
+    k, code = run_ppc(*fixed, k0, stop, *rest)
+    if code == NONFINITE:
+        return k, code, False, 0.0, False, True, False
+    total, any_saturated, finite = finish(*head, k0, k, min(k, last), *stats, count + k - k0, effort_weight, obs, *tail)
+    doubt = _skip_test(skip, floor, mj_floor, head[0], head[1])
+    return k, code, False, total, any_saturated, finite, doubt

@@ -42,12 +42,19 @@ class Clearance:
         self._pairs = _mujoco_pairs(self.world) if self._reach is not None else None
         self._ref_q = self._ref_d = self._ref_x = self._ref_r = None  # per link: its last FCL query
         self._skip_args = None  # compiled_skip's arguments, made once
+        self._last_min = (None, None)  # (configuration, min_distance there): an env resets to the same one
 
     def min_distance(self) -> float | None:
+        """The clearance now (FCL's, as the world's min_distance); the last configuration's value is kept,
+        for an env's reset to the same start (FCL's distances depend on the configuration alone)."""
         if self.world is None:
             return None
         p = self.plant
-        return self.world.min_distance(p.data.qpos[p.qpos_adr])
+        q = p.data.qpos[p.qpos_adr]
+        key = q.tobytes()
+        if key != self._last_min[0]:
+            self._last_min = (key, self.world.min_distance(q))
+        return self._last_min[1]
 
     def running_min(self, current: float | None) -> float | None:
         """min(current, the clearance now), the same number as with min_distance(), with FCL asked

@@ -322,6 +322,9 @@ class PPCTrackingEnv(gym.Env):
         return self._observation(), self._info(False, np.zeros(self.n, bool), dict.fromkeys(COST_PARTS, 0), None)
 
     def step(self, action):
+        stepped = self._step_fused(action) if self.fast else None
+        if stepped is not None:
+            return stepped
         decision = self._begin_step(action)
         return self._end_step(decision, *self._run(decision[2]))
 
@@ -360,6 +363,11 @@ class PPCTrackingEnv(gym.Env):
             reward = self._account(k0, cause)
             obs = self._observation()
             finite = bool(np.isfinite(obs).all())
+        return self._conclude(clipped, projected, reward, obs, finite, cause, counts, fast)
+
+    def _conclude(self, clipped, projected, reward: float, obs, finite: bool, cause, counts: dict, fast: bool):
+        """The step's (obs, reward, terminated, truncated, info) from its accounting (fast: by the
+        compiled calls, which filled self._figures)."""
         if cause is None and not finite:
             cause, counts["unstable"] = "unstable", 1
             reward -= self.violation_penalty
@@ -443,6 +451,7 @@ class PPCTrackingEnv(gym.Env):
         alpha_dq, chi = np.empty(n), np.empty(n)
         # the gains of a fast decision and the log of those held in range (GainSpace.to_action's)
         self._fast_gains, self._fast_logs = np.empty(3 * n), np.empty(3 * n)
+        self._fast_views = self._fast_gains[:n], self._fast_gains[n : 2 * n], self._fast_gains[2 * n :]  # a, c, w2
         self._figures = np.empty((2, n))  # RMSTE and saturated fraction of the episode so far
         self._fast_scratch = x, alpha_dq, chi, held
         self._fast_ranges = low, high, log_low, log_span
@@ -472,20 +481,10 @@ class PPCTrackingEnv(gym.Env):
         numbers): (clipped, projected), the gains in self._gain_array; or None for an action it does not
         take (not real, not of shape (3n,), or not finite: the plain path then raises the error). A list,
         tuple or integer array is made float64 first, as the plain checks make it."""
-        if type(action) is not np.ndarray:
-            if type(action) is not list and type(action) is not tuple:
-                return None
-            action = np.asarray(action)  # as _validated
-        if action.dtype not in self._fast_dtypes:
-            if action.dtype.kind not in "iu":  # bool, complex, float16, strings, objects: the plain checks
-                return None
-            action = action.astype(np.float64)
-        if action.shape != self._action_shape:
+        code = self._decide_code(action)
+        if code is None:
             return None
         kernels = self._kernels
-        code = kernels.decide(action, min(self.loop.k, self._last_step), *self._decide_args)
-        if code < 0:
-            return None
         gains, (x, alpha_dq, chi, held) = self._fast_gains, self._fast_scratch
         np.exp(self._exponent, out=gains)
         projected = np.empty(self.n, dtype=bool)
@@ -497,6 +496,74 @@ class PPCTrackingEnv(gym.Env):
         np.log(held, out=self._fast_logs)
         self._gain_array = gains
         return code == 1, projected
+
+    def _decide_code(self, action) -> int | None:
+        """The `decide` kernel on the action (x, each gain's exponent, alpha dq and chi into the fast
+        path's scratch): 1 if some entry was clipped, else 0; None for an action the fast path does not
+        take (not real, not of shape (3n,), or not finite). A list, tuple or integer array is made
+        float64 first, as the plain checks make it."""
+        if type(action) is not np.ndarray:
+            if type(action) is not list and type(action) is not tuple:
+                return None
+            action = np.asarray(action)  # as _validated
+        if action.dtype not in self._fast_dtypes:
+            if action.dtype.kind not in "iu":  # bool, complex, float16, strings, objects: the plain checks
+                return None
+            action = action.astype(np.float64)
+        if action.shape != self._action_shape:
+            return None
+        code = self._kernels.decide(action, min(self.loop.k, self._last_step), *self._decide_args)
+        return None if code < 0 else code
+
+    def _step_fused(self, action):
+        """step() as the `decide` kernel, numpy's exp, clip and log, and one compiled call for the rest
+        (`_accounting.decision`: the projection's test, the physics steps, the accounting, the observation
+        and the clearance's skip test): the numbers of _begin_step, _run and _end_step, which a vector
+        env runs apart. None, with nothing changed, where it does not apply (an action the fast checks do
+        not take, a loop that is not compiled, the clearance's first query or no compiled skip test):
+        step() then takes the three parts, which also raise the errors."""
+        s, loop = self._stats, self.loop
+        if s is None or loop.k >= loop.steps or s.over or not loop.compiled:
+            return None
+        skip = self.clearance.compiled_skip(s.min_clearance)
+        code = None if skip is None else self._decide_code(action)
+        if code is None:
+            return None
+        gains, (x, alpha_dq, chi, held), logs = self._fast_gains, self._fast_scratch, self._fast_logs
+        low, high, log_low, log_span = self._fast_ranges
+        np.exp(self._exponent, out=gains)
+        # GainSpace.to_action's clip (np.clip is minimum(maximum(.)): its values, without its Python
+        # wrapper's microsecond) and log, for the observation
+        np.minimum(np.maximum(gains, low, out=held), high, out=held)
+        np.log(held, out=logs)
+        self._gain_array, self._fast_decision, n, law = gains, True, self.n, self.law
+        law.a, law.c, law.w2 = self._fast_views  # as _begin_step
+        k0 = loop.k
+        steps = loop.steps - k0 if self.decision == "episode" else self.decision_interval
+        chunk = loop.compiled_chunk(min(loop.steps, k0 + steps), self._events)
+        fixed, _, stop, rest, _ = chunk
+        projected = np.empty(n, dtype=bool)
+        obs = np.empty(self._obs_size, dtype=np.float32)
+        args = (*skip, fixed, k0, stop, rest, self._finish_head, (s.sum_sq, s.max_ratio, s.saturated_steps))
+        args += (s.count, self._last_step, self.effort_weight, obs, self._finish_tail)
+        kernels, margin = self._kernels, self.domain_margin
+        out = kernels.decision((True, gains, projected, margin, alpha_dq, chi), *args)
+        if out[2]:  # the gains need the projection (no step ran): as _decide_fast, then the rest
+            x, projected = self.gain_space.project(x, alpha_dq, chi, margin)
+            np.exp(log_low + 0.5 * (x + 1.0) * log_span, out=gains)  # to_gains, flat
+            np.clip(gains, low, high, out=held)
+            np.log(held, out=logs)
+            out = kernels.decision((False, gains, projected, margin, alpha_dq, chi), *args)
+        k, run_code, _, total, saturated, finite, doubt = out
+        cause, counts = loop.compiled_chunk_done(chunk, k, run_code)
+        s.count += k - k0
+        if doubt:
+            s.min_clearance = self.clearance.asked_min(s.min_clearance, skip[0][-2], posed=True)
+        s.saturated_last = bool(saturated)
+        reward = -float(total) / self.decision_interval
+        if cause is not None:
+            reward -= self.violation_penalty
+        return self._conclude(code == 1, projected, reward, obs, bool(finite), cause, counts, True)
 
     def _finish_fast(self, k0: int, cause: str | None) -> tuple[float, np.ndarray, bool]:
         """_account and _observation in one compiled call (the same numbers), with the clearance's
@@ -652,9 +719,10 @@ class PPCTrackingEnv(gym.Env):
         computed here."""
         s = self._stats
         rmste, saturation = (s.rmste(), s.saturation_fraction()) if figures is None else figures.tolist()
+        gains, n = self._gain_array.tolist(), self.n
         return {
             "t": self._t_list[min(self.loop.k, self._last_step)],
-            "gains": dict(zip(GAINS, self._gain_array.reshape(3, self.n).tolist())),
+            "gains": {"a": gains[:n], "c": gains[n : 2 * n], "w2": gains[2 * n :]},  # GAINS' order
             "action_clipped": clipped,
             "projected": projected,
             "terminated_by": cause,
