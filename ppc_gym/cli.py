@@ -83,12 +83,14 @@ def _seeds(text: str) -> list[int]:
 
 
 def _floats(text: str) -> list[float]:
+    """Comma-separated distinct finite numbers (payloads: each names one run folder)."""
+    accepted = "comma-separated distinct finite numbers"
     try:
         values = [_finite(v) for v in text.split(",") if v.strip()]
     except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated finite numbers, got {text!r}") from None
-    if not values:
-        raise argparse.ArgumentTypeError(f"expected at least one number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}") from None
+    if not values or len(set(values)) < len(values):
+        raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}")
     return values
 
 
@@ -118,7 +120,7 @@ def _storage_url(text: str) -> str:
 
 def _names_from(choices):
     """Comma-separated names, each one of `choices`."""
-    accepted = f"comma-separated names from {','.join(choices)}"
+    accepted = f"comma-separated distinct names from {','.join(choices)}"
 
     def check(text: str) -> list[str]:
         try:
@@ -140,9 +142,10 @@ def _nonempty(text: str) -> str:
 
 
 def _names(text: str) -> list[str]:
+    """Comma-separated distinct names (controllers, tuners: each names one run folder)."""
     names = [v.strip() for v in text.split(",") if v.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError(f"expected comma-separated names, got {text!r}")
+    if not names or len(set(names)) < len(names):
+        raise argparse.ArgumentTypeError(f"expected comma-separated distinct names, got {text!r}")
     return names
 
 
@@ -289,7 +292,13 @@ def cmd_oracle(args) -> int:
 
     from ppc_gym.oracle import format_limit, physical_limits
     from ppc_gym.plant.sim import PlantOptions
+    from ppc_gym.tasks import load_task
 
+    if not args.t_end > args.t_u:
+        raise ValueError(f"--t-end must exceed --t-u (s), got --t-u {args.t_u:g}, --t-end {args.t_end:g}")
+    task = load_task(args.task)
+    for payload in args.payload:  # named by its flag, before any solve
+        task.payload(payload, "--payload")
     options = PlantOptions(command_delay=args.command_delay)
     print(
         f"{args.task}: smallest worst |e|/w1 over t in [{args.t_u:g}, {args.t_end:g}] s any torques within the "
@@ -555,8 +564,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("task", type=_nonempty, help="case1, case2, an env id or a task YAML file")
     p.add_argument("--payload", type=_floats, default=[0.0], help="comma-separated payloads, kg (default: 0)")
-    p.add_argument("--t-u", type=_finite, default=0.1, help="errors are judged from this time, s (default: 0.1)")
-    p.add_argument("--t-end", type=_finite, default=0.4, help="... to this time, s (default: 0.4)")
+    p.add_argument("--t-u", type=_at_least(0), default=0.1, help="errors are judged from this time, s (default: 0.1)")
+    p.add_argument("--t-end", type=_at_least(0, strict=True), default=0.4, help="... to this time, s (default: 0.4)")
     p.add_argument("--command-delay", action="store_true", help="the plant applies each torque one step late")
     p.add_argument("--no-cache", action="store_true", help="recompute instead of reading the disk cache")
     p.add_argument(
