@@ -50,4 +50,5 @@ ppc_gym:
   eval_freq: 5000
   checkpoint_freq: 4000            # decisions between checkpoints (scored afterwards for the time-to-result curve)
   wall_budget_s: null
-  sim_budget_s: 2000              # simulated seconds of training episodes per seed: reproducible (same seed, same policy)
+  sim_budget_s: 2760              # as ppo_lag_case1: with the hand set's 240 s, the comparison's 3000 s per seed
+  sim_budget_counts_selection: true
