@@ -327,6 +327,27 @@ def test_three_seeds_are_shipped_small_with_their_training_record():
         assert 0 <= record["unsafe_episodes"] <= record["episodes"]
 
 
+def test_shipped_leaderboard_rows_are_the_shipped_policies_trained_on_its_training_payloads():
+    """docs/results/tuners_case1 (the table docs/tuners.md quotes) was made with the policies shipped now: each
+    seed's cost there is its record's plus the hand set's, and they trained on the comparison's payloads alone."""
+    import csv
+
+    from ppc_gym.data import data_dir
+
+    shipped = data_dir("tuning").parent / "docs" / "results" / "tuners_case1"
+    settings = json.loads((shipped / "settings.json").read_text())
+    with open(shipped / "per_seed.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["tuner"] == "rl"]
+    assert sorted({int(r["seed"]) for r in rows}) == SHIPPED_SEEDS
+    hand = Hand().tune(TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=3000.0))
+    for r in rows:
+        record = ShippedPolicy("ppo_lag_case1", int(r["seed"])).record
+        assert record["payload_choices"] == sorted(settings["train_payloads"])
+        cost = record["sim_s"] + record["selection_sim_s"] + hand.sim_s
+        assert float(r["tuning_sim_s"]) == pytest.approx(cost, rel=1e-12) and cost <= settings["budget_sim_s"]
+        assert int(r["evaluations"]) == record["episodes"] + hand.evaluations
+
+
 @pytest.mark.parametrize("seed", SHIPPED_SEEDS[:1])
 def test_shipped_policy_runs_a_held_out_episode_as_recorded(seed):
     """The "rl" tuner loads the shipped policy; one held-out episode (2.2 kg, beyond any training payload)
