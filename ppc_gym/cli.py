@@ -173,12 +173,33 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
+# What each command leaves at the top of its folder: run (results.json), compare and sweep (summary.csv),
+# train-rl (summary.json), compare-tuners (leaderboard.csv); an interrupted compare leaves run folders only.
+OUTPUT_MARKS = ("results.json", "summary.csv", "summary.json", "leaderboard.csv")
+
+
+def holds_results(folder: Path) -> bool:
+    """Whether a ppc-gym command wrote `folder` (so that --overwrite may replace it whole)."""
+    if any((folder / name).is_file() for name in OUTPUT_MARKS):
+        return True
+    return any((child / "results.json").is_file() for child in folder.iterdir() if child.is_dir())
+
+
 def output_dir(args, default: Path) -> Path:
     """Where a command writes. Earlier results are never overwritten silently: a default folder that
-    already holds results gets a numbered sibling (runs/x_2, ...), an explicit --out needs --overwrite."""
+    already holds results gets a numbered sibling (runs/x_2, ...), an explicit --out needs --overwrite.
+    A folder no ppc-gym command wrote is never replaced, --overwrite or not (it would be deleted whole)."""
     out = check_writable(Path(args.out) if args.out else default)
-    if args.overwrite or not out.exists() or all(is_leftover(p) for p in out.iterdir()):
+    if not out.exists() or all(is_leftover(p) for p in out.iterdir()):
         return out  # leftovers of an interrupted write are no results
+    ours = holds_results(out)
+    if args.overwrite and ours:
+        return out
+    if args.out and not ours:
+        raise ValueError(
+            f"--out {str(out)!r} holds files no ppc-gym command wrote (no {', '.join(OUTPUT_MARKS)} or run "
+            "folders): give a new or empty folder; --overwrite replaces earlier results only"
+        )
     if args.out:
         raise ValueError(f"{out} already holds results; pass --overwrite to replace them, or another --out")
     k = 2

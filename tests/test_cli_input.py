@@ -237,3 +237,25 @@ def test_an_interrupted_training_leaves_no_output_folder(tmp_path, monkeypatch, 
     assert main(["train-rl", "--timesteps", "10", "--out", str(out)]) == 130
     assert "interrupted" in capsys.readouterr().err
     assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("overwrite", [[], ["--overwrite"]])
+def test_a_folder_no_command_wrote_is_never_replaced(tmp_path, capsys, overwrite):
+    """--overwrite replaces a run folder whole: on a folder of someone's own files it would delete them."""
+    mine = tmp_path / "thesis"
+    (mine / ".git").mkdir(parents=True)
+    (mine / "thesis.tex").write_text("years of work")
+    assert main(["run", "case1", "--controller", "pid", "--out", str(mine), *overwrite]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--out" in err and str(mine) in err and "no ppc-gym command wrote" in err and len(err.splitlines()) == 1
+    assert (mine / "thesis.tex").read_text() == "years of work" and (mine / ".git").is_dir()
+
+
+def test_an_interrupted_comparison_may_be_overwritten(tmp_path, capsys):
+    """Complete run folders without summary.csv (a compare stopped part way) are ppc-gym's: --overwrite works."""
+    out = tmp_path / "cmp"
+    assert main(["run", "case1", "--controller", "pid", "--out", str(out / "pid_0kg")]) == 0
+    assert main(["compare", "case1", "--controllers", "pid", "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(["compare", "case1", "--controllers", "pid", "--out", str(out), "--overwrite"]) == 0
+    assert (out / "summary.csv").is_file()
