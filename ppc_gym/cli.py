@@ -551,7 +551,10 @@ def _rl_shipped(task_name: str, tune_variant: str) -> bool:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ppc_gym import __version__
+
     parser = _Parser(prog="ppc-gym", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"ppc-gym {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run one controller on a task and write its run folder")

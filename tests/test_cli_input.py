@@ -179,6 +179,13 @@ def test_an_out_that_cannot_hold_results_is_refused_before_any_work(tmp_path, ca
         assert "--out" in err and said in err and len(err.splitlines()) == 1, err
 
 
+def test_version_is_printed(capsys):
+    from ppc_gym import __version__
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"ppc-gym {__version__}"
+
+
 def test_help_of_every_command_exits_0(capsys):
     commands = build_parser()._subparsers._group_actions[0].choices
     assert set(commands) >= {"run", "compare", "sweep", "oracle", "tune", "tune-worker", "train-rl", "compare-tuners"}
