@@ -126,6 +126,12 @@ class ClosedLoop:
         return self.k >= self.steps or self.controller.halted
 
     def _alloc(self) -> None:
+        """Records emptied: allocated (zeroed) once, then kept: every step writes its rows before anything
+        reads them (rows k.. are stale), so a reset neither allocates nor zeroes 9 arrays of the whole run
+        (0.1-0.3 ms a run), and a compiled caller may hold them over runs (the env's decision state)."""
+        self._noise, self._noise_pos = None, 0  # encoder noise drawn ahead for the compiled loop
+        if getattr(self, "_rec_args", None) is not None:
+            return
         N, n = self.steps, self.plant.n
         self._rec = {
             key: np.zeros(
@@ -134,7 +140,6 @@ class ClosedLoop:
             )
             for key in self.KEYS
         }
-        self._noise, self._noise_pos = None, 0  # encoder noise drawn ahead for the compiled loop
         self._rec_args = tuple(self._rec[key] for key in self.KEYS)  # KEYS is run_ppc's order of its records
 
     def reset(self, q0=None, payload_kg: float = 0.0, seed: int | None = None) -> None:
@@ -190,7 +195,8 @@ class ClosedLoop:
             rec["lambda1"][k] = ctrl.lambda1
             rec["lambda2"][k] = ctrl.lambda2
         self.k = k + 1
-        if ctrl.halted:  # the robot stops: nothing is applied at this step (the rows stay zero)
+        if ctrl.halted:  # the robot stops: nothing is applied at this step (zero rows)
+            rec["tau"][k], rec["saturated"][k], rec["contact"][k] = 0.0, False, False
             return
         rec["tau"][k] = plant.step(tau_cmd)
         rec["saturated"][k] = plant.saturated
@@ -240,24 +246,20 @@ class ClosedLoop:
         chunk = self.compiled_chunk(stop, events)
         if chunk is None:
             return None, dict.fromkeys(EVENTS, 0)
-        fixed, k0, stop, rest, _ = chunk
+        fixed, k0, stop, rest, noisy = chunk
         k, code = self._run_ppc(*fixed, k0, stop, *rest)
-        return self.compiled_chunk_done(chunk, k, code)
+        return self.compiled_chunk_done(k0, k, code, rest[-1], noisy)
 
     def compiled_chunk(self, stop: int, events: EventRule | None) -> tuple | None:
         """The compiled loop's arguments for steps k..stop-1 (judged by events, if given), as (fixed, k0,
         stop, rest, noisy): `_kernels.run_ppc(*fixed, k0, stop, *rest)` runs them, here or inside a
-        caller's own compiled call (the env's decision), and compiled_chunk_done(chunk, k, code) after it
-        brings the loop up to date. None when no step is left."""
+        caller's own compiled call, and compiled_chunk_done(k0, k, code, rest[-1] (the counts), noisy)
+        after it brings the loop up to date. None when no step is left."""
         k0, plant, ctrl = self.k, self.plant, self.controller
         if k0 >= stop:
             return None
         q_noise, dq_noise = self._noise_rows(stop - k0)
-        if self._fixed_args is None:  # the plant's model, data, views, addresses and the reference: the same objects
-            self._fixed_args = self._compiled_fixed_args()  # for the loop's life; looked up once, not at every chunk
-            self._run_ppc = fast.run_ppc
-        if self._event_args is None or self._event_args[0] is not events:  # a rule is frozen: made once
-            self._event_args = (events, self._compiled_event_args(events))
+        fixed, records, judging = self.compiled_constants(events)
         rest = (
             ctrl.w1,
             ctrl.w2,
@@ -272,17 +274,35 @@ class ClosedLoop:
             q_noise,
             dq_noise,
             plant.saturated,
-            *self._rec_args,
-            *self._event_args[1],
+            *records,
+            *judging,
             np.zeros(4, dtype=np.int64),  # the steps of each kind in EVENTS
         )
-        return self._fixed_args, k0, stop, rest, bool(q_noise.size or dq_noise.size)
+        return fixed, k0, stop, rest, bool(q_noise.size or dq_noise.size)
 
-    def compiled_chunk_done(self, chunk: tuple, k: int, code: int) -> tuple[str | None, dict[str, int]]:
-        """After a compiled_chunk ran up to step k with `code`: the loop's step, noise rows, controller
-        and plant as after the same Python steps; returns (cause, the steps of each kind in EVENTS).
-        Raises ValueError for a torque command that is not finite, as Plant.step does."""
-        _, k0, _, rest, noisy = chunk
+    def compiled_constants(self, events: EventRule | None) -> tuple[tuple, tuple, tuple]:
+        """run_ppc's arguments that a caller may hold over a run (ppc_gym.envs' decision state): those
+        that stay for the loop's life (model, data, views, addresses, reference), the records (new at
+        every reset) and those of the EventRule (a rule is frozen: made once per rule)."""
+        if self._fixed_args is None:  # looked up once, not at every chunk
+            self._fixed_args = self._compiled_fixed_args()
+            self._run_ppc = fast.run_ppc
+        if self._event_args is None or self._event_args[0] is not events:
+            self._event_args = (events, self._compiled_event_args(events))
+        return self._fixed_args, self._rec_args, self._event_args[1]
+
+    def compiled_noise(self, stop: int) -> tuple[np.ndarray, np.ndarray, bool]:
+        """run_ppc's encoder noise rows for steps k..stop-1 (empty where off), and whether there are any."""
+        q_noise, dq_noise = self._noise_rows(stop - self.k)
+        return q_noise, dq_noise, bool(q_noise.size or dq_noise.size)
+
+    def compiled_chunk_done(
+        self, k0: int, k: int, code: int, counts: np.ndarray, noisy: bool
+    ) -> tuple[str | None, dict[str, int]]:
+        """After run_ppc ran steps k0..k-1 with `code` and `counts` (compiled_chunk's or the caller's
+        arguments): the loop's step, noise rows, controller and plant as after the same Python steps;
+        returns (cause, the steps of each kind in EVENTS). Raises ValueError for a torque command that
+        is not finite, as Plant.step does."""
         plant, ctrl, rec = self.plant, self.controller, self._rec
         if noisy:
             self._noise_pos += k - k0  # the rows of the steps run are used up
@@ -294,7 +314,7 @@ class ClosedLoop:
             ctrl._violation = rec["domain_violation"][k - 1].tolist()
             ctrl.violated = True in ctrl._violation
             plant.contact = bool(rec["contact"][k - 1])
-        return fast.CAUSES[int(code)], dict(zip(EVENTS, rest[-1].tolist()))
+        return fast.CAUSES[int(code)], dict(zip(EVENTS, counts.tolist()))
 
     def _compiled_fixed_args(self) -> tuple:
         """run_ppc's arguments that stay the same for the loop's life, in its order."""

@@ -10,8 +10,10 @@ the two paths equal. Imported on first use, as ppc_gym._kernels (numba's import 
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit, types
+from numba.experimental import structref
 
 from ppc_gym import _kernels
 from ppc_gym._kernels import LAW, drop_stale_cache, run_ppc  # LAW: the law's own functions (ppc_gym.control.law)
@@ -412,20 +414,94 @@ def finish_and_skip(skip, floor, mj_floor, *finish_args):
     return total, any_saturated, finite, _skip_test(skip, floor, mj_floor, finish_args[0], finish_args[1])
 
 
+# ----- an env decision in one call with one argument for what stays over an episode: numba unboxes each
+# array argument at every call (~0.1 us each, ~80 of them for a decision), a StructRef at once
+@structref.register
+class DecisionStateType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class DecisionState(structref.StructRefProxy):
+    """What `decision` reads that stays the same over an env's episode (PPCTrackingEnv._decision_state)."""
+
+
+structref.define_boxing(DecisionStateType, DecisionState)
+
+STATE_FIELDS = ("fixed", "plant", "records", "judging", "counts", "gains", "alpha_dq", "chi", "last", "tail", "skip")
+
+
+def decision_state(*values) -> DecisionState:
+    """A DecisionState of STATE_FIELDS' values (its type made from theirs)."""
+    typ = DecisionStateType([(name, numba.typeof(v)) for name, v in zip(STATE_FIELDS, values, strict=True)])
+    return _new_state(typ, *values)
+
+
+@njit(cache=True)
+def _new_state(typ, fixed, plant, records, judging, counts, gains, alpha_dq, chi, last, tail, skip):
+    st = structref.new(typ)
+    st.fixed, st.plant, st.records, st.judging, st.counts = fixed, plant, records, judging, counts
+    st.gains, st.alpha_dq, st.chi, st.last, st.tail, st.skip = gains, alpha_dq, chi, last, tail, skip
+    return st
+
+
 @njit(cache=True, nogil=True)
-def decision(admit, skip, floor, mj_floor, fixed, k0, stop, rest, head, stats, count, last, effort_weight, obs, tail):
-    """A whole env decision after its gains are set, in one call: needs_projection(*admit[1:]) where
-    admit[0] (gains that need the projection return before any step runs), the compiled loop's steps
-    k0..stop-1 (`run_ppc(*fixed, k0, stop, *rest)`, as ClosedLoop.compiled_chunk gives them), then
-    finish_and_skip of the steps run (finish(*head, k0, k, min(k, last), *stats, count + k - k0,
-    effort_weight, obs, *tail): PPCTrackingEnv._step_fused's order). Returns (k, run_ppc's code, needs
-    projection, sum of the cost rates, any joint saturated, obs finite, a link in doubt); a torque
-    command that is not finite (NONFINITE) returns before the accounting."""
-    if admit[0] and needs_projection(admit[1], admit[2], admit[3], admit[4], admit[5]):
+def decision(
+    st, test, margin, changed, k0, stop, tau_prev, q_noise, dq_noise, stats, count, effort_weight, obs, floor, mj_floor
+):
+    """A whole env decision after its gains are set, in one call: when `test`, needs_projection of
+    st.gains into changed (gains that need the projection return before any step runs), the compiled
+    loop's steps k0..stop-1 (`run_ppc`: st.fixed, st.plant (w1, w2, a, c, t_u, effort limit, torque per
+    ctrl, substeps, command delay, saturated), st.records and st.judging as ClosedLoop.compiled_constants
+    gives them, st.counts zeroed first), then `finish` of the steps run (records q, tau, saturated;
+    stats = (sum_sq, max_ratio, saturated_steps); count + steps run; st.tail) and the clearance's skip
+    test (st.skip, floor, mj_floor). Returns (k, run_ppc's code, needs projection, sum of the cost rates,
+    any joint saturated, obs finite, a link in doubt); a torque command that is not finite (NONFINITE)
+    returns before the accounting."""
+    if test and needs_projection(st.gains, changed, margin, st.alpha_dq, st.chi):
         return k0, 0, True, 0.0, False, True, False
-    k, code = run_ppc(*fixed, k0, stop, *rest)
+    p, rec, counts = st.plant, st.records, st.counts
+    counts[:] = 0
+    k, code = run_ppc(
+        *st.fixed,
+        k0,
+        stop,
+        p[0],
+        p[1],
+        p[2],
+        p[3],
+        p[4],
+        p[5],
+        p[6],
+        p[7],
+        p[8],
+        tau_prev,
+        q_noise,
+        dq_noise,
+        p[9],
+        *rec,
+        *st.judging,
+        counts,
+    )
     if code == NONFINITE:
         return k, code, False, 0.0, False, True, False
-    total, any_saturated, finite = finish(*head, k0, k, min(k, last), *stats, count + k - k0, effort_weight, obs, *tail)
-    doubt = _skip_test(skip, floor, mj_floor, head[0], head[1])
+    qpos, qpos_adr = st.fixed[2], st.fixed[5]
+    total, any_saturated, finite = finish(
+        qpos,
+        qpos_adr,
+        rec[0],
+        rec[2],
+        rec[4],
+        k0,
+        k,
+        min(k, st.last),
+        stats[0],
+        stats[1],
+        stats[2],
+        count + k - k0,
+        effort_weight,
+        obs,
+        *st.tail,
+    )
+    doubt = _skip_test(st.skip, floor, mj_floor, qpos, qpos_adr)
     return k, code, False, total, any_saturated, finite, doubt

@@ -314,7 +314,8 @@ class PPCTrackingEnv(gym.Env):
         payload = self._episode_payload(payload)
         self.loop.reset(payload_kg=payload, seed=int(self.np_random.integers(2**31)))
         self._gain_array = np.concatenate([self.initial_gains[g] for g in GAINS])
-        self.law.set_gains(**self._gains)
+        g, n, law = self._gain_array, self.n, self.law  # as law.set_gains, without its checks (done at init)
+        law.a, law.c, law.w2 = g[:n], g[n : 2 * n], g[2 * n :]
         self._fast_decision = False
         self._stats = _EpisodeStats(self.n, payload, self.clearance.min_distance())
         if self.fast:
@@ -466,6 +467,30 @@ class PPCTrackingEnv(gym.Env):
         self._finish_tail += (self._adr[1], self._fast_gains, self._fast_logs, log_low, log_span, self.speed_scale)
         self._finish_tail += (max(ref.duration, 1e-12), OBS_CLIP, self._figures)
         self._finish_head = None  # made at reset: the loop's records are new arrays every episode
+        self._dstate = None  # (_decision_state, the loop's records it holds), made at the first fused step
+
+    def _decision_state(self, skip_args: tuple):
+        """What `_accounting.decision` reads that stays the same over the episode, as one numba
+        StructRef (one argument to unbox instead of ~70): run_ppc's constants, the law's gains (the fast
+        path's views), finish's constants and the clearance's skip-test arrays."""
+        fixed, records, judging = self.loop.compiled_constants(self._events)
+        p, law, (a, c, w2), (_, alpha_dq, chi, _) = self.plant, self.law, self._fast_views, self._fast_scratch
+        plant = (law.w1, w2, a, c, law.t_u, p.effort_limit, p.torque_per_ctrl, p.substeps, p.options.command_delay)
+        plant += (p.saturated,)
+        self._state_counts = np.zeros(4, dtype=np.int64)
+        return self._kernels.decision_state(
+            fixed,
+            plant,
+            records,
+            judging,
+            self._state_counts,
+            self._fast_gains,
+            alpha_dq,
+            chi,
+            self._last_step,
+            self._finish_tail,
+            skip_args,
+        )
 
     def _fast_episode(self) -> None:
         """The fast path's arguments that change per episode: the loop's records."""
@@ -540,22 +565,25 @@ class PPCTrackingEnv(gym.Env):
         law.a, law.c, law.w2 = self._fast_views  # as _begin_step
         k0 = loop.k
         steps = loop.steps - k0 if self.decision == "episode" else self.decision_interval
-        chunk = loop.compiled_chunk(min(loop.steps, k0 + steps), self._events)
-        fixed, _, stop, rest, _ = chunk
+        stop = min(loop.steps, k0 + steps)
+        records = loop.compiled_constants(self._events)[1]  # the same arrays over the loop's life
+        if self._dstate is None or self._dstate[1] is not records:
+            self._dstate = self._decision_state(skip[0]), records
+        q_noise, dq_noise, noisy = loop.compiled_noise(stop)
         projected = np.empty(n, dtype=bool)
         obs = np.empty(self._obs_size, dtype=np.float32)
-        args = (*skip, fixed, k0, stop, rest, self._finish_head, (s.sum_sq, s.max_ratio, s.saturated_steps))
-        args += (s.count, self._last_step, self.effort_weight, obs, self._finish_tail)
-        kernels, margin = self._kernels, self.domain_margin
-        out = kernels.decision((True, gains, projected, margin, alpha_dq, chi), *args)
+        stats = (s.sum_sq, s.max_ratio, s.saturated_steps)
+        args = (k0, stop, self.plant._tau_prev, q_noise, dq_noise, stats, s.count, self.effort_weight, obs, *skip[1:])
+        kernels, margin, state = self._kernels, self.domain_margin, self._dstate[0]
+        out = kernels.decision(state, True, margin, projected, *args)
         if out[2]:  # the gains need the projection (no step ran): as _decide_fast, then the rest
             x, projected = self.gain_space.project(x, alpha_dq, chi, margin)
             np.exp(log_low + 0.5 * (x + 1.0) * log_span, out=gains)  # to_gains, flat
             np.clip(gains, low, high, out=held)
             np.log(held, out=logs)
-            out = kernels.decision((False, gains, projected, margin, alpha_dq, chi), *args)
+            out = kernels.decision(state, False, margin, projected, *args)
         k, run_code, _, total, saturated, finite, doubt = out
-        cause, counts = loop.compiled_chunk_done(chunk, k, run_code)
+        cause, counts = loop.compiled_chunk_done(k0, k, run_code, self._state_counts, noisy)
         s.count += k - k0
         if doubt:
             s.min_clearance = self.clearance.asked_min(s.min_clearance, skip[0][-2], posed=True)
