@@ -218,14 +218,10 @@ def check_out_file(path: str | Path) -> Path:
 
 
 def plant_options(args):
-    """PlantOptions from the --command-delay / --q-noise / --dq-noise flags (None: the ideal plant)."""
+    """PlantOptions from the --command-delay / --q-noise / --dq-noise flags (None: the ideal plant); the
+    flags' parsers have checked the noise levels (finite, >= 0), and PlantOptions checks them again."""
     from ppc_gym.plant.sim import PlantOptions
 
-    if not (math.isfinite(args.q_noise) and math.isfinite(args.dq_noise)) or args.q_noise < 0 or args.dq_noise < 0:
-        raise ValueError(
-            f"noise levels must be finite and >= 0 (rad, rad/s), got --q-noise {args.q_noise}, "
-            f"--dq-noise {args.dq_noise}"
-        )
     if not (args.command_delay or args.q_noise or args.dq_noise):
         return None
     return PlantOptions(command_delay=args.command_delay, q_noise_std=args.q_noise, dq_noise_std=args.dq_noise)
