@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import signal
@@ -101,9 +102,11 @@ def _storage_url(text: str) -> str:
     from sqlalchemy.exc import SQLAlchemyError
 
     if text.startswith("journal:"):
-        folder = Path(text[len("journal:") :]).expanduser().resolve().parent
-        if not text[len("journal:") :] or not folder.is_dir():
+        path = Path(text[len("journal:") :]).expanduser().resolve()
+        if not text[len("journal:") :] or not path.parent.is_dir() or path.is_dir():
             raise argparse.ArgumentTypeError(f"journal:PATH needs a file in an existing folder, got {text!r}")
+        if not _journal_like(path):
+            raise argparse.ArgumentTypeError(f"journal:PATH must be an Optuna journal (JSON lines), got {text!r}")
         return text
 
     try:
@@ -112,10 +115,46 @@ def _storage_url(text: str) -> str:
     except SQLAlchemyError:
         raise argparse.ArgumentTypeError(f"expected a database URL such as sqlite:///study.db, got {text!r}") from None
     if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
-        folder = Path(url.database).expanduser().resolve().parent
-        if not folder.is_dir():
-            raise argparse.ArgumentTypeError(f"the SQLite file's folder {str(folder)!r} does not exist (in {text!r})")
+        path = Path(url.database).expanduser().resolve()
+        if not path.parent.is_dir():
+            raise argparse.ArgumentTypeError(
+                f"the SQLite file's folder {str(path.parent)!r} does not exist (in {text!r})"
+            )
+        if path.is_dir() or (path.is_file() and path.stat().st_size and not _sqlite_like(path)):
+            raise argparse.ArgumentTypeError(f"expected a new or SQLite database file, got {text!r}")
     return text
+
+
+def _journal_like(path: Path) -> bool:
+    """A missing or empty file, or one whose first line is JSON (Optuna's journal is JSON lines)."""
+    import json
+
+    if not path.is_file():
+        return True
+    with open(path, "rb") as fh:
+        first = fh.readline(1 << 20).strip()
+    try:
+        return not first or isinstance(json.loads(first), dict)
+    except ValueError:
+        return False
+
+
+def _sqlite_like(path: Path) -> bool:
+    with open(path, "rb") as fh:
+        return fh.read(16) == b"SQLite format 3\x00"
+
+
+@contextlib.contextmanager
+def _named_storage_errors(storage: str):
+    """A study storage that cannot be opened or read (no server there, a broken database file: SQLAlchemy's
+    errors, whose text runs over several lines) is a one-line error naming it."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    try:
+        yield
+    except SQLAlchemyError as exc:
+        reason = (str(getattr(exc, "orig", None) or exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ValueError(f"--storage {storage!r} cannot be used: {reason}") from None
 
 
 def _names_from(choices):
@@ -366,12 +405,13 @@ def cmd_tune(args) -> int:
         study_name=args.study or f"{task.name}_{Path(args.space).stem}",
         heartbeat_s=args.heartbeat,
     )
-    if args.workers == 1:
-        study, best = search(task, space, **settings)
-    else:  # the study and the paper's trial are made here, once, before the workers start
-        study, objective, _ = open_study(task, space, worker="main", **settings)
-        study, best = run_workers(args.workers, study, objective, storage, args.heartbeat)
-    _tune_outputs(study, best, settings["plant_options"], out, args.seed)
+    with _named_storage_errors(storage):
+        if args.workers == 1:
+            study, best = search(task, space, **settings)
+        else:  # the study and the paper's trial are made here, once, before the workers start
+            study, objective, _ = open_study(task, space, worker="main", **settings)
+            study, best = run_workers(args.workers, study, objective, storage, args.heartbeat)
+        _tune_outputs(study, best, settings["plant_options"], out, args.seed)
     return 0
 
 
@@ -435,12 +475,13 @@ def cmd_tune_worker(args) -> int:
 
     _no_traceback_for_interrupted_trials()
     worker = args.worker_id or f"{socket.gethostname()}:{__import__('os').getpid()}"
-    study, best = join(args.storage, args.study, worker, args.heartbeat)
-    if args.out and finished_last(study, worker):  # whoever finishes the budget writes the summary
-        options = study_settings(study)["plant_options"]
-        _tune_outputs(study, best, None if options is None else PlantOptions(**options), Path(args.out), 0)
-    else:
-        print(f"worker {worker}: study {args.study} is done")
+    with _named_storage_errors(args.storage):
+        study, best = join(args.storage, args.study, worker, args.heartbeat)
+        if args.out and finished_last(study, worker):  # whoever finishes the budget writes the summary
+            options = study_settings(study)["plant_options"]
+            _tune_outputs(study, best, None if options is None else PlantOptions(**options), Path(args.out), 0)
+        else:
+            print(f"worker {worker}: study {args.study} is done")
     return 0
 
 

@@ -179,6 +179,29 @@ def test_an_out_that_cannot_hold_results_is_refused_before_any_work(tmp_path, ca
         assert "--out" in err and said in err and len(err.splitlines()) == 1, err
 
 
+def test_a_study_storage_that_cannot_be_used_is_one_line_naming_it(tmp_path, capsys):
+    """A folder, a file that is no database or journal: refused while parsing; a server that is not there,
+    a broken default optuna.db: refused when opened, in one line (SQLAlchemy's errors span several)."""
+    text = tmp_path / "notes.txt"
+    text.write_text("hello\n")
+    for storage in (f"journal:{tmp_path}", f"sqlite:///{tmp_path}", f"sqlite:///{text}", f"journal:{text}"):
+        for command in (["tune", "case1", "--trials", "1"], ["tune-worker", "--study", "s"]):
+            assert main(command + ["--storage", storage]) == 2
+            err = capsys.readouterr().err.strip()
+            assert "argument --storage" in err and repr(storage) in err and len(err.splitlines()) == 1, err
+    out = tmp_path / "tune"
+    out.mkdir()
+    (out / "optuna.db").write_bytes(b"SQLite format 3\x00" + b"\xff" * 200)  # torn
+    for argv in (
+        ["tune", "case1", "--trials", "1", "--out", str(out)],
+        ["tune", "case1", "--trials", "1", "--storage", "postgresql://nobody@127.0.0.1:1/db"],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert "--storage" in err and "cannot be used" in err and len(err.splitlines()) == 1, err
+        assert "Traceback" not in err
+
+
 def test_version_is_printed(capsys):
     from ppc_gym import __version__
 
