@@ -124,7 +124,7 @@ class Clearance:
         world's kinematics are at that configuration already (the compiled skip test ran them when it
         found doubt), so only the asked links' FCL objects are moved."""
         q, world = self.plant.data.qpos[self.plant.qpos_adr], self.world
-        links = np.flatnonzero(ask).tolist()
+        links = ask.nonzero()[0].tolist()
         if self._ref_q is None:
             world.pose(q)
             n_links = len(world.links)

@@ -149,6 +149,34 @@ def _excluded_body_pairs(model) -> set[tuple[int, int]]:
     return pairs
 
 
+def _parent_filtered(model, b1: int, b2: int) -> bool:
+    """MuJoCo's own filter: bodies welded together never collide, nor (filterparent) a body and its
+    parent, each taken with what is welded to it, unless the parent is the world. A link left out of
+    the controlled joints is an obstacle to its child link, which it touches at their joint."""
+    weld = model.body_weldid
+    w1, w2 = int(weld[b1]), int(weld[b2])
+    if w1 == w2:
+        return True
+    if model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT:
+        return False
+    parent1, parent2 = int(weld[model.body_parentid[w1]]), int(weld[model.body_parentid[w2]])
+    return bool(w1 and w2 and (w1 == parent2 or w2 == parent1))
+
+
+def never_collide(model, excluded: set[tuple[int, int]], b1: int, b2: int) -> bool:
+    """Whether MuJoCo skips every geom pair of bodies b1 and b2 (<exclude>, weld or parent filter)."""
+    return (b1, b2) in excluded or _parent_filtered(model, b1, b2)
+
+
+def joint_limits(model, joint_ids) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) of each joint's range; -inf, inf for a joint without limits (MuJoCo stores
+    range 0 0 for it, which would pin it at 0)."""
+    joint_ids = np.asarray(joint_ids, dtype=int)
+    limited = model.jnt_limited[joint_ids].astype(bool)
+    lower, upper = model.jnt_range[joint_ids].T.copy()
+    return np.where(limited, lower, -np.inf), np.where(limited, upper, np.inf)
+
+
 class SceneWorld:
     """What both collision worlds (FCL here, MuJoCo's in mj_collision) read of a scene the same way:
     joints and geoms by name, collidable geoms, and the configuration checks. Needs `model`,
@@ -208,7 +236,7 @@ class CollisionWorld(SceneWorld):
         self.joints = list(joints)
         self.joint_ids = np.array([self._joint_id(j) for j in self.joints])
         self.qpos_adr = self.model.jnt_qposadr[self.joint_ids]
-        self.lower, self.upper = self.model.jnt_range[self.joint_ids].T.copy()
+        self.lower, self.upper = joint_limits(self.model, self.joint_ids)
         self.margin = float(margin)
         moving = robot_bodies(self.model, self.joint_ids)
         self.link_geoms = self._collidable(np.flatnonzero(moving[self.model.geom_bodyid]))
@@ -218,6 +246,7 @@ class CollisionWorld(SceneWorld):
         self._links = [fcl.CollisionObject(shape, fcl.Transform()) for shape in self._link_shapes]
         # MuJoCo planes collide everywhere: exact half-spaces (name, geom, normal, offset), not FCL shapes
         self._planes: list[tuple[str, int, np.ndarray, float]] = []
+        self._obstacle_geom: dict[str, int] = {}  # MJCF obstacle name -> geom id (unnamed geoms too)
         if obstacles is None:
             obstacles = self._mjcf_obstacles(np.flatnonzero(~moving[self.model.geom_bodyid]))
         if not obstacles and not self._planes and not allow_empty:  # allow_empty: every distance is inf
@@ -250,6 +279,7 @@ class CollisionWorld(SceneWorld):
         for g in self._collidable(geoms):
             if not any(_collides_with(self.model, g, link) for link in self.link_geoms):
                 continue  # MuJoCo never checks this geom against the arm: neither do we
+            self._obstacle_geom[self._geom_name(g)] = int(g)
             if self.model.geom_type[g] == _GEOM.mjGEOM_PLANE:
                 normal = self.data.geom_xmat[g].reshape(3, 3)[:, 2].copy()
                 self._planes.append((self._geom_name(g), int(g), normal, float(normal @ self.data.geom_xpos[g])))
@@ -259,13 +289,13 @@ class CollisionWorld(SceneWorld):
         return obstacles
 
     def _skipped_pairs(self) -> set[tuple[str, str]]:
-        """(link, obstacle) pairs MuJoCo excludes; only MJCF obstacles can be excluded by name."""
+        """(link, obstacle) pairs MuJoCo never collides; only MJCF obstacles can be excluded by name."""
         m, skip = self.model, set()
         excluded = _excluded_body_pairs(m)
         for link_g, link in zip(self.link_geoms, self.links):
             for name in self.obstacle_names:
-                g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
-                if g >= 0 and (m.geom_bodyid[link_g], m.geom_bodyid[g]) in excluded:
+                g = self._obstacle_geom.get(name, -1)
+                if g >= 0 and never_collide(m, excluded, m.geom_bodyid[link_g], m.geom_bodyid[g]):
                     skip.add((link, name))
         return skip
 
@@ -330,24 +360,36 @@ class CollisionWorld(SceneWorld):
             fcl_distance = float(data.result.min_distance)
         else:
             fcl_distance = np.inf
-        g, gtype, size, vertices, planes = self._link_rows[i]
-        best = np.inf
-        if planes:
-            xpos, xmat = self._poses
-            R, centre = xmat[g].reshape(3, 3), xpos[g]
-            for normal, offset in planes:  # as _plane_distance
-                best = min(
-                    best, float(normal @ centre) - offset - support_extent(gtype, size, -(R.T @ normal), vertices)
-                )
+        g, gtype, size, vertices, planes, reach = self._link_rows[i]
+        best, R = np.inf, None
+        for normal, offset in planes:  # as _plane_distance
+            height = float(normal @ self._poses[0][g]) - offset
+            if height - reach > min(fcl_distance, best):  # the link lies within reach of its centre: this
+                continue  # plane is farther than the minimum so far, which it cannot lower
+            R = self._poses[1][g].reshape(3, 3) if R is None else R
+            best = min(best, height - support_extent(gtype, size, -(R.T @ normal), vertices))
         return min(fcl_distance, best)
 
     def _plane_rows(self, i: int) -> tuple:
-        """(geom, type, size, vertices, [(normal, offset) of each plane link i may touch]) for link_clearance."""
+        """(geom, type, size, vertices, [(normal, offset) of each plane link i may touch], reach) for
+        link_clearance; reach: the largest support_extent over directions (the farthest point of the link
+        from its centre), with a margin for the rounding of a direction's length."""
         g = self.link_geoms[i]
         planes = [
             (normal, offset) for name, _, normal, offset in self._planes if (self.links[i], name) not in self._skip
         ]
-        return g, int(self.model.geom_type[g]), self.model.geom_size[g], self._link_vertices[i], planes
+        gtype, size, vertices = int(self.model.geom_type[g]), self.model.geom_size[g], self._link_vertices[i]
+        if gtype == _GEOM.mjGEOM_MESH and vertices is not None:
+            reach = float(np.linalg.norm(vertices, axis=1).max())
+        else:
+            reach = {
+                _GEOM.mjGEOM_SPHERE: size[0],
+                _GEOM.mjGEOM_CAPSULE: size[0] + size[1],
+                _GEOM.mjGEOM_CYLINDER: np.hypot(size[0], size[1]),
+                _GEOM.mjGEOM_BOX: np.linalg.norm(size[:3]),
+                _GEOM.mjGEOM_ELLIPSOID: np.max(size[:3]),
+            }.get(gtype, np.inf)  # any other shape: never skipped
+        return g, gtype, size, vertices, planes, float(reach) * (1.0 + 1e-9) + 1e-12
 
     def _fcl_link_distance(self, i: int) -> tuple[float, str]:
         data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
