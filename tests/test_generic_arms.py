@@ -201,3 +201,151 @@ def test_the_bound_search_lever_of_a_mesh_link_reaches_its_farthest_vertex():
         r = points - data.xanchor[joint]
         farthest = np.linalg.norm(r - np.outer(r @ data.xaxis[joint], data.xaxis[joint]), axis=1).max()
         assert levers[j] >= farthest
+
+
+# ----- arms we do not ship: links left out of the joints, joints without limits, unsupported models ---------
+def _write(tmp_path, name: str, xml: str) -> str:
+    path = tmp_path / name
+    path.write_text(xml)
+    return str(path)
+
+
+# A passive slide carries the arm; its link A touches the controlled link B at their joint (the capsules
+# are collinear and share an end point) and a box stands nearby. MuJoCo never collides a body with its
+# parent, so A is no obstacle of B: only the box is.
+LEFT_OUT_LINK = """<mujoco><compiler angle="radian"/><worldbody>
+  <geom name="box" type="box" size="0.05 0.05 0.05" pos="0.45 0 -0.2"/>
+  <body name="A"><joint name="slide" type="slide" axis="0 1 0" range="-0.1 0.1"/>
+    <geom name="a" type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
+    <body name="B" pos="0.3 0 0"><joint name="j2" axis="0 1 0" range="-1 1"/>
+      <geom name="b" type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
+      <body name="C" pos="0.3 0 0"><joint name="j3" axis="0 1 0" range="-1 1"/>
+        <geom name="c" type="capsule" fromto="0 0 0 0.2 0 0" size="0.03" mass="0.5"/></body></body></body>
+</worldbody><actuator><motor joint="j2" ctrlrange="-20 20"/><motor joint="j3" ctrlrange="-10 10"/></actuator></mujoco>"""
+
+
+@pytest.mark.parametrize("backend", ["fcl", "mujoco"])
+def test_a_link_left_out_of_the_joints_is_no_obstacle_of_its_child_link(tmp_path, backend):
+    from ppc_gym.planning.mj_collision import collision_world
+
+    path = _write(tmp_path, "left_out.xml", LEFT_OUT_LINK)
+    world = collision_world(backend, path, ["j2", "j3"])
+    model, data = world.model, mujoco.MjData(world.model)
+    box = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "box")
+    links = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in ("b", "c")]
+    for q in ([0.0, 0.0], [0.4, -0.3], [-0.5, 0.8]):  # q = 0: A and B collinear, touching (FCL never returned)
+        expected = _mujoco_clearance(model, world.qpos_adr, q, links, [box])
+        assert world.min_distance(q) == pytest.approx(expected, abs=1e-4)  # FCL GJK: some 1e-5 m
+    mujoco.mj_forward(model, data)  # and MuJoCo's own contacts agree: A and B touch, yet make no contact
+    assert data.ncon == 0
+
+
+def test_the_env_runs_an_arm_whose_parent_link_is_left_out(tmp_path):
+    path = _write(tmp_path, "left_out.xml", LEFT_OUT_LINK)
+    q_d = np.stack([0.3 * np.sin(np.pi * T), np.zeros_like(T)], axis=1)
+    env = gym.make("PPCTracking-v0", model_xml=path, joints=["j2", "j3"], reference={"t": T, "q_d": q_d}, w1=0.1)
+    _, info = env.reset(seed=0)
+    assert info["min_clearance_m"] > 0.0  # the box, not the touching parent link
+    terminated, info = _run_zero_action(env)
+    assert not terminated and info["min_clearance_m"] > 0.0
+
+
+UNLIMITED_ELBOW = """<mujoco><compiler angle="radian"/><option timestep="0.001"/><worldbody>
+  <geom name="floor" type="plane" size="2 2 0.1" pos="0 0 -0.6"/>
+  <body name="upper"><joint name="shoulder" axis="0 1 0" range="-1.5 1.5"/>
+    <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
+    <body name="fore" pos="0.3 0 0"><joint name="elbow" axis="0 1 0"/>
+      <geom type="capsule" fromto="0.05 0 0 0.25 0 0" size="0.03" mass="0.5"/></body></body>
+</worldbody><actuator><motor joint="shoulder" ctrlrange="-30 30"/><motor joint="elbow" ctrlrange="-15 15"/></actuator></mujoco>"""
+
+
+def test_a_joint_without_limits_is_planned_and_bounded_on_its_whole_turn(tmp_path):
+    # MuJoCo stores range 0 0 for a joint without limits: read as a range it pinned the elbow at 0
+    path = _write(tmp_path, "unlimited.xml", UNLIMITED_ELBOW)
+    reference = {"start": [0.0, 0.3], "goal": [0.5, -0.7]}
+    env = gym.make("PPCTracking-v0", model_xml=path, reference=reference, speed_limit=0.5)
+    u = env.unwrapped
+    np.testing.assert_allclose(u.reference.q[[0, -1]], [[0.0, 0.3], [0.5, -0.7]], atol=1e-6)
+    assert u.w1[1] > 0.1  # the elbow's bound comes from the floor and w_max, not from a zero range
+    terminated, info = _run_zero_action(env)
+    assert not terminated and max(info["max_error_ratio"]) < 1.0
+
+
+TWO_LINK = """<mujoco><compiler angle="radian"/><worldbody>{base}<body name="l1"><joint name="j1" type="{kind}" {axis}/>
+  <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03" mass="1"/>
+  <body name="l2" pos="0.3 0 0"><joint name="j2" axis="0 1 0" range="-1 1"/>
+    <geom type="capsule" fromto="0.05 0 0 0.3 0 0" size="0.03" mass="1"/></body></body>{end}
+</worldbody>{tendon}<actuator>{actuator}<motor name="m2" joint="j2" ctrlrange="-5 5"/></actuator></mujoco>"""
+
+
+def _two_link(tmp_path, kind="hinge", actuator="", tendon="", floating=False) -> str:
+    axis = 'axis="0 1 0"' if kind in ("hinge", "slide") else ""
+    base, end = ('<body name="base"><freejoint name="float"/><geom type="sphere" size="0.05" mass="1"/>', "</body>")
+    xml = TWO_LINK.format(
+        kind=kind,
+        axis=axis,
+        actuator=actuator,
+        tendon=tendon,
+        base=base if floating else "",
+        end=end if floating else "",
+    )
+    return _write(tmp_path, f"{kind}.xml", xml)
+
+
+@pytest.mark.parametrize(
+    "kind,actuator,tendon,said",
+    [
+        (
+            "ball",
+            '<motor name="mb" joint="j1" gear="1 0 0 0 0 0" ctrlrange="-1 1"/>',
+            "",
+            "'mb' drives the ball joint 'j1'",
+        ),
+        ("slide", '<motor name="ms" joint="j1" ctrlrange="-1 1"/>', "", "'ms' drives the slide joint 'j1'"),
+        (
+            "hinge",
+            '<motor name="mt" tendon="t" ctrlrange="-1 1"/>',
+            '<tendon><fixed name="t"><joint joint="j1" coef="1"/><joint joint="j2" coef="1"/></fixed></tendon>',
+            "'mt' has a tendon transmission",
+        ),
+    ],
+)
+def test_an_actuator_the_law_cannot_drive_is_named_unless_its_joints_are_chosen(tmp_path, kind, actuator, tendon, said):
+    from ppc_gym.plant.sim import Plant
+
+    path = _two_link(tmp_path, kind, actuator, tendon)
+    with pytest.raises(ValueError, match="drives hinge joints only") as err:
+        Plant(path)  # all actuators by default: this one was silently left out, its joint limp
+    assert said in str(err.value) and "joints=[...]" in str(err.value) and "['j2']" in str(err.value)
+    assert Plant(path, joints=["j2"]).joint_names == ["j2"]
+
+
+def test_a_joint_that_cannot_be_controlled_says_why(tmp_path):
+    from ppc_gym.plant.sim import Plant
+
+    path = _two_link(tmp_path, "ball", '<motor name="mb" joint="j1" gear="1 0 0 0 0 0" ctrlrange="-1 1"/>')
+    with pytest.raises(ValueError, match=r"not actuated hinge joints \('j1' is a ball joint; 'knee' is not a joint"):
+        Plant(path, joints=["j1", "knee", "j2"])
+    with pytest.raises(ValueError, match="model has no actuators"):
+        Plant(
+            _write(
+                tmp_path, "bare.xml", "<mujoco><worldbody><body><joint/><geom size='0.1'/></body></worldbody></mujoco>"
+            )
+        )
+
+
+def test_a_floating_base_is_rejected_by_name(tmp_path):
+    from ppc_gym.plant.sim import Plant
+
+    path = _two_link(tmp_path, actuator='<motor joint="j1" ctrlrange="-5 5"/>', floating=True)
+    with pytest.raises(ValueError, match=r"joint 'j1' sits on a floating base \(free joint 'float' above it\)"):
+        Plant(path)
+
+
+def test_a_muscle_is_not_called_a_position_servo(tmp_path):
+    from ppc_gym.plant.sim import Plant
+
+    path = _two_link(tmp_path, actuator='<muscle name="mu" joint="j1" lengthrange="-1 1"/>')
+    with pytest.raises(ValueError, match="actuator 'mu' on joint 'j1' is not a torque motor") as err:
+        Plant(path)
+    assert "dyntype 'muscle'" in str(err.value) and "servo" not in str(err.value)

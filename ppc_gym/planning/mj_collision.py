@@ -17,7 +17,14 @@ import mujoco
 import numpy as np
 
 from ppc_gym import compiled
-from ppc_gym.planning.collision import Contact, SceneWorld, _collides_with, _excluded_body_pairs
+from ppc_gym.planning.collision import (
+    Contact,
+    SceneWorld,
+    _collides_with,
+    _excluded_body_pairs,
+    joint_limits,
+    never_collide,
+)
 from ppc_gym.plant.model import load_model, robot_bodies
 
 FAR = 100.0  # m: distmax of the first pair; every scene here is far smaller
@@ -148,7 +155,7 @@ class MujocoCollisionWorld(SceneWorld):
         self.joints = list(joints)
         self.joint_ids = np.array([self._joint_id(j) for j in self.joints])
         self.qpos_adr = m.jnt_qposadr[self.joint_ids].astype(np.int64)
-        self.lower, self.upper = m.jnt_range[self.joint_ids].T.copy()
+        self.lower, self.upper = joint_limits(m, self.joint_ids)
         self.margin = float(margin)
         moving = robot_bodies(m, self.joint_ids)
         self.link_geoms = self._collidable(np.flatnonzero(moving[m.geom_bodyid]))
@@ -167,7 +174,7 @@ class MujocoCollisionWorld(SceneWorld):
             (link, g)
             for link in self.link_geoms
             for g in obstacles
-            if (m.geom_bodyid[link], m.geom_bodyid[g]) not in excluded
+            if not never_collide(m, excluded, m.geom_bodyid[link], m.geom_bodyid[g])
         ]
         self._geom1 = np.array([p[0] for p in pairs], dtype=np.intc)
         self._geom2 = np.array([p[1] for p in pairs], dtype=np.intc)

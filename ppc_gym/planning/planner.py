@@ -102,12 +102,17 @@ class Planner:
         self.settings = settings or PlannerSettings()
         self.n = len(world.joints)
 
-    def _space(self):
+    def _space(self, start, goal):
+        """OMPL's joint box: each joint's range; a joint without limits gets a half turn of room on
+        either side of its start and goal (OMPL samples a finite box)."""
         space = ob.RealVectorStateSpace(self.n)
         bounds = ob.RealVectorBounds(self.n)
+        ends = np.stack([start, goal])
+        lower = np.where(np.isfinite(self.world.lower), self.world.lower, ends.min(axis=0) - np.pi)
+        upper = np.where(np.isfinite(self.world.upper), self.world.upper, ends.max(axis=0) + np.pi)
         for j in range(self.n):
-            bounds.setLow(j, float(self.world.lower[j]))
-            bounds.setHigh(j, float(self.world.upper[j]))
+            bounds.setLow(j, float(lower[j]))
+            bounds.setHigh(j, float(upper[j]))
         space.setBounds(bounds)
         return space
 
@@ -126,7 +131,7 @@ class Planner:
             ou.RNG.setSeed(int(st.seed) + 1)  # OMPL treats seed 0 as "no seed"
             _RNG_STARTED = True
         ou.setLogLevel(ou.LOG_ERROR)
-        space = self._space()
+        space = self._space(start, goal)
         setup = og.SimpleSetup(space)
         cache = ClearanceCache()
         n, world, margin = self.n, self.world, st.margin

@@ -74,7 +74,9 @@ def _check_torque_motor(m: mujoco.MjModel, a: int) -> None:
         problems.append(f"gain {m.actuator_gainprm[a, 0]:g}")
     if m.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE:
         kind = (
-            "a position servo (kp)"
+            "a bias force"
+            if m.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_AFFINE
+            else "a position servo (kp)"
             if m.actuator_biasprm[a, 1] != 0
             else "a velocity servo (kv)"
             if m.actuator_biasprm[a, 2] != 0
@@ -122,6 +124,53 @@ def _effort_limit(m: mujoco.MjModel, a: int, torque_per_ctrl: float) -> float:
             f"[{low:g}, {high:g}] N m; the ranges must contain 0 inside them"
         )
     return limit
+
+
+def _drives_a_hinge(m: mujoco.MjModel, a: int) -> bool:
+    return bool(
+        m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+        and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_HINGE
+    )
+
+
+def _joint_kind(m: mujoco.MjModel, j: int) -> str:
+    return mujoco.mjtJoint(m.jnt_type[j]).name[6:].lower()
+
+
+def _what_it_drives(m: mujoco.MjModel, a: int) -> str:
+    """'actuator NAME drives ...': what an actuator that is not on a hinge joint transmits to."""
+    trn = mujoco.mjtTrn(m.actuator_trntype[a])
+    target = m.actuator_trnid[a, 0]
+    if trn == mujoco.mjtTrn.mjTRN_JOINT:
+        joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, target)
+        return f"actuator {_actuator_name(m, a)!r} drives the {_joint_kind(m, target)} joint {joint!r}"
+    return f"actuator {_actuator_name(m, a)!r} has a {trn.name[6:].lower()} transmission, not a joint"
+
+
+def _why_not(m: mujoco.MjModel, name: str) -> str:
+    """Why joint `name` cannot be controlled: missing, not a hinge, or no actuator on it."""
+    j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+    if j < 0:
+        return f"{name!r} is not a joint of the model"
+    if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
+        return f"{name!r} is a {_joint_kind(m, j)} joint"
+    return f"{name!r} has no actuator with a joint transmission"
+
+
+def _check_fixed_base(m: mujoco.MjModel, joint_ids) -> None:
+    """The arm hangs from the world: a free joint above a controlled joint is a floating base, which
+    the law (joint torques, gravity compensation of the links) does not model."""
+    for j in joint_ids:
+        body = int(m.jnt_bodyid[j])
+        while body:
+            for k in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
+                if m.jnt_type[k] == mujoco.mjtJoint.mjJNT_FREE:
+                    joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, k) or f"#{k}"
+                    raise ValueError(
+                        f"joint {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)!r} sits on a floating base "
+                        f"(free joint {joint!r} above it), which is not supported: fix the arm's base to the world"
+                    )
+            body = int(m.body_parentid[body])
 
 
 @dataclass(frozen=True)
@@ -227,27 +276,32 @@ class Plant:
 
     def _find_actuators(self, joints):
         m = self.model
-        hinge_motors = [
-            a
-            for a in range(m.nu)
-            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
-            and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_HINGE
-        ]
+        hinge_motors = [a for a in range(m.nu) if _drives_a_hinge(m, a)]
         by_joint: dict[str, list[int]] = {}
         for a in hinge_motors:
             by_joint.setdefault(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0]), []).append(a)
         if joints is None:
-            if not hinge_motors:
-                raise ValueError("model has no hinge joint driven by an actuator")
+            if m.nu == 0:
+                raise ValueError("model has no actuators: the law needs hinge joints driven by torque actuators")
+            others = [_what_it_drives(m, a) for a in range(m.nu) if not _drives_a_hinge(m, a)]
+            if others:  # all actuators by default: one the law cannot drive would be left limp, unsaid
+                raise ValueError(
+                    f"the law drives hinge joints only, but {'; '.join(others)}; name the hinge joints "
+                    f"to control with joints=[...] (actuated hinges: {list(by_joint)})"
+                )
             joints = list(by_joint)
         else:
             joints = list(joints)
             missing = [j for j in joints if j not in by_joint]
             if missing:
-                raise ValueError(f"joints {missing} are not actuated hinge joints; actuated: {sorted(by_joint)}")
+                raise ValueError(
+                    f"joints {missing} are not actuated hinge joints ({'; '.join(_why_not(m, j) for j in missing)}); "
+                    f"actuated: {sorted(by_joint)}"
+                )
             repeated = sorted({j for j in joints if joints.count(j) > 1})
             if repeated:
                 raise ValueError(f"joints must name each joint once, got {repeated} more than once in {joints}")
+        _check_fixed_base(m, [m.actuator_trnid[by_joint[j][0], 0] for j in joints])
         shared = {j: [_actuator_name(m, a) for a in by_joint[j]] for j in joints if len(by_joint[j]) > 1}
         if shared:
             raise ValueError(f"each joint must be driven by one actuator; driven by several: {shared}")
