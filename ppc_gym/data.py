@@ -19,11 +19,15 @@ def data_dir(name: str) -> Path:
 
 
 def data_file(name: str, relative: str | Path) -> Path:
-    """A file inside data folder `name`; an absolute or existing path is returned as given."""
+    """A file inside data folder `name`, else the path as given (absolute, or from the working
+    directory). The shipped file comes first: a task file's `model: shelf.xml` must not pick up a
+    shelf.xml that happens to lie in the folder the user runs from."""
     path = Path(relative)
-    if path.is_absolute() or path.exists():
+    if path.is_absolute():
         return path
-    found = data_dir(name) / path
-    if not found.exists():
-        raise FileNotFoundError(f"{relative!s} not found in {data_dir(name)}")
-    return found
+    shipped = data_dir(name) / path
+    if shipped.exists():
+        return shipped
+    if path.exists():
+        return path
+    raise FileNotFoundError(f"{relative!s} not found in {data_dir(name)} nor in the working directory")

@@ -350,6 +350,11 @@ def main(argv=None) -> None:
     if not args.execute:
         parser.error("nothing to do: give --execute")
     paths = args.notebooks or notebook_paths()
+    if not paths:  # an installed wheel carries the labs' library, not the notebooks (a checkout's notebooks/)
+        parser.error(
+            f"no notebooks in {NOTEBOOKS_DIR}: the labs are the notebooks/ folder of a checkout of ppc_gym, "
+            "not part of an installed package; give their paths (python -m ppc_gym.labs --execute notebooks/*.ipynb)"
+        )
     missing = [str(p) for p in paths if not Path(p).is_file()]
     if missing:
         parser.error(f"no such notebook: {', '.join(missing)}")
