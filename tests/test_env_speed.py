@@ -97,8 +97,8 @@ def test_clearance_skipping_links_gives_the_running_minimum_of_fcl_distances(com
     rng = np.random.default_rng(0)
     low, high = clearance.world.lower, clearance.world.upper
     asked, counting = [], [False]
-    original = clearance.world.link_distance
-    clearance.world.link_distance = lambda i: (asked.append(i) if counting[0] else None) or original(i)
+    original = clearance.world.link_clearance  # FCL's query of one link, as running_min asks it
+    clearance.world.link_clearance = lambda i: (asked.append(i) if counting[0] else None) or original(i)
     asked_at = {}
     for step in (0.002, 0.02, 0.2):
         asked.clear()
@@ -113,7 +113,19 @@ def test_clearance_skipping_links_gives_the_running_minimum_of_fcl_distances(com
             counting[0] = False
             assert current == expected
         asked_at[step] = len(asked) / (60 * len(clearance.world.links))
-    assert asked_at[0.002] < 0.3, asked_at  # small moves (a decision's) ask about few links
+    assert 0 < asked_at[0.002] < 0.3, asked_at  # small moves (a decision's) ask about few links
+
+
+@pytest.mark.parametrize("env_id", ["BaxterShelfPPC-v0", "BaxterFreeSinePPC-v0"])
+def test_link_clearance_is_link_distances_value(env_id):
+    """CollisionWorld.link_clearance (the env's query: planes farther than the minimum so far skipped)
+    gives link_distance's distance, bit for bit, at random configurations (some near the floor)."""
+    world = gym.make(env_id).unwrapped.clearance.world
+    rng = np.random.default_rng(2)
+    for _ in range(150):
+        world.pose(rng.uniform(world.lower, world.upper))
+        for i in range(len(world.links)):
+            assert world.link_clearance(i) == world.link_distance(i)[0]
 
 
 def test_link_distance_falls_no_faster_than_its_reach_and_forward_kinematics_bounds():
@@ -164,9 +176,10 @@ def test_to_action_and_to_gains_of_stacked_gains_are_the_per_gain_statements():
 
 
 @pytest.mark.parametrize("kind", ["float32", "int", "list"])
-def test_fast_path_takes_float32_actions_and_the_others_by_the_plain_checks(kind):
-    """SB3's float32 actions go the compiled way (PPCTrackingEnv._decide_fast), integer arrays and
-    lists the plain checks: either way the same steps as the plain path, pickled byte for byte."""
+def test_fast_path_takes_float32_integer_and_list_actions_as_the_plain_checks_do(kind):
+    """SB3's float32 actions go the compiled way (PPCTrackingEnv._decide_code), and so do integer
+    arrays and lists, made float64 first as the plain checks make them: the same steps as the plain
+    path, pickled byte for byte."""
     import pickle
 
     def episode(fast: bool) -> bytes:
@@ -193,3 +206,58 @@ def test_fast_path_rejects_a_non_finite_action_as_the_plain_one_does():
     with pytest.raises(ValueError, match=r"action entries \[4\] are not finite"):
         env.step(action)
     env.step(np.zeros(3 * env.n))  # nothing changed: the episode goes on
+
+
+def test_step_as_one_compiled_decision_gives_the_three_parts_steps():
+    """step() runs a decision as one compiled call (_step_fused); a vector env runs it as _begin_step,
+    _run and _end_step: the same steps, pickled byte for byte, projections and clipped actions among
+    them, and the fused call did run."""
+    import pickle
+
+    def episode(fused: bool) -> tuple[bytes, int]:
+        env = gym.make("BaxterShelfPPC-v0", duration_s=1.5, terminate_on_domain_violation=False).unwrapped
+        ran, step_fused = [0], env._step_fused
+        env._step_fused = lambda action: (ran.__setitem__(0, ran[0] + 1) or step_fused(action)) if fused else None
+        rng = np.random.default_rng(8)
+        steps, done = [env.reset(seed=8)], False
+        while not done:
+            steps.append(env.step(rng.uniform(-1.3, 1.3, 3 * env.n)))
+            done = steps[-1][2] or steps[-1][3]
+        infos = [s[4] for s in steps[1:]]
+        assert any(info["projected"].any() for info in infos) and any(info["action_clipped"] for info in infos)
+        return pickle.dumps(steps), ran[0]
+
+    (fused, ran), (parts, _) = episode(True), episode(False)
+    assert fused == parts and ran >= 10
+
+
+def test_a_loop_reset_gives_a_fresh_loops_trace_with_a_halted_steps_rows_zero():
+    """ClosedLoop keeps its record arrays over resets (the env's decision state holds them): a run
+    after a reset gives the trace of a new loop, and a halted Python step's rows are zero, not the
+    last run's."""
+    from ppc_gym.control.funnel import TwoFunnelPPC
+    from ppc_gym.experiment import make_plant
+    from ppc_gym.rollout import ClosedLoop
+    from ppc_gym.tasks import load_task
+
+    task = load_task("case1")
+    plant = make_plant(task, None, 0)
+    reference = task.reference(plant.dt)
+
+    def funnel(halt_limit):
+        return TwoFunnelPPC(K_q=5.0, K_y=20.0, rho_q=0.2, rho_y=2.0, halt_limit=halt_limit, n=plant.n)
+
+    used = ClosedLoop(plant, funnel(10.0), reference)
+    used.reset(seed=0)
+    used.run(3000)
+    assert used.k == 3000 and np.abs(used.arrays()["tau"]).min() > 0
+    used.controller = funnel(1e-3)  # halts within the rows the first run wrote
+    used.reset(seed=0)
+    used.run(3000)
+    fresh = ClosedLoop(make_plant(task, None, 0), funnel(1e-3), reference)
+    fresh.reset(seed=0)
+    fresh.run(3000)
+    assert 1 < used.k < 3000 and used.controller.halted
+    a, b = used.arrays(), fresh.arrays()
+    assert a.keys() == b.keys() and all(np.array_equal(a[key], b[key]) for key in a)
+    assert not a["tau"][-1].any() and not a["saturated"][-1].any() and not a["contact"][-1]
