@@ -261,3 +261,21 @@ def test_a_loop_reset_gives_a_fresh_loops_trace_with_a_halted_steps_rows_zero():
     a, b = used.arrays(), fresh.arrays()
     assert a.keys() == b.keys() and all(np.array_equal(a[key], b[key]) for key in a)
     assert not a["tau"][-1].any() and not a["saturated"][-1].any() and not a["contact"][-1]
+
+
+def test_compiled_projection_search_gives_the_numpy_searchs_point():
+    """GainSpace._nearest (its arithmetic compiled, numpy's exp and log) returns _nearest_numpy's point,
+    bit for bit, over random states, margins and actions, those where nothing is admissible among them."""
+    from ppc_gym.envs.gains import GainSpace
+
+    space = GainSpace(7, w2_range=[(0.2 + 0.1 * j, 15.0 + j) for j in range(7)])
+    rng = np.random.default_rng(4)
+    at_top = 0
+    for _ in range(400):
+        j, (xa, xw) = int(rng.integers(7)), rng.uniform(-1.0, 1.0, 2)
+        alpha_dq, chi = rng.normal(0.0, 10.0 ** rng.uniform(-3, 1.5)), rng.normal(0.0, 10.0 ** rng.uniform(-3, 1))
+        margin = rng.uniform(0.3, 0.99)
+        compiled = space._nearest(j, xa, xw, alpha_dq, chi, margin)
+        assert compiled == space._nearest_numpy(j, xa, xw, alpha_dq, chi, margin)
+        at_top += compiled[1] == 1.0
+    assert 0 < at_top < 400

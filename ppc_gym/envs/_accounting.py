@@ -414,6 +414,49 @@ def finish_and_skip(skip, floor, mj_floor, *finish_args):
     return total, any_saturated, finite, _skip_test(skip, floor, mj_floor, finish_args[0], finish_args[1])
 
 
+# ----- GainSpace._nearest's arithmetic, elementwise as numpy's statements (no fast-math, the same order)
+@njit(cache=True, nogil=True)
+def grid_exponents(grid, xa, log_low, log_span, cand, exponent):
+    """cand = grid then xa (np.append); exponent = log_low + 0.5 (cand + 1) log_span: a's log there."""
+    n = grid.size
+    for i in range(n):
+        cand[i] = grid[i]
+    cand[n] = xa
+    for i in range(n + 1):
+        exponent[i] = log_low + 0.5 * (cand[i] + 1.0) * log_span
+
+
+@njit(cache=True, nogil=True)
+def grid_needs(a, alpha_dq, chi, margin, need):
+    """need = |lambda2(alpha dq, a, chi)| / margin at each a."""
+    for i in range(a.size):
+        need[i] = abs(_lambda2(alpha_dq, a[i], chi)) / margin
+
+
+@njit(cache=True, nogil=True)
+def nearest_on_grid(cand, log_need, xa, xw, log_low_w, log_span_w):
+    """GainSpace._nearest_numpy on one grid, given numpy's log of the needs: each candidate's w2
+    coordinate max(xw, 2 (log need - log_low_w) / log_span_w - 1) (np.maximum: NaN wins), admissible
+    where <= 1, the nearest admissible one (first of equals, as np.argmin). Returns (any admissible,
+    its index, its w2 coordinate); where none is, (False, index of the least needed coordinate (the
+    first NaN, if any: np.argmin), 1.0)."""
+    best_i, best_d, least_i, least = -1, np.inf, -1, np.inf
+    for i in range(cand.size):
+        coord = 2.0 * (log_need[i] - log_low_w) / log_span_w - 1.0
+        if least_i < 0 or (least == least and (coord < least or coord != coord)):
+            least_i, least = i, coord
+        w = xw if xw >= coord else coord
+        if w <= 1.0:
+            da, dw = cand[i] - xa, w - xw
+            d = da * da + dw * dw
+            if best_i < 0 or d < best_d:
+                best_i, best_d = i, d
+    if best_i < 0:
+        return False, least_i, 1.0
+    coord = 2.0 * (log_need[best_i] - log_low_w) / log_span_w - 1.0
+    return True, best_i, (xw if xw >= coord else coord)
+
+
 # ----- an env decision in one call with one argument for what stays over an episode: numba unboxes each
 # array argument at every call (~0.1 us each, ~80 of them for a decision), a StructRef at once
 @structref.register

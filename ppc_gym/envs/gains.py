@@ -109,6 +109,32 @@ class GainSpace:
             return 2.0 * (np.log(need) - self._log_low["w2"][j]) / self._log_span["w2"][j] - 1.0
 
     def _nearest(self, j, xa, xw, alpha_dq, chi, margin) -> tuple[float, float]:
+        """_nearest_numpy's search with its arithmetic compiled (ppc_gym.envs._accounting) around
+        numpy's exp and log (numba's differ in the last bit on some values): the same point, in a
+        quarter of the time; _nearest_numpy where numba is missing."""
+        kernels = _projection_kernels()
+        if kernels is None:
+            return self._nearest_numpy(j, xa, xw, alpha_dq, chi, margin)
+        log_low_a, span_a = self._log_low["a"][j], self._log_span["a"][j]
+        log_low_w, span_w = self._log_low["w2"][j], self._log_span["w2"][j]
+        cand, exponent, need = np.empty(_GRID.size + 1), np.empty(_GRID.size + 1), np.empty(_GRID.size + 1)
+        best = None
+        for grid in (_GRID, None):
+            if grid is None:  # refine: a 401-point grid over the neighbourhood of the coarse optimum
+                step = _GRID[1] - _GRID[0]
+                grid = np.clip(np.linspace(best[0] - step, best[0] + step, 401), -1.0, 1.0)
+            kernels.grid_exponents(grid, xa, log_low_a, span_a, cand, exponent)
+            kernels.grid_needs(np.exp(exponent), alpha_dq, chi, margin, need)
+            with np.errstate(divide="ignore"):
+                log_need = np.log(need)
+            admissible, i, w = kernels.nearest_on_grid(cand, log_need, xa, xw, log_low_w, span_w)
+            if not admissible:  # nothing in range is admissible: the least bad a, w2 at its top
+                return float(cand[i]), 1.0
+            best = (float(cand[i]), float(w))
+        return best
+
+    def _nearest_numpy(self, j, xa, xw, alpha_dq, chi, margin) -> tuple[float, float]:
+        """The search of `project` for joint j in numpy: the reference of _nearest."""
         best = None
         for grid in (_GRID, None):
             if grid is None:  # refine: a 401-point grid over the neighbourhood of the coarse optimum
@@ -124,6 +150,15 @@ class GainSpace:
             i = int(np.argmin(dist))
             best = (float(cand_a[i]), float(cand_w[i]))
         return best
+
+
+def _projection_kernels():
+    """ppc_gym.envs._accounting (numba), or None where numba is missing."""
+    try:
+        from ppc_gym.envs import _accounting
+    except ImportError:
+        return None
+    return _accounting
 
 
 __all__ = ["GAINS", "GainSpace", "chi_at"]
