@@ -82,6 +82,7 @@ def compare(
         resolve_gains(task, name)
     for payload in payloads:
         task.payload(payload, "payload mass")
+    drop_summary(out)  # a summary of earlier runs in `out` must not outlive them: see drop_summary
     rows = []
     jobs = [(c, p) for p in payloads for c in controllers]
     for name, payload in tqdm(jobs, desc=f"compare {task.name}", unit="run"):
@@ -91,6 +92,16 @@ def compare(
     rows += list(extra_rows)
     summarize(rows, out, task.name, figures)
     return [r for r, _ in rows]
+
+
+def drop_summary(out: Path) -> None:
+    """Remove what `summarize` wrote in `out` before (summary.csv, the overlay and sweep figures).
+    A comparison writes over the run folders one at a time and its summary last: had the old summary
+    stayed, an interrupted `compare --overwrite` would leave a summary.csv that describes run folders
+    some of which it no longer matches. Without one, the folder reads as an interrupted comparison."""
+    out = Path(out)
+    for path in [out / "summary.csv", out / "payload_sweep.png", *out.glob("errors_*kg.png")]:
+        path.unlink(missing_ok=True)
 
 
 def summarize(rows: list[tuple[dict, Path]], out: Path, task_name: str, figures: bool = True) -> None:
