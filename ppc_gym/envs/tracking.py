@@ -32,12 +32,21 @@ COST_PARTS = EVENTS  # ("bound", "domain", "contact", "halt")
 _COST_KEYS = tuple((p, f"cost_{p}") for p in COST_PARTS)  # named once, not at every decision
 
 
-def cost_info(counts: dict[str, int]) -> dict[str, float]:
-    """info's cost entries for a decision: the total and one entry per cause."""
-    info = {"cost": float(sum(counts.values()))}
+def cost_info(counts: dict[str, int], info: dict | None = None) -> dict[str, float]:
+    """info's cost entries for a decision (the total and one entry per cause), into `info` if given."""
+    info = {} if info is None else info
+    info["cost"] = float(sum(counts.values()))
     for part, key in _COST_KEYS:
         info[key] = float(counts.get(part, 0))
     return info
+
+
+# The keys of a step's info in their order: each info is a copy of this, filled in (in an episode, where
+# the physics leaves code and data cold, the info built as one dict display cost ~8 us a step, this ~3)
+_INFO_KEYS = dict.fromkeys(
+    ("t", "gains", "action_clipped", "projected", "terminated_by", "cost", *(key for _, key in _COST_KEYS))
+    + ("rmste", "max_error_ratio", "min_clearance_m", "saturation_fraction", "saturated", "payload_kg")
+)
 
 
 class PPCTrackingEnv(gym.Env):
@@ -748,20 +757,14 @@ class PPCTrackingEnv(gym.Env):
         s = self._stats
         rmste, saturation = (s.rmste(), s.saturation_fraction()) if figures is None else figures.tolist()
         gains, n = self._gain_array.tolist(), self.n
-        return {
-            "t": self._t_list[min(self.loop.k, self._last_step)],
-            "gains": {"a": gains[:n], "c": gains[n : 2 * n], "w2": gains[2 * n :]},  # GAINS' order
-            "action_clipped": clipped,
-            "projected": projected,
-            "terminated_by": cause,
-            **cost_info(counts),
-            "rmste": rmste,
-            "max_error_ratio": s.max_ratio.tolist(),
-            "min_clearance_m": s.min_clearance,
-            "saturation_fraction": saturation,
-            "saturated": s.saturated_last,
-            "payload_kg": s.payload_kg,
-        }
+        info = _INFO_KEYS.copy()
+        info["t"] = self._t_list[min(self.loop.k, self._last_step)]
+        info["gains"] = {"a": gains[:n], "c": gains[n : 2 * n], "w2": gains[2 * n :]}  # GAINS' order
+        info["action_clipped"], info["projected"], info["terminated_by"] = clipped, projected, cause
+        cost_info(counts, info)
+        info["rmste"], info["max_error_ratio"], info["min_clearance_m"] = rmste, s.max_ratio.tolist(), s.min_clearance
+        info["saturation_fraction"], info["saturated"], info["payload_kg"] = saturation, s.saturated_last, s.payload_kg
+        return info
 
     # ----- helpers for users ----------------------------------------------------------------------------
     def gains_to_action(self, a, c, w2) -> np.ndarray:
