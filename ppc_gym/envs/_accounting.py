@@ -1,6 +1,8 @@
 """The env's per-decision work compiled with numba: the per-physics-step accounting (reward, and
 the running RMSTE, max |e|/w1 and saturation sums: `PPCTrackingEnv._account` without its ~30 numpy
-calls), and the transformed errors and the observation (by the law's own compiled functions).
+calls), and the transformed errors and the observation (by the law's own compiled functions); the
+action's checks, the clearance's skip test, the projection's grid arithmetic, and `decision`, which runs
+a whole env decision (the compiled loop's steps included) in one call.
 
 It gives the numbers of the numpy statement in `PPCTrackingEnv._account_numpy` bit for bit: the
 sums follow numpy's own orders (pairwise along a contiguous row, as `np.sum` and `np.mean` do; row
@@ -466,7 +468,7 @@ class DecisionStateType(types.StructRef):
 
 
 class DecisionState(structref.StructRefProxy):
-    """What `decision` reads that stays the same over an env's episode (PPCTrackingEnv._decision_state)."""
+    """What `decision` reads that stays the same over an env's life (PPCTrackingEnv._decision_state)."""
 
 
 structref.define_boxing(DecisionStateType, DecisionState)

@@ -475,13 +475,14 @@ class PPCTrackingEnv(gym.Env):
         self._finish_tail = (ref.q, ref.dq, ref.t, self.w1, p.effort_limit, self.t_u, self._rates, data.qvel)
         self._finish_tail += (self._adr[1], self._fast_gains, self._fast_logs, log_low, log_span, self.speed_scale)
         self._finish_tail += (max(ref.duration, 1e-12), OBS_CLIP, self._figures)
-        self._finish_head = None  # made at reset: the loop's records are new arrays every episode
+        self._finish_head = None  # made at reset, with the loop's records
         self._dstate = None  # (_decision_state, the loop's records it holds), made at the first fused step
 
     def _decision_state(self, skip_args: tuple):
-        """What `_accounting.decision` reads that stays the same over the episode, as one numba
-        StructRef (one argument to unbox instead of ~70): run_ppc's constants, the law's gains (the fast
-        path's views), finish's constants and the clearance's skip-test arrays."""
+        """What `_accounting.decision` reads that stays the same over the env's life (made again if the
+        loop's records were new), as one numba StructRef (one argument to unbox instead of ~70):
+        run_ppc's constants and records, the law's gains (the fast path's views), finish's constants and
+        the clearance's skip-test arrays."""
         fixed, records, judging = self.loop.compiled_constants(self._events)
         p, law, (a, c, w2), (_, alpha_dq, chi, _) = self.plant, self.law, self._fast_views, self._fast_scratch
         plant = (law.w1, w2, a, c, law.t_u, p.effort_limit, p.torque_per_ctrl, p.substeps, p.options.command_delay)
