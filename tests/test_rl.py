@@ -466,3 +466,17 @@ def test_rl_train_tuner_stays_within_the_simulated_budget(tmp_path):
                     task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=budget, out_dir=tmp_path / "s"
                 )
             )
+
+
+def test_without_the_rl_extra_the_rl_tuner_is_refused_naming_the_extra():
+    """stable-baselines3 missing (the `rl` extra not installed): one clear error before any work."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['stable_baselines3'] = None\n"
+        "from ppc_gym.tuning.tuners import make_tuner\n"
+        "try:\n    make_tuner('rl')\nexcept ValueError as exc:\n    print(exc)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "pip install 'ppc_gym[rl]'" in out.stdout, out.stderr[-1000:]

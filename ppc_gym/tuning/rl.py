@@ -26,6 +26,11 @@ import gymnasium as gym
 import numpy as np
 from pydantic import ConfigDict, Field, create_model
 
+try:  # here rather than at each use, so that a missing extra is one clear line before any work
+    import stable_baselines3  # noqa: F401
+except ImportError:  # pragma: no cover - depends on the install
+    raise ImportError("RL training and the RL tuners need stable-baselines3: pip install 'ppc_gym[rl]'") from None
+
 from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
 from ppc_gym.data import data_dir
