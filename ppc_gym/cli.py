@@ -6,9 +6,11 @@ import argparse
 import contextlib
 import logging
 import math
+import os
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -474,7 +476,7 @@ def cmd_tune_worker(args) -> int:
     from ppc_gym.tuning.optuna_tuner import finished_last, join, study_settings
 
     _no_traceback_for_interrupted_trials()
-    worker = args.worker_id or f"{socket.gethostname()}:{__import__('os').getpid()}"
+    worker = args.worker_id or f"{socket.gethostname()}:{os.getpid()}"
     with _named_storage_errors(args.storage):
         study, best = join(args.storage, args.study, worker, args.heartbeat)
         if args.out and finished_last(study, worker):  # whoever finishes the budget writes the summary
@@ -489,6 +491,7 @@ def cmd_train_rl(args) -> int:
     from ppc_gym.tuning.rl import evaluate, load_rl_config, ship_policy, train_seeds, training_payload_range
 
     config = load_rl_config(args.config)
+    _env_workers_ignore_ctrl_c()
     for key, value in (
         ("total_timesteps", args.timesteps),
         ("wall_budget_s", args.wall_budget),
@@ -499,7 +502,11 @@ def cmd_train_rl(args) -> int:
             config[key] = value
     out = output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}")
     with atomic_dir(out) as tmp:  # every seed trained, or no folder: an interrupted training leaves none
-        summary = train_seeds(config, tmp)
+        try:
+            summary = train_seeds(config, tmp)
+        except BaseException:
+            _end_env_workers()  # before the folder is removed: a live worker still writes its monitor file there
+            raise
     low, high = training_payload_range(config)
     payloads = sorted({low, high, *config["eval_payloads"]})
     evaluation, rl_rows = out / "evaluation", []
@@ -533,6 +540,58 @@ def cmd_train_rl(args) -> int:
     return 0
 
 
+def _env_workers_ignore_ctrl_c() -> None:
+    """Ctrl-C reaches every process of the terminal's group: stable-baselines3's env workers, forked by
+    multiprocessing's forkserver, would each print a KeyboardInterrupt traceback. A forkserver started with
+    SIGINT ignored forks workers that ignore it too (Python keeps an inherited SIG_IGN); this process still
+    gets Ctrl-C and unwinds, and the workers end when their pipes close. (A Ctrl-C in the few milliseconds
+    the forkserver takes to start is lost; the root fix, workers that ignore SIGINT themselves, belongs in
+    tuning/rl.py's make_vec_env.)"""
+    import multiprocessing.forkserver
+
+    if threading.current_thread() is not threading.main_thread():
+        return  # signals can only be set from the main thread
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        multiprocessing.forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _end_env_workers(wait_s: float = 10.0) -> None:
+    """End the env workers an interrupted training left (they ignore Ctrl-C, see above): the processes this
+    one started and, where /proc lists processes, any child of the forkserver whose start Ctrl-C cut short
+    (no process object knows it, and it would still write its monitor file into the folder being removed)."""
+    import multiprocessing
+    import multiprocessing.forkserver
+
+    workers = multiprocessing.active_children()
+    for worker in workers:
+        worker.terminate()
+    for worker in workers:
+        worker.join(wait_s)
+    server = getattr(multiprocessing.forkserver._forkserver, "_forkserver_pid", None)
+    strays = _live_children(server) if server else []
+    for pid in strays:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGTERM)
+    deadline = time.monotonic() + wait_s
+    while strays and time.monotonic() < deadline:
+        time.sleep(0.02)
+        strays = [pid for pid in strays if pid in _live_children(server)]
+
+
+def _live_children(parent: int) -> list[int]:
+    """Pids of `parent`'s children that have not ended (zombies count as ended), from /proc; [] without it."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            state, ppid = stat.read_text().rsplit(")", 1)[1].split()[:2]
+            if int(ppid) == parent and state != "Z":
+                found.append(int(stat.parent.name))
+    return found
+
+
 def _algorithm_loader(config):
     from stable_baselines3 import PPO, SAC
 
@@ -548,6 +607,7 @@ def cmd_compare_tuners(args) -> int:
         for payload in payloads:  # named by its flag, before any tuning
             task.payload(payload, flag)
     _no_traceback_for_interrupted_trials()
+    _env_workers_ignore_ctrl_c()  # the rl-train tuner trains in env workers
     tuners = list(DEFAULT_TUNERS) if args.tuners is None else list(args.tuners)
     if args.tuners is None and "rl" in tuners and not _rl_shipped(args.task, args.tune_variant):
         tuners.remove("rl")  # said, not silently dropped

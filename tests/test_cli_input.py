@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -289,3 +290,36 @@ def test_an_interrupted_comparison_may_be_overwritten(tmp_path, capsys):
     assert "--overwrite" in capsys.readouterr().err
     assert main(["compare", "case1", "--controllers", "pid", "--out", str(out), "--overwrite"]) == 0
     assert (out / "summary.csv").is_file()
+
+
+def _processes_in_session(sid: int) -> int:
+    count = 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # ended meanwhile
+        count += int(fields[3]) == sid  # the session id, after state, ppid, pgrp
+    return count
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="counts a session's processes in /proc")
+def test_ctrl_c_during_training_exits_130_without_the_env_workers_tracebacks(tmp_path):
+    """Ctrl-C goes to the whole process group: env workers still starting up (importing, building their env)
+    printed a KeyboardInterrupt traceback each; now they ignore it, and the CLI ends them and its folder."""
+    out = tmp_path / "rl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ppc_gym.cli", "train-rl", "--timesteps", "100000", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,  # its own group, as a terminal's foreground job: killpg reaches all of it
+    )
+    deadline = time.monotonic() + 180
+    # the CLI, multiprocessing's resource tracker and forkserver, and a worker
+    while _processes_in_session(proc.pid) < 4 and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)
+    err = proc.communicate(timeout=120)[1].decode()
+    assert proc.returncode == 130 and "Traceback" not in err, err[-3000:]
+    assert os.listdir(tmp_path) == []
