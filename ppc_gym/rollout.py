@@ -243,24 +243,16 @@ class ClosedLoop:
 
     def _run_compiled(self, stop: int, events: EventRule | None):
         """Steps k..stop-1 in ppc_gym.compiled's loop (judged by events, if given)."""
-        chunk = self.compiled_chunk(stop, events)
-        if chunk is None:
-            return None, dict.fromkeys(EVENTS, 0)
-        fixed, k0, stop, rest, noisy = chunk
-        k, code = self._run_ppc(*fixed, k0, stop, *rest)
-        return self.compiled_chunk_done(k0, k, code, rest[-1], noisy)
-
-    def compiled_chunk(self, stop: int, events: EventRule | None) -> tuple | None:
-        """The compiled loop's arguments for steps k..stop-1 (judged by events, if given), as (fixed, k0,
-        stop, rest, noisy): `_kernels.run_ppc(*fixed, k0, stop, *rest)` runs them, here or inside a
-        caller's own compiled call, and compiled_chunk_done(k0, k, code, rest[-1] (the counts), noisy)
-        after it brings the loop up to date. None when no step is left."""
         k0, plant, ctrl = self.k, self.plant, self.controller
         if k0 >= stop:
-            return None
-        q_noise, dq_noise = self._noise_rows(stop - k0)
+            return None, dict.fromkeys(EVENTS, 0)
+        q_noise, dq_noise, noisy = self.compiled_noise(stop)
         fixed, records, judging = self.compiled_constants(events)
-        rest = (
+        counts = np.zeros(4, dtype=np.int64)  # the steps of each kind in EVENTS
+        k, code = self._run_ppc(
+            *fixed,
+            k0,
+            stop,
             ctrl.w1,
             ctrl.w2,
             ctrl.a,
@@ -276,9 +268,9 @@ class ClosedLoop:
             plant.saturated,
             *records,
             *judging,
-            np.zeros(4, dtype=np.int64),  # the steps of each kind in EVENTS
+            counts,
         )
-        return fixed, k0, stop, rest, bool(q_noise.size or dq_noise.size)
+        return self.compiled_chunk_done(k0, k, code, counts, noisy)
 
     def compiled_constants(self, events: EventRule | None) -> tuple[tuple, tuple, tuple]:
         """run_ppc's arguments that a caller may hold over a run (ppc_gym.envs' decision state): those
@@ -299,10 +291,10 @@ class ClosedLoop:
     def compiled_chunk_done(
         self, k0: int, k: int, code: int, counts: np.ndarray, noisy: bool
     ) -> tuple[str | None, dict[str, int]]:
-        """After run_ppc ran steps k0..k-1 with `code` and `counts` (compiled_chunk's or the caller's
-        arguments): the loop's step, noise rows, controller and plant as after the same Python steps;
-        returns (cause, the steps of each kind in EVENTS). Raises ValueError for a torque command that
-        is not finite, as Plant.step does."""
+        """After run_ppc ran steps k0..k-1 with `code` and `counts` (here or in a caller's compiled call):
+        the loop's step, noise rows, controller and plant as after the same Python steps; returns (cause,
+        the steps of each kind in EVENTS). Raises ValueError for a torque command that is not finite, as
+        Plant.step does."""
         plant, ctrl, rec = self.plant, self.controller, self._rec
         if noisy:
             self._noise_pos += k - k0  # the rows of the steps run are used up
