@@ -630,7 +630,11 @@ def cmd_compare_tuners(args) -> int:
     )
     out = output_dir(args, Path("runs") / f"tuners_{task.name}")
     with atomic_dir(out) as tmp:  # the folder appears whole, or not at all
-        board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
+        try:
+            board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
+        except BaseException:
+            _end_env_workers()  # rl-train's env workers and the evaluation pool, before the folder goes
+            raise
     print(markdown(board, settings))
     print(aims(board, [v for v in ("ideal", "delay") if v in settings.variants]))
     print(f"wrote {out}: leaderboard.csv, leaderboard.md, per_seed.csv, figures, tuners/ and runs/")
