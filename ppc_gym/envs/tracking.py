@@ -547,7 +547,7 @@ class PPCTrackingEnv(gym.Env):
             action = action.astype(np.float64)
         if action.shape != self._action_shape:
             return None
-        code = self._kernels.decide(action, min(self.loop.k, self._last_step), *self._decide_args)
+        code = self._kernels.decide(action, self._ref_step, *self._decide_args)
         return None if code < 0 else code
 
     def _step_fused(self, action):
@@ -759,7 +759,7 @@ class PPCTrackingEnv(gym.Env):
         rmste, saturation = (s.rmste(), s.saturation_fraction()) if figures is None else figures.tolist()
         gains, n = self._gain_array.tolist(), self.n
         info = _INFO_KEYS.copy()
-        info["t"] = self._t_list[min(self.loop.k, self._last_step)]
+        info["t"] = self._t_list[self._ref_step]
         info["gains"] = {"a": gains[:n], "c": gains[n : 2 * n], "w2": gains[2 * n :]}  # GAINS' order
         info["action_clipped"], info["projected"], info["terminated_by"] = clipped, projected, cause
         cost_info(counts, info)
