@@ -860,6 +860,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, KeyError, PlanningError, yaml.YAMLError) as exc:
         print(f"ppc-gym: error: {exc}", file=sys.stderr)
         return 2
+    except ImportError as exc:  # an extra not installed (rl, oracle, postgres): the message says which
+        print(f"ppc-gym: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:  # permissions, a full disk: name the file
         print(f"ppc-gym: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2

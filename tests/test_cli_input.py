@@ -323,3 +323,16 @@ def test_ctrl_c_during_training_exits_130_without_the_env_workers_tracebacks(tmp
     err = proc.communicate(timeout=120)[1].decode()
     assert proc.returncode == 130 and "Traceback" not in err, err[-3000:]
     assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize(
+    "argv, module",
+    [(["train-rl"], "ppc_gym.tuning.rl"), (["oracle", "case1"], "ppc_gym.oracle"), (["tune", "case1"], "optuna")],
+)
+def test_a_missing_extra_is_one_line_not_a_traceback(tmp_path, monkeypatch, capsys, argv, module):
+    """ppc_gym.tuning.rl and ppc_gym.oracle raise ImportError naming the extra to install: the CLI says it
+    in one line (here the module is made unimportable, as an install without the extra would have it)."""
+    monkeypatch.setitem(sys.modules, module, None)
+    assert main(argv + ["--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ppc-gym: error:") and module in err and len(err.splitlines()) == 1, err
