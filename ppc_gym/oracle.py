@@ -287,6 +287,8 @@ def solve_upper(
     start = time.perf_counter()
     sol = solver(x0=z0, lbg=lbg, ubg=ubg)
     stats = solver.stats()
+    if stats["return_status"] == "User_Requested_Stop":  # IPOPT takes Ctrl-C as a stop and returns
+        raise KeyboardInterrupt("IPOPT stopped by the user")
     zs = np.asarray(sol["x"]).ravel()
     return {
         "x": zs[: problem.nx],

@@ -248,3 +248,27 @@ def test_comparison_carries_the_limit_row_and_draws_it(tmp_path, monkeypatch):
     lower = [ln for ln in ax.get_lines() if ln.get_label().startswith("its proven lower bound")]
     assert len(lower) == 1 and list(lower[0].get_ydata()) == [0.005, 0.025, 0.2, 0.25]
     plt.close(fig)
+
+
+def test_ctrl_c_inside_ipopt_stops_the_oracle(monkeypatch):
+    """IPOPT catches SIGINT itself and returns "User_Requested_Stop"; the oracle must stop there too
+    (it went on with the next start and wrote its result)."""
+    ca = oracle._casadi()
+    real = ca.nlpsol
+
+    def stopped_by_the_user(*args, **kwargs):
+        solver = real(*args, **kwargs)
+
+        class Stopped:
+            def __call__(self, **kw):
+                return solver(**kw)
+
+            def stats(self):
+                return {**solver.stats(), "return_status": "User_Requested_Stop", "success": False}
+
+        return Stopped()
+
+    monkeypatch.setattr(ca, "nlpsol", stopped_by_the_user)
+    t, q_d = ramp(0.1)
+    with pytest.raises(KeyboardInterrupt):
+        oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.1)
