@@ -90,8 +90,21 @@ def compare(
         results = run_one(task, name, None, payload, seed, run_dir, figures=False, progress=False, options=options)
         rows.append((results, run_dir))
     rows += list(extra_rows)
+    drop_stale_runs(out, [d for _, d in rows])
     summarize(rows, out, task.name, figures)
     return [r for r, _ in rows]
+
+
+def drop_stale_runs(out: Path, written) -> None:
+    """Remove the run folders an earlier comparison left in `out` that this one did not write again
+    (a comparison only reaches a folder with results through --overwrite, which replaces them whole):
+    `out` then holds this comparison's runs alone, as its summary says."""
+    import shutil
+
+    keep = {Path(d).resolve() for d in written}
+    for child in Path(out).iterdir():
+        if child.is_dir() and (child / "results.json").is_file() and child.resolve() not in keep:
+            shutil.rmtree(child)
 
 
 def drop_summary(out: Path) -> None:

@@ -32,3 +32,14 @@ def test_an_interrupted_compare_over_earlier_results_leaves_no_stale_summary(tmp
         rows = {r["controller"]: r for r in csv.DictReader(summary.open()) if r["joint"] == "S0"}
         assert float(rows["ppc"]["rmste"]) == pytest.approx(replaced["rmste"][0])
     assert not (out / "errors_0kg.png").exists()  # the old overlay figure is no longer the runs'
+
+
+def test_compare_over_earlier_results_keeps_only_its_own_runs(tmp_path):
+    """`compare --overwrite` with fewer controllers or payloads: the earlier comparison's other run folders
+    go too, so the folder and its summary.csv describe the same runs."""
+    out = tmp_path / "compare"
+    runs.compare("case1", ["ppc", "pid"], [0.0, 1.8], out, figures=False)
+    runs.compare("case1", ["ppc"], [0.0], out, figures=False)
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["ppc_0kg"]
+    with open(out / "summary.csv") as fh:
+        assert {(r["controller"], r["payload_kg"]) for r in csv.DictReader(fh)} == {("ppc", "0.0")}
