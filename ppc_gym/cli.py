@@ -209,7 +209,7 @@ def table(results: dict) -> str:
     lines.append(
         f"{status}; collision: {results['collision']}; "
         f"min clearance: {'n/a' if clearance is None else f'{clearance:.4f} m'}; "
-        f"inside bounds: {max(results['max_error_ratio']) < 1}"
+        f"inside bounds: {max(results['max_error_ratio']) < 1}; outcome: {outcome(results)}"
     )
     return "\n".join(lines)
 

@@ -11,6 +11,17 @@ from ppc_gym.cli import main, outcome
 from ppc_gym.results import read_run, recompute
 
 
+def test_run_prints_the_outcome_compare_reports(tmp_path, capsys):
+    """The paper's gains at 0 kg hold the bounds but leave the law's domain in the start-up: the run's
+    summary says so in the word compare and results.json use (it printed 'inside bounds: True' alone)."""
+    from ppc_gym.results import outcome, read_run
+
+    assert main(["run", "case1", "--out", str(tmp_path / "r")]) == 0
+    printed = capsys.readouterr().out.strip().splitlines()[-2]
+    word = outcome(read_run(tmp_path / "r")[0])
+    assert word == "domain-left" and printed.endswith(f"outcome: {word}"), printed
+
+
 def test_run_writes_the_folder_figures_and_table(tmp_path, capsys):
     assert main(["run", "case1", "--controller", "pid", "--out", str(tmp_path / "r")]) == 0
     out = capsys.readouterr().out
