@@ -268,8 +268,10 @@ def load_task(name: str) -> Task:
         name, payload = CASES[case]
     files = task_files()
     path = Path(name) if Path(name).suffix in (".yaml", ".yml") else files.get(name)
-    if path is None or not path.exists():
-        raise ValueError(f"unknown task {name!r}; expected one of {sorted(CASES)} or {sorted(files)}")
+    if path is not None and not path.is_file():
+        raise FileNotFoundError(f"task file {name!r} not found (a task is a case, an env id or a YAML file)")
+    if path is None:
+        raise ValueError(f"unknown task {name!r}; expected one of {sorted(CASES)} or {sorted(files)} or a YAML file")
     task = env_file(path)
     if isinstance(task, GenericEnvFile):
         raise ValueError(

@@ -76,6 +76,7 @@ def test_compare_tells_the_story_of_case1(comparison):
     "argv, message",
     [
         (["run", "case9"], "unknown task"),
+        (["run", "no_such_task.yaml"], "task file 'no_such_task.yaml' not found"),
         (["run", "case1", "--controller", "lqr"], "no default gains"),
         (["run", "case1", "--payload", "3"], "--payload (kg"),
         (["run", "case1", "--gains", "missing.yaml"], "gain set"),
