@@ -349,3 +349,39 @@ def test_a_muscle_is_not_called_a_position_servo(tmp_path):
     with pytest.raises(ValueError, match="actuator 'mu' on joint 'j1' is not a torque motor") as err:
         Plant(path)
     assert "dyntype 'muscle'" in str(err.value) and "servo" not in str(err.value)
+
+
+CAPSULE_PEDESTAL = """<mujoco><compiler angle="radian"/><worldbody>
+  <geom name="pedestal" type="capsule" fromto="0 0 -0.3 0 0 0" size="0.05"/>
+  <geom name="post" type="capsule" fromto="0.3 0.2 -0.3 0.3 0.2 0.3" size="0.02"/>
+  <body name="l1"><joint name="yaw" axis="0 0 1" range="-2 2"/>
+    <geom name="c1" type="capsule" fromto="0 0 0 0 0 0.3" size="0.04" mass="1"/>
+    <body name="l2" pos="0 0 0.3"><joint name="pitch" axis="0 1 0" range="-1 1"/>
+      <geom name="c2" type="capsule" fromto="0.05 0 0 0.3 0 0" size="0.03" mass="1"/></body></body>
+</worldbody><actuator><motor joint="yaw" ctrlrange="-10 10"/><motor joint="pitch" ctrlrange="-10 10"/></actuator></mujoco>"""
+
+
+def test_a_capsule_link_standing_on_a_capsule_pedestal_is_measured_not_hung(tmp_path):
+    """The first link stands end to end on a world capsule (MuJoCo does not filter the pair): FCL's signed
+    distance never returned there, so reset hung. Capsule pairs are measured in closed form, as MuJoCo does."""
+    import subprocess
+    import sys
+
+    path = _write(tmp_path, "pedestal.xml", CAPSULE_PEDESTAL)
+    code = (
+        "import numpy as np, gymnasium as gym, ppc_gym\n"
+        "t = np.linspace(0, 1, 11); q = np.stack([0.5 * t, 0.3 * t], axis=1)\n"
+        f"env = gym.make('PPCTracking-v0', model_xml={path!r}, reference={{'t': t, 'q_d': q}}, w1=0.05)\n"
+        "print(env.reset(seed=0)[1]['min_clearance_m'])\n"
+        "u = env.unwrapped; u.clearance.world.pose([0.4, 0.8])\n"
+        "print(min(d for d in u.clearance.world.link_distances([0.4, 0.8]).values()))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-1500:]
+    at_start, posed = (float(v) for v in out.stdout.split())
+    model = mujoco.MjModel.from_xml_path(path)
+    links = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("c1", "c2")]
+    obstacles = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("pedestal", "post")]
+    assert at_start == pytest.approx(-0.09, abs=1e-12)  # touching axes: both radii deep
+    assert at_start == pytest.approx(_mujoco_clearance(model, [0, 1], [0.0, 0.0], links, obstacles), abs=1e-9)
+    assert posed == pytest.approx(_mujoco_clearance(model, [0, 1], [0.4, 0.8], links, obstacles), abs=1e-9)

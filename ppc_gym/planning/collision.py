@@ -128,9 +128,71 @@ def _distance_both_orders(o1, o2, cdata) -> tuple[bool, float]:
     result = cdata.result
     if cdata.done:
         return True, result.min_distance
+    pair = _capsule_pair(o1, o2, getattr(cdata, "capsules", None))
+    if pair is not None:  # closed form: FCL's signed distance never returns on collinear touching capsules
+        (link, link_shape), (obstacle, obstacle_shape) = pair
+        d = _segment_distance(*_capsule_axis(link, link_shape), *_capsule_axis(obstacle, obstacle_shape))
+        d -= link_shape.radius + obstacle_shape.radius
+        if d < result.min_distance:
+            result.min_distance, result.o1, result.o2 = d, link_shape, obstacle_shape
+        return result.min_distance <= 0, result.min_distance
     fcl.distance(o1, o2, cdata.request, result)  # result keeps the smaller distance and its pair
     fcl.distance(o2, o1, cdata.request, result)
     return result.min_distance <= 0 or cdata.done, result.min_distance
+
+
+_CAPSULE = fcl.Capsule(1.0, 1.0).getNodeType()
+
+
+def _pose_key(obj) -> tuple:
+    return (*np.asarray(obj.getTranslation()).tolist(), *np.asarray(obj.getRotation()).ravel().tolist())
+
+
+def _capsule_pair(o1, o2, capsules):
+    """((link, its capsule), (obstacle, its capsule)) when a capsule link meets a capsule obstacle, else
+    None. FCL's callback gets fresh wrappers of its objects, so the static obstacle is told by its pose
+    (`capsules`: (the link's capsule or None, {pose: the capsule obstacles there})); two capsule
+    obstacles at one pose are left to FCL."""
+    if capsules is None or capsules[0] is None or o1.getNodeType() != _CAPSULE or o2.getNodeType() != _CAPSULE:
+        return None
+    link_shape, at_pose = capsules
+    for link, obstacle in ((o1, o2), (o2, o1)):
+        there = at_pose.get(_pose_key(obstacle), ())
+        if len(there) == 1:
+            return (link, link_shape), (obstacle, there[0])
+    return None
+
+
+def _capsule_axis(obj, capsule) -> tuple[np.ndarray, np.ndarray]:
+    """The end points of a posed capsule's axis (FCL's capsules lie along their local z)."""
+    half = 0.5 * capsule.lz * np.asarray(obj.getRotation())[:, 2]
+    centre = np.asarray(obj.getTranslation())
+    return centre - half, centre + half
+
+
+def _segment_distance(p1, q1, p2, q2) -> float:
+    """Distance between the segments p1-q1 and p2-q2 (closest points by clamped parameters)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f = d1 @ d1, d2 @ d2, d2 @ r
+    tiny = 1e-18
+    if a <= tiny and e <= tiny:
+        return float(np.linalg.norm(r))
+    if a <= tiny:
+        s, t = 0.0, float(np.clip(f / e, 0.0, 1.0))
+    else:
+        c = d1 @ r
+        if e <= tiny:
+            s, t = float(np.clip(-c / a, 0.0, 1.0)), 0.0
+        else:
+            b = d1 @ d2
+            denom = a * e - b * b
+            s = float(np.clip((b * f - c * e) / denom, 0.0, 1.0)) if denom > tiny else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                s, t = float(np.clip(-c / a, 0.0, 1.0)), 0.0
+            elif t > 1.0:
+                s, t = float(np.clip((b - c) / a, 0.0, 1.0)), 1.0
+    return float(np.linalg.norm(p1 + s * d1 - (p2 + t * d2)))
 
 
 def _collides_with(model, g1: int, g2: int) -> bool:
@@ -255,6 +317,10 @@ class CollisionWorld(SceneWorld):
         # FCL results name the geometries, not the objects: keep geometry -> name
         self._obstacle_of = {id(shape): name for name, shape, _ in obstacles}
         self._obstacle_objects = [fcl.CollisionObject(shape, tf) for _, shape, tf in obstacles]
+        self._capsules_at: dict[tuple, list] = {}  # pose -> capsule obstacles there (_capsule_pair)
+        for obj, (_, shape, _) in zip(self._obstacle_objects, obstacles):
+            if isinstance(shape, fcl.Capsule):
+                self._capsules_at.setdefault(_pose_key(obj), []).append(shape)
         self._skip = self._skipped_pairs()
         self.manager = _manager(self._obstacle_objects)
         self._link_manager, self._pairwise_links = self._split_links()
@@ -356,6 +422,7 @@ class CollisionWorld(SceneWorld):
             self._request = fcl.DistanceRequest(enable_signed_distance=True)
         if self._obstacle_objects:
             data = fcl.DistanceData(request=self._request)
+            data.capsules = self._capsule_query(i)
             self._obstacles_of_link[i].distance(self._links[i], data, _distance_both_orders)
             fcl_distance = float(data.result.min_distance)
         else:
@@ -391,8 +458,15 @@ class CollisionWorld(SceneWorld):
             }.get(gtype, np.inf)  # any other shape: never skipped
         return g, gtype, size, vertices, planes, float(reach) * (1.0 + 1e-9) + 1e-12
 
+    def _capsule_query(self, i: int):
+        """What _distance_both_orders needs to measure capsule link i against capsule obstacles itself."""
+        if not self._capsules_at or not isinstance(self._link_shapes[i], fcl.Capsule):
+            return None
+        return self._link_shapes[i], self._capsules_at
+
     def _fcl_link_distance(self, i: int) -> tuple[float, str]:
         data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
+        data.capsules = self._capsule_query(i)
         self._obstacles_of_link[i].distance(self._links[i], data, _distance_both_orders)
         res = data.result
         other = res.o2 if res.o1 is self._link_shapes[i] else res.o1
