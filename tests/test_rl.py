@@ -25,6 +25,7 @@ from ppc_gym.tuning.rl import (  # noqa: E402
     evaluate,
     evaluation_env,
     load_rl_config,
+    make_vec_env,
     policies_dir,
     run_episode,
     train,
@@ -480,3 +481,28 @@ def test_without_the_rl_extra_the_rl_tuner_is_refused_naming_the_extra():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "pip install 'ppc_gym[rl]'" in out.stdout, out.stderr[-1000:]
+
+
+def test_env_workers_leave_ctrl_c_to_the_trainer():
+    """Ctrl-C reaches every process of the terminal's group; the SubprocVecEnv workers ignore it (the
+    trainer unwinds and closes them), instead of each dying with a traceback under a running step."""
+    import os
+    import signal
+    import time
+
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    config = load_rl_config("ppo_lag_case1")
+    venv = make_vec_env(config, seed=0)
+    try:
+        workers = venv
+        while not isinstance(workers, SubprocVecEnv):
+            workers = workers.venv
+        venv.reset()
+        for process in workers.processes:
+            os.kill(process.pid, signal.SIGINT)
+        time.sleep(0.5)
+        assert all(process.is_alive() for process in workers.processes)
+        venv.step(np.zeros((venv.num_envs, *venv.action_space.shape), dtype=np.float32))  # still stepping
+    finally:
+        venv.close()

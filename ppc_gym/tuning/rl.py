@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -251,6 +252,8 @@ def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None
     specs = _class_specs(config["env_wrapper"])
 
     def wrapper(env):
+        if vec_cls is SubprocVecEnv:  # runs in the env worker: Ctrl-C reaches the whole terminal's process
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # group, and it is the trainer's to handle
         for cls, kwargs in specs:
             env = cls(env, **kwargs)
         return env
@@ -451,15 +454,17 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
         max(1, int(config["checkpoint_freq"]) // config["n_envs"]), str(out / "checkpoints"), name_prefix="model"
     )
     start = time.perf_counter()
-    model.learn(
-        total_timesteps=config["total_timesteps"],
-        progress_bar=progress,
-        tb_log_name="run",
-        callback=CallbackList([SafetyLogger(), checkpoints, evaluation, budget, *extra]),
-    )
-    wall = time.perf_counter() - start
-    penalty = find_cost_penalty(envs)
-    envs.close()
+    try:
+        model.learn(
+            total_timesteps=config["total_timesteps"],
+            progress_bar=progress,
+            tb_log_name="run",
+            callback=CallbackList([SafetyLogger(), checkpoints, evaluation, budget, *extra]),
+        )
+    finally:  # also on Ctrl-C: the env workers (which leave Ctrl-C to this process) end here
+        wall = time.perf_counter() - start
+        penalty = find_cost_penalty(envs)
+        envs.close()
     model.save(out / "model.zip")
     record = {
         "config": config["path"],
