@@ -2,6 +2,7 @@
 the control period is stored once, and folders written before these rules still read."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -17,6 +18,14 @@ FIGURES = {
     "completed": True,
     "domain_violation": [False, False],
 }
+
+
+def _copy(run_dir: Path, to: Path) -> Path:
+    """A copy of a run folder (results.json and trace.npz) to edit."""
+    to.mkdir()
+    for name in ("results.json", "trace.npz"):
+        (to / name).write_bytes((run_dir / name).read_bytes())
+    return to
 
 
 @pytest.mark.parametrize(
@@ -53,10 +62,7 @@ def _edit(run, **changes):
 
 
 def test_a_stale_or_edited_outcome_in_results_json_is_not_reported(tmp_path, pid_run):
-    run = tmp_path / "run"
-    run.mkdir()
-    for name in ("results.json", "trace.npz"):
-        (run / name).write_bytes((pid_run / name).read_bytes())
+    run = _copy(pid_run, tmp_path / "run")
     _edit(run, outcome="ok")
     saved = read_run(run)[0]
     assert saved["outcome"] == outcome(saved) == "out-of-bounds"  # what its figures say
@@ -65,10 +71,7 @@ def test_a_stale_or_edited_outcome_in_results_json_is_not_reported(tmp_path, pid
 
 def test_an_edited_figure_is_caught_by_the_outcome_recomputed_from_the_trace(tmp_path, pid_run):
     """Edit the figures consistently with a made-up 'ok': only the trace can tell, and recompute() does."""
-    run = tmp_path / "run"
-    run.mkdir()
-    for name in ("results.json", "trace.npz"):
-        (run / name).write_bytes((pid_run / name).read_bytes())
+    run = _copy(pid_run, tmp_path / "run")
     saved = json.loads((run / "results.json").read_text())
     _edit(run, outcome="ok", max_error_ratio=[0.5] * len(saved["joints"]))
     assert outcome(read_run(run)[0]) == "ok"
@@ -93,10 +96,7 @@ def test_the_control_period_is_stored_once(pid_run):
 def test_a_folder_written_before_these_rules_still_reads(tmp_path, pid_run):
     """Old folders: params.plant.dt present, no outcome word (files older than it) or a stale one."""
     for stale in (None, "ok"):
-        run = tmp_path / f"old_{stale}"
-        run.mkdir()
-        for name in ("results.json", "trace.npz"):
-            (run / name).write_bytes((pid_run / name).read_bytes())
+        run = _copy(pid_run, tmp_path / f"old_{stale}")
         saved = json.loads((run / "results.json").read_text())
         saved["params"]["plant"]["dt"] = saved["dt"]
         saved.pop("outcome")
@@ -112,10 +112,7 @@ def test_a_folder_written_before_these_rules_still_reads(tmp_path, pid_run):
 def test_a_results_json_without_the_figures_is_an_incomplete_run(tmp_path, pid_run):
     from ppc_gym.results import IncompleteRun
 
-    run = tmp_path / "run"
-    run.mkdir()
-    for name in ("results.json", "trace.npz"):
-        (run / name).write_bytes((pid_run / name).read_bytes())
+    run = _copy(pid_run, tmp_path / "run")
     saved = json.loads((run / "results.json").read_text())
     saved.pop("halted")
     (run / "results.json").write_text(json.dumps(saved))
