@@ -520,12 +520,19 @@ def cmd_train_rl(args) -> int:
             )
     rows = compare(config["env_id"], ["ppc"], payloads, evaluation, seed=args.seed, extra_rows=rl_rows)
     print(compare_table(rows))
-    picked = config["eval_payloads"] if config["select_on"] == "heldout" and config["eval_payloads"] else "training"
+    picked = config["eval_payloads"] if summary["picked_on"] == "heldout" else "training"
+    spread = summary["worst_error_ratio_spread"]
     print(
         f"worst |e|/w1 on the {picked} payloads (kg) that picked the best models, over seeds {config['seeds']}: "
-        f"median {summary['median']:.3f} [{summary['min']:.3f}-{summary['max']:.3f}]; unsafe training episodes "
+        f"median {spread['median']:.3f} [{spread['min']:.3f}-{spread['max']:.3f}]; unsafe training episodes "
         f"{summary['unsafe_episodes']} of {summary['episodes']}"
     )
+    held = summary["heldout_worst_error_ratio_spread"]
+    if held is not None and summary["picked_on"] == "train":  # scores of payloads no training step or pick saw
+        print(
+            f"the same models on the held-out payloads {config['eval_payloads']} kg: median {held['median']:.3f} "
+            f"[{held['min']:.3f}-{held['max']:.3f}]"
+        )
     if args.ship:
         argv = (
             sys.argv[sys.argv.index("train-rl") :] if "train-rl" in sys.argv else ["train-rl", "--config", args.config]

@@ -267,8 +267,7 @@ def test_shipped_policies_are_found_by_task_and_tuning_plant():
         ShippedRL().tune(shelf)
 
 
-# ----- a short training run --------------------------------------------------------------------------------
-def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_path):
+def _short_config(**extra):
     config = load_rl_config("ppo_lag_case1")
     config.update(
         total_timesteps=128,
@@ -277,8 +276,30 @@ def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_pat
         eval_payloads=[2.1],
         progress_payloads=[1.8],
         hyperparams={**config["hyperparams"], "n_steps": 64, "batch_size": 32, "n_epochs": 2},
+        **extra,
     )
     config["env_kwargs"] = {**config["env_kwargs"], "duration_s": 1.0}
+    return config
+
+
+def test_seeds_summary_gives_the_picking_and_the_held_out_scores_apart(tmp_path):
+    """summary.json: the kept models' worst |e|/w1 on the payloads that picked them (training ones) and,
+    apart, on the held-out ones; the old summary gave the picking score alone as if held out."""
+    from ppc_gym.tuning.rl import train_seeds
+
+    summary = train_seeds(_short_config(seeds=[0, 1]), tmp_path, progress=False)
+    records = [json.loads((tmp_path / f"seed{k}" / "training.json").read_text()) for k in (0, 1)]
+    assert summary["picked_on"] == "train"
+    for key in ("worst_error_ratio", "heldout_worst_error_ratio"):
+        values = [r["best"][key] for r in records]
+        assert summary[key] == values and summary[f"{key}_spread"]["median"] == pytest.approx(np.median(values))
+    assert summary["worst_error_ratio"] != summary["heldout_worst_error_ratio"]
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+
+
+# ----- a short training run --------------------------------------------------------------------------------
+def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_path):
+    config = _short_config()
     model = train(config, tmp_path, progress=False)
     for name in ("model.zip", "best_model.zip", "learning_curve.png", "training.json"):
         assert (tmp_path / name).exists(), name
@@ -295,8 +316,12 @@ def test_short_ppo_lagrangian_run_trains_evaluates_and_writes_its_record(tmp_pat
     assert [row["timesteps"] for row in record["curve"]] == [64, 128]
     assert all(row["heldout_worst_error_ratio"] > 0 for row in record["curve"])
     # the best model is chosen on the training payloads (select_on: train), safe checkpoints first
-    chosen = min((r["train_episode_cost"] > 0, r["train_worst_error_ratio"]) for r in record["curve"])
-    assert record["best"] == {"unsafe": chosen[0], "worst_error_ratio": chosen[1]}
+    row = min(record["curve"], key=lambda r: (r["train_episode_cost"] > 0, r["train_worst_error_ratio"]))
+    assert record["best"] == {
+        "unsafe": row["train_episode_cost"] > 0,
+        "worst_error_ratio": row["train_worst_error_ratio"],
+        "heldout_worst_error_ratio": row["heldout_worst_error_ratio"],  # the same model on payloads it never ran
+    }
     results = evaluate(model, config, 2.2, tmp_path / "eval")
     saved, _ = read_run(tmp_path / "eval")
     assert saved["payload_kg"] == 2.2 and saved["params"]["policy"]["algorithm"] == "PPO"

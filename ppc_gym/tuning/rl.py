@@ -376,7 +376,7 @@ def _callbacks():
             self.curve.append(row)
             key = (row[f"{self.select}_episode_cost"] > 0, row[f"{self.select}_worst_error_ratio"])
             if self.best_key is None or key < self.best_key:
-                self.best_key = key
+                self.best_key, self.best_row = key, row
                 self.model.save(self.out / "best_model.zip")
 
         def _on_training_start(self) -> None:
@@ -488,7 +488,11 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
         "episode_bound_steps": penalty.episode_bound_steps,
         "stopped_by": budget.reason or "n_timesteps",
         "lagrange_multiplier": penalty.multiplier.history,
-        "best": dict(zip(("unsafe", "worst_error_ratio"), evaluation.best_key)),
+        # the kept model's score on the payloads that picked it, and on the held-out ones (None without any)
+        "best": {
+            **dict(zip(("unsafe", "worst_error_ratio"), evaluation.best_key)),
+            "heldout_worst_error_ratio": evaluation.best_row.get("heldout_worst_error_ratio"),
+        },
         "curve": evaluation.curve,
         "schedule": schedule_kwargs(config),
         "guard": guard_kwargs(config),
@@ -523,32 +527,38 @@ def _sim_reserve(config: dict, progress_payloads) -> float:
 
 def train_seeds(config: dict, out: Path, progress: bool = True) -> dict:
     """Train every seed of the settings (one after another, each on n_envs cores) into out/seedK/;
-    writes out/summary.json with the median and spread of the best held-out scores and
-    out/learning_curve.png with every seed's curve."""
+    writes out/summary.json with the median and spread over seeds of the kept models' worst |e|/w1 on the
+    payloads that picked them (`picked_on`) and on the held-out ones, and out/learning_curve.png with every
+    seed's curve."""
     rows = []
     for seed in config["seeds"]:
         train(config, out / f"seed{seed}", progress=progress, seed=seed)
         rows.append(json.loads((out / f"seed{seed}" / "training.json").read_text()))
-    best = [r["best"]["worst_error_ratio"] for r in rows]
-    summary = {
-        "seeds": config["seeds"],
-        "best_worst_error_ratio": best,
-        "median": float(np.median(best)),
-        "min": float(np.min(best)),
-        "max": float(np.max(best)),
-        "unsafe_best": [r["best"]["unsafe"] for r in rows],
-        "wall_s": [r["wall_s"] for r in rows],
-        "sim_s": [r["sim_s"] for r in rows],
-        "episodes": [r["episodes"] for r in rows],
-        "unsafe_episodes": [r["unsafe_episodes"] for r in rows],
-        "eval_payloads": config["eval_payloads"],
-    }
+    summary = {"seeds": config["seeds"], "picked_on": rows[0]["select_on"]}
+    for scores in ("worst_error_ratio", "heldout_worst_error_ratio"):
+        values = [r["best"][scores] for r in rows]
+        summary[scores] = values if None not in values else None
+        summary[f"{scores}_spread"] = None if None in values else _spread(values)
+    summary.update(
+        {
+            "unsafe_best": [r["best"]["unsafe"] for r in rows],
+            "wall_s": [r["wall_s"] for r in rows],
+            "sim_s": [r["sim_s"] for r in rows],
+            "episodes": [r["episodes"] for r in rows],
+            "unsafe_episodes": [r["unsafe_episodes"] for r in rows],
+            "eval_payloads": config["eval_payloads"],
+        }
+    )
     write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
     learning_curve(
         [(r["seed"], r["curve"], episode_log(out / f"seed{r['seed']}" / "monitor")) for r in rows],
         out / "learning_curve.png",
     )
     return summary
+
+
+def _spread(values) -> dict[str, float]:
+    return {"median": float(np.median(values)), "min": float(np.min(values)), "max": float(np.max(values))}
 
 
 def episode_log(monitor_dir: Path) -> tuple[np.ndarray, np.ndarray]:
