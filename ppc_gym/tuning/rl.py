@@ -19,7 +19,7 @@ import importlib
 import json
 import signal
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -208,8 +208,8 @@ def training_payload_choices(config: dict) -> list[float] | None:
 def training_payload_range(config: dict) -> tuple[float, float]:
     """The span of the training payloads (a range, the choices' lowest and highest, or one payload)."""
     kwargs = config["env_kwargs"]
-    if training_payload_choices(config) is not None:
-        choices = training_payload_choices(config)
+    choices = training_payload_choices(config)
+    if choices is not None:
         return choices[0], choices[-1]
     if "payload_range" in kwargs:
         low, high = kwargs["payload_range"]
@@ -825,7 +825,7 @@ class ShippedRL:
                 policy=shipped.policy(config),
                 env_kwargs=_policy_env_kwargs(config),
                 wrap_env=_guard_of(config),
-                sim_s=record["sim_s"] + record.get("selection_sim_s", 0.0),
+                sim_s=record["sim_s"] + record["selection_sim_s"],
                 wall_s=record["wall_s"],
                 evaluations=record["episodes"],
                 unsafe_evaluations=record["unsafe_episodes"],
@@ -851,14 +851,20 @@ def _with_base_cost(tuned: Tuned, config: dict, problem: TuningProblem) -> Tuned
     base = base_cost(config, problem)
     if base is None:
         return tuned
-    tuned.sim_s += base.sim_s
-    tuned.evaluations += base.evaluations
-    tuned.unsafe_evaluations += base.unsafe_evaluations
-    if tuned.bound_evaluations is not None and base.bound_evaluations is not None:
-        tuned.bound_evaluations += base.bound_evaluations
-    tuned.progress = [(s + base.sim_s, v) for s, v in tuned.progress]
-    tuned.notes += f"; with the {base.evaluations} runs that found its base gain set {base.gains.name}"
-    return tuned
+    bound = (
+        None
+        if None in (tuned.bound_evaluations, base.bound_evaluations)
+        else tuned.bound_evaluations + base.bound_evaluations
+    )
+    return replace(
+        tuned,
+        sim_s=tuned.sim_s + base.sim_s,
+        evaluations=tuned.evaluations + base.evaluations,
+        unsafe_evaluations=tuned.unsafe_evaluations + base.unsafe_evaluations,
+        bound_evaluations=bound,
+        progress=[(s + base.sim_s, v) for s, v in tuned.progress],
+        notes=f"{tuned.notes}; with the {base.evaluations} runs that found its base gain set {base.gains.name}",
+    )
 
 
 @register("rl-train")
@@ -922,5 +928,5 @@ def progress_of(record: dict) -> list[tuple[float, float]]:
     for row in record["curve"]:
         if "train_worst_error_ratio" in row:
             best = min(best, row["train_worst_error_ratio"])
-        progress.append((row["train_sim_s"] + row.get("selection_sim_s", 0.0), best))
+        progress.append((row["train_sim_s"] + row["selection_sim_s"], best))
     return progress
