@@ -657,28 +657,13 @@ def run_workers(n: int, study, objective: Objective, storage: str, heartbeat_s: 
     except BaseException:  # Ctrl-C reaches only this session: pass it on, so the workers' trials end FAIL
         for w in workers:
             w.send_signal(signal.SIGINT)
-        for w in workers:
+        for w in workers:  # each ends its trial FAIL (Ctrl-C is held until its objective runs: _work)
             w.wait(timeout=60)
-        _fail_stale_trials(study, heartbeat_s)
         raise
     if failed:
         print(f"workers {failed} ended with an error; finishing the study here", file=sys.stderr)
     _work(study, objective, objective.budget, heartbeat_s)
     return study, best_gains(study, objective.base, objective.task.n, objective.t_u)
-
-
-def _fail_stale_trials(study, heartbeat_s: int | None, longest_wait_s: float = 15.0) -> None:
-    """A worker interrupted inside `study.ask()` (the sampler runs there, before the objective's own
-    handling of Ctrl-C) leaves its new trial RUNNING. Once the dead workers' heartbeats are stale, fail
-    such trials here (and queue their retry) rather than leave them for the study's next worker; with a
-    heartbeat too long to wait for, the next worker does it."""
-    import optuna
-
-    grace = 3 * heartbeat_s if heartbeat_s else None  # open_storage's grace period
-    if grace is None or grace + 1 > longest_wait_s:
-        return
-    time.sleep(grace + 1)
-    optuna.storages.fail_stale_trials(study)
 
 
 def finished_last(study, worker: str) -> bool:
