@@ -462,11 +462,24 @@ def _tune_outputs(study, best, options, out: Path, seed: int) -> None:
         f"{counts.get('PRUNED', 0)} pruned trials ({counts.get('FAIL', 0)} failed), "
         f"{spent_sim_s(study):.0f} simulated s; paper's gains: {paper_text}; gains in {best_path}"
     )
+    trained, held_out = _evaluation_payloads(settings)
     rows = compare(
-        settings["task"], ["ppc", str(best_path)], settings["payloads"], out / "evaluation", seed=seed, options=options
+        settings["task"], ["ppc", str(best_path)], trained + held_out, out / "evaluation", seed=seed, options=options
     )
     print(compare_table(rows))
+    print(f"evaluated on the training payloads {trained} kg and on {held_out} kg, held out (never run while tuning)")
     print(f"wrote {out}/best_gains.yaml, tuning_curve.png and evaluation/")
+
+
+def _evaluation_payloads(settings: dict) -> tuple[list[float], list[float]]:
+    """A study's training payloads, and the comparison's held-out ones that the task's arm may carry: a tuned
+    gain set is judged on payloads its search never ran too."""
+    from ppc_gym.comparison import HELD_OUT_PAYLOADS
+    from ppc_gym.tasks import load_task
+
+    trained = sorted(float(p) for p in settings["payloads"])
+    heaviest = load_task(settings["task"]).max_payload_kg
+    return trained, [p for p in HELD_OUT_PAYLOADS if p <= heaviest and p not in trained]
 
 
 def cmd_tune_worker(args) -> int:

@@ -86,7 +86,11 @@ def test_tune_starts_from_the_paper_and_resumes(tmp_path, capsys):
     assert np.allclose(best.values["c"], [chosen.params[f"c_{j}"] for j in range(7)])
     assert (tmp_path / "t" / "tuning_curve.png").exists()
     assert (tmp_path / "t" / "evaluation" / "summary.csv").exists()
-    assert "paper's gains: 0." in capsys.readouterr().out
+    # the tuned set is judged on payloads the search never ran (it ran 0 kg only), up to 2.2 kg
+    evaluated = {p.name for p in (tmp_path / "t" / "evaluation").iterdir() if p.is_dir()}
+    assert {"best_gains_0kg", "best_gains_0.3kg", "best_gains_2.2kg", "ppc_2.2kg"} <= evaluated
+    printed = capsys.readouterr().out
+    assert "paper's gains: 0." in printed and "held out (never run while tuning)" in printed
 
 
 def test_resume_after_an_interrupt_in_the_papers_trial(tmp_path, monkeypatch, capsys):
