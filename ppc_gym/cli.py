@@ -626,6 +626,9 @@ def cmd_compare_tuners(args) -> int:
     for flag, payloads in (("--train-payloads", args.train_payloads), ("--held-out", args.held_out)):
         for payload in payloads:  # named by its flag, before any tuning
             task.payload(payload, flag)
+    both = sorted(set(args.train_payloads) & set(args.held_out))
+    if both:  # named by the flags here; Settings would name its fields
+        raise ValueError(f"--held-out must differ from every --train-payloads entry; both hold {both} kg")
     _no_traceback_for_interrupted_trials()
     _env_workers_ignore_ctrl_c()  # the rl-train tuner trains in env workers
     tuners = list(DEFAULT_TUNERS) if args.tuners is None else list(args.tuners)
