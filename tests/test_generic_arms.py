@@ -385,3 +385,45 @@ def test_a_capsule_link_standing_on_a_capsule_pedestal_is_measured_not_hung(tmp_
     assert at_start == pytest.approx(-0.09, abs=1e-12)  # touching axes: both radii deep
     assert at_start == pytest.approx(_mujoco_clearance(model, [0, 1], [0.0, 0.0], links, obstacles), abs=1e-9)
     assert posed == pytest.approx(_mujoco_clearance(model, [0, 1], [0.4, 0.8], links, obstacles), abs=1e-9)
+
+
+TWO_CAPSULES_AT_ONE_POSE = """<mujoco><compiler angle="radian"/><worldbody>
+  <geom name="thin" type="capsule" pos="0.3 0 0.3" size="0.02 0.3"/>
+  <geom name="fat" type="capsule" pos="0.3 0 0.3" size="0.07 0.1"/>
+  <geom name="box" type="box" pos="-0.3 0 0.3" size="0.05 0.05 0.05"/>
+  <body name="l1"><joint name="yaw" axis="0 0 1" range="-3 3"/>
+    <geom name="c1" type="capsule" fromto="0 0 0.1 0 0 0.3" size="0.04" mass="1"/>
+    <body name="l2" pos="0 0 0.3"><joint name="pitch" axis="0 1 0" range="-1.5 1.5"/>
+      <geom name="c2" type="capsule" fromto="0.05 0 0 0.3 0 0" size="0.03" mass="1"/>
+      <geom name="s2" type="sphere" pos="0.33 0 0" size="0.03" mass="0.1"/></body></body>
+</worldbody></mujoco>"""
+
+
+def test_capsule_obstacles_at_one_pose_are_each_measured_as_mujoco_does(tmp_path):
+    """Two capsule obstacles share a pose (and a box stands apart): the distances of capsule and sphere
+    links equal MuJoCo's, exactly where the nearest obstacle is round (depths too), and contact is told by
+    their sign."""
+    from ppc_gym.planning.collision import CollisionWorld
+
+    path = _write(tmp_path, "two_capsules.xml", TWO_CAPSULES_AT_ONE_POSE)
+    world = CollisionWorld(path, ["yaw", "pitch"])
+    model = world.model
+    ids = {n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("thin", "fat", "box", "c1", "c2", "s2")}
+    touched = 0
+    for q in np.random.default_rng(0).uniform([-3, -1.5], [3, 1.5], (200, 2)):
+        distances = world.link_distances(q)
+        for link in ("c1", "c2", "s2"):
+            truth = {
+                o: _mujoco_clearance(model, world.qpos_adr, q, [ids[link]], [ids[o]]) for o in ("thin", "fat", "box")
+            }
+            nearest = min(truth, key=truth.get)
+            if nearest != "box":  # a sphere or capsule pair, in closed form: depth included
+                assert distances[link] == pytest.approx(truth[nearest], abs=1e-9), (q, link)
+            elif truth[nearest] >= 0:  # FCL's GJK, to its tolerance (a depth is only a lower bound there)
+                assert distances[link] == pytest.approx(truth[nearest], abs=1e-5), (q, link)
+            else:
+                assert distances[link] < 0, (q, link)
+        nearest = min(distances.values())
+        touched += nearest < 0
+        assert world.in_collision(q) == (nearest < 0) or abs(nearest) < 1e-9
+    assert 0 < touched < 200  # both sides of contact were seen

@@ -128,45 +128,21 @@ def _distance_both_orders(o1, o2, cdata) -> tuple[bool, float]:
     result = cdata.result
     if cdata.done:
         return True, result.min_distance
-    pair = _capsule_pair(o1, o2, getattr(cdata, "capsules", None))
-    if pair is not None:  # closed form: FCL's signed distance never returns on collinear touching capsules
-        (link, link_shape), (obstacle, obstacle_shape) = pair
-        d = _segment_distance(*_capsule_axis(link, link_shape), *_capsule_axis(obstacle, obstacle_shape))
-        d -= link_shape.radius + obstacle_shape.radius
-        if d < result.min_distance:
-            result.min_distance, result.o1, result.o2 = d, link_shape, obstacle_shape
-        return result.min_distance <= 0, result.min_distance
     fcl.distance(o1, o2, cdata.request, result)  # result keeps the smaller distance and its pair
     fcl.distance(o2, o1, cdata.request, result)
     return result.min_distance <= 0 or cdata.done, result.min_distance
 
 
-_CAPSULE = fcl.Capsule(1.0, 1.0).getNodeType()
+def _half_length(shape) -> float | None:
+    """Half the axis of a round shape (a sphere's is 0), None for any other shape."""
+    if isinstance(shape, fcl.Capsule):
+        return shape.lz / 2
+    return 0.0 if isinstance(shape, fcl.Sphere) else None
 
 
-def _pose_key(obj) -> tuple:
-    return (*np.asarray(obj.getTranslation()).tolist(), *np.asarray(obj.getRotation()).ravel().tolist())
-
-
-def _capsule_pair(o1, o2, capsules):
-    """((link, its capsule), (obstacle, its capsule)) when a capsule link meets a capsule obstacle, else
-    None. FCL's callback gets fresh wrappers of its objects, so the static obstacle is told by its pose
-    (`capsules`: (the link's capsule or None, {pose: the capsule obstacles there})); two capsule
-    obstacles at one pose are left to FCL."""
-    if capsules is None or capsules[0] is None or o1.getNodeType() != _CAPSULE or o2.getNodeType() != _CAPSULE:
-        return None
-    link_shape, at_pose = capsules
-    for link, obstacle in ((o1, o2), (o2, o1)):
-        there = at_pose.get(_pose_key(obstacle), ())
-        if len(there) == 1:
-            return (link, link_shape), (obstacle, there[0])
-    return None
-
-
-def _capsule_axis(obj, capsule) -> tuple[np.ndarray, np.ndarray]:
-    """The end points of a posed capsule's axis (FCL's capsules lie along their local z)."""
-    half = 0.5 * capsule.lz * np.asarray(obj.getRotation())[:, 2]
-    centre = np.asarray(obj.getTranslation())
+def _axis(centre, R, half_length: float) -> tuple[np.ndarray, np.ndarray]:
+    """The end points of a posed round shape's axis (MuJoCo's and FCL's capsules lie along local z)."""
+    half = half_length * np.asarray(R, dtype=float).reshape(3, 3)[:, 2]
     return centre - half, centre + half
 
 
@@ -317,10 +293,14 @@ class CollisionWorld(SceneWorld):
         # FCL results name the geometries, not the objects: keep geometry -> name
         self._obstacle_of = {id(shape): name for name, shape, _ in obstacles}
         self._obstacle_objects = [fcl.CollisionObject(shape, tf) for _, shape, tf in obstacles]
-        self._capsules_at: dict[tuple, list] = {}  # pose -> capsule obstacles there (_capsule_pair)
-        for obj, (_, shape, _) in zip(self._obstacle_objects, obstacles):
-            if isinstance(shape, fcl.Capsule):
-                self._capsules_at.setdefault(_pose_key(obj), []).append(shape)
+        # round shapes (spheres and capsules: a segment and a radius) against each other are a segment
+        # distance: measured here, not by FCL, whose signed distance never returns on collinear touching
+        # capsules (a link standing on a pedestal) and whose GJK is 3e-5 m off on sphere-capsule pairs
+        self._round_obstacles = {
+            name: (*_axis(tf.getTranslation(), tf.getRotation(), _half_length(shape)), shape.radius)
+            for name, shape, tf in obstacles
+            if _half_length(shape) is not None
+        }
         self._skip = self._skipped_pairs()
         self.manager = _manager(self._obstacle_objects)
         self._link_manager, self._pairwise_links = self._split_links()
@@ -365,20 +345,34 @@ class CollisionWorld(SceneWorld):
                     skip.add((link, name))
         return skip
 
+    def _is_round(self, i: int) -> bool:
+        return _half_length(self._link_shapes[i]) is not None
+
     def _split_links(self):
-        """Links with an excluded pair get a manager of the obstacles they may touch; the other
-        links go into one manager, checked against all obstacles in a single call."""
-        pairwise = sorted({self.links.index(link) for link, _ in self._skip})
+        """Links with an excluded pair, and round links where there are round obstacles, get a
+        manager of the obstacles FCL measures for them (None: none); the other links go into one
+        manager, checked against all obstacles in a single call."""
+        pairwise = sorted(
+            {self.links.index(link) for link, _ in self._skip}
+            | {i for i in range(len(self.links)) if self._round_obstacles and self._is_round(i)}
+        )
         managed = [obj for i, obj in enumerate(self._links) if i not in pairwise]
-        self._obstacles_of_link = [self.manager] * len(self.links)
+        self._obstacles_of_link = [self.manager if self._obstacle_objects else None] * len(self.links)
         for i in pairwise:
             allowed = [
                 obj
                 for name, obj in zip(self.obstacle_names, self._obstacle_objects)
-                if (self.links[i], name) not in self._skip
+                if (self.links[i], name) not in self._skip and not (self._is_round(i) and name in self._round_obstacles)
             ]
-            self._obstacles_of_link[i] = _manager(allowed)
+            self._obstacles_of_link[i] = _manager(allowed) if allowed else None
+        self._round_rows = [self._round_obstacles_of(i) for i in range(len(self.links))]
         return _manager(managed), pairwise
+
+    def _round_obstacles_of(self, i: int) -> list[tuple]:
+        """(name, axis end points, radius) of each round obstacle that round link i may touch."""
+        if not self._is_round(i):
+            return []
+        return [(name, *row) for name, row in self._round_obstacles.items() if (self.links[i], name) not in self._skip]
 
     # --- posing ---------------------------------------------------------------------------------
     def pose(self, q) -> None:
@@ -394,8 +388,21 @@ class CollisionWorld(SceneWorld):
     # --- queries --------------------------------------------------------------------------------
     def link_distance(self, i: int) -> tuple[float, str]:
         """Signed distance of link i to the nearest obstacle it may touch (negative: penetration depth)."""
-        fcl_distance = self._fcl_link_distance(i) if self._obstacle_objects else (np.inf, "?")
-        return min(fcl_distance, self._plane_distance(i))
+        fcl_distance = self._fcl_link_distance(i) if self._obstacles_of_link[i] is not None else (np.inf, "?")
+        return min(fcl_distance, self._plane_distance(i), self._round_distance(i))
+
+    def _round_distance(self, i: int) -> tuple[float, str]:
+        """Signed distance of round link i to the nearest round obstacle it may touch (closed form: the
+        distance of the axes less the radii, as MuJoCo measures sphere and capsule pairs)."""
+        best = (np.inf, "?")
+        if not self._round_rows[i]:
+            return best
+        g = self.link_geoms[i]
+        a, b = _axis(self._poses[0][g], self._poses[1][g], _half_length(self._link_shapes[i]))
+        radius = self._link_shapes[i].radius
+        for name, p, q, r in self._round_rows[i]:
+            best = min(best, (_segment_distance(a, b, p, q) - radius - r, name))
+        return best
 
     def _plane_distance(self, i: int) -> tuple[float, str]:
         """Signed distance of link i to the nearest half-space it may touch (exact, closed form)."""
@@ -420,13 +427,14 @@ class CollisionWorld(SceneWorld):
         if self._link_rows is None:
             self._link_rows = [self._plane_rows(j) for j in range(len(self.links))]
             self._request = fcl.DistanceRequest(enable_signed_distance=True)
-        if self._obstacle_objects:
+        if self._obstacles_of_link[i] is not None:
             data = fcl.DistanceData(request=self._request)
-            data.capsules = self._capsule_query(i)
             self._obstacles_of_link[i].distance(self._links[i], data, _distance_both_orders)
             fcl_distance = float(data.result.min_distance)
         else:
             fcl_distance = np.inf
+        if self._round_rows[i]:
+            fcl_distance = min(fcl_distance, self._round_distance(i)[0])
         g, gtype, size, vertices, planes, reach = self._link_rows[i]
         best, R = np.inf, None
         for normal, offset in planes:  # as _plane_distance
@@ -458,15 +466,8 @@ class CollisionWorld(SceneWorld):
             }.get(gtype, np.inf)  # any other shape: never skipped
         return g, gtype, size, vertices, planes, float(reach) * (1.0 + 1e-9) + 1e-12
 
-    def _capsule_query(self, i: int):
-        """What _distance_both_orders needs to measure capsule link i against capsule obstacles itself."""
-        if not self._capsules_at or not isinstance(self._link_shapes[i], fcl.Capsule):
-            return None
-        return self._link_shapes[i], self._capsules_at
-
     def _fcl_link_distance(self, i: int) -> tuple[float, str]:
         data = fcl.DistanceData(request=fcl.DistanceRequest(enable_signed_distance=True))
-        data.capsules = self._capsule_query(i)
         self._obstacles_of_link[i].distance(self._links[i], data, _distance_both_orders)
         res = data.result
         other = res.o2 if res.o1 is self._link_shapes[i] else res.o1
@@ -515,7 +516,7 @@ class CollisionWorld(SceneWorld):
 
     def _touching(self, q) -> bool:
         self.pose(q)
-        if any(self._plane_distance(i)[0] < 0.0 for i in range(len(self.links))):
+        if any(min(self._plane_distance(i), self._round_distance(i))[0] < 0.0 for i in range(len(self.links))):
             return True
         self._link_manager.update()
         data = fcl.CollisionData()
@@ -523,6 +524,8 @@ class CollisionWorld(SceneWorld):
         if data.result.is_collision:
             return True
         for i in self._pairwise_links:
+            if self._obstacles_of_link[i] is None:
+                continue
             data = fcl.CollisionData()
             self._obstacles_of_link[i].collide(self._links[i], data, fcl.defaultCollisionCallback)
             if data.result.is_collision:
