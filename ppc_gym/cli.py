@@ -371,6 +371,7 @@ def cmd_oracle(args) -> int:
         t_end=args.t_end,
         use_cache=not args.no_cache,
         multistart=args.multistart,
+        random_starts=args.random_starts,
         report=lambda limit: print(format_limit(limit), flush=True),
     )
     if args.out:
@@ -721,6 +722,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also solve every payload from the cold start and keep "
         "the better optimum (evidence of a global one; slower)",
+    )
+    p.add_argument(
+        "--random-starts",
+        type=_whole(0),
+        default=0,
+        metavar="K",
+        help="also solve every payload cold from K random starts that swing the arm before t_u, "
+        "keep the best, and list every start's value (evidence of a global optimum; K times slower)",
     )
     p.add_argument("--out", type=_nonempty, help="also write the limits as JSON to this file")
     p.set_defaults(func=cmd_oracle, out_is_file=True)

@@ -418,6 +418,20 @@ def solve_slp(
     }
 
 
+RANDOM_START_W1 = 2.0  # each of a random start's three modes per joint reaches up to this many w1
+
+
+def _random_start(problem: StartupProblem, seed: int) -> np.ndarray:
+    """x of the arm held still with smooth random excursions before t_u (three half-sine modes per
+    joint, amplitudes uniform within RANDOM_START_W1; the whole window when t_u = 0): starts that
+    swing the arm as optima do, each to be solved cold."""
+    rng = np.random.default_rng(seed)
+    t_swing = problem.t[problem.judged[0]] if problem.judged[0] > 1 else problem.t[-1]
+    phase = np.pi * np.minimum(problem.t[1:, None], t_swing) / t_swing
+    swing = sum(rng.uniform(-RANDOM_START_W1, RANDOM_START_W1, problem.n) * np.sin(m * phase) for m in (1, 2, 3))
+    return _hold_still(problem) + swing.ravel()
+
+
 def _hold_still(problem: StartupProblem) -> np.ndarray:
     """x of the arm held at q_d(0) throughout: a start the torques can follow unless the payload
     outweighs the actuators."""
@@ -527,12 +541,17 @@ def lower_bound(problem: StartupProblem, x_opt: np.ndarray) -> tuple[float, str]
 
 # ----- the limit ------------------------------------------------------------------------------------
 def _optimise(
-    problem: StartupProblem, tol: float, x0: np.ndarray | None = None, start: str = "neighbouring payload's optimum"
+    problem: StartupProblem,
+    tol: float,
+    x0: np.ndarray | None = None,
+    start: str = "neighbouring payload's optimum",
+    cold: bool = False,
 ) -> dict:
-    """IPOPT, cold from the arm held still or warm from x0 (named by `start`), then the SLP polish
-    that decides convergence; the SLP's result with the start and IPOPT's record."""
-    if x0 is None:
-        ipopt = solve_upper(problem, tol=tol)
+    """IPOPT, cold from the arm held still (or from x0 with `cold`: a random start) or warm from x0
+    (named by `start`), then the SLP polish that decides convergence; the SLP's result with the start
+    and IPOPT's record."""
+    if x0 is None or cold:
+        ipopt = solve_upper(problem, tol=tol, x0=x0)
         if ipopt["status"] not in ("Solve_Succeeded", "Maximum_Iterations_Exceeded"):
             # IPOPT lost its way (restoration or infeasibility detected); again from where it stopped
             ipopt = solve_upper(problem, tol=tol, x0=ipopt["x"], mu_init=1e-4)
@@ -540,7 +559,7 @@ def _optimise(
         ipopt = solve_upper(problem, tol=tol, x0=x0, mu_init=1e-4, max_iter=WARM_MAX_ITER)
     log.info(
         "IPOPT (%s): chi %.6f, %s after %d it, %.1f s",
-        "cold" if x0 is None else "warm",
+        "cold" if x0 is None or cold else "warm",
         ipopt["chi"],
         ipopt["status"],
         ipopt["iterations"],
@@ -572,13 +591,18 @@ def limit_on_plant(
     tol: float = IPOPT_TOL,
     x0: np.ndarray | None = None,
     multistart: bool = False,
+    random_starts: int = 0,
 ) -> Limit:
     """The bracketed start-up limit on plants made by `make_plant` (one for the inverse dynamics, a
     fresh one for the replay), for the reference rows (t, q_d) and bounds w1. With x0 (normalised
     errors of a neighbouring payload's optimum) the solver starts there and falls back to the cold
     start only when that does not converge; multistart runs both and keeps the better. When no
-    start converged, IPOPT restarts from the best point found and the SLP polishes again."""
+    start converged, IPOPT restarts from the best point found and the SLP polishes again. Each of
+    `random_starts` more starts (_random_start, seeds 0, 1, ...) is solved cold as well: the values of
+    all starts are kept in `starts`, evidence of how many local optima there are and which is best."""
     _check_window(t_u, t_end)
+    if isinstance(random_starts, bool) or not isinstance(random_starts, (int, np.integer)) or random_starts < 0:
+        raise ValueError(f"random_starts must be a whole number >= 0, got {random_starts!r}")
     plant = make_plant()
     noisy = plant.options.q_noise_std > 0 or plant.options.dq_noise_std > 0
     plant.reset(q_d[0], payload_kg=payload_kg)
@@ -599,6 +623,8 @@ def limit_on_plant(
         runs.append(_optimise(problem, tol))
         if not converged():
             restart()
+    for seed in range(random_starts):
+        runs.append(_optimise(problem, tol, _random_start(problem, seed), start=f"random start {seed}", cold=True))
     best = min(runs, key=lambda r: (not r["converged"], r["chi"]))
     tau_cmd = problem.commands(problem.torques(best["x"]))
     fresh = make_plant()
@@ -647,6 +673,7 @@ def physical_limit(
     t_end: float = T_END,
     use_cache: bool = True,
     multistart: bool = False,
+    random_starts: int = 0,
 ) -> Limit:
     """The bracketed start-up limit of a task (a Task or its name) at a payload on a plant variant
     (command delay included; encoder noise is left out), cached on disk."""
@@ -654,7 +681,7 @@ def physical_limit(
 
     task = task if isinstance(task, Task) else load_task(task)
     payload = task.payload_kg if payload_kg is None else float(payload_kg)
-    return physical_limits(task, [payload], options, t_u, t_end, use_cache, multistart)[0]
+    return physical_limits(task, [payload], options, t_u, t_end, use_cache, multistart, random_starts=random_starts)[0]
 
 
 def physical_limits(
@@ -666,6 +693,7 @@ def physical_limits(
     use_cache: bool = True,
     multistart: bool = False,
     report: Callable[[Limit], None] | None = None,
+    random_starts: int = 0,
 ) -> list[Limit]:
     """The limits at several payloads (in their order), solved from the heaviest down, each warm
     from the previous converged optimum (or from the nearest payload the cache holds): continuation
@@ -679,7 +707,7 @@ def physical_limits(
     dt = make_plant(task, options).dt
     ref, w1 = task.reference(dt), task.w1(dt)
     q_window = ref.q[: int(round(t_end / dt)) + 1]
-    group = cache_key(task, None, options, t_u, t_end, q_window, w1, dt, multistart)
+    group = cache_key(task, None, options, t_u, t_end, q_window, w1, dt, multistart, random_starts)
     found, previous = {}, None
     for payload in sorted({float(p) for p in payloads}, reverse=True):
 
@@ -688,11 +716,20 @@ def physical_limits(
                 warm = _nearest_cached(task, group, payload)
             x0 = None if warm is None else _errors_of(task, options, ref, w1, warm)
             return limit_on_plant(
-                lambda: make_plant(task, options), ref.t, ref.q, w1, payload, t_u, t_end, x0=x0, multistart=multistart
+                lambda: make_plant(task, options),
+                ref.t,
+                ref.q,
+                w1,
+                payload,
+                t_u,
+                t_end,
+                x0=x0,
+                multistart=multistart,
+                random_starts=random_starts,
             )
 
         if use_cache:
-            key = cache_key(task, payload, options, t_u, t_end, q_window, w1, dt, multistart)
+            key = cache_key(task, payload, options, t_u, t_end, q_window, w1, dt, multistart, random_starts)
             limit = _cached(cache_path(task, key), key, compute, group)
         else:
             limit = compute()
@@ -722,6 +759,7 @@ def cache_key(
     w1: np.ndarray,
     dt: float,
     multistart: bool = False,
+    random_starts: int = 0,
 ) -> str:
     """A hash of everything the limit depends on: model file, joints, reference rows, w1, payload,
     plant options, window, solver settings and this module's format (payload None: the key of the
@@ -745,6 +783,8 @@ def cache_key(
         "iterations": [MAX_ITER, WARM_MAX_ITER, SLP_MAX_ITER],
         "affine_check": [AFFINE_SAMPLES, AFFINE_SPEED, AFFINE_TOL],
     }
+    if random_starts:  # only then, so that the keys of entries made without random starts stay as they were
+        blob["random_starts"] = [int(random_starts), RANDOM_START_W1]
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
 
 
@@ -836,8 +876,12 @@ def limit_rows(task_name: str, payloads, variants, t_u: float = T_U, t_end: floa
 
 def format_limit(limit: Limit) -> str:
     rel = f", {limit.gap / limit.upper:.0%}" if limit.upper > 1e-3 else ""
+    starts = "; ".join(
+        f"{s['start']} {s['value']:.6g}{'' if s['converged'] else ' (not converged)'}" for s in limit.starts
+    )
     return (
         f"{limit.payload_kg:g} kg: {limit.lower:.4g} <= limit <= {limit.upper:.4g} (gap {limit.gap:.3g}{rel}; "
         f"solver {limit.solver_value:.4g}, {'converged' if limit.converged else 'NOT converged'}: "
         f"{limit.status}, {limit.wall_s:.1f} s; lower bound {limit.lower_method})"
+        + (f"\n  starts: {starts}" if len(limit.starts) > 1 else "")
     )

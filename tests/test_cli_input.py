@@ -136,6 +136,7 @@ ODD_INPUT = [
     (["oracle", "case1", "--t-u", "-1"], ["--t-u", ">= 0", "'-1'"]),
     (["oracle", "case1", "--t-u", "0.3", "--t-end", "0.1"], ["--t-end", "--t-u", "0.3", "0.1"]),
     (["oracle", "case1", "--payload", "9"], ["--payload", "9"]),
+    (["oracle", "case1", "--random-starts", "-1"], ["--random-starts", ">= 0", "'-1'"]),
     (["compare", "case1", "--payload", "0,0"], ["--payload", "distinct", "'0,0'"]),
     (["compare", "case1", "--controllers", "ppc,ppc"], ["--controllers", "distinct", "'ppc,ppc'"]),
     (["compare-tuners", "case1", "--tuners", "paper,paper"], ["--tuners", "distinct", "'paper,paper'"]),

@@ -132,6 +132,27 @@ def test_warm_start_from_a_neighbouring_optimum_converges_to_the_same_limit():
     assert both.starts[0]["value"] == pytest.approx(both.starts[1]["value"], rel=1e-6)
 
 
+def test_random_starts_are_solved_cold_and_each_recorded():
+    """Random starts swing the joint before t_u; on this convex problem each converges to the one
+    optimum (the closed form's), and all of them are recorded and printed, the best kept."""
+    t, q_d = ramp(0.3)
+    problem_plant = joint_plant()
+    problem_plant.reset(q_d[0])
+    problem = oracle.StartupProblem(problem_plant, t, q_d, [W1], 0.1, 0.3)
+    swings = [oracle._random_start(problem, seed) - oracle._hold_still(problem) for seed in (0, 1)]
+    steps_before = problem.judged[0] - 1
+    assert all(np.abs(s[:steps_before]).max() > 0.1 for s in swings) and not np.allclose(*swings)
+    assert all(np.allclose(s[steps_before:], s[-1]) for s in swings)  # held from t_u on
+    limit = oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.1, t_end=0.3, random_starts=2)
+    assert [s["start"] for s in limit.starts] == ["held still", "random start 0", "random start 1"]
+    assert all(s["converged"] for s in limit.starts)
+    values = [s["value"] for s in limit.starts]
+    assert max(values) - min(values) < 1e-6 and limit.solver_value == pytest.approx(min(values), abs=1e-12)
+    assert "random start 1" in oracle.format_limit(limit)
+    with pytest.raises(ValueError, match="random_starts must be a whole number >= 0, got -1"):
+        oracle.limit_on_plant(joint_plant, t, q_d, [W1], random_starts=-1)
+
+
 def test_payloads_are_solved_heaviest_first_each_warm_from_the_last(tmp_path, monkeypatch):
     """physical_limits on Case 1 with the solver replaced by a recorder: the heaviest payload cold,
     every lighter one warm from the one before, results in the caller's order and cached; a payload
@@ -139,7 +160,7 @@ def test_payloads_are_solved_heaviest_first_each_warm_from_the_last(tmp_path, mo
     monkeypatch.setenv("PPC_GYM_CACHE", str(tmp_path))
     calls = []
 
-    def fake_limit(make_plant, t, q_d, w1, payload_kg, t_u, t_end, x0=None, multistart=False):
+    def fake_limit(make_plant, t, q_d, w1, payload_kg, t_u, t_end, x0=None, **starts):
         calls.append((payload_kg, x0 is not None))
         n, steps = len(w1), int(round(t_end / make_plant().dt))
         return oracle.Limit(
