@@ -51,7 +51,7 @@ from ppc_gym.plant.sim import Plant, PlantOptions
 log = logging.getLogger(__name__)
 T_U = 0.1  # s: errors are judged from here (the tuners' t_u) ...
 T_END = 0.4  # s: ... to here
-ORACLE_FORMAT = 2  # bump when the computation changes, so that cached limits are recomputed
+ORACLE_FORMAT = 3  # bump when the computation changes, so that cached limits are recomputed
 IPOPT_TOL = 1e-9  # IPOPT's scaled NLP error (reached on light payloads; heavy ones stop at MAX_ITER)
 MAX_ITER = 600  # IPOPT gets within ~1e-8 of the optimum by then on Case 1; the SLP polish finishes
 WARM_MAX_ITER = 200  # IPOPT from a neighbouring payload's optimum (Case 1: within 1e-6 of it by then)
@@ -59,6 +59,10 @@ SLP_MAX_ITER = 40
 SLP_TOL = 1e-7  # merit decrease a converged linearisation may still predict within its trust region
 SLP_RADIUS = 0.01  # trust region of the polish, in units of w1 (x is |e|/w1 per joint and step)
 VIOLATION_TOL = 1e-9  # torque-box violation (relative to the effort limit) a converged point may have
+# HiGHS's presolve ran for minutes on some of the SLP's LPs (Case 1 with the command delay at 2.2 kg;
+# without it the same LP takes 0.05 s); the time limit only guards against another such case (an LP that
+# hits it fails the SLP, and the fallbacks restart from the best point)
+LP_OPTIONS = {"presolve": False, "time_limit": 60.0}
 
 
 @dataclass
@@ -357,8 +361,8 @@ def solve_slp(
         box = Bounds(
             np.concatenate([np.full(nx, -radius), [0.0, 0.0]]), np.concatenate([np.full(nx, radius), [np.inf, np.inf]])
         )
-        res = milp(cost, constraints=constraints, bounds=box)
-        return (None, 0.0) if res.x is None else (res.x[:nx], float(res.fun))
+        res = milp(cost, constraints=constraints, bounds=box, options=LP_OPTIONS)
+        return (None, 0.0) if res.status != 0 or res.x is None else (res.x[:nx], float(res.fun))
 
     g, chi, violation, merit = evaluate(x)
     start, history, converged, status, predicted = time.perf_counter(), [], False, "max_iter", math.inf
