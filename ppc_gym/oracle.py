@@ -512,19 +512,28 @@ def lower_bound(problem: StartupProblem, x_opt: np.ndarray) -> tuple[float, str]
     valid bound is known (docs/oracle.md says why): 0, which every start-up trivially respects."""
     if not _dynamics_affine(problem):
         return 0.0, "none (nonlinear dynamics): 0"
+    return linearised_limit(problem, x_opt), "exact (affine dynamics: a linear program, solved globally)"
+
+
+def linearised_limit(problem: StartupProblem, x_about: np.ndarray | None = None) -> float:
+    """The global optimum of the problem with the torques linearised about x_about (default: the arm
+    held still), a linear program (HiGHS). Exact where the dynamics are affine; elsewhere neither a
+    bound nor an estimate of known sign (about holding still, Case 1 comes out 5-8 % above its
+    nonlinear optimum: docs/oracle.md)."""
     import scipy.sparse as sp
     from scipy.optimize import linprog
 
     n, nx = problem.n, problem.nx
-    g = (problem.torques(x_opt) / problem.tau_max).ravel()
-    J = sp.csr_matrix((problem.jacobian_values(x_opt), (problem._jac_rows, problem._jac_cols)), shape=(nx, nx))
+    x_about = _hold_still(problem) if x_about is None else np.asarray(x_about, float)
+    g = (problem.torques(x_about) / problem.tau_max).ravel()
+    J = sp.csr_matrix((problem.jacobian_values(x_about), (problem._jac_rows, problem._jac_cols)), shape=(nx, nx))
     lo, hi = -np.ones(nx), np.ones(nx)
     if problem.delay:
         lo[:n] = hi[:n] = 0.0
     judged = ((problem.judged[:, None] - 1) * n + np.arange(n)[None, :]).ravel()
     pick = sp.csr_matrix((np.ones(judged.size), (np.arange(judged.size), judged)), shape=(judged.size, nx))
     chi = -sp.csr_matrix(np.ones((judged.size, 1)))
-    # in x itself: lo <= g + J (x - x_opt) <= hi and -chi <= x_J <= chi
+    # in x itself: lo <= g + J (x - x_about) <= hi and -chi <= x_J <= chi
     A = sp.vstack(
         [
             sp.hstack([J, sp.csr_matrix((nx, 1))]),
@@ -533,14 +542,14 @@ def lower_bound(problem: StartupProblem, x_opt: np.ndarray) -> tuple[float, str]
             sp.hstack([-pick, chi]),
         ]
     ).tocsr()
-    Jx = J @ x_opt
+    Jx = J @ x_about
     b = np.concatenate([hi - g + Jx, g - Jx - lo, np.zeros(2 * judged.size)])
     cost = np.zeros(nx + 1)
     cost[-1] = 1.0
     res = linprog(cost, A_ub=A, b_ub=b, bounds=[(None, None)] * nx + [(0.0, None)], method="highs")
     if res.x is None:
-        raise RuntimeError(f"lower-bound LP failed: {res.message}")
-    return float(res.x[-1]), "exact (affine dynamics: a linear program, solved globally)"
+        raise RuntimeError(f"linearised LP failed: {res.message}")
+    return float(res.x[-1])
 
 
 # ----- the limit ------------------------------------------------------------------------------------

@@ -69,6 +69,11 @@ def test_single_joint_reaches_the_closed_form_limit(delay):
     assert limit.lower_method.startswith("exact"), limit.lower_method
     assert limit.lower == pytest.approx(expected, rel=1e-5)
     assert limit.lower <= limit.upper + 1e-9
+    # affine dynamics linearised anywhere are themselves: about holding still, the same LP optimum
+    plant = joint_plant(options)
+    plant.reset(q_d[0])
+    problem = oracle.StartupProblem(plant, t, q_d, [W1], 0.0, 0.3)
+    assert oracle.linearised_limit(problem) == pytest.approx(limit.lower, rel=1e-7)
 
 
 def test_replayed_optimum_matches_the_reported_value():
