@@ -405,10 +405,12 @@ def markdown(board: list[dict], settings: Settings) -> str:
 def aims(board: list[dict], variants=("ideal", "delay")) -> str:
     """The comparison's aims, measured: on each variant, does some tuner hold every bound at every
     payload with worst |e|/w1 <= 0.6 after t_u, and with mean RMSTE/w1 at 0 kg at most half the
-    paper's gains'? Prints the best tuner and its distance from the aim either way."""
+    paper's gains'? Prints the best tuner and its distance from the aim either way, and the physical
+    limit where the board has it (a bound on every controller, not a tuner that could meet the aim)."""
     lines = []
     for variant in variants:
-        rows = [r for r in board if r["variant"] == variant]
+        rows = [r for r in board if r["variant"] == variant and r["tuner"] != "limit"]
+        limit = next((r for r in board if r["variant"] == variant and r["tuner"] == "limit"), None)
         paper = next((r for r in rows if r["tuner"] == "paper"), None)
         if not rows:
             continue
@@ -427,6 +429,12 @@ def aims(board: list[dict], variants=("ideal", "delay")) -> str:
             f"the paper's): {'MET' if met else 'not met'} by {best['tuner']}: worst held-out "
             f"{best['worst_held_out']:.3f}, train {best['worst_train']:.3f}, held "
             f"{best['held_payloads']:g}/{best['payloads']}{paper_text}"
+            + (
+                f"; no torque sequence does better than {limit['worst_held_out']:.3f} held-out over the start-up "
+                "(the physical limit)"
+                if limit
+                else ""
+            )
         )
         for r in rows:
             r.pop("_gap")

@@ -267,6 +267,11 @@ def test_comparison_carries_the_limit_row_and_draws_it(tmp_path, monkeypatch):
     assert set(comparison.LEADERBOARD_FIELDS) <= set(board[0])
     assert "| limit | 0.500 [lower bound 0.250] |" in comparison.markdown(board, settings)
     assert len(json.loads((tmp_path / "limit.json").read_text())) == 8
+    # the aims are a tuner's to meet: the limit row is named as the bound, never as the best tuner
+    tuner = {f: 1.0 for f in comparison.LEADERBOARD_FIELDS} | {"variant": "ideal", "payloads": 4}
+    tuner |= {"tuner": "hand", "worst_held_out": 0.9, "worst_train": 0.8, "held_payloads": 4}
+    said = comparison.aims([tuner, *board], ["ideal"])
+    assert "not met by hand: worst held-out 0.900" in said and "better than 0.500" in said, said
     fig, ax = plt.subplots()
     comparison._draw_limit(ax, tmp_path, "delay")
     line = [ln for ln in ax.get_lines() if ln.get_label().startswith("physical limit")]
