@@ -357,8 +357,9 @@ def nan_if_none(value) -> float:
     return float("nan") if value is None else float(value)
 
 
-def _count(value: float) -> str:
-    return "n/a" if not np.isfinite(value) else f"{value:g}"
+def _count(value: float, spec: str = "g") -> str:
+    """A figure as the Markdown shows it: n/a where there is none (NaN: the limit row has no run)."""
+    return "n/a" if not np.isfinite(value) else format(value, spec)
 
 
 def leaderboard_from_folder(folder: str | Path) -> list[dict]:
@@ -394,10 +395,12 @@ def markdown(board: list[dict], settings: Settings) -> str:
             spread = f" [lower bound {r['worst_held_out_min']:.3f}]"
         lines.append(
             f"| {r['variant']} | {r['tuner']} | {r['worst_held_out']:.3f}{spread} | {r['worst_train']:.3f} | "
-            f"{r['held_payloads']:g}/{r['payloads']} | {r['rmste_over_w1']:.4f} ({r['rmste_over_w1_0kg']:.4f}) | "
-            f"{r['rms_effort']:.3f} | {r['saturated_s']:.3f} | {r['outside_domain_s']:.3f} | "
-            f"{'yes' if r['contact'] else 'no'} | {r['tuning_sim_s']:.0f} | {r['tuning_wall_s']:.1f} | "
-            f"{r['unsafe_evaluations']:g} / {_count(r['bound_evaluations'])} / {r['evaluations']:g} |"
+            f"{r['held_payloads']:g}/{r['payloads']} | {_count(r['rmste_over_w1'], '.4f')} "
+            f"({_count(r['rmste_over_w1_0kg'], '.4f')}) | {_count(r['rms_effort'], '.3f')} | "
+            f"{_count(r['saturated_s'], '.3f')} | {_count(r['outside_domain_s'], '.3f')} | "
+            f"{'yes' if r['contact'] else 'no'} | {_count(r['tuning_sim_s'], '.0f')} | "
+            f"{_count(r['tuning_wall_s'], '.1f')} | {_count(r['unsafe_evaluations'])} / "
+            f"{_count(r['bound_evaluations'])} / {_count(r['evaluations'])} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -476,12 +479,12 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
         for p in settings.train_payloads:
             ax.axvline(p, color="0.8", lw=4, zorder=0)
         ax.axhline(1.0, color="k", ls="--", lw=1, label="bound (|e| = w1)")
-        _draw_limit(ax, folder, variant)
+        # a limit reaches 0 (light payloads): a linear axis shows it and the tuners' distance from it
+        ax.set_yscale("linear" if _draw_limit(ax, folder, variant) else "log")
         ax.set_title(f"{variant} plant")
         ax.set_xlabel("payload (kg); grey: training payloads")
-        ax.set_yscale("log")
     axes[0][0].set_ylabel("worst |e|/w1 after t_u")
-    axes[0][-1].legend(fontsize=7)
+    axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the curves, not on them
     fig.suptitle(f"{settings.task}: worst error against payload (median over seeds, band: spread)")
     fig.tight_layout()
     paths.append(save_figure(fig, folder / "worst_error_vs_payload.png", dpi=110))
@@ -531,30 +534,22 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     return paths
 
 
-def _draw_limit(ax, folder: Path, variant: str) -> None:
+def _draw_limit(ax, folder: Path, variant: str) -> bool:
     """The physical limit (OUT/limit.json, when compare-tuners ran with limit on): the replayed
-    optimum as a black line, its lower bound dashed, the band between them shaded."""
+    optimum as a black line, its lower bound dashed, the band between them shaded; whether it drew."""
     path = folder / "limit.json"
     if not path.exists():
-        return
+        return False
     rows = sorted((r for r in json.loads(path.read_text()) if r["variant"] == variant), key=lambda r: r["payload_kg"])
-    if rows:
-        p = [r["payload_kg"] for r in rows]
-        ax.fill_between(p, [max(r["lower"], 1e-3) for r in rows], [r["upper"] for r in rows], color="k", alpha=0.12)
-        ax.plot(
-            p,
-            [max(r["upper"], 1e-3) for r in rows],
-            "k-",
-            lw=2,
-            label=f"physical limit, t in [{rows[0]['window_s'][0]:g}, {rows[0]['window_s'][1]:g}] s",
-        )
-        ax.plot(
-            p,
-            [max(r["lower"], 1e-3) for r in rows],
-            "k--",
-            lw=1,
-            label="its proven lower bound" + (" (none above 0)" if not any(r["lower"] > 0 for r in rows) else ""),
-        )
+    if not rows:
+        return False
+    p, upper, lower = ([r[k] for r in rows] for k in ("payload_kg", "upper", "lower"))
+    ax.fill_between(p, lower, upper, color="k", alpha=0.12)
+    window = f"t in [{rows[0]['window_s'][0]:g}, {rows[0]['window_s'][1]:g}] s"
+    ax.plot(p, upper, "k-", lw=2, label=f"physical limit, {window}")
+    proven = "its proven lower bound" + ("" if any(v > 0 for v in lower) else " (none above 0)")
+    ax.plot(p, lower, "k--", lw=1, label=proven)
+    return True
 
 
 # ----- the whole comparison -------------------------------------------------------------------------

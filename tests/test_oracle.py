@@ -273,7 +273,7 @@ def test_comparison_carries_the_limit_row_and_draws_it(tmp_path, monkeypatch):
     said = comparison.aims([tuner, *board], ["ideal"])
     assert "not met by hand: worst held-out 0.900" in said and "better than 0.500" in said, said
     fig, ax = plt.subplots()
-    comparison._draw_limit(ax, tmp_path, "delay")
+    assert comparison._draw_limit(ax, tmp_path, "delay") and not comparison._draw_limit(ax, tmp_path, "noise")
     line = [ln for ln in ax.get_lines() if ln.get_label().startswith("physical limit")]
     assert len(line) == 1 and list(line[0].get_ydata()) == [0.01, 0.05, 0.4, 0.5]
     lower = [ln for ln in ax.get_lines() if ln.get_label().startswith("its proven lower bound")]
@@ -303,3 +303,29 @@ def test_ctrl_c_inside_ipopt_stops_the_oracle(monkeypatch):
     t, q_d = ramp(0.1)
     with pytest.raises(KeyboardInterrupt):
         oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.1)
+
+
+def test_shipped_limit_leaderboard_is_the_shipped_comparison_plus_the_limit_of_its_limit_json():
+    """docs/results/tuners_case1_limit (compare-tuners case1 --limit): its tuner rows are the shipped
+    comparison's, field for field (wall times aside), and each limit row is the worst of its variant's
+    limits in limit.json, held-out and training payloads apart, every one converged."""
+    import csv
+
+    from ppc_gym.data import data_dir
+
+    results = data_dir("tuning").parent / "docs" / "results"
+    rows = list(csv.DictReader((results / "tuners_case1_limit" / "leaderboard.csv").open()))
+    shipped = list(csv.DictReader((results / "tuners_case1" / "leaderboard.csv").open()))
+    tuners = [r for r in rows if r["tuner"] != "limit"]
+    strip = lambda r: {k: v for k, v in r.items() if k != "tuning_wall_s"}  # noqa: E731
+    assert [strip(r) for r in tuners] == [strip(r) for r in shipped]
+    settings = json.loads((results / "tuners_case1_limit" / "settings.json").read_text())
+    limits = json.loads((results / "tuners_case1_limit" / "limit.json").read_text())
+    assert all(r["converged"] for r in limits)
+    for row in (r for r in rows if r["tuner"] == "limit"):
+        mine = [r for r in limits if r["variant"] == row["variant"]]
+        held = [r for r in mine if r["payload_kg"] in settings["held_out_payloads"]]
+        train = [r["upper"] for r in mine if r["payload_kg"] in settings["train_payloads"]]
+        assert float(row["worst_held_out"]) == max(r["upper"] for r in held)
+        assert float(row["worst_held_out_min"]) == max(r["lower"] for r in held)
+        assert float(row["worst_train"]) == max(train)
