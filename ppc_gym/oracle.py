@@ -188,8 +188,22 @@ def _casadi():
 
 
 def _torque_function(problem: StartupProblem):
-    """tau/tau_max as a casadi function of x, with its sparse Jacobian (mjd_inverseFD)."""
+    """tau/tau_max as a casadi function of x, with its sparse Jacobian (mjd_inverseFD). A Ctrl-C that
+    lands inside one of these Python callbacks is caught by casadi, which only warns, and IPOPT goes on:
+    the returned function's `interrupted` records it, and every later call fails at once, so that IPOPT
+    stops and solve_upper raises the KeyboardInterrupt itself."""
     ca = _casadi()
+    interrupted = []
+
+    def evaluate(compute):
+        if interrupted:
+            raise KeyboardInterrupt("stopped by the user")
+        try:
+            return compute()
+        except KeyboardInterrupt:
+            interrupted.append(True)
+            raise
+
     nx, ng = problem.nx, problem.nx
     pattern = ca.Sparsity.triplet(ng, nx, problem._jac_rows.tolist(), problem._jac_cols.tolist())
     # casadi stores values column by column: the order that maps ours onto its pattern
@@ -213,7 +227,7 @@ def _torque_function(problem: StartupProblem):
             return pattern
 
         def eval(self, arg):
-            values = problem.jacobian_values(np.asarray(arg[0]).ravel())
+            values = evaluate(lambda: problem.jacobian_values(np.asarray(arg[0]).ravel()))
             return [ca.DM(pattern, values[order])]
 
     class Torque(ca.Callback):
@@ -234,7 +248,8 @@ def _torque_function(problem: StartupProblem):
             return ca.Sparsity.dense(ng, 1)
 
         def eval(self, arg):
-            return [ca.DM((problem.torques(np.asarray(arg[0]).ravel()) / problem.tau_max).ravel())]
+            tau = evaluate(lambda: problem.torques(np.asarray(arg[0]).ravel()))
+            return [ca.DM((tau / problem.tau_max).ravel())]
 
         def has_jac_sparsity(self, oind, iind):
             return True
@@ -249,7 +264,9 @@ def _torque_function(problem: StartupProblem):
             self._jacobian = Jacobian(name, opts)  # casadi does not own Python callbacks: keep it alive
             return self._jacobian
 
-    return Torque()
+    torque = Torque()
+    torque.interrupted = interrupted
+    return torque
 
 
 def solve_upper(
@@ -291,7 +308,7 @@ def solve_upper(
     start = time.perf_counter()
     sol = solver(x0=z0, lbg=lbg, ubg=ubg)
     stats = solver.stats()
-    if stats["return_status"] == "User_Requested_Stop":  # IPOPT takes Ctrl-C as a stop and returns
+    if stats["return_status"] == "User_Requested_Stop" or torque.interrupted:  # IPOPT's Ctrl-C, or a callback's
         raise KeyboardInterrupt("IPOPT stopped by the user")
     zs = np.asarray(sol["x"]).ravel()
     return {

@@ -305,6 +305,26 @@ def test_ctrl_c_inside_ipopt_stops_the_oracle(monkeypatch):
         oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.1)
 
 
+def test_ctrl_c_inside_the_torque_callback_stops_the_oracle(monkeypatch):
+    """A Ctrl-C that lands in the Python torque callback IPOPT calls is caught by casadi, which only
+    warns: the oracle went on, finished its starts and returned (and cached) an unconverged limit. It
+    must raise KeyboardInterrupt, and soon (IPOPT's further calls fail at once)."""
+    calls = []
+    real = oracle.StartupProblem.torques
+
+    def torques(self, x):
+        calls.append(1)
+        if len(calls) == 5:
+            raise KeyboardInterrupt
+        return real(self, x)
+
+    monkeypatch.setattr(oracle.StartupProblem, "torques", torques)
+    t, q_d = ramp(0.1)
+    with pytest.raises(KeyboardInterrupt):
+        oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.0, t_end=0.1)
+    assert len(calls) == 5  # nothing evaluated the torques after the interrupt
+
+
 def test_shipped_limit_leaderboard_is_the_shipped_comparison_plus_the_limit_of_its_limit_json():
     """docs/results/tuners_case1_limit (compare-tuners case1 --limit): its tuner rows are the shipped
     comparison's, field for field (wall times aside), and each limit row is the worst of its variant's
