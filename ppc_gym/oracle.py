@@ -124,6 +124,18 @@ class StartupProblem:
     def nx(self) -> int:
         return self.N * self.n
 
+    def judged_x(self) -> np.ndarray:
+        """Indices into x of the judged steps' errors (row-major: step, joint)."""
+        return ((self.judged[:, None] - 1) * self.n + np.arange(self.n)[None, :]).ravel()
+
+    def torque_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of tau/tau_max for every step and joint; with a command delay the first applied
+        torque is the plant's zero "previous command"."""
+        lo, hi = -np.ones(self.nx), np.ones(self.nx)
+        if self.delay:
+            lo[: self.n] = hi[: self.n] = 0.0
+        return lo, hi
+
     def positions(self, x: np.ndarray) -> np.ndarray:
         """q_{-1}..q_N (q_{-1} = q_0: the arm starts at rest)."""
         q = self.q_d[1:] + self.w1 * np.reshape(x, (self.N, self.n))
@@ -281,13 +293,12 @@ def solve_upper(
     torque = _torque_function(problem)
     z = ca.MX.sym("z", problem.nx + 1)
     x, chi = z[: problem.nx], z[problem.nx]
-    idx = (problem.judged[:, None] - 1) * problem.n + np.arange(problem.n)[None, :]
-    xj = x[idx.ravel().tolist()]
+    idx = problem.judged_x()
+    xj = x[idx.tolist()]
     g = ca.vertcat(torque(x), xj + chi, chi - xj)
-    lbg = np.concatenate([-np.ones(problem.nx), np.zeros(2 * idx.size)])
-    ubg = np.concatenate([np.ones(problem.nx), np.full(2 * idx.size, np.inf)])
-    if problem.delay:  # the first applied torque is the plant's zero "previous command"
-        lbg[: problem.n] = ubg[: problem.n] = 0.0
+    lo, hi = problem.torque_box()
+    lbg = np.concatenate([lo, np.zeros(2 * idx.size)])
+    ubg = np.concatenate([hi, np.full(2 * idx.size, np.inf)])
     # start: the arm held still at q_d(0) (feasible unless the payload outweighs the actuators)
     x0 = _hold_still(problem) if x0 is None else x0
     z0 = np.append(x0, np.abs(x0.reshape(problem.N, problem.n)[problem.judged - 1]).max())
@@ -341,12 +352,10 @@ def solve_slp(
     import scipy.sparse as sp
     from scipy.optimize import Bounds, LinearConstraint, milp
 
-    n, nx = problem.n, problem.nx
+    nx = problem.nx
     certificate_radius = radius if certificate_radius is None else certificate_radius
-    judged = ((problem.judged[:, None] - 1) * n + np.arange(n)[None, :]).ravel()
-    lo_g, hi_g = -np.ones(nx), np.ones(nx)
-    if problem.delay:
-        lo_g[:n] = hi_g[:n] = 0.0
+    judged = problem.judged_x()
+    lo_g, hi_g = problem.torque_box()
     x = _hold_still(problem) if x0 is None else np.asarray(x0, float).copy()
 
     def evaluate(x):
@@ -540,14 +549,12 @@ def linearised_limit(problem: StartupProblem, x_about: np.ndarray | None = None)
     import scipy.sparse as sp
     from scipy.optimize import linprog
 
-    n, nx = problem.n, problem.nx
+    nx = problem.nx
     x_about = _hold_still(problem) if x_about is None else np.asarray(x_about, float)
     g = (problem.torques(x_about) / problem.tau_max).ravel()
     J = sp.csr_matrix((problem.jacobian_values(x_about), (problem._jac_rows, problem._jac_cols)), shape=(nx, nx))
-    lo, hi = -np.ones(nx), np.ones(nx)
-    if problem.delay:
-        lo[:n] = hi[:n] = 0.0
-    judged = ((problem.judged[:, None] - 1) * n + np.arange(n)[None, :]).ravel()
+    lo, hi = problem.torque_box()
+    judged = problem.judged_x()
     pick = sp.csr_matrix((np.ones(judged.size), (np.arange(judged.size), judged)), shape=(judged.size, nx))
     chi = -sp.csr_matrix(np.ones((judged.size, 1)))
     # in x itself: lo <= g + J (x - x_about) <= hi and -chi <= x_J <= chi
