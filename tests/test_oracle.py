@@ -137,7 +137,7 @@ def test_warm_start_from_a_neighbouring_optimum_converges_to_the_same_limit():
     assert both.starts[0]["value"] == pytest.approx(both.starts[1]["value"], rel=1e-6)
 
 
-def test_random_starts_are_solved_cold_and_each_recorded():
+def test_random_starts_are_solved_cold_and_each_recorded(monkeypatch):
     """Random starts swing the joint before t_u; on this convex problem each converges to the one
     optimum (the closed form's), and all of them are recorded and printed, the best kept."""
     t, q_d = ramp(0.3)
@@ -148,8 +148,22 @@ def test_random_starts_are_solved_cold_and_each_recorded():
     steps_before = problem.judged[0] - 1
     assert all(np.abs(s[:steps_before]).max() > 0.1 for s in swings) and not np.allclose(*swings)
     assert all(np.allclose(s[steps_before:], s[-1]) for s in swings)  # held from t_u on
+    real, ipopt_starts = oracle.solve_upper, []
+
+    def recorded(problem, x0=None, mu_init=0.1, **kwargs):
+        ipopt_starts.append((None if x0 is None else np.array(x0), mu_init, kwargs.get("max_iter", oracle.MAX_ITER)))
+        return real(problem, x0=x0, mu_init=mu_init, **kwargs)
+
+    monkeypatch.setattr(oracle, "solve_upper", recorded)
     limit = oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.1, t_end=0.3, random_starts=2)
     assert [s["start"] for s in limit.starts] == ["held still", "random start 0", "random start 1"]
+    # each random start is IPOPT's starting point, solved cold (the cold barrier parameter and iterations;
+    # a restart from where IPOPT stopped may follow any start)
+    assert ipopt_starts[0][0] is None
+    for seed in (0, 1):
+        x_random = oracle._random_start(problem, seed)
+        used = [(mu, it) for x0, mu, it in ipopt_starts if x0 is not None and np.array_equal(x0, x_random)]
+        assert used == [(0.1, oracle.MAX_ITER)], (seed, used)
     assert all(s["converged"] for s in limit.starts)
     values = [s["value"] for s in limit.starts]
     assert max(values) - min(values) < 1e-6 and limit.solver_value == pytest.approx(min(values), abs=1e-12)
