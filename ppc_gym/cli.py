@@ -505,7 +505,6 @@ def cmd_train_rl(args) -> int:
     from ppc_gym.tuning.rl import evaluate, load_rl_config, ship_policy, train_seeds, training_payload_range
 
     config = load_rl_config(args.config)
-    _env_workers_ignore_ctrl_c()
     for key, value in (
         ("total_timesteps", args.timesteps),
         ("wall_budget_s", args.wall_budget),
@@ -515,12 +514,8 @@ def cmd_train_rl(args) -> int:
         if value is not None:
             config[key] = value
     out = output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}")
-    with atomic_dir(out) as tmp:  # every seed trained, or no folder: an interrupted training leaves none
-        try:
-            summary = train_seeds(config, tmp)
-        except BaseException:
-            _end_env_workers()  # before the folder is removed: a live worker still writes its monitor file there
-            raise
+    with atomic_dir(out) as tmp, _env_workers():  # every seed trained, or no folder: an interrupted one leaves none
+        summary = train_seeds(config, tmp)
     low, high = training_payload_range(config)
     payloads = sorted({low, high, *config["eval_payloads"]})
     evaluation, rl_rows = out / "evaluation", []
@@ -559,6 +554,19 @@ def cmd_train_rl(args) -> int:
         f"learning_curve.png), summary.json, learning_curve.png and evaluation/ (paper's gains vs the policies)"
     )
     return 0
+
+
+@contextlib.contextmanager
+def _env_workers():
+    """Around work that may train RL in env workers: the workers ignore Ctrl-C, and an interrupted work
+    ends them before the enclosing atomic_dir removes its folder (a live worker still writes its monitor
+    file there)."""
+    _env_workers_ignore_ctrl_c()
+    try:
+        yield
+    except BaseException:
+        _end_env_workers()
+        raise
 
 
 def _env_workers_ignore_ctrl_c() -> None:
@@ -620,8 +628,9 @@ def _algorithm_loader(config):
 
 
 def cmd_compare_tuners(args) -> int:
-    from ppc_gym.comparison import DEFAULT_TUNERS, Settings, aims, compare_tuners, markdown
+    from ppc_gym.comparison import DEFAULT_TUNERS, VARIANTS, Settings, aims, compare_tuners, markdown
     from ppc_gym.tasks import load_task
+    from ppc_gym.tuning.rl import shipped_name
 
     task = load_task(args.task)
     for flag, payloads in (("--train-payloads", args.train_payloads), ("--held-out", args.held_out)):
@@ -631,9 +640,8 @@ def cmd_compare_tuners(args) -> int:
     if both:  # named by the flags here; Settings would name its fields
         raise ValueError(f"--held-out must differ from every --train-payloads entry; both hold {both} kg")
     _no_traceback_for_interrupted_trials()
-    _env_workers_ignore_ctrl_c()  # the rl-train tuner trains in env workers
     tuners = list(DEFAULT_TUNERS) if args.tuners is None else list(args.tuners)
-    if args.tuners is None and "rl" in tuners and not _rl_shipped(args.task, args.tune_variant):
+    if args.tuners is None and "rl" in tuners and shipped_name(task.name, VARIANTS[args.tune_variant]) is None:
         tuners.remove("rl")  # said, not silently dropped
         print(
             f"note: no RL policy is shipped for {args.task} tuned on the {args.tune_variant} plant; the default "
@@ -653,26 +661,12 @@ def cmd_compare_tuners(args) -> int:
         limit=args.limit,
     )
     out = output_dir(args, Path("runs") / f"tuners_{task.name}")
-    with atomic_dir(out) as tmp:  # the folder appears whole, or not at all
-        try:
-            board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
-        except BaseException:
-            _end_env_workers()  # rl-train's env workers and the evaluation pool, before the folder goes
-            raise
+    with atomic_dir(out) as tmp, _env_workers():  # the folder appears whole, or not at all (rl-train's workers)
+        board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
     print(markdown(board, settings))
     print(aims(board, [v for v in ("ideal", "delay") if v in settings.variants]))
     print(f"wrote {out}: leaderboard.csv, leaderboard.md, per_seed.csv, figures, tuners/ and runs/")
     return 0
-
-
-def _rl_shipped(task_name: str, tune_variant: str) -> bool:
-    """Whether a policy is shipped for the task tuned on that plant variant (an unknown variant: True,
-    so that Settings names it in its error)."""
-    from ppc_gym.comparison import VARIANTS
-    from ppc_gym.tasks import load_task
-    from ppc_gym.tuning.rl import shipped_name
-
-    return tune_variant not in VARIANTS or shipped_name(load_task(task_name).name, VARIANTS[tune_variant]) is not None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -889,10 +883,8 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, "out", None):  # before any simulation: a run must be able to keep its results
             check_out_file(args.out) if getattr(args, "out_is_file", False) else check_writable(args.out)
         return args.func(args)
-    except (ValueError, FileNotFoundError, KeyError, PlanningError, yaml.YAMLError) as exc:
-        print(f"ppc-gym: error: {exc}", file=sys.stderr)
-        return 2
-    except ImportError as exc:  # an extra not installed (rl, oracle, postgres): the message says which
+    # ImportError: an extra not installed (rl, oracle, postgres); its message says which
+    except (ValueError, FileNotFoundError, KeyError, PlanningError, yaml.YAMLError, ImportError) as exc:
         print(f"ppc-gym: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # permissions, a full disk: name the file
