@@ -274,8 +274,8 @@ class ClosedLoop:
 
     def compiled_constants(self, events: EventRule | None) -> tuple[tuple, tuple, tuple]:
         """run_ppc's arguments that a caller may hold over a run (ppc_gym.envs' decision state): those
-        that stay for the loop's life (model, data, views, addresses, reference), the records (new at
-        every reset) and those of the EventRule (a rule is frozen: made once per rule)."""
+        that stay for the loop's life (model, data, views, addresses, reference), the records (allocated
+        at the first reset, then kept) and those of the EventRule (a rule is frozen: made once per rule)."""
         if self._fixed_args is None:  # looked up once, not at every chunk
             self._fixed_args = self._compiled_fixed_args()
             self._run_ppc = fast.run_ppc

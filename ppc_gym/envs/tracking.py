@@ -327,8 +327,8 @@ class PPCTrackingEnv(gym.Env):
         law.a, law.c, law.w2 = g[:n], g[n : 2 * n], g[2 * n :]
         self._fast_decision = False
         self._stats = _EpisodeStats(self.n, payload, self.clearance.min_distance())
-        if self.fast:
-            self._fast_episode()
+        if self.fast and self._finish_head is None:  # the loop keeps its records: made once
+            self._fast_records()
         return self._observation(), self._info(False, np.zeros(self.n, bool), dict.fromkeys(COST_PARTS, 0), None)
 
     def step(self, action):
@@ -475,12 +475,11 @@ class PPCTrackingEnv(gym.Env):
         self._finish_tail = (ref.q, ref.dq, ref.t, self.w1, p.effort_limit, self.t_u, self._rates, data.qvel)
         self._finish_tail += (self._adr[1], self._fast_gains, self._fast_logs, log_low, log_span, self.speed_scale)
         self._finish_tail += (max(ref.duration, 1e-12), OBS_CLIP, self._figures)
-        self._finish_head = None  # made at reset, with the loop's records
-        self._dstate = None  # (_decision_state, the loop's records it holds), made at the first fused step
+        self._finish_head = None  # made at the first reset, with the loop's records (kept over its life)
+        self._dstate = None  # _decision_state, made at the first fused step
 
     def _decision_state(self, skip_args: tuple):
-        """What `_accounting.decision` reads that stays the same over the env's life (made again if the
-        loop's records were new), as one numba StructRef (one argument to unbox instead of ~70):
+        """What `_accounting.decision` reads that stays the same over the env's life, as one numba StructRef (one argument to unbox instead of ~70):
         run_ppc's constants and records, the law's gains (the fast path's views), finish's constants and
         the clearance's skip-test arrays."""
         fixed, records, judging = self.loop.compiled_constants(self._events)
@@ -502,8 +501,8 @@ class PPCTrackingEnv(gym.Env):
             skip_args,
         )
 
-    def _fast_episode(self) -> None:
-        """The fast path's arguments that change per episode: the loop's records."""
+    def _fast_records(self) -> None:
+        """The fast path's arguments that hold the loop's records (allocated at its first reset)."""
         loop = self.loop
         self._finish_head = (
             self.plant.data.qpos,
@@ -576,15 +575,14 @@ class PPCTrackingEnv(gym.Env):
         k0 = loop.k
         steps = loop.steps - k0 if self.decision == "episode" else self.decision_interval
         stop = min(loop.steps, k0 + steps)
-        records = loop.compiled_constants(self._events)[1]  # the same arrays over the loop's life
-        if self._dstate is None or self._dstate[1] is not records:
-            self._dstate = self._decision_state(skip[0]), records
+        if self._dstate is None:  # the loop's records and the rule's constants stay over its life
+            self._dstate = self._decision_state(skip[0])
         q_noise, dq_noise, noisy = loop.compiled_noise(stop)
         projected = np.empty(n, dtype=bool)
         obs = np.empty(self._obs_size, dtype=np.float32)
         stats = (s.sum_sq, s.max_ratio, s.saturated_steps)
         args = (k0, stop, self.plant._tau_prev, q_noise, dq_noise, stats, s.count, self.effort_weight, obs, *skip[1:])
-        kernels, margin, state = self._kernels, self.domain_margin, self._dstate[0]
+        kernels, margin, state = self._kernels, self.domain_margin, self._dstate
         out = kernels.decision(state, True, margin, projected, *args)
         if out[2]:  # the gains need the projection (no step ran): as _decide_fast, then the rest
             x, projected = self.gain_space.project(x, alpha_dq, chi, margin)
