@@ -161,3 +161,52 @@ def test_every_file_of_envs_is_checked_the_generic_envs_too(tmp_path):
     body = _shipped("envs", "PPCTracking-v0.yaml")
     path = _file(tmp_path, "generic.yaml", {**body, "kwarg": {"decision": "step"}})
     assert _error(env_file, path) == f"{path}: unknown key 'kwarg'; known: ['description', 'generic', 'id', 'kwargs']"
+
+
+# ----- the one YAML loader (ppc_gym.config.Loader): what PyYAML alone would get wrong ---------------
+FILES = {
+    "task": (("envs", "BaxterShelfPPC-v0.yaml"), load_task),
+    "gains": (("tuning", "gain_sets/ppc_paper_case1.yaml"), load_gain_set),
+    "space": (("tuning", "search/ppc_default.yaml"), load_search_space),
+    "rl": (("tuning", "rl/ppo_lag_case1.yaml"), load_rl_config),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(FILES))
+def test_a_key_given_twice_is_an_error_naming_the_file_and_the_key(tmp_path, kind):
+    """PyYAML keeps the last of two equal keys silently; every file the project reads refuses them."""
+    (folder, name), load = FILES[kind]
+    text = data_file(folder, name).read_text()
+    first = next(line for line in text.splitlines() if re.match(r"^\w+:", line))  # e.g. "id: BaxterShelfPPC-v0"
+    path = tmp_path / f"{kind}.yaml"
+    path.write_text(text + "\n" + first + "\n")
+    message = _error(load, path)
+    key = first.split(":")[0]
+    assert message.startswith(f"{path}: ") and f"key {key!r} is given twice" in message, message
+
+
+def test_a_key_given_twice_in_a_nested_mapping_is_an_error_too(tmp_path):
+    text = data_file("envs", "BaxterShelfPPC-v0.yaml").read_text().replace("planner:\n", "planner:\n  margin: 0.5\n", 1)
+    path = tmp_path / "task.yaml"
+    path.write_text(text)
+    assert "key 'margin' is given twice" in _error(load_task, path)
+
+
+def test_numbers_such_as_1e12_are_floats_as_a_user_means_them(tmp_path):
+    """YAML 1.1 (PyYAML) reads 1e12 and 1E-3 as strings (it wants 1.0e+12); the project's loader reads floats."""
+    from ppc_gym.config import load_yaml
+
+    got = load_yaml("a: 1e12\nb: 1E-3\nc: -2e+3\nd: 1.5\ne: 12\nf: e12\ng: 1e\nh: .inf\ni: 1_000\n")
+    assert got == {"a": 1e12, "b": 1e-3, "c": -2e3, "d": 1.5, "e": 12, "f": "e12", "g": "1e", "h": math.inf, "i": 1000}
+    assert all(type(got[k]) is float for k in "abcdh") and type(got["e"]) is int
+    body = data_file("tuning", "gain_sets/ppc_paper_case1.yaml").read_text()
+    path = tmp_path / "gains.yaml"
+    path.write_text(re.sub(r"(?m)^t_u: .*$", "t_u: 1e-1", body))
+    assert load_gain_set(path).values["t_u"] == 0.1
+
+
+def test_a_file_that_is_not_utf8_text_names_the_file(tmp_path):
+    path = tmp_path / "gains.yaml"
+    path.write_bytes(b"controller: ppc\n\xff\xfe\x00\x01binary\n")
+    message = _error(load_gain_set, path)
+    assert message.startswith(f"{path}: not a UTF-8 text file"), message
