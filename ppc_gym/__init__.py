@@ -2,6 +2,11 @@
 
 import gymnasium as gym, ppc_gym
 env = gym.make("BaxterShelfPPC-v0")
+
+A shipped RL policy acting as on the leaderboard (docs/rl.md, "Running a shipped policy"):
+policy = ppc_gym.load_policy("ppo_lag_case1", seed=0)
+env = policy.make_env(payload_kg=1.5)
+action = policy.predict(obs)
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -16,3 +21,12 @@ except PackageNotFoundError:  # a source tree on sys.path without an installed d
 from ppc_gym.envs.registration import register_envs  # noqa: E402
 
 register_envs()
+
+
+def load_policy(name: str = "ppo_lag_case1", seed: int = 0):
+    """A shipped RL policy (tuning/rl/policies/NAME_seedK.zip): `.make_env(payload_kg=...)` gives the env
+    it acts on as the leaderboard ran it (its wrappers included), `.predict(obs)` its action. Needs the
+    [rl] extra (stable-baselines3)."""
+    from ppc_gym.tuning.rl import load_policy as _load
+
+    return _load(name, seed)

@@ -15,7 +15,9 @@ seeds, held-out evaluation payloads, budgets).
 
 from __future__ import annotations
 
+import functools
 import importlib
+import inspect
 import json
 import signal
 import time
@@ -705,6 +707,160 @@ class ShippedPolicy:
         env.close()
         return policy
 
+    # ----- the user's path: load_policy(name, seed) -> make_env -> predict (docs/rl.md) ---------------
+    @functools.cached_property
+    def model(self):
+        """The trained model (stable-baselines3), loaded once."""
+        return self.load()
+
+    @functools.cached_property
+    def _config(self) -> dict:
+        return self.config()
+
+    def make_env(self, payload_kg: float, plant_options=None, record_trace: bool = False, **overrides) -> gym.Env:
+        """The env the policy acts on, as `compare-tuners` and the leaderboard run it: one whole run of the
+        task's reference at a fixed payload (kg), nothing but a halt or a contact ending it early, on the
+        plant it was trained on (or `plant_options`, a PlantOptions), through the wrappers it needs
+        (DomainGuard, then StartupSchedule outermost), which env.spec.additional_wrappers records.
+        `overrides` are gym.make kwargs; an env the policy was not trained for is refused (check_env)."""
+        from ppc_gym.tuning.rl_schedule import StartupSchedule
+
+        config = self._config
+        kwargs = {"terminate_on_bound": False, "terminate_on_domain_violation": False, **overrides}
+        if plant_options is not None:
+            kwargs["plant_options"] = plant_options
+        env = evaluation_env(config, float(payload_kg), record_trace=record_trace, **kwargs)
+        schedule = schedule_kwargs(config)
+        env = env if schedule is None else StartupSchedule(env, **schedule)
+        try:
+            self.check_env(env)
+        except ValueError:
+            env.close()
+            raise
+        return env
+
+    def predict(self, obs) -> np.ndarray:
+        """The deterministic action for an observation of the env from make_env (or one check_env accepts)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        shape = self.model.observation_space.shape
+        if obs.shape != shape:
+            raise ValueError(
+                f"{self.name} seed {self.seed}: an observation of shape {obs.shape}, the policy's env ({self._config['env_id']}) gives "
+                f"{shape}; make the env with policy.make_env(payload_kg=...)"
+            )
+        n = self.model.action_space.shape[0] // 3
+        if schedule_kwargs(self._config) is not None and obs[7 * n] != 0:  # StartupSchedule zeroes the phase
+            raise ValueError(
+                f"{self.name} seed {self.seed}: this observation has the phase t/T = {obs[7 * n]:.3g}, which the StartupSchedule the "
+                "policy acts through sets to 0: it comes from an env without that wrapper (an action of this "
+                "policy is a correction of a gain set, not gains); make the env with policy.make_env(payload_kg=...)"
+            )
+        return self.model.predict(obs, deterministic=True)[0]
+
+    def needed_wrappers(self) -> list[tuple[type, dict]]:
+        """The wrappers the policy acts through, innermost first, with their settings."""
+        from ppc_gym.tuning.rl_schedule import DomainGuard, StartupSchedule
+
+        config, needed = self._config, []
+        if guard_kwargs(config) is not None:
+            needed.append((DomainGuard, guard_kwargs(config)))
+        if schedule_kwargs(config) is not None:
+            needed.append((StartupSchedule, schedule_kwargs(config)))
+        return needed
+
+    @functools.cached_property
+    def _trained_env(self) -> dict:
+        """What the env the policy trained on fixes for its actions and observations."""
+        env = evaluation_env(self._config, 0.0)
+        core = env.unwrapped
+        trained = {
+            "env id": core.task.id,
+            "decision_interval": core.decision_interval,
+            "decision": core.decision,
+            "gain ranges": {g: core.gain_space.ranges[g].tolist() for g in core.gain_space.ranges},
+        }
+        env.close()
+        return trained
+
+    def check_env(self, env: gym.Env) -> None:
+        """Raise ValueError naming every way `env` differs from the env the policy was trained for: env id,
+        decision interval or mode, gain ranges (what an action means), observation or action shape, and the
+        wrappers it needs (missing, with other settings, or in another order). The payload and the plant
+        may differ (the comparison's held-out payloads and plant variants)."""
+        core, trained = env.unwrapped, self._trained_env
+        differences = []
+        seen = {
+            "env id": core.task.id if hasattr(core, "task") else env.spec.id if env.spec else type(core).__name__,
+            "decision_interval": getattr(core, "decision_interval", None),
+            "decision": getattr(core, "decision", None),
+        }
+        for key, value in seen.items():
+            if value != trained[key]:
+                differences.append(f"{key} {value!r}, trained with {trained[key]!r}")
+        if seen["env id"] == trained["env id"] and hasattr(core, "gain_space"):
+            ranges = {g: core.gain_space.ranges[g].tolist() for g in core.gain_space.ranges}
+            for g, r in ranges.items():
+                if r != trained["gain ranges"][g]:
+                    differences.append(f"{g}_range {r}, trained with {trained['gain ranges'][g]}")
+        for name, space, want in (
+            ("observation", env.observation_space, self.model.observation_space),
+            ("action", env.action_space, self.model.action_space),
+        ):
+            if getattr(space, "shape", None) != want.shape:
+                differences.append(f"{name} shape {getattr(space, 'shape', None)}, trained with {want.shape}")
+        differences += _wrapper_differences(env, self.needed_wrappers())
+        if differences:
+            raise ValueError(
+                f"{self.name} seed {self.seed} was not trained for this env: {'; '.join(differences)}. "
+                f"ppc_gym.load_policy({self.name!r}, seed={self.seed}).make_env(payload_kg=...) makes its env"
+            )
+
+    def run_episode(self, env: gym.Env, seed: int = 0) -> dict:
+        """One episode on `env` (checked first): worst |e|/w1 after t_u, episode cost and its parts."""
+        self.check_env(env)
+        return run_episode(self.predict, env, seed)
+
+
+def _settings_of(cls: type, kwargs: dict) -> dict:
+    """A wrapper's constructor settings with its defaults filled in."""
+    bound = inspect.signature(cls.__init__).bind_partial(None, None, **kwargs)
+    bound.apply_defaults()
+    return {k: v for k, v in bound.arguments.items() if k not in ("self", "env")}
+
+
+def _wrapper_differences(env: gym.Env, needed: list[tuple[type, dict]]) -> list[str]:
+    """How the wrappers of `env` among the needed ones' classes differ from those (innermost first)."""
+    classes = tuple(cls for cls, _ in needed)
+    found, layer = [], env
+    while isinstance(layer, gym.Wrapper):
+        if isinstance(layer, classes):
+            found.append((type(layer), _settings_of(type(layer), getattr(layer, "_saved_kwargs", {}))))
+        layer = layer.env
+    found.reverse()
+    want = [(cls, _settings_of(cls, kwargs)) for cls, kwargs in needed]
+    if found == want:
+        return []
+
+    def shown(specs):
+        return (
+            " around ".join(
+                f"{c.__name__}({', '.join(f'{k}={v!r}' for k, v in kw.items())})" for c, kw in reversed(specs)
+            )
+            or "none"
+        )
+
+    missing = [c.__name__ for c, _ in want if c not in {f for f, _ in found}]
+    why = f"missing {', '.join(missing)}; " if missing else ""
+    return [f"{why}wrappers {shown(found)}, trained with {shown(want)}"]
+
+
+def load_policy(name: str = "ppo_lag_case1", seed: int = 0) -> ShippedPolicy:
+    """A shipped policy (tuning/rl/policies/NAME_seedK.zip and .json): `policy.make_env(payload_kg=1.5)`
+    gives the env it acts on as the leaderboard ran it, `policy.predict(obs)` its deterministic action."""
+    policy = ShippedPolicy(str(name), int(seed))
+    policy.record  # noqa: B018 - an unknown name or seed is refused here, listing the shipped ones
+    return policy
+
 
 def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=(), name: str | None = None) -> Path:
     """Copy a trained seed's best model into tuning/rl/policies/NAME_seedK.zip and write NAME_seedK.json
@@ -773,8 +929,6 @@ def _policy_env_kwargs(config: dict) -> dict:
 
 def _guard_of(config: dict):
     """env -> env: the DomainGuard the policy trained with (None without one)."""
-    import functools
-
     from ppc_gym.tuning.rl_schedule import DomainGuard
 
     kwargs = guard_kwargs(config)

@@ -94,8 +94,9 @@ def schedule_settings(
     )
 
 
-class StartupSchedule(gym.Wrapper):
-    """The PPC env as the scheduling policy trains on it (see the module's docstring)."""
+class StartupSchedule(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """The PPC env as the scheduling policy trains on it (see the module's docstring). Its settings are
+    recorded in `env.spec.additional_wrappers`, so that `gym.make(env.spec)` rebuilds the wrapped env."""
 
     def __init__(
         self,
@@ -105,7 +106,10 @@ class StartupSchedule(gym.Wrapper):
         worst_ratio_weight: float = 1.0,
         base_gains: str | None = None,
     ):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, schedule_s=schedule_s, scale=scale, worst_ratio_weight=worst_ratio_weight, base_gains=base_gains
+        )
+        gym.Wrapper.__init__(self, env)
         self.settings = schedule_settings(env, schedule_s, scale, worst_ratio_weight, base_gains)
         self._obs, self._worst = None, 0.0
 
@@ -145,7 +149,7 @@ class StartupSchedule(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-class DomainGuard(gym.Wrapper):
+class DomainGuard(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """The env's projection at every control step of the first `guard_s` seconds, not only at decisions.
 
     Why: in the Case 1 start-up the torque saturates and lambda2 leaves its domain within ~6 ms of
@@ -153,11 +157,13 @@ class DomainGuard(gym.Wrapper):
     decision of 20 ms. With the projection of the action (raise w2 / lower a just enough, docs/envs.md) re-applied
     at every control step, the hand-tuned set keeps every step inside the domain at 0-2.2 kg with gains
     in their ranges (docs/rl.md). One step of this wrapper is still one decision of the agent (the same
-    action, the same reward scale and summed costs); after `guard_s` it is the plain env's step.
+    action, the same reward scale and summed costs); after `guard_s` it is the plain env's step. Recorded
+    in `env.spec.additional_wrappers` as StartupSchedule is.
     """
 
     def __init__(self, env: gym.Env, guard_s: float = 1.0):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, guard_s=guard_s)
+        gym.Wrapper.__init__(self, env)
         if not guard_s > 0:
             raise ValueError(f"guard_s must be > 0 seconds, got {guard_s}")
         self.guard_s = float(guard_s)

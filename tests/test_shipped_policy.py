@@ -1,0 +1,95 @@
+"""The user's path to a shipped RL policy (docs/rl.md, "Running a shipped policy"): load_policy -> make_env ->
+predict acts as the comparison's "rl" tuner does, the env records its wrappers in env.spec, and an env the
+policy was not trained for is refused, naming the difference."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import ppc_gym  # noqa: E402
+from ppc_gym.comparison import evaluate_one  # noqa: E402
+from ppc_gym.tasks import load_task  # noqa: E402
+from ppc_gym.tuning.rl import ShippedPolicy, ShippedRL  # noqa: E402
+from ppc_gym.tuning.rl_schedule import DomainGuard, StartupSchedule  # noqa: E402
+from ppc_gym.tuning.tuners import TuningProblem  # noqa: E402
+
+PAYLOAD = 1.5  # a held-out payload of the leaderboard (the policy trained on 0 and 1.8 kg)
+
+
+@pytest.fixture(scope="module")
+def policy():
+    return ppc_gym.load_policy("ppo_lag_case1", seed=0)
+
+
+def test_three_lines_reproduce_the_comparisons_run_of_the_policy(policy, tmp_path):
+    """The documented three lines give, over one whole episode, exactly the worst |e|/w1 that compare-tuners'
+    "rl" tuner (evaluate_one -> policy_run) gets at that payload, and no unsafe step."""
+    env = policy.make_env(payload_kg=PAYLOAD)
+    obs, _ = env.reset(seed=0)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.predict(obs))
+        done = terminated or truncated
+    assert info["t"] == pytest.approx(10.0, abs=0.002) and info["terminated_by"] is None
+    worst = max(info["max_error_ratio"])
+
+    problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=600.0, seed=0)
+    tuned = ShippedRL().tune(problem)
+    results = evaluate_one(problem.task, "rl_seed0", tuned, "ideal", PAYLOAD, True, tmp_path)
+    assert worst == max(results["max_error_ratio"])  # exactly: the same physics, the same actions
+    assert worst < 1.0 and info["episode_cost"] == 0
+    held_out = ShippedPolicy("ppo_lag_case1", 0).record["held_out"][f"{PAYLOAD:g}"]
+    assert worst == pytest.approx(held_out["worst_error_ratio"], rel=1e-6)  # the row written when shipped
+
+
+def test_the_env_records_its_wrappers_for_gym_make(policy):
+    env = policy.make_env(payload_kg=PAYLOAD)
+    names = [w.name for w in env.spec.additional_wrappers]
+    assert names == ["DomainGuard", "StartupSchedule"]
+    assert env.spec.additional_wrappers[0].kwargs == {"guard_s": 0.8}
+    rebuilt = gym.make(env.spec)
+    assert isinstance(rebuilt, StartupSchedule) and isinstance(rebuilt.env, DomainGuard)
+    policy.check_env(rebuilt)  # accepted: the same env
+    a, _ = env.reset(seed=0)
+    b, _ = rebuilt.reset(seed=0)
+    for _ in range(3):
+        action = policy.predict(a)
+        a, *_ = env.step(action)
+        b, *_ = rebuilt.step(action)
+        np.testing.assert_array_equal(a, b)
+
+
+def test_an_env_the_policy_was_not_trained_for_is_refused_naming_the_difference(policy):
+    with pytest.raises(ValueError, match=r"decision_interval 50, trained with 20"):
+        policy.make_env(payload_kg=PAYLOAD, decision_interval=50)
+    # the issue's env: the record's settings without the wrappers the policy acts through
+    kwargs = {**policy.record["env_kwargs"], "payload_choices": None, "payload_kg": PAYLOAD}
+    plain = gym.make("BaxterFreeSinePPC-v0", **kwargs)
+    with pytest.raises(ValueError, match=r"missing DomainGuard, StartupSchedule; wrappers none, trained with"):
+        policy.check_env(plain)
+    with pytest.raises(ValueError, match=r"wrappers DomainGuard\(guard_s=0.8\) around StartupSchedule"):
+        policy.check_env(DomainGuard(StartupSchedule(plain, 0.8, 0.5, base_gains="ppc_hand_case1"), guard_s=0.8))
+    with pytest.raises(ValueError, match=r"StartupSchedule\(schedule_s=0.8, scale=1.0"):
+        policy.check_env(StartupSchedule(DomainGuard(plain, guard_s=0.8), 0.8, 1.0, base_gains="ppc_hand_case1"))
+    with pytest.raises(ValueError, match=r"env id 'CartPole-v1', trained with 'BaxterFreeSinePPC-v0'.*shape"):
+        policy.check_env(gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match=r"not trained for this env"):
+        policy.run_episode(plain)
+    # predict alone: an observation of another shape, or of an env without the StartupSchedule
+    obs, _ = plain.reset(seed=0)
+    obs, *_ = plain.step(policy.predict(obs))  # at t = 0 the two envs' observations agree
+    with pytest.raises(ValueError, match=r"phase t/T = 0.00667.*without that wrapper"):
+        policy.predict(obs)
+    with pytest.raises(ValueError, match=r"shape \(50,\).*gives \(51,\)"):
+        policy.predict(obs[:-1])
+
+
+def test_an_unknown_policy_lists_the_shipped_ones():
+    with pytest.raises(
+        FileNotFoundError, match=r"no shipped policy ppo_nope for seed 0; shipped: .*ppo_lag_case1_seed0"
+    ):
+        ppc_gym.load_policy("ppo_nope")
