@@ -4,6 +4,9 @@ policy was not trained for is refused, naming the difference."""
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -17,6 +20,7 @@ from ppc_gym.tuning.rl import ShippedPolicy, ShippedRL  # noqa: E402
 from ppc_gym.tuning.rl_schedule import DomainGuard, StartupSchedule  # noqa: E402
 from ppc_gym.tuning.tuners import TuningProblem  # noqa: E402
 
+DOCS = Path(__file__).resolve().parents[1] / "docs"
 PAYLOAD = 1.5  # a held-out payload of the leaderboard (the policy trained on 0 and 1.8 kg)
 
 
@@ -25,17 +29,25 @@ def policy():
     return ppc_gym.load_policy("ppo_lag_case1", seed=0)
 
 
-def test_three_lines_reproduce_the_comparisons_run_of_the_policy(policy, tmp_path):
-    """The documented three lines give, over one whole episode, exactly the worst |e|/w1 that compare-tuners'
-    "rl" tuner (evaluate_one -> policy_run) gets at that payload, and no unsafe step."""
-    env = policy.make_env(payload_kg=PAYLOAD)
-    obs, _ = env.reset(seed=0)
-    done = False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(policy.predict(obs))
-        done = terminated or truncated
+def _docs_block() -> tuple[str, str]:
+    """docs/rl.md's "Running a shipped policy" example and the line it says it prints."""
+    text = (DOCS / "rl.md").read_text().split("## Running a shipped policy", 1)[1]
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    printed = re.search(r"prints `([^`]*)`", text).group(1)
+    return code, printed
+
+
+def test_the_docs_three_lines_reproduce_the_comparisons_run_of_the_policy(tmp_path, capsys):
+    """docs/rl.md's example (load_policy, make_env, predict over one whole episode) gives exactly the worst
+    |e|/w1 that compare-tuners' "rl" tuner (evaluate_one -> policy_run) gets at that payload, no unsafe
+    step, and prints what the page says."""
+    code, printed = _docs_block()
+    assert 'load_policy("ppo_lag_case1", seed=0)' in code and f"make_env(payload_kg={PAYLOAD})" in code
+    scope: dict = {}
+    exec(compile(code, "docs/rl.md", "exec"), scope)
+    assert capsys.readouterr().out.strip() == printed
+    info, worst = scope["info"], scope["worst"]
     assert info["t"] == pytest.approx(10.0, abs=0.002) and info["terminated_by"] is None
-    worst = max(info["max_error_ratio"])
 
     problem = TuningProblem(task=load_task("case1"), train_payloads=(0.0, 1.8), budget_sim_s=600.0, seed=0)
     tuned = ShippedRL().tune(problem)

@@ -131,7 +131,15 @@ class PPCTrackingEnv(gym.Env):
     from the env's RNG) or `payload_choices` (one of these kg per episode, each as likely: a tuner's
     training payloads and nothing between them); `reset(options={"payload": kg})` overrides; `duration_s` (cut the reference);
     `speed_limit`; reward and termination settings above; `record_trace` (keep the full trace,
-    `trace()`); `render_mode` ("rgb_array", "human"), `width`, `height`.
+    `trace()`); `render_mode` ("rgb_array", or "human" where there is a display: only there is it listed in
+    `metadata["render_modes"]`), `width`, `height`.
+
+    ## Episode length
+
+    An episode ends by itself at the end of the reference (`truncated=True`) after `max_episode_steps`
+    decisions (the reference's control steps / `decision_interval`, rounded up; 1 with `decision="episode"`),
+    so no TimeLimit is registered (its length would depend on these kwargs);
+    `gym.make(id, max_episode_steps=N)` adds Gymnasium's TimeLimit for a shorter horizon.
 
     As Gymnasium's MuJoCo envs: `env.unwrapped.model` / `.data` (the plant's MjModel / MjData),
     `.dt` (simulated seconds per env step) and `.frame_skip` (physics steps per env step).
@@ -223,7 +231,11 @@ class PPCTrackingEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (7 * n + 2,), np.float32)
         self.render_mode, self._width, self._height, self._renderer = render_mode, int(width), int(height), None
-        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / (self.decision_interval * self.plant.dt)))}
+        self.metadata = {  # "human" only where it can open a window (Gymnasium's checker renders each mode listed)
+            **self.metadata,
+            "render_modes": ["rgb_array", "human"] if _has_display() else ["rgb_array"],
+            "render_fps": max(1, round(1.0 / (self.decision_interval * self.plant.dt))),
+        }
         self._stats = None
         # fast: per-step accounting compiled and FCL clearance skipped where a bound allows it; False
         # takes the plain numpy path, which gives the same numbers (the tests compare the two)
@@ -259,11 +271,7 @@ class PPCTrackingEnv(gym.Env):
         number(violation_penalty, "violation_penalty", 0.0, 1e9)
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
-        if (
-            render_mode == "human"
-            and sys.platform.startswith("linux")
-            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-        ):
+        if render_mode == "human" and not _has_display():
             # MuJoCo's viewer would end the process (GLFW) on a headless machine
             raise ValueError(
                 "render_mode='human' needs a display, and DISPLAY is not set on this machine; "
@@ -306,6 +314,11 @@ class PPCTrackingEnv(gym.Env):
     def dt(self) -> float:
         """Simulated seconds per env step (the decision period): decision_interval x the control period."""
         return self._decision_steps * self.plant.dt
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Decisions in an episode that runs to the end of the reference (it is truncated there)."""
+        return -(-self.loop.steps // self._decision_steps)
 
     @property
     def _decision_steps(self) -> int:
@@ -852,6 +865,11 @@ def _check_kwarg_types(plant_options, **flags) -> None:
         raise ValueError(f"plant_options must be a ppc_gym.plant.sim.PlantOptions or None, got {plant_options!r}")
     for name, value in flags.items():
         flag(value, name)
+
+
+def _has_display() -> bool:
+    """False on a Linux machine with no DISPLAY / WAYLAND_DISPLAY, where MuJoCo's viewer cannot open."""
+    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def _payload_settings(task: Task, payload_kg, payload_range, payload_choices):
