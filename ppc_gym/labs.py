@@ -217,7 +217,7 @@ class HandTuningLab:
         try:
             import ipywidgets as widgets
         except ImportError as exc:  # the labs' extra
-            raise ImportError("the hand-tuning sliders need ipywidgets: pip install -e '.[dev]'") from exc
+            raise ImportError("the hand-tuning sliders need ipywidgets: pip install -e '.[labs]'") from exc
         self.task = _task(task)
         self.base = base or resolve_gains(self.task, "ppc")
         self.plant_options = plant_options

@@ -77,3 +77,15 @@ def test_rendering_without_a_backend_says_what_to_set():
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("ERROR") and "MUJOCO_GL=egl" in out.stdout and "MUJOCO_GL=unset" in out.stdout
+
+
+def test_the_labs_extra_installs_what_the_labs_page_runs():
+    """`pip install -e ".[labs]"` brings JupyterLab (`jupyter lab notebooks/`), nbconvert, the kernel, lab 4's
+    sliders and what `python -m ppc_gym.labs --execute` needs; notebooks/README.md says so."""
+    import re
+    import tomllib
+
+    labs = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]["labs"]
+    names = {re.match(r"[A-Za-z0-9_.-]+", r).group(0).lower() for r in labs}
+    assert {"jupyterlab", "nbconvert", "ipykernel", "ipywidgets", "nbclient", "nbformat"} <= names
+    assert 'pip install -e ".[labs]"' in (ROOT / "notebooks" / "README.md").read_text()
