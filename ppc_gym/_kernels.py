@@ -183,9 +183,11 @@ def run_ppc(
             tj = -lim if tj < -lim else (lim if tj > lim else tj)
             saturated_now[j] = tj != tau_cmd[j]
             rec_sat[k, j] = saturated_now[j]
-            if command_delay:
-                tau[j] = tau_prev[j]
-                tau_prev[j] = tj
+            if command_delay:  # Plant.step: tau_prev holds the commands on their way, oldest first
+                tau[j] = tau_prev[0, j]
+                for i in range(command_delay - 1):
+                    tau_prev[i, j] = tau_prev[i + 1, j]
+                tau_prev[command_delay - 1, j] = tj
             else:
                 tau[j] = tj
             rec_tau[k, j] = tau[j]

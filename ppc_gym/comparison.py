@@ -23,21 +23,31 @@ import numpy as np
 
 from ppc_gym.atomic import write_text
 from ppc_gym.plant.sim import PlantOptions
-from ppc_gym.results import read_run, write_run
+from ppc_gym.results import FIGURE_KEYS, read_run, write_run
 from ppc_gym.tasks import Task, load_task
 from ppc_gym.tuning.tuners import Tuned, TuningProblem, make_tuner
 
-# Plant variants every result is evaluated on. The encoder noise is of the order of a 14-bit
-# encoder's resolution (2 pi / 2^14 ~ 4e-4 rad) and of its differentiated velocity.
+# The held-out conditions every result is evaluated on (plant variants; no tuner tunes on them unless
+# --tune-variant says so). The encoder noise is of the order of a 14-bit encoder's resolution
+# (2 pi / 2^14 ~ 4e-4 rad) and of its differentiated velocity; the model mismatches are +-20 % on
+# every link's mass and inertia (the robot's gravity compensation still the nominal model's), twice
+# the model's joint damping (0.7 N m s/rad) with 1 N m of dry friction, and three times its rotor
+# inertia (armature 0.01 kg m^2).
 VARIANTS = {
     "ideal": PlantOptions(),
-    "delay": PlantOptions(command_delay=True),
+    "delay": PlantOptions(command_delay=1),
+    "delay2": PlantOptions(command_delay=2),
     "noise": PlantOptions(q_noise_std=2e-4, dq_noise_std=5e-3),
+    "heavy-links": PlantOptions(link_mass_scale=1.2),
+    "light-links": PlantOptions(link_mass_scale=0.8),
+    "friction": PlantOptions(damping=1.4, frictionloss=1.0),
+    "armature": PlantOptions(armature=0.03),
 }
+WORST_CASE = "worst-case"  # the leaderboard's condition that takes, per seed, the worst over the others
 TRAIN_PAYLOADS = (0.0, 1.8)  # the paper's two payloads
 HELD_OUT_PAYLOADS = (0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2)  # spread over 0-2.2 kg, none a training one
 DEFAULT_TUNERS = ("paper", "hand", "hand-guard", "optuna", "optuna-plain", "optuna-margin", "rl")
-DEFAULT_SEEDS = (0, 1, 2)
+DEFAULT_SEEDS = tuple(range(10))  # enough that the leading tuners' order is decided (ppc_gym.verdict)
 
 
 @dataclass(frozen=True)
@@ -172,7 +182,7 @@ def evaluate_one(
         }
     )
     run_dir = out / "runs" / key / variant / f"{payload:g}kg"
-    write_run(run_dir, results, trace.arrays())
+    write_run(run_dir, results, trace.arrays(), keys=FIGURE_KEYS)  # thousands of runs: the figures' arrays only
     return results
 
 
@@ -224,11 +234,12 @@ def evaluate_all(settings: Settings, task: Task, tuned: dict[str, Tuned], out: P
         (task, key, t, v, p, held, out) for key, t in tuned.items() for v in settings.variants for p, held in payloads
     ]
     gain_jobs = [j for j in jobs if j[2].gains is not None]
-    done = [_evaluate_job(j) for j in jobs if j[2].gains is None]
+    policy_jobs = [j for j in jobs if j[2].gains is None]
     if settings.jobs == 1 or len(gain_jobs) <= 1:
-        return done + [_evaluate_job(j) for j in gain_jobs]
+        return [_evaluate_job(j) for j in policy_jobs + gain_jobs]
     with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
-        return done + list(pool.map(_evaluate_job, gain_jobs, chunksize=2))
+        pending = pool.map(_evaluate_job, gain_jobs, chunksize=4)  # submitted now: they run beside the policies
+        return [_evaluate_job(j) for j in policy_jobs] + list(pending)
 
 
 # ----- the leaderboard, from run folders alone ---------------------------------------------------
@@ -259,6 +270,10 @@ LEADERBOARD_FIELDS = (
     "worst_held_out",
     "worst_held_out_min",
     "worst_held_out_max",
+    "worst_held_out_ci_low",
+    "worst_held_out_ci_high",
+    "rank",
+    "tied_with",
     "worst_train",
     "held_payloads",
     "payloads",
@@ -311,11 +326,42 @@ def per_seed_rows(folder: Path) -> list[dict]:
                 "bound_evaluations": nan_if_none(record.get("bound_evaluations")),
             }
         )
+    rows += worst_case_rows(rows)
     return sorted(rows, key=lambda r: (r["variant"], r["tuner"], r["seed"]))
 
 
+def worst_case_rows(rows: list[dict]) -> list[dict]:
+    """Per tuner seed, the worst over the conditions it ran (variant WORST_CASE): the largest worst
+    ratios, effort, saturation and time outside the domain, the held runs summed over the conditions."""
+    out = []
+    for tuner, seed in sorted({(r["tuner"], r["seed"]) for r in rows}):
+        mine = [r for r in rows if r["tuner"] == tuner and r["seed"] == seed and r["variant"] != WORST_CASE]
+        if len(mine) < 2:
+            continue
+        row = {**mine[0], "variant": WORST_CASE, "contact": any(r["contact"] for r in mine)}
+        for key in ("held_payloads", "payloads"):
+            row[key] = sum(r[key] for r in mine)
+        for key in (
+            "worst_held_out",
+            "worst_train",
+            "rmste_over_w1",
+            "rmste_over_w1_0kg",
+            "rms_effort",
+            "saturated_s",
+            "outside_domain_s",
+        ):
+            row[key] = max(r[key] for r in mine)
+        out.append(row)
+    return out
+
+
 def leaderboard(rows: list[dict]) -> list[dict]:
-    """Median over seeds per tuner x variant (and the spread of the held-out worst ratio), best first."""
+    """Median over seeds per tuner x variant, the spread and bootstrap interval of the held-out worst
+    ratio, and its rank among the condition's tuners (ppc_gym.verdict: 1 + the tuners significantly
+    better; `tied_with` those no test separates it from), best first."""
+    from ppc_gym.verdict import per_tuner_values, ranking
+
+    ranks = {v: ranking(per_tuner_values(rows, v)) for v in {r["variant"] for r in rows}}
     board = []
     for tuner, variant in sorted({(r["tuner"], r["variant"]) for r in rows}):
         group = [r for r in rows if r["tuner"] == tuner and r["variant"] == variant]
@@ -346,11 +392,39 @@ def leaderboard(rows: list[dict]) -> list[dict]:
                 **med,
                 "worst_held_out_min": min(spread),
                 "worst_held_out_max": max(spread),
+                "worst_held_out_ci_low": ranks[variant][tuner]["ci_low"],
+                "worst_held_out_ci_high": ranks[variant][tuner]["ci_high"],
+                "rank": ranks[variant][tuner]["rank"],
+                "tied_with": " ".join(ranks[variant][tuner]["tied_with"]),
                 "payloads": group[0]["payloads"],
                 "contact": any(r["contact"] for r in group),
             }
         )
-    return sorted(board, key=lambda r: (r["variant"] != "ideal", r["variant"], r["worst_held_out"]))
+    order = {v: i for i, v in enumerate(VARIANTS)} | {WORST_CASE: len(VARIANTS)}
+    return sorted(board, key=lambda r: (order.get(r["variant"], len(order)), r["variant"], r["worst_held_out"]))
+
+
+BOARD_ONLY_FIELDS = (  # figures over seeds, not of one seed: in leaderboard.csv, not per_seed.csv
+    "worst_held_out_min",
+    "worst_held_out_max",
+    "worst_held_out_ci_low",
+    "worst_held_out_ci_high",
+    "rank",
+    "tied_with",
+)
+
+
+def verdict_text(rows: list[dict], settings: Settings) -> str:
+    """verdict.md: what per-seed data decides, per condition (ppc_gym.verdict.conclusions)."""
+    from ppc_gym.verdict import ALPHA, conclusions
+
+    conditions = [v for v in (*VARIANTS, WORST_CASE) if any(r["variant"] == v for r in rows)]
+    return (
+        f"# Verdict: {settings.task}\n\nHeld-out worst |e|/w1 per tuner over seeds {list(settings.seeds)}; a lead is "
+        f"stated only where a two-sided test (Holm-corrected over the condition's tuners) gives p < {ALPHA}.\n\n"
+        + "\n".join(f"- {line}" for line in conclusions(rows, conditions))
+        + "\n"
+    )
 
 
 def nan_if_none(value) -> float:
@@ -382,19 +456,27 @@ def markdown(board: list[dict], settings: Settings) -> str:
     lines = [
         f"Task {settings.task}; trained on {list(settings.train_payloads)} kg, held out "
         f"{list(settings.held_out_payloads)} kg; budget {settings.budget_sim_s:g} simulated s; "
-        f"medians over seeds {list(settings.seeds)} (stochastic tuners).",
+        f"medians over seeds {list(settings.seeds)} (stochastic tuners) with the median's bootstrap 95 % "
+        "interval and the seeds' spread; rank: 1 + the tuners significantly better (Holm-corrected tests, "
+        "ppc_gym.verdict), the tuners it is tied with in brackets.",
         "",
-        "| variant | tuner | worst \\|e\\|/w1 held-out [min-max] | worst train | payloads held | "
-        "RMSTE/w1 (0 kg) | RMS τ/τmax | saturated s | outside domain s | contact | tuning sim s | wall s | "
-        "evals unsafe / broke a bound / all |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| variant | tuner | rank (tied with) | worst \\|e\\|/w1 held-out [95 % CI] (min-max) | worst train | "
+        "payloads held | RMSTE/w1 (0 kg) | RMS τ/τmax | saturated s | outside domain s | contact | tuning sim s | "
+        "wall s | evals unsafe / broke a bound / all |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in board:
-        spread = f" [{r['worst_held_out_min']:.3f}-{r['worst_held_out_max']:.3f}]" if r["seeds"] > 1 else ""
+        spread = (
+            f" [{r['worst_held_out_ci_low']:.3f}-{r['worst_held_out_ci_high']:.3f}]"
+            f" ({r['worst_held_out_min']:.3f}-{r['worst_held_out_max']:.3f})"
+            if r["seeds"] > 1
+            else ""
+        )
+        rank = f"{r['rank']:g}" + (f" ({r['tied_with']})" if r["tied_with"] else "")
         if r["tuner"] == "limit":  # the physical limit's bracket: lower bound <= limit <= replayed upper bound
-            spread = f" [lower bound {r['worst_held_out_min']:.3f}]"
+            spread, rank = f" [lower bound {r['worst_held_out_min']:.3f}]", "bound"
         lines.append(
-            f"| {r['variant']} | {r['tuner']} | {r['worst_held_out']:.3f}{spread} | {r['worst_train']:.3f} | "
+            f"| {r['variant']} | {r['tuner']} | {rank} | {r['worst_held_out']:.3f}{spread} | {r['worst_train']:.3f} | "
             f"{r['held_payloads']:g}/{r['payloads']} | {_count(r['rmste_over_w1'], '.4f')} "
             f"({_count(r['rmste_over_w1_0kg'], '.4f')}) | {_count(r['rms_effort'], '.3f')} | "
             f"{_count(r['saturated_s'], '.3f')} | {_count(r['outside_domain_s'], '.3f')} | "
@@ -458,10 +540,8 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     colors = {t: plt.cm.tab10(i % 10) for i, t in enumerate(tuners)}
     paths = []
 
-    fig, axes = plt.subplots(
-        1, len(settings.variants), figsize=(4.6 * len(settings.variants), 3.8), sharey=True, squeeze=False
-    )
-    for ax, variant in zip(axes[0], settings.variants):
+    fig, axes = _grid(plt, len(settings.variants), sharey=True)
+    for ax, variant in zip(axes.flat, settings.variants):
         for tuner in tuners:
             mine = [r for r in runs if r["tuner"] == tuner and r["variant"] == variant]
             payloads = sorted({r["payload_kg"] for r in mine})
@@ -483,7 +563,8 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
         ax.set_yscale("linear" if _draw_limit(ax, folder, variant) else "log")
         ax.set_title(f"{variant} plant")
         ax.set_xlabel("payload (kg); grey: training payloads")
-    axes[0][0].set_ylabel("worst |e|/w1 after t_u")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("worst |e|/w1 after t_u")
     axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the curves, not on them
     fig.suptitle(f"{settings.task}: worst error against payload (median over seeds, band: spread)")
     fig.tight_layout()
@@ -513,6 +594,8 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     paths.append(save_figure(fig, folder / "tuning_progress.png", dpi=110))
     plt.close(fig)
 
+    paths.append(per_seed_figure(plt, folder, colors))
+
     board = leaderboard_from_folder(folder)
     fig, ax = plt.subplots(figsize=(8.5, 4))
     for r in board:
@@ -532,6 +615,56 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     paths.append(save_figure(fig, folder / "accuracy_vs_effort.png", dpi=110))
     plt.close(fig)
     return paths
+
+
+def _grid(plt, count: int, sharey: bool = False, columns: int = 4):
+    """Subplots for `count` conditions, `columns` a row; the unused ones hidden."""
+    rows = -(-count // columns)
+    cols = min(count, columns)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.6 * rows), sharey=sharey, squeeze=False)
+    for ax in axes.flat[count:]:
+        ax.set_visible(False)
+    return fig, axes
+
+
+def per_seed_figure(plt, folder: Path, colors: dict) -> Path:
+    """Every seed's held-out worst |e|/w1 per tuner and condition, with the median and its bootstrap
+    95 % interval: the spread the verdict's tests weigh (ranks in the tick labels)."""
+    from ppc_gym.atomic import save_figure
+    from ppc_gym.verdict import per_tuner_values, ranking
+
+    rows = per_seed_rows(folder)
+    conditions = [v for v in (*VARIANTS, WORST_CASE) if any(r["variant"] == v for r in rows)]
+    fig, axes = _grid(plt, len(conditions))
+    for ax, variant in zip(axes.flat, conditions):
+        values = per_tuner_values(rows, variant)
+        ranks = ranking(values)
+        order = sorted(values, key=lambda t: ranks[t]["median"])
+        for i, tuner in enumerate(order):
+            v = np.asarray(values[tuner])
+            jitter = np.linspace(-0.18, 0.18, v.size) if v.size > 1 else np.zeros(1)
+            ax.scatter(i + jitter, v, s=12, color=colors.get(tuner, "k"), alpha=0.7, zorder=3)
+            r = ranks[tuner]
+            ax.errorbar(
+                i,
+                r["median"],
+                yerr=[[r["median"] - r["ci_low"]], [r["ci_high"] - r["median"]]],
+                fmt="_",
+                ms=18,
+                color="k",
+                capsize=4,
+                zorder=4,
+            )
+        ax.set_xticks(range(len(order)), [f"{t}\n#{ranks[t]['rank']}" for t in order], fontsize=7, rotation=45)
+        ax.axhline(1.0, color="k", ls="--", lw=1)
+        ax.set_title(f"{variant}", fontsize=10)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("held-out worst |e|/w1 per seed")
+    fig.suptitle("per-seed held-out worst |e|/w1 (dots), median and its bootstrap 95 % CI (bar); #rank", fontsize=10)
+    fig.tight_layout()
+    path = save_figure(fig, folder / "per_seed_worst.png", dpi=100)
+    plt.close(fig)
+    return path
 
 
 def _draw_limit(ax, folder: Path, variant: str) -> bool:
@@ -573,14 +706,11 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
     write_csv(
         rows,
         out / "per_seed.csv",
-        [
-            "seed" if f == "seeds" else f
-            for f in LEADERBOARD_FIELDS
-            if f not in ("worst_held_out_min", "worst_held_out_max")
-        ],
+        ["seed" if f == "seeds" else f for f in LEADERBOARD_FIELDS if f not in BOARD_ONLY_FIELDS],
     )
     write_csv(board, out / "leaderboard.csv", LEADERBOARD_FIELDS)
     write_text(out / "leaderboard.md", markdown(board, settings))
+    write_text(out / "verdict.md", verdict_text(rows, settings))
     if make_figures:
         figures(out, settings)
     return board

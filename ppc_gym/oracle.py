@@ -132,8 +132,7 @@ class StartupProblem:
         """(lo, hi) of tau/tau_max for every step and joint; with a command delay the first applied
         torque is the plant's zero "previous command"."""
         lo, hi = -np.ones(self.nx), np.ones(self.nx)
-        if self.delay:
-            lo[: self.n] = hi[: self.n] = 0.0
+        lo[: self.delay * self.n] = hi[: self.delay * self.n] = 0.0  # what the delay applies before any command
         return lo, hi
 
     def positions(self, x: np.ndarray) -> np.ndarray:
@@ -186,9 +185,9 @@ class StartupProblem:
         return np.concatenate(vals)
 
     def commands(self, tau: np.ndarray) -> np.ndarray:
-        """The commands that make the plant apply `tau` (one step earlier with a command delay)."""
+        """The commands that make the plant apply `tau` (`command_delay` steps earlier)."""
         tau = np.clip(tau, -self.tau_max, self.tau_max)
-        return np.vstack([tau[1:], np.zeros((1, self.n))]) if self.delay else tau
+        return np.vstack([tau[self.delay :], np.zeros((self.delay, self.n))]) if self.delay else tau
 
 
 def _casadi():
@@ -811,7 +810,7 @@ def cache_key(
         "q_d_sha256": hashlib.sha256(np.ascontiguousarray(q_d).tobytes()).hexdigest(),
         "w1": np.asarray(w1, float).tolist(),
         "payload_kg": None if payload_kg is None else float(payload_kg),
-        "options": asdict(options),
+        "options": _key_options(options),
         "multistart": bool(multistart),
         "t_u": float(t_u),
         "t_end": float(t_end),
@@ -823,6 +822,16 @@ def cache_key(
     if random_starts:  # only then, so that the keys of entries made without random starts stay as they were
         blob["random_starts"] = [int(random_starts), RANDOM_START_W1]
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def _key_options(options: PlantOptions) -> dict:
+    """The plant options as cache keys record them: options added later are left out at their
+    defaults and a delay of 0 or 1 period reads as the flag it was, so that earlier keys stay valid."""
+    later = {"damping": None, "frictionloss": None, "link_mass_scale": 1.0}
+    blob = {k: v for k, v in asdict(options).items() if later.get(k, object()) != v}
+    if blob["command_delay"] <= 1:
+        blob["command_delay"] = bool(blob["command_delay"])
+    return blob
 
 
 def cache_path(task, key: str) -> Path:

@@ -106,15 +106,24 @@ def trace_metrics(trace, w1, t_u, duration_s) -> dict:
     )
 
 
-def write_run(out_dir: str | Path, results: dict, arrays: dict) -> Path:
+# What a run's figures are computed from (run_metrics): the trace of runs kept many at a time, such
+# as the tuner comparison's thousands, where the states and the law's internals would take 4x the disk.
+FIGURE_KEYS = ("t", "e", "tau", "saturated", "domain_violation", "contact", "clearance")
+
+
+def write_run(out_dir: str | Path, results: dict, arrays: dict, keys: tuple[str, ...] | None = None) -> Path:
     """Write trace.npz, then results.json (with the trace's checksum) into out_dir, each atomically:
-    results.json comes last, so a folder that has it is complete."""
+    results.json comes last, so a folder that has it is complete. `keys` (e.g. FIGURE_KEYS) keeps only
+    those arrays of the trace; None keeps all."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    missing = [k for k in TRACE_KEYS if k not in arrays]
+    required = [k for k in TRACE_KEYS if keys is None or k in keys]
+    if keys is not None:
+        arrays = {k: v for k, v in arrays.items() if k in keys}
+    missing = [k for k in required if k not in arrays]
     if missing:
         raise ValueError(f"trace lacks arrays {missing}")
-    bad = [k for k in TRACE_KEYS if not np.all(np.isfinite(arrays[k]))]
+    bad = [k for k in required if not np.all(np.isfinite(arrays[k]))]
     if bad:  # results computed from such a trace would be NaN
         raise ValueError(f"trace arrays {bad} hold NaN or inf: the run is not written")
     json.dumps(results, allow_nan=False)  # a non-finite figure fails here, before any write

@@ -119,7 +119,21 @@ def test_stochastic_tuners_run_per_seed_and_see_only_the_training_payloads(compa
 
 
 def _recomputed(out, tuner: str, variant: str) -> dict:
-    """Leaderboard figures of one tuner x variant straight from the traces, per seed then median."""
+    """Leaderboard figures of one tuner x variant straight from the traces, per seed then median; the
+    worst-case condition is, per seed, the largest figure over the conditions (held runs summed)."""
+    if variant == "worst-case":
+        conditions = sorted({p.name for p in (out / "runs").glob(f"{tuner}_seed*/*")})
+        per_condition = [_per_seed(out, tuner, v) for v in conditions]
+        rows = [
+            {k: (sum if k == "held_payloads" else max)(c[seed][k] for c in per_condition) for k in per_condition[0][0]}
+            for seed in range(len(per_condition[0]))
+        ]
+    else:
+        rows = _per_seed(out, tuner, variant)
+    return {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
+
+
+def _per_seed(out, tuner: str, variant: str) -> list[dict]:
     per_seed = {}
     for run in sorted((out / "runs").glob(f"{tuner}_seed*/{variant}/*")):
         results, a = read_run(run)
@@ -145,9 +159,9 @@ def _recomputed(out, tuner: str, variant: str) -> dict:
             "rms_effort": np.mean([r["effort"] for r in runs]),
             "outside_domain_s": np.mean([r["domain"] for r in runs]),
         }
-        for runs in per_seed.values()
+        for _, runs in sorted(per_seed.items())
     ]
-    return {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
+    return rows
 
 
 def test_leaderboard_csv_recomputes_from_the_run_folders(comparison):
@@ -155,7 +169,7 @@ def test_leaderboard_csv_recomputes_from_the_run_folders(comparison):
     with open(out / "leaderboard.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert {(r["tuner"], r["variant"]) for r in rows} == {
-        (t, v) for t in ("paper", "hand", "test-spy") for v in ("ideal", "delay")
+        (t, v) for t in ("paper", "hand", "test-spy") for v in ("ideal", "delay", "worst-case")
     }
     for row in rows:
         expected = _recomputed(out, row["tuner"], row["variant"])

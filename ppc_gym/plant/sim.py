@@ -173,6 +173,9 @@ def _check_fixed_base(m: mujoco.MjModel, joint_ids) -> None:
             body = int(m.body_parentid[body])
 
 
+MAX_COMMAND_DELAY = 10  # control periods
+
+
 @dataclass(frozen=True)
 class PlantOptions:
     """Fidelity options of the plant; the defaults are noise-free and undelayed."""
@@ -180,8 +183,13 @@ class PlantOptions:
     gravity_compensation: bool = True  # the robot compensates its own links (not the payload)
     q_noise_std: float = 0.0  # rad, encoder position noise
     dq_noise_std: float = 0.0  # rad/s, encoder velocity noise
-    command_delay: bool = False  # apply the previous step's command (one-step delay)
+    command_delay: int = 0  # control periods by which a command reaches the arm (True: 1, the one-step delay)
     armature: float | None = None  # kg m^2 rotor inertia per joint; None keeps the model's
+    damping: float | None = None  # N m s/rad viscous friction per controlled joint; None keeps the model's
+    frictionloss: float | None = None  # N m dry friction per controlled joint; None keeps the model's
+    # Model mismatch: the arm's link masses and inertias times this, while the robot's own gravity
+    # compensation stays the nominal model's (a real robot compensates from its nominal URDF).
+    link_mass_scale: float = 1.0
     timestep_s: float | None = None  # s, physics step; None keeps the model's <option timestep>
     control_period_s: float | None = None  # s, law update period (a whole number of physics steps); None: one
 
@@ -190,11 +198,24 @@ class PlantOptions:
 
         number(self.q_noise_std, "q_noise_std (rad)", low=0.0)
         number(self.dq_noise_std, "dq_noise_std (rad/s)", low=0.0)
-        if self.armature is not None:
-            number(self.armature, "armature (kg m^2)", low=0.0)
+        delay = self.command_delay  # true/false (earlier records' one-step delay) or a count of periods
+        if not (isinstance(delay, (bool, int, np.integer)) and 0 <= delay <= MAX_COMMAND_DELAY):
+            raise ValueError(
+                f"command_delay must be a whole number of control periods in [0, {MAX_COMMAND_DELAY}] "
+                f"(or true/false), got {delay!r}"
+            )
+        object.__setattr__(self, "command_delay", int(delay))
+        for name, unit in (("armature", "kg m^2"), ("damping", "N m s/rad"), ("frictionloss", "N m")):
+            if getattr(self, name) is not None:
+                number(getattr(self, name), f"{name} ({unit})", low=0.0)
+        number(self.link_mass_scale, "link_mass_scale", low=0.1, high=10.0)
         for name in ("timestep_s", "control_period_s"):
             if getattr(self, name) is not None:
                 number(getattr(self, name), f"{name} (s)", low=0.0, low_open=True)
+        from ppc_gym.checks import DQ_NOISE_MAX, Q_NOISE_MAX  # an encoder noisier than these measures nothing
+
+        number(self.q_noise_std, "q_noise_std (rad)", low=0.0, high=Q_NOISE_MAX)
+        number(self.dq_noise_std, "dq_noise_std (rad/s)", low=0.0, high=DQ_NOISE_MAX)
 
 
 def _with_gravcomp(model: mujoco.MjModel, source) -> mujoco.MjModel:
@@ -264,7 +285,8 @@ class Plant:
         self.saturated = np.zeros(len(self.actuators), dtype=bool)
         self.contact = False
         self.payload_kg = 0.0
-        self._tau_prev = np.zeros(len(self.actuators))
+        # the commands on their way to the arm, oldest first (one row per period of command delay)
+        self._tau_prev = np.zeros((max(self.options.command_delay, 1), len(self.actuators)))
 
     @property
     def n(self) -> int:
@@ -323,6 +345,13 @@ class Plant:
         gravcomp = self._robot_bodies().astype(float) if o.gravity_compensation else np.zeros(m.nbody)
         if payload >= 0:
             gravcomp[payload] = 0.0  # the robot does not know its payload
+        links = self._robot_bodies()
+        if payload >= 0:
+            links[payload] = False
+        if o.link_mass_scale != 1.0:  # the true arm differs; its gravity compensation is the nominal model's
+            m.body_mass[links] *= o.link_mass_scale
+            m.body_inertia[links] *= o.link_mass_scale
+            gravcomp[links] /= o.link_mass_scale
         m.body_gravcomp[:] = gravcomp
         if gravcomp.any() and m.ngravcomp == 0 and self._gravity_acts():
             warnings.warn(
@@ -330,8 +359,15 @@ class Plant:
                 "compensation to it; pass the MJCF path, or set gravcomp on its arm bodies",
                 stacklevel=3,
             )
-        if o.armature is not None:
-            m.dof_armature[self.dof_adr] = o.armature
+        for field, values in (
+            ("armature", m.dof_armature),
+            ("damping", m.dof_damping),
+            ("frictionloss", m.dof_frictionloss),
+        ):
+            if getattr(o, field) is not None:
+                values[self.dof_adr] = getattr(o, field)
+        if o.link_mass_scale != 1.0:
+            mujoco.mj_setConst(m, mujoco.MjData(m))
 
     def _gravity_acts(self) -> bool:
         """Whether some controlled hinge's axis (at the model's reference pose) is not along gravity."""
@@ -377,7 +413,11 @@ class Plant:
         tau = _clip(tau_cmd, self._neg_effort_limit, self.effort_limit)
         np.not_equal(tau, tau_cmd, out=self.saturated)
         if self.options.command_delay:
-            tau, self._tau_prev = self._tau_prev, tau
+            pending = self._tau_prev
+            arriving = pending[0].copy()
+            pending[:-1] = pending[1:]
+            pending[-1] = tau
+            tau = arriving
         self.data.ctrl[self._ctrl_idx] = tau / self.torque_per_ctrl if self._geared else tau
         if self.substeps == 1:
             mujoco.mj_step(self.model, self.data)
