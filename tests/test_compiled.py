@@ -44,6 +44,8 @@ def _assert_same(a: dict, b: dict):
         ("case2", 0.0, None),
         ("case2", 0.0, PlantOptions(command_delay=True)),
         ("case3", 1.8, PlantOptions(command_delay=True)),
+        ("case1", 1.8, PlantOptions(command_delay=2)),  # the comparison's held-out conditions
+        ("case1", 2.2, PlantOptions(link_mass_scale=1.2, damping=1.4, frictionloss=1.0, armature=0.03)),
     ],
 )
 def test_compiled_trace_equals_python_trace_bit_for_bit(case, payload, options):

@@ -1,0 +1,68 @@
+"""The plant's held-out conditions (PlantOptions): a command delay of several periods, model mismatch
+in the links' masses with the robot's nominal gravity compensation, joint friction."""
+
+import numpy as np
+import pytest
+
+from ppc_gym.experiment import make_plant
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.tasks import load_task
+
+
+@pytest.mark.parametrize("delay", [1, 2, 3])
+def test_a_command_reaches_the_arm_delay_periods_late(delay):
+    plant = make_plant(load_task("case1"), PlantOptions(command_delay=delay))
+    plant.reset(np.zeros(plant.n))
+    commands = [np.full(plant.n, float(k + 1)) for k in range(delay + 3)]
+    applied = [plant.step(tau).copy() for tau in commands]
+    for k, tau in enumerate(applied):
+        np.testing.assert_array_equal(tau, 0.0 if k < delay else commands[k - delay])
+
+
+def test_heavier_links_keep_the_nominal_gravity_compensation():
+    """x1.2 on every link: masses and inertias scale, the compensating force is the nominal model's, so
+    the arm held by zero torque starts to sag (with x1.0 it stays)."""
+    task = load_task("case1")
+    nominal, heavy = (make_plant(task, PlantOptions(link_mass_scale=s)) for s in (1.0, 1.2))
+    arm = heavy.model.body_gravcomp > 0
+    np.testing.assert_allclose(heavy.model.body_mass[arm], 1.2 * nominal.model.body_mass[arm])
+    np.testing.assert_allclose(heavy.model.body_inertia[arm], 1.2 * nominal.model.body_inertia[arm])
+    np.testing.assert_allclose(
+        heavy.model.body_mass * heavy.model.body_gravcomp, nominal.model.body_mass * nominal.model.body_gravcomp
+    )
+    drift = {}
+    for name, plant in (("nominal", nominal), ("heavy", heavy)):
+        plant.reset(task.reference(plant.dt).q[0])
+        q0 = plant.data.qpos[plant.qpos_adr].copy()
+        for _ in range(200):
+            plant.step(np.zeros(plant.n))
+        drift[name] = np.abs(plant.data.qpos[plant.qpos_adr] - q0).max()
+    assert drift["nominal"] < 1e-6 < 1e-3 < drift["heavy"]
+
+
+def test_friction_options_set_the_controlled_joints_only():
+    plant = make_plant(load_task("case2"), PlantOptions(damping=1.4, frictionloss=1.0))
+    np.testing.assert_array_equal(plant.model.dof_damping[plant.dof_adr], 1.4)
+    np.testing.assert_array_equal(plant.model.dof_frictionloss[plant.dof_adr], 1.0)
+    others = np.setdiff1d(np.arange(plant.model.nv), plant.dof_adr)
+    assert not np.any(plant.model.dof_frictionloss[others] == 1.0) or others.size == 0
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"command_delay": 1.5}, "command_delay"),
+        ({"command_delay": -1}, "command_delay"),
+        ({"link_mass_scale": 0.0}, "link_mass_scale"),
+        ({"damping": -1.0}, "damping"),
+        ({"frictionloss": float("nan")}, "frictionloss"),
+    ],
+)
+def test_bad_conditions_are_refused_naming_the_option(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        PlantOptions(**kwargs)
+
+
+def test_true_is_the_one_step_delay_of_earlier_records():
+    assert PlantOptions(command_delay=True) == PlantOptions(command_delay=1)
+    assert PlantOptions(command_delay=True).command_delay == 1
