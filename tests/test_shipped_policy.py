@@ -16,7 +16,7 @@ pytest.importorskip("stable_baselines3")
 import ppc_gym  # noqa: E402
 from ppc_gym.comparison import evaluate_one  # noqa: E402
 from ppc_gym.tasks import load_task  # noqa: E402
-from ppc_gym.tuning.rl import ShippedPolicy, ShippedRL  # noqa: E402
+from ppc_gym.tuning.rl import ShippedPolicy, ShippedRL, policies_dir  # noqa: E402
 from ppc_gym.tuning.rl_schedule import DomainGuard, StartupSchedule  # noqa: E402
 from ppc_gym.tuning.tuners import TuningProblem  # noqa: E402
 
@@ -105,3 +105,58 @@ def test_an_unknown_policy_lists_the_shipped_ones():
         FileNotFoundError, match=r"no shipped policy ppo_nope for seed 0; shipped: .*ppo_lag_case1_seed0"
     ):
         ppc_gym.load_policy("ppo_nope")
+
+
+def _zoo_env(run: Path, env_id: str, **kwargs) -> gym.Env:
+    """The env rl_zoo3.enjoy builds from an exported folder: gym.make with args.yml's env_kwargs, then
+    config.yml's env_wrapper entries in order (rl_zoo3.utils.get_wrapper_class)."""
+    import importlib
+
+    import yaml
+
+    params = run / env_id
+    config = yaml.load((params / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    args = yaml.load((params / "args.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert yaml.load((params / "env_kwargs.yml").read_text(), Loader=yaml.UnsafeLoader) == args["env_kwargs"]
+    env = gym.make(env_id, **{**args["env_kwargs"], **kwargs})
+    for entry in config["env_wrapper"]:
+        ((name, settings),) = entry.items()
+        module, _, cls = name.rpartition(".")
+        env = getattr(importlib.import_module(module), cls)(env, **settings)
+    return env
+
+
+def test_the_export_in_rl_zoo3s_layout_builds_the_policys_env(policy, tmp_path):
+    run = policy.export_rl_zoo3(tmp_path)
+    assert run == tmp_path / "ppo" / "BaxterFreeSinePPC-v0_1"
+    assert (run / "BaxterFreeSinePPC-v0.zip").read_bytes() == (policies_dir() / "ppo_lag_case1_seed0.zip").read_bytes()
+    env = _zoo_env(run, "BaxterFreeSinePPC-v0", payload_kg=PAYLOAD)
+    policy.check_env(env)  # the same env id, decision interval, gain ranges and wrappers as make_env's
+    made = policy.make_env(payload_kg=PAYLOAD)
+    assert env.spec.additional_wrappers == made.spec.additional_wrappers
+    assert env.spec.kwargs == {k: v for k, v in made.spec.kwargs.items() if k != "record_trace"}
+
+
+@pytest.mark.skipif(
+    __import__("importlib").util.find_spec("rl_zoo3") is None, reason="rl_zoo3 is not installed (pip install rl_zoo3)"
+)
+def test_rl_zoo3_enjoy_runs_the_exported_policy_as_make_env_does(policy, tmp_path):
+    """`python -m rl_zoo3.enjoy --gym-packages ppc_gym ... --no-render` on the export: one whole episode of 41
+    decisions whose return (printed to 2 decimals) is the one of the episode make_env gives."""
+    import subprocess
+    import sys
+
+    policy.export_rl_zoo3(tmp_path / "agents")
+    env = policy.make_env(payload_kg=PAYLOAD)
+    obs, _ = env.reset(seed=0)
+    ret, steps, done = 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(policy.predict(obs))
+        ret, steps, done = ret + reward, steps + 1, terminated or truncated
+    command = [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", "BaxterFreeSinePPC-v0"]
+    command += ["--gym-packages", "ppc_gym", "-f", str(tmp_path / "agents"), "--exp-id", "1", "--no-render"]
+    command += ["-n", str(steps), "--device", "cpu", "--env-kwargs", f"payload_kg:{PAYLOAD}"]
+    out = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert f"Episode Length {steps}" in out.stdout and steps == 41
+    assert f"Episode Reward: {ret:.2f}" in out.stdout and "1 Episodes" in out.stdout

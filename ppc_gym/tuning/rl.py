@@ -21,7 +21,7 @@ import inspect
 import json
 import signal
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -41,7 +41,7 @@ from ppc_gym.experiment import clearance_along, results_from_trace
 from ppc_gym.results import write_run
 from ppc_gym.settings import Count, NonNegative, NonNegativeInt, Positive, Settings, SettingsError
 from ppc_gym.control.gain_sets import load_gain_set
-from ppc_gym.tuning.tuners import Tuned, TuningProblem, found_by_hand, register
+from ppc_gym.tuning.tuners import Tuned, TuningProblem, found_by_hand, register, with_cost_of
 
 ALGORITHMS = ("ppo", "sac")
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "env_kwargs", "env_wrapper", "vec_env_wrapper", "callback")
@@ -246,7 +246,9 @@ def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None
     """n_envs monitored copies of the training env in subprocesses (one per core), seeded, wrapped as
     the settings say, and wrapped in VecCostPenalty (the Lagrangian, or lambda = 0 bookkeeping)."""
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from ppc_gym.envs.vector import SubprocVecEnv  # SB3's, but an env worker's error is raised here
 
     from ppc_gym.tuning.lagrangian import VecCostPenalty, find_cost_penalty
 
@@ -276,9 +278,14 @@ def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None
     return envs
 
 
+def _evaluation_kwargs(config: dict) -> dict:
+    """The settings' env_kwargs for an evaluation: no training payload, the whole reference."""
+    return {k: v for k, v in config["env_kwargs"].items() if k not in (*PAYLOAD_KWARGS, "duration_s")}
+
+
 def evaluation_env(config: dict, payload_kg: float, record_trace: bool = False, **overrides) -> gym.Env:
     """The plain env (no wrapper) at a fixed payload over the whole reference, as `compare-tuners` runs it."""
-    kwargs = {k: v for k, v in config["env_kwargs"].items() if k not in (*PAYLOAD_KWARGS, "duration_s")}
+    kwargs = _evaluation_kwargs(config)
     return guarded(
         gym.make(_env_id(config), payload_kg=payload_kg, record_trace=record_trace, **{**kwargs, **overrides}), config
     )
@@ -726,7 +733,7 @@ class ShippedPolicy:
         from ppc_gym.tuning.rl_schedule import StartupSchedule
 
         config = self._config
-        kwargs = {"terminate_on_bound": False, "terminate_on_domain_violation": False, **overrides}
+        kwargs = {**UNTERMINATED, **overrides}
         if plant_options is not None:
             kwargs["plant_options"] = plant_options
         env = evaluation_env(config, float(payload_kg), record_trace=record_trace, **kwargs)
@@ -819,6 +826,67 @@ class ShippedPolicy:
         """One episode on `env` (checked first): worst |e|/w1 after t_u, episode cost and its parts."""
         self.check_env(env)
         return run_episode(self.predict, env, seed)
+
+    def export_rl_zoo3(self, folder: str | Path, exp_id: int | None = None) -> Path:
+        """Write the policy in rl-zoo3's layout under `folder` (exp_id: the seed + 1 by default), so that
+        `python -m rl_zoo3.enjoy --algo ALGO --env ENV_ID --gym-packages ppc_gym -f FOLDER --exp-id ID
+        --no-render --env-kwargs payload_kg:1.5` runs it as make_env does: FOLDER/ALGO/ENV_ID_ID/ENV_ID.zip
+        (the model), and in FOLDER/ALGO/ENV_ID_ID/ENV_ID/ config.yml (the hyperparameters, with the wrappers
+        as env_wrapper: DomainGuard, then StartupSchedule), env_kwargs.yml and args.yml (make_env's gym.make
+        kwargs but the payload). No Lagrangian VecCostPenalty: enjoy's rewards are the env's. Returns the
+        run folder."""
+        import shutil
+
+        import yaml
+
+        config, record = self._config, self.record
+        env_id = config["env_id"].split(":")[-1]
+        exp_id = self.seed + 1 if exp_id is None else int(exp_id)
+        run = Path(folder) / record["algo"] / f"{env_id}_{exp_id}"
+        params = run / env_id
+        params.mkdir(parents=True, exist_ok=True)
+        shipped = policies_dir() / f"{self.name}_seed{self.seed}"
+        shutil.copyfile(shipped.with_suffix(".zip"), run / f"{env_id}.zip")
+        shutil.copyfile(shipped.with_suffix(".json"), run / f"{self.name}_seed{self.seed}.json")
+        env_kwargs = {**_evaluation_kwargs(config), **UNTERMINATED}  # PlantOptions stays a tagged object
+        hyperparams = {
+            "policy": config["policy"],
+            "n_envs": config["n_envs"],
+            "n_timesteps": float(config["total_timesteps"]),
+            **config["hyperparams"],
+            "env_kwargs": env_kwargs,
+            "env_wrapper": config["env_wrapper"],
+            "normalize": False,
+        }
+        args = {
+            "algo": record["algo"],
+            "env": env_id,
+            "env_kwargs": env_kwargs,
+            "gym_packages": ["ppc_gym"],
+            "seed": self.seed,
+            "shipped_policy": f"{self.name}_seed{self.seed}",
+            "command": record["command"],
+        }
+        for file, content in (("config.yml", hyperparams), ("env_kwargs.yml", env_kwargs), ("args.yml", args)):
+            write_text(params / file, yaml.dump(content, sort_keys=False))  # rl-zoo3 reads them unsafe
+        return run
+
+
+UNTERMINATED = {"terminate_on_bound": False, "terminate_on_domain_violation": False}  # the comparison's runs
+
+
+def export_rl_zoo3(folder: str | Path, names=None) -> list[Path]:
+    """Every shipped policy (or those named NAME or NAME_seedK) in rl-zoo3's layout under folder."""
+    stems = sorted(p.stem for p in policies_dir().glob("*_seed*.json"))
+    wanted = stems if names is None else [s for s in stems if s in names or s.rsplit("_seed", 1)[0] in names]
+    unknown = sorted(set(names or ()) - {s for s in stems} - {s.rsplit("_seed", 1)[0] for s in stems})
+    if unknown:
+        raise ValueError(f"no shipped policy {unknown}; shipped: {stems}")
+    runs = []
+    for stem in wanted:
+        name, seed = stem.rsplit("_seed", 1)
+        runs.append(ShippedPolicy(name, int(seed)).export_rl_zoo3(folder))
+    return runs
 
 
 def _settings_of(cls: type, kwargs: dict) -> dict:
@@ -1003,22 +1071,7 @@ def base_cost(config: dict, problem: TuningProblem) -> Tuned | None:
 def _with_base_cost(tuned: Tuned, config: dict, problem: TuningProblem) -> Tuned:
     """Training's cost plus its base gain set's: the policy's budget is the two together."""
     base = base_cost(config, problem)
-    if base is None:
-        return tuned
-    bound = (
-        None
-        if None in (tuned.bound_evaluations, base.bound_evaluations)
-        else tuned.bound_evaluations + base.bound_evaluations
-    )
-    return replace(
-        tuned,
-        sim_s=tuned.sim_s + base.sim_s,
-        evaluations=tuned.evaluations + base.evaluations,
-        unsafe_evaluations=tuned.unsafe_evaluations + base.unsafe_evaluations,
-        bound_evaluations=bound,
-        progress=[(s + base.sim_s, v) for s, v in tuned.progress],
-        notes=f"{tuned.notes}; with the {base.evaluations} runs that found its base gain set {base.gains.name}",
-    )
+    return tuned if base is None else with_cost_of(base, tuned)
 
 
 @register("rl-train")
