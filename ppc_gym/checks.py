@@ -9,6 +9,11 @@ import numbers
 
 import numpy as np
 
+# The largest encoder noise (std) a plant takes: 0.1 rad is already a poor encoder, and 10 rad of
+# noise is no measurement at all (PlantOptions and the --q-noise / --dq-noise flags check these).
+Q_NOISE_MAX = 0.1  # rad
+DQ_NOISE_MAX = 10.0  # rad/s
+
 
 def _interval(low, high, low_open: bool, high_open: bool) -> str:
     if low is None and high is None:

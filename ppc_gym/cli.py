@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ppc_gym.atomic import atomic_dir, check_writable, is_leftover
+from ppc_gym.checks import DQ_NOISE_MAX, Q_NOISE_MAX
 from ppc_gym.results import outcome
 from ppc_gym.runs import compare, run_one
 
@@ -38,16 +39,16 @@ def _finite(text: str) -> float:
     return value
 
 
-def _at_least(low: float, strict: bool = False):
-    """A finite-number flag >= low (> low when strict): noise levels, budgets, times."""
-    accepted = f"a finite number {'>' if strict else '>='} {low:g}"
+def _at_least(low: float, strict: bool = False, high: float | None = None):
+    """A finite-number flag >= low (> low when strict; <= high when given): noise levels, budgets, times."""
+    accepted = f"a finite number {'>' if strict else '>='} {low:g}" + (f" and <= {high:g}" if high is not None else "")
 
     def check(text: str) -> float:
         try:
             value = _finite(text)
         except argparse.ArgumentTypeError:
             raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}") from None
-        if value < low or (strict and value == low):
+        if value < low or (strict and value == low) or (high is not None and value > high):
             raise argparse.ArgumentTypeError(f"expected {accepted}, got {text!r}")
         return value
 
@@ -278,8 +279,12 @@ def _add_common_flags(
         p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     if plant:
         p.add_argument("--command-delay", action="store_true", help="apply each torque one step late (1 ms)")
-        p.add_argument("--q-noise", type=_at_least(0), default=0.0, help="encoder position noise, rad (std)")
-        p.add_argument("--dq-noise", type=_at_least(0), default=0.0, help="encoder velocity noise, rad/s (std)")
+        p.add_argument(
+            "--q-noise", type=_at_least(0, high=Q_NOISE_MAX), default=0.0, help="encoder position noise, rad (std)"
+        )
+        p.add_argument(
+            "--dq-noise", type=_at_least(0, high=DQ_NOISE_MAX), default=0.0, help="encoder velocity noise, rad/s (std)"
+        )
 
 
 def cmd_run(args) -> int:
@@ -388,7 +393,7 @@ def cmd_tune(args) -> int:
 
     _no_traceback_for_interrupted_trials()
     task = load_task(args.task)
-    space = load_search_space(args.space)
+    space = load_search_space(args.space, task)
     out = Path(args.out or Path("runs") / f"tune_{task.name}")
     storage = args.storage or f"sqlite:///{(out / 'optuna.db').resolve()}"
     if args.workers > 1 and storage.startswith("sqlite"):
@@ -888,7 +893,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ppc-gym: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # permissions, a full disk: name the file
-        print(f"ppc-gym: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ppc-gym: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("ppc-gym: interrupted; folders being written were removed, complete ones kept", file=sys.stderr)

@@ -14,6 +14,7 @@ from ppc_gym.results import outcome, trace_metrics, write_run
 from ppc_gym.rollout import Trace, rollout
 from ppc_gym.tasks import Task
 from ppc_gym.control.gain_sets import GainSet, build_controller, load_gain_set
+from ppc_gym.settings import SettingsError
 
 
 def resolve_gains(task: Task, controller: str | None = None, gains: str | Path | None = None) -> GainSet:
@@ -70,14 +71,27 @@ def run_on_plant(
     """`run` on a plant made by make_plant (reset here), so that batches reuse one plant."""
     payload = task.payload(payload_kg, "payload mass")
     reference = task.reference(plant.dt)
-    w1 = task.w1(plant.dt)
+    w1 = task.checked_w1(plant)
     controller = build_controller(gains, plant.n, w1, plant.dt, effort_limit=plant.effort_limit)
+    _check_t_u(controller, gains, float(reference.t[-1]))
     trace = rollout(plant, controller, reference, payload_kg=payload, seed=seed, progress=progress)
     trace.clearance = clearance_along(task, trace, clearance_every)
     results = results_from_trace(task, trace, plant, controller, w1, label or gains.name, payload, seed)
     results["gain_set"] = gains.name
     results["clearance_sample_s"] = clearance_every * plant.dt  # min_clearance_m is sampled this often
     return results, trace
+
+
+def _check_t_u(controller, gains: GainSet, duration: float) -> None:
+    """A t_u at or past the run's end leaves no step judged (the run would be "inside bounds" of nothing)."""
+    t_u = controller.t_u
+    if t_u is not None and t_u >= duration:
+        raise SettingsError(
+            gains.path or f"gain set {gains.name}",
+            "t_u",
+            f"a time (s) below the run's duration, {duration:g} s (no step after t_u would be judged)",
+            t_u,
+        )
 
 
 def results_from_trace(

@@ -161,6 +161,7 @@ def describe(exc: ValidationError, source: str, model: type[BaseModel] | None = 
 # ----- gain sets: the keys every controller's gain file has; each controller declares the rest ----
 PerJoint = float | list[float]  # one value per joint, or one for every joint
 PositivePerJoint = Positive | list[Positive]
+NonNegativePerJoint = NonNegative | list[NonNegative]
 
 
 class GainFile(Settings):

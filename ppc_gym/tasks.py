@@ -90,6 +90,19 @@ class Task:
     def planning_report(self, dt: float = 1e-3) -> dict | None:
         return self.resolve(dt).report
 
+    def checked_w1(self, plant) -> np.ndarray:
+        """w1 at the plant's control period, each bound no wider than its joint's range (a wider one
+        can never be broken: the run would judge nothing); the ValueError names the joint."""
+        w1 = np.asarray(self.w1(plant.dt), dtype=float)
+        limited = plant.model.jnt_limited[plant.joint_ids].astype(bool)
+        span = plant.q_upper - plant.q_lower
+        for j in np.flatnonzero(limited & (w1 > span)):
+            raise ValueError(
+                f"{self.name}: w1 must be at most each joint's range, got w1 {w1[j]:g} rad for joint "
+                f"{plant.joint_names[j]!r} (range [{plant.q_lower[j]:g}, {plant.q_upper[j]:g}], {span[j]:g} rad)"
+            )
+        return w1
+
 
 @dataclass(frozen=True)
 class ResolvedTask:

@@ -391,7 +391,108 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
         ),
         ("cli train-rl --timesteps 0", cli_case("train-rl", "--timesteps", "0"), ("--timesteps", "0")),
     ]
-    return c
+    return c + round_three_cases()
+
+
+def _binary(name: str) -> str:
+    path = Path(WORK) / name
+    path.write_bytes(b"controller: ppc\n\xff\xfe\x00\x01\x80binary\n")
+    return str(path)
+
+
+def plant_options_case(**options):
+    def run():
+        from ppc_gym.plant.sim import PlantOptions
+
+        env_case(plant_options=PlantOptions(**options))()
+
+    return run
+
+
+def gains_to_action_case(**gains):
+    def run():
+        make_env().unwrapped.gains_to_action(**{"a": 10.0, "c": 30.0, "w2": 3.0, **gains})
+
+    return run
+
+
+def vec_env_case(actions, **kwargs):
+    def run():
+        from ppc_gym.envs.vector import make_ppc_vec_env
+
+        venv = make_ppc_vec_env("PPCTracking-v0", 2, env_kwargs=ARM_KWARGS, **kwargs)
+        venv.reset()
+        venv.step(actions)
+
+    return run
+
+
+def round_three_cases() -> list[tuple[str, object, tuple[str, ...]]]:
+    """Issue 27's third round (docs/reliability.md, "Round three"): each was silent or unclear before."""
+    short_task = task_yaml("short", "duration_s: 10.0", "duration_s: 0.5")
+    heavy = _file(
+        "space_heavy.yaml",
+        "controller: ppc\nbase: ppc_paper_case1\na: [2, 60]\nc: [5, 400]\n"
+        "w2: [0.5, 10]\npayloads: [0.0, 5.0]\nviolation_penalty: 10\n",
+    )
+    return [
+        (
+            "gains key given twice",
+            cli_case("run", "case1", "--gains", gain_yaml("dup", GAINS + "t_u: 0.2\n")),
+            ("gains_dup.yaml", "'t_u'", "twice"),
+        ),
+        (
+            "gains file not UTF-8",
+            cli_case("run", "case1", "--gains", _binary("gains_binary.yaml")),
+            ("gains_binary.yaml", "UTF-8"),
+        ),
+        (
+            "gains t_u 20 on a 0.5 s task",
+            cli_case("run", short_task, "--gains", gain_yaml("tu20", GAINS.replace("t_u: 0.1", "t_u: 20"))),
+            ("gains_tu20.yaml", "t_u", "20", "0.5 s"),
+        ),
+        ("env t_u past the run's end", env_case(t_u=20.0), ("t_u", "20")),
+        ("gains_to_action a=inf", gains_to_action_case(a=INF), ("gain a", "inf")),
+        ("gains_to_action a=-5", gains_to_action_case(a=-5.0), ("gain a", "-5")),
+        ("gains_to_action w2=nan", gains_to_action_case(w2=NAN), ("gain w2", "nan")),
+        ("env w1 wider than a joint's range", env_case(w1=100.0), ("w1", "100", "shoulder")),
+        (
+            "task w1 wider than a joint's range",
+            cli_case("run", task_yaml("w1wide", "w1: [0.05,", "w1: [100.0,")),
+            ("w1", "100", "right_s0"),
+        ),
+        (
+            "gains PID P negative",
+            cli_case("run", "case1", "--gains", gain_yaml("pidneg", "controller: pid\nP: -5\nI: 0\nD: 1\n")),
+            ("gains_pidneg.yaml", "'P'", "-5"),
+        ),
+        ("cli --q-noise 10", cli_case("run", "case1", "--q-noise", "10"), ("--q-noise", "10", "0.1")),
+        ("cli --dq-noise 100", cli_case("run", "case1", "--dq-noise", "100"), ("--dq-noise", "100", "10")),
+        ("env plant_options q_noise_std 10", plant_options_case(q_noise_std=10.0), ("q_noise_std", "10", "0.1")),
+        (
+            "cli compare-tuners --tuners os:getcwd",
+            cli_case("compare-tuners", "case1", "--tuners", "os:getcwd"),
+            ("os:getcwd", "class", "tune"),
+        ),
+        (
+            "tune --space whose payloads exceed the task's",
+            cli_case("tune", "case1", "--space", heavy, "--trials", "1"),
+            ("space_heavy.yaml", "'payloads'", "5.0", "2.2"),
+        ),
+        ("vec env too few actions", vec_env_case(np.zeros((1, 9))), ("actions", "(2, 9)", "(1, 9)")),
+        ("vec env workers 'x'", vec_env_case(np.zeros((2, 9)), workers="x"), ("workers", "x")),
+        ("env joints []", env_case(joints=[]), ("joints", "[]")),
+        (
+            "env reference shorter than a control period",
+            env_case(reference={"t": [0.0, 0.0005], "q_d": [[0.0] * 3, [0.1] * 3]}, duration_s=None, t_u=1e-4),
+            ("reference", "0.0005"),
+        ),
+        (
+            "env reference start == goal",
+            env_case(reference={**PLAN, "goal": PLAN["start"]}, w1=None, duration_s=None, speed_limit=2.0),
+            ("start and goal are the same",),
+        ),
+    ]
 
 
 def _human():

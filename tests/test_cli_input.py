@@ -338,3 +338,26 @@ def test_a_missing_extra_is_one_line_not_a_traceback(tmp_path, monkeypatch, caps
     assert main(argv + ["--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("ppc-gym: error:") and module in err and len(err.splitlines()) == 1, err
+
+
+def test_a_full_disk_is_one_line_naming_the_file(tmp_path, monkeypatch, capsys):
+    """A write that fails (ENOSPC at write or fsync) names the file: the OSError carries its path,
+    and main prints it (it printed `ppc-gym: error: : No space left on device` before)."""
+    import errno
+
+    from ppc_gym import atomic
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    def fake_run(args):
+        atomic.write_text(Path(args.out) / "results.json", "{}")
+        return 0
+
+    monkeypatch.setattr(cli, "cmd_run", fake_run)
+    monkeypatch.setattr(atomic.os, "fsync", full)
+    out = tmp_path / "out"
+    assert main(["run", "case1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"ppc-gym: error: {out / 'results.json'}: No space left on device", err
+    assert not list(out.glob(".results.json*"))  # no temporary sibling left behind

@@ -8,6 +8,7 @@ import csv
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -194,6 +195,11 @@ def _w1_times_ten(p):  # a valid file with other numbers
     np.savez_compressed(p, **{**arrays, "w1": arrays["w1"] * 10})
 
 
+def _empty_folder(p):
+    p.unlink()
+    p.mkdir()
+
+
 def _stale(p):
     entry = json.loads(p.read_text())
     p.write_text(json.dumps({**entry, "package_version": "0.0.1"}))
@@ -210,6 +216,8 @@ def _stale(p):
         (".json", _stale, "stale"),
         (".json", lambda p: p.write_text("[1, 2]"), "stale"),
         (".json", Path.unlink, "missing"),
+        (".npz", _empty_folder, "folder"),
+        (".json", _empty_folder, "folder"),
     ],
 )
 def test_a_damaged_cache_entry_is_reported_with_its_path_and_rebuilt(planned, suffix, damage, reason):
@@ -225,6 +233,21 @@ def test_a_damaged_cache_entry_is_reported_with_its_path_and_rebuilt(planned, su
         warnings.simplefilter("error", CacheWarning)  # healed: read without a warning, nothing recomputed
         np.testing.assert_array_equal(plan_task(task, 1e-3)["reference"].q, first["reference"].q)
     assert len(calls) == 1
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".json"])
+def test_a_cache_entry_replaced_by_a_folder_of_files_is_a_clear_error_naming_it(planned, suffix):
+    """A folder with files in it is nobody's cache entry: it is named, never removed."""
+    from ppc_gym.planning.pipeline import plan_task
+
+    task, _, entry, calls = planned
+    folder = entry.with_suffix(suffix)
+    folder.unlink()
+    folder.mkdir()
+    (folder / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match=f"planning cache entry {re.escape(str(folder))} is a folder"):
+        plan_task(task, 1e-3)
+    assert (folder / "notes.txt").read_text() == "mine" and not calls
 
 
 def test_readers_never_see_a_half_rewritten_entry(planned):
@@ -451,6 +474,95 @@ def test_the_whole_bad_input_battery():
     report = battery.run_battery()
     print("battery:", report["counts"])
     assert report["findings"] == []
+
+
+# ----- issue 27, round three (docs/reliability.md, "Round three") ----------------------------------------
+def _round_three():
+    import battery
+
+    return {name: (thunk, names) for name, thunk, names in battery.round_three_cases()}
+
+
+@pytest.mark.parametrize("name", list(_round_three()))
+def test_round_three_inputs_get_one_clear_error_naming_argument_and_value(name):
+    """Each of these was accepted silently or failed deep inside (a traceback, a bare IndexError)."""
+    import battery
+
+    thunk, names = _round_three()[name]
+    result = battery.run_case(thunk, names)
+    assert result["outcome"] == "clear", result
+
+
+def test_payload_choices_may_be_a_numpy_array():
+    import gymnasium as gym
+
+    env = gym.make("BaxterFreeSinePPC-v0", payload_choices=np.array([0.0, 1.8]), duration_s=0.2)
+    assert env.unwrapped.payload_choices == (0.0, 1.8)
+    assert all(type(p) is float for p in env.unwrapped.payload_choices)
+    env.reset(seed=0)
+    assert env.unwrapped.plant.payload_kg in (0.0, 1.8)
+
+
+def test_make_ppc_vec_env_takes_workers_none_as_the_default():
+    from ppc_gym.envs.vector import make_ppc_vec_env
+
+    venv = make_ppc_vec_env("PPCTracking-v0", 2, workers=None, env_kwargs=ARM_KWARGS)
+    try:
+        assert venv.workers == 1
+    finally:
+        venv.close()
+
+
+WORKER_ERROR = """
+import sys
+import numpy as np
+sys.path.insert(0, {tests!r})
+import battery
+
+def make():
+    return battery.make_env()
+
+if __name__ == "__main__":
+    kind, bad = sys.argv[1], int(sys.argv[2])
+    if kind == "rl":  # the trainer's envs, as train-rl makes them (SB3 SubprocVecEnv, forkserver)
+        from ppc_gym.tuning.rl import load_rl_config, make_vec_env
+
+        envs = make_vec_env({{**load_rl_config("ppo_lag_case1"), "n_envs": 2}}, seed=0)
+    elif kind == "fork":  # forked workers hold each other's pipe ends: SB3's parent waited forever
+        from ppc_gym.envs.vector import SubprocVecEnv
+
+        envs = SubprocVecEnv([make, make], start_method="fork")
+    else:
+        from gymnasium.vector import AsyncVectorEnv
+
+        envs = AsyncVectorEnv([make, make], context="forkserver")
+    envs.reset()
+    action = np.zeros((2, envs.action_space.shape[-1]))
+    action[bad] = np.nan
+    try:
+        envs.step(action)
+    except ValueError as exc:
+        print("parent got:", exc)
+    envs.close()
+    print("closed")
+"""
+
+
+@pytest.mark.parametrize("kind, bad", [("rl", 1), ("fork", 1), ("fork", 0), ("async", 1)])
+def test_an_env_error_in_a_worker_process_reaches_the_parent(tmp_path, kind, bad):
+    """A NaN action in one env worker: the parent raises the env's own ValueError (SB3's worker let
+    it end the process, and the parent then waited forever or got a bare EOFError), and closes."""
+    script = tmp_path / "worker_error.py"
+    script.write_text(WORKER_ERROR.format(tests=str(HERE)))
+    try:
+        done = subprocess.run(
+            [sys.executable, str(script), kind, str(bad)], capture_output=True, text=True, timeout=240
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{kind}: the parent blocked (no answer within 240 s)")
+    out = done.stdout
+    assert "parent got:" in out and "action entries" in out and "not finite" in out, (out, done.stderr[-2000:])
+    assert out.rstrip().endswith("closed"), (out, done.stderr[-2000:])
 
 
 # ----- fault injection -----------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ from typing import Literal
 import numpy as np
 
 from ppc_gym.control.base import Controller, per_joint
-from ppc_gym.settings import GainFile, PerJoint
+from ppc_gym.settings import GainFile, NonNegativePerJoint
 
 
 class PID(Controller):
@@ -20,9 +20,9 @@ class PID(Controller):
         """A PID gain set: P, I, D per joint (a list, or one number for every joint), anti_windup."""
 
         controller: Literal["pid"]
-        P: PerJoint
-        I: PerJoint
-        D: PerJoint
+        P: NonNegativePerJoint  # a negative gain pushes away from the reference (refused, as PPC's are)
+        I: NonNegativePerJoint
+        D: NonNegativePerJoint
         anti_windup: bool = False
 
     @classmethod
@@ -34,6 +34,9 @@ class PID(Controller):
         n = n if n is not None else int(np.size(P))
         super().__init__(n)
         self.P, self.I, self.D = (per_joint(v, n, k) for v, k in ((P, "P"), (I, "I"), (D, "D")))
+        for k, gain in (("P", self.P), ("I", self.I), ("D", self.D)):
+            if np.any(gain < 0):
+                raise ValueError(f"{k} must be >= 0 for every joint, got {gain.tolist()}")
         if dt <= 0:
             raise ValueError(f"dt must be > 0, got {dt}")
         self.dt = float(dt)

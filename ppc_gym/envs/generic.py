@@ -108,6 +108,8 @@ def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCT
     """The Task of PPCTracking-v0: model, controlled joints, reference and bounds."""
     path = _model_path(model_xml)
     joints = list(joints) if joints is not None else actuated_hinges(path)
+    if not joints:
+        raise ValueError(f"joints must name at least one actuated hinge joint of {path} (or be None: all), got []")
     plant = Plant(path, joints=joints)  # names every joint that is not an actuated hinge or not a motor
     spec, duration, extra = _reference_spec(reference, len(joints))
     _check_joint_range(plant, spec, extra)

@@ -193,7 +193,7 @@ class PPCTrackingEnv(gym.Env):
             options = PlantOptions(**{**options.__dict__, "gravity_compensation": bool(gravity_compensation)})
         self.plant = Plant(self.task.model, joints=self.task.joints, options=options)
         self.reference = _cut(self.task.reference(self.plant.dt), duration_s)
-        self.w1 = np.asarray(self.task.w1(self.plant.dt), dtype=float)
+        self.w1 = self.task.checked_w1(self.plant)
         n = self.n = self.plant.n
         self._check_settings(
             decision_interval, decision, domain_margin, effort_weight, violation_penalty, render_mode, width, height
@@ -207,8 +207,13 @@ class PPCTrackingEnv(gym.Env):
         )
         self.gain_space = GainSpace(n, ranges["a"], ranges["c"], ranges["w2"])
         defaults = _task_gains(self.task) if fitted is None else dict(fitted)
-        self.t_u = number(
-            t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U), "t_u (s)", low=0.0, low_open=True
+        self.t_u = number(  # a t_u past the end judges no step: the run would say "inside bounds" of nothing
+            t_u if t_u is not None else defaults.pop("t_u", DEFAULT_T_U),
+            "t_u (s, below the run's duration)",
+            low=0.0,
+            high=float(self.reference.t[-1]),
+            low_open=True,
+            high_open=True,
         )
         self.initial_gains = self._initial_gains(initial_gains or defaults)
         self.law = ProposedPPC(w1=self.w1, t_u=self.t_u, **self.initial_gains)
@@ -781,8 +786,12 @@ class PPCTrackingEnv(gym.Env):
     # ----- helpers for users ----------------------------------------------------------------------------
     def gains_to_action(self, a, c, w2) -> np.ndarray:
         """The action that sets these gains (clipped into the ranges). float64, so that the gains
-        come back to within roundoff (a float32 action moves them by ~1e-7 relative)."""
-        return self.gain_space.to_action({"a": a, "c": c, "w2": w2})
+        come back to within roundoff (a float32 action moves them by ~1e-7 relative). Each gain is
+        a positive finite number or one per joint (inf or -5 is refused, not clipped to an end)."""
+        gains = {"a": a, "c": c, "w2": w2}
+        return self.gain_space.to_action(
+            {g: vector(v, f"gain {g}", self.n, low=0.0, low_open=True, broadcast=True) for g, v in gains.items()}
+        )
 
     def trace(self):
         """The episode's full trace (needs record_trace=True): the format of ppc_gym.rollout.Trace."""
@@ -886,6 +895,8 @@ def _payload_settings(task: Task, payload_kg, payload_range, payload_choices):
     if len(given) > 1:
         raise ValueError(f"give one of payload_kg, payload_range and payload_choices, got {' and '.join(given)}")
     if payload_choices is not None:
+        if isinstance(payload_choices, np.ndarray):
+            payload_choices = payload_choices.tolist()  # an array of payloads is a list of them
         if isinstance(payload_choices, (str, bytes)) or not hasattr(payload_choices, "__len__") or not payload_choices:
             raise ValueError(f"payload_choices must be a non-empty list of payloads (kg), got {payload_choices!r}")
         choices = tuple(task.payload(p, "payload_choices") for p in payload_choices)

@@ -15,11 +15,13 @@ results are those of N single envs stepped one after the other (tests/test_vecto
 
 from __future__ import annotations
 
+import numbers
 from concurrent.futures import ThreadPoolExecutor
 
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import SubprocVecEnv as _SB3SubprocVecEnv
 
 from ppc_gym.envs.tracking import PPCTrackingEnv
 
@@ -28,9 +30,11 @@ class PPCVecEnv(DummyVecEnv):
     """DummyVecEnv over PPC envs (`env_fns`: callables returning them, gym.make-wrapped or not)
     whose decisions' physics run on `workers` threads (1: in this thread, one env after another)."""
 
-    def __init__(self, env_fns, workers: int = 1):
-        if isinstance(workers, bool) or int(workers) != workers or workers < 1:
-            raise ValueError(f"workers must be a whole number >= 1, got {workers!r}")
+    def __init__(self, env_fns, workers: int | None = 1):
+        workers = 1 if workers is None else workers  # None: the default, one thread
+        whole = isinstance(workers, numbers.Real) and not isinstance(workers, bool) and float(workers).is_integer()
+        if not whole or workers < 1:
+            raise ValueError(f"workers must be a whole number >= 1, got {workers!r} (None stands for 1)")
         super().__init__(env_fns)
         self._ppc = [env.unwrapped for env in self.envs]
         bad = sorted({type(env).__name__ for env in self._ppc if not isinstance(env, PPCTrackingEnv)})
@@ -41,6 +45,17 @@ class PPCVecEnv(DummyVecEnv):
             )
         self.workers = min(int(workers), self.num_envs)
         self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
+
+    def step_async(self, actions) -> None:
+        """actions: one per env, shape (num_envs, action size); any other shape is a ValueError naming it."""
+        expected = (self.num_envs, *self.action_space.shape)
+        try:
+            shape = np.shape(actions)
+        except ValueError:  # ragged rows
+            shape = "ragged"
+        if shape != expected:
+            raise ValueError(f"actions must have shape {expected} (one action per env), got shape {shape}")
+        super().step_async(actions)
 
     def step_wait(self):
         envs = self._ppc
@@ -77,10 +92,10 @@ class PPCVecEnv(DummyVecEnv):
 
 
 def make_ppc_vec_env(
-    env_id: str, n_envs: int, *, workers: int = 1, seed: int | None = None, env_kwargs: dict | None = None
+    env_id: str, n_envs: int, *, workers: int | None = 1, seed: int | None = None, env_kwargs: dict | None = None
 ) -> PPCVecEnv:
     """n_envs copies of gym.make(env_id, **env_kwargs) in a PPCVecEnv, seeded seed, seed + 1, ...
-    as SB3's make_vec_env seeds them."""
+    as SB3's make_vec_env seeds them (workers None: the default, 1)."""
     if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
         raise ValueError(f"n_envs must be a whole number >= 1, got {n_envs!r}")
     kwargs = dict(env_kwargs or {})
@@ -88,3 +103,78 @@ def make_ppc_vec_env(
     if seed is not None:
         venv.seed(seed)
     return venv
+
+
+# ----- env workers in processes: an env's error reaches the trainer ---------------------------------
+_WORKER_ERROR = "ppc_gym_worker_error"  # info key of an error caught in an env worker
+
+
+class _ErrorsToParent(gym.Wrapper):
+    """In an env worker: an exception of step or reset is caught and sent up in the info dict (as
+    type name and message: not every exception pickles), so that the worker lives and answers."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self._last_obs = np.zeros(env.observation_space.shape, env.observation_space.dtype)
+
+    def _caught(self, exc: Exception) -> dict:
+        return {_WORKER_ERROR: (type(exc).__name__, isinstance(exc, ValueError), str(exc))}
+
+    def reset(self, **kwargs):
+        try:
+            obs, info = self.env.reset(**kwargs)
+        except Exception as exc:  # noqa: BLE001 - sent to the parent, which raises it
+            return self._last_obs, self._caught(exc)
+        self._last_obs = obs
+        return obs, info
+
+    def step(self, action):
+        try:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        except Exception as exc:  # noqa: BLE001 - sent to the parent, which raises it
+            return self._last_obs, 0.0, True, False, self._caught(exc)
+        self._last_obs = obs
+        return obs, reward, terminated, truncated, info
+
+
+class _Forwarding:
+    """env_fn, its env wrapped in _ErrorsToParent (a class, not a closure: it pickles for any start method)."""
+
+    def __init__(self, env_fn):
+        self.env_fn = env_fn
+
+    def __call__(self):
+        return _ErrorsToParent(self.env_fn())
+
+
+class SubprocVecEnv(_SB3SubprocVecEnv):
+    """SB3's SubprocVecEnv, except that an exception in an env worker is raised here, naming the env.
+
+    SB3's worker lets an env's exception end the worker process, and its parent waits for the
+    answer: forever when another worker (forked while the pipes were open) holds the dead one's end
+    of the pipe, else it gets a bare EOFError (and close() then waits on the dead worker). Here the
+    worker answers with the error and this process raises it: a ValueError stays a ValueError."""
+
+    def __init__(self, env_fns, start_method: str | None = None):
+        super().__init__([_Forwarding(fn) for fn in env_fns], start_method)
+
+    def step_wait(self):
+        obs, rewards, dones, infos = super().step_wait()
+        _raise_forwarded(infos)
+        _raise_forwarded(self.reset_infos)  # the reset after a step that ended an episode
+        return obs, rewards, dones, infos
+
+    def reset(self):
+        obs = super().reset()
+        _raise_forwarded(self.reset_infos)
+        return obs
+
+
+def _raise_forwarded(infos) -> None:
+    """The first error an env worker sent up, raised here (a ValueError as a ValueError)."""
+    for i, info in enumerate(infos):
+        if info and _WORKER_ERROR in info:
+            name, value_error, message = info[_WORKER_ERROR]
+            if value_error:
+                raise ValueError(f"env {i}: {message}")
+            raise RuntimeError(f"env {i}: {name} in its worker process: {message}")

@@ -264,6 +264,16 @@ def _read_entry(npz: Path, js: Path, key: str) -> dict:
 
     from ppc_gym import __version__
 
+    for part in (npz, js):
+        if part.is_dir():  # an empty one is removed and the entry rebuilt; one with files in it is the user's
+            try:
+                part.rmdir()
+            except OSError:
+                raise ValueError(
+                    f"planning cache entry {part} is a folder with files in it, not a cache file: move it "
+                    "away (or set PPC_GYM_CACHE to another cache folder)"
+                ) from None
+            raise _BadEntry(f"damaged ({part.name} was a folder, an empty one, now removed)")
     try:
         entry = json.loads(js.read_text())
         blob = npz.read_bytes()

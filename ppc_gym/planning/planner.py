@@ -126,6 +126,11 @@ class Planner:
         st = self.settings
         start = check_endpoint(self.world, start, "start", st.margin)
         goal = check_endpoint(self.world, goal, "goal", st.margin)
+        if np.array_equal(start, goal):  # no path to plan: a reference of one waypoint cannot be timed
+            raise EndpointError(
+                f"start and goal are the same configuration ({np.asarray(start).tolist()}): nothing to plan; "
+                "give a goal other than the start"
+            )
         global _RNG_STARTED
         if not _RNG_STARTED:
             ou.RNG.setSeed(int(st.seed) + 1)  # OMPL treats seed 0 as "no seed"
@@ -166,6 +171,7 @@ class Planner:
         elapsed = time.perf_counter() - t0
         path = self._waypoints(setup.getSolutionPath())
         path[0], path[-1] = start, goal  # exact endpoints (OMPL copies them through doubles anyway)
+        path = path[np.r_[True, np.abs(np.diff(path, axis=0)).max(axis=1) > 0]]  # a waypoint repeated is one
         return PlanResult(
             path=path,
             cache=cache,

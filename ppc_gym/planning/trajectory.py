@@ -59,8 +59,12 @@ def from_arrays(t, q_d, dt: float) -> Reference:
         raise ValueError(f"reference needs t of shape (N,) and q_d of shape (N, n), got {t.shape}, {q_d.shape}")
     if np.any(np.diff(t) <= 0):
         raise ValueError("reference times must increase strictly")
-    spline = CubicSpline(t - t[0], q_d, bc_type="clamped")
     grid = time_grid(t[-1] - t[0], dt)
+    if grid.size < 2:  # one sample is no reference: a run needs a step
+        raise ValueError(
+            f"reference t must last at least one control period ({dt:g} s), got t from {t[0]:g} to {t[-1]:g} s"
+        )
+    spline = CubicSpline(t - t[0], q_d, bc_type="clamped")
     return Reference(t=grid, q=spline(grid), dq=spline(grid, 1))
 
 

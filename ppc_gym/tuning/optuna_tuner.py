@@ -39,7 +39,7 @@ from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
 from ppc_gym.experiment import run
 from ppc_gym.plant.sim import PlantOptions
-from ppc_gym.settings import NonNegative, Positive, Settings
+from ppc_gym.settings import NonNegative, Positive, Settings, SettingsError
 from ppc_gym.tasks import Task, load_task
 from ppc_gym.control.gain_sets import GainSet, load_gain_set
 from ppc_gym.control.law import DEFAULT_T_U
@@ -84,10 +84,23 @@ class SearchSpace(Settings):
     saturation_weight: Annotated[float, Field(ge=0, lt=1e6)] = 0.0
 
 
-def load_search_space(name_or_path: str | Path = "ppc_default") -> dict:
-    """The space as a mapping (stored with the study, so that joining workers read the same)."""
+def load_search_space(name_or_path: str | Path = "ppc_default", task: Task | None = None) -> dict:
+    """The space as a mapping (stored with the study, so that joining workers read the same); with a
+    task, its payloads are checked against the task's max_payload_kg (the error names file and key)."""
     path, raw = shipped_yaml("search", name_or_path, "search space")
-    return SearchSpace.from_dict(raw, str(path)).model_dump(exclude_none=True)
+    space = SearchSpace.from_dict(raw, str(path)).model_dump(exclude_none=True)
+    if task is not None:
+        _check_payloads(task, space["payloads"], str(path))
+    return space
+
+
+def _check_payloads(task: Task, payloads, source: str) -> None:
+    """Every payload one the task's arm may carry: a heavier one fails every trial, deep in a worker."""
+    for i, p in enumerate(payloads):
+        if not 0.0 <= p <= task.max_payload_kg:
+            raise SettingsError(
+                source, "payloads", f"masses in [0, {task.max_payload_kg:g}] kg (the task's max_payload_kg)", p, [i]
+            )
 
 
 def score(
@@ -438,6 +451,7 @@ def open_study(
     payloads = list(space["payloads"] if payloads is None else payloads)
     if not payloads:
         raise ValueError("payloads must name at least one payload mass (kg), got []")
+    _check_payloads(task, [float(p) for p in payloads], "search space")
     study_name = study_name or f"{task.name}_search"
     sampler_now = make_sampler(sampler, seed)  # checks the name before any storage is touched
     study = optuna.create_study(

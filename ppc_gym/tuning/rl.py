@@ -246,7 +246,9 @@ def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None
     """n_envs monitored copies of the training env in subprocesses (one per core), seeded, wrapped as
     the settings say, and wrapped in VecCostPenalty (the Lagrangian, or lambda = 0 bookkeeping)."""
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from ppc_gym.envs.vector import SubprocVecEnv  # SB3's, but an env worker's error is raised here
 
     from ppc_gym.tuning.lagrangian import VecCostPenalty, find_cost_penalty
 

@@ -87,9 +87,18 @@ def make_tuner(name: str) -> Tuner:
     if ":" in name:
         module, _, attr = name.partition(":")
         try:
-            return getattr(importlib.import_module(module), attr)()
-        except (ImportError, AttributeError) as exc:
+            cls = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError, ValueError) as exc:  # ValueError: an empty module name
             raise ValueError(f"tuner {name!r}: cannot load {attr!r} from module {module!r} ({exc})") from None
+        if not isinstance(cls, type) or not callable(getattr(cls, "tune", None)):
+            raise ValueError(
+                f"tuner {name!r}: expected module:Class naming a class with a tune(problem) method, "
+                f"got {type(cls).__name__} {cls!r}"[:300]
+            )
+        try:
+            return cls()
+        except TypeError as exc:
+            raise ValueError(f"tuner {name!r}: cannot make {attr!r} without arguments ({exc})") from None
     if name not in TUNERS and name in OPTIONAL:
         try:
             importlib.import_module(OPTIONAL[name])  # registers the tuner
