@@ -46,7 +46,8 @@ VARIANTS = {
 WORST_CASE = "worst-case"  # the leaderboard's condition that takes, per seed, the worst over the others
 TRAIN_PAYLOADS = (0.0, 1.8)  # the paper's two payloads
 HELD_OUT_PAYLOADS = (0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2)  # spread over 0-2.2 kg, none a training one
-DEFAULT_TUNERS = ("paper", "hand", "hand-guard", "optuna", "optuna-plain", "optuna-margin", "rl")
+# Every search among them is scored on the judged figure (optuna-margin and optuna-rmste, scored otherwise, by name)
+DEFAULT_TUNERS = ("paper", "hand", "hand-guard", "optuna", "optuna-plain", "optuna-cmaes", "rl")
 DEFAULT_SEEDS = tuple(range(10))  # enough that the leading tuners' order is decided (ppc_gym.verdict)
 
 

@@ -112,7 +112,7 @@ def test_plant_flags_reach_the_plant_and_the_results(tmp_path):
     )
     saved, arrays = read_run(tmp_path / "d")
     plant = saved["params"]["plant"]
-    assert plant["command_delay"] is True and plant["dq_noise_std"] == 0.01
+    assert plant["command_delay"] == 1 and plant["dq_noise_std"] == 0.01
     np.testing.assert_array_equal(arrays["tau"][0], 0.0)  # the first command is applied one step late
 
 

@@ -220,11 +220,15 @@ def test_margin_objective_adds_the_worst_ratio_and_unknown_objectives_are_named(
     results = {"rmste": [0.01, 0.02], "w1": [0.05, 0.05], "max_error_ratio": [0.4, 0.7], "halted": False}
     assert score(results, 10.0) == pytest.approx(0.3)
     assert score(results, 10.0, objective="margin") == pytest.approx(0.3 + 0.7)
+    assert score(results, 10.0, objective="worst") == pytest.approx(0.7)  # the judged figure alone
+    saturated = {**results, "saturation_fraction": [0.05, 0.3]}
+    assert score(saturated, 10.0, objective="worst", saturation_cap=0.1) == pytest.approx(0.7 + 10.0 * 0.2)
+    assert score(saturated, 10.0, objective="worst", saturation_cap=0.5) == pytest.approx(0.7)
     bad = tmp_path / "bad.yaml"
     bad.write_text(
         data_file("tuning", "search/ppc_default.yaml").read_text().replace("objective: rmste", "objective: speed")
     )
-    with pytest.raises(ValueError, match=r"bad.yaml: key 'objective': expected 'rmste' or 'margin', given 'speed'"):
+    with pytest.raises(ValueError, match=r"bad.yaml: key 'objective': expected 'rmste', 'margin' or 'worst', given 'speed'"):
         load_search_space(bad)
 
 

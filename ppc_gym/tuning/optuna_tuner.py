@@ -52,10 +52,11 @@ DEFAULT_HEARTBEAT_S = 10
 MAX_RETRY = 3  # a trial whose worker died is rerun at most this often
 
 
-# What a trial's score measures before the safety penalty: "rmste" (mean RMSTE/w1, accuracy) or
+# What a trial's score measures before the safety penalty: "rmste" (mean RMSTE/w1, accuracy),
 # "margin" (that plus the worst max |e|/w1 after t_u: distance from the bounds counts as much as
-# accuracy, which keeps room for payloads the search never ran).
-OBJECTIVES = ("rmste", "margin")
+# accuracy, which keeps room for payloads the search never ran) or "worst" (the worst max |e|/w1 after
+# t_u alone: the figure the tuner comparison judges).
+OBJECTIVES = ("rmste", "margin", "worst")
 
 
 def _low_high(bounds: list[float]) -> list[float]:
@@ -82,6 +83,9 @@ class SearchSpace(Settings):
     target_error_ratio: Annotated[float, Field(gt=0, le=1)] = 1.0  # feasible below this max |e|/w1
     objective: Literal[OBJECTIVES] = "rmste"
     saturation_weight: Annotated[float, Field(ge=0, lt=1e6)] = 0.0
+    # feasible only while no joint's torque is saturated on more than this fraction of a run (None: no cap);
+    # past it, `violation_penalty` per unit of excess fraction too
+    max_saturation_fraction: Annotated[float, Field(gt=0, le=1)] | None = None
 
 
 def load_search_space(name_or_path: str | Path = "ppc_default", task: Task | None = None) -> dict:
@@ -104,18 +108,31 @@ def _check_payloads(task: Task, payloads, source: str) -> None:
 
 
 def score(
-    results: dict, penalty: float, domain_excess: float = 0.0, objective: str = "rmste", saturation_weight: float = 0.0
+    results: dict,
+    penalty: float,
+    domain_excess: float = 0.0,
+    objective: str = "rmste",
+    saturation_weight: float = 0.0,
+    saturation_cap: float | None = None,
 ) -> float:
-    """Mean RMSTE/w1 (plus the worst max |e|/w1 for objective "margin") plus `saturation_weight` times
-    the largest fraction of steps a joint's torque was saturated, plus `penalty` per unit of broken
-    bound, per halt, and per unit of `domain_excess` (the fraction of steps outside the law's domain;
-    added only where the domain is not a constraint)."""
+    """Mean RMSTE/w1 (plus the worst max |e|/w1 for objective "margin"; the worst max |e|/w1 alone for
+    "worst") plus `saturation_weight` times the largest fraction of steps a joint's torque was saturated,
+    plus `penalty` per unit of broken bound, per halt, per unit of `domain_excess` (the fraction of
+    steps outside the law's domain; added only where the domain is not a constraint) and per unit of
+    saturated fraction past `saturation_cap`."""
     ratio = np.asarray(results["rmste"]) / np.asarray(results["w1"])
     worst = max(results["max_error_ratio"])
-    accuracy = ratio.mean() + (worst if objective == "margin" else 0.0)
+    saturated = max(results["saturation_fraction"]) if saturation_weight or saturation_cap is not None else 0.0
+    if objective == "worst":
+        accuracy = worst
+    else:
+        accuracy = ratio.mean() + (worst if objective == "margin" else 0.0)
     if saturation_weight:
-        accuracy += saturation_weight * max(results["saturation_fraction"])
-    return float(accuracy + penalty * (max(0.0, worst - 1.0) + (1.0 if results["halted"] else 0.0) + domain_excess))
+        accuracy += saturation_weight * saturated
+    excess = max(0.0, worst - 1.0) + (1.0 if results["halted"] else 0.0) + domain_excess
+    if saturation_cap is not None:
+        excess += max(0.0, saturated - saturation_cap)
+    return float(accuracy + penalty * excess)
 
 
 def gains_from_params(base: GainSet, params: dict, n: int, t_u: float, name: str) -> GainSet:
@@ -156,7 +173,7 @@ def safety_tier(attrs: dict) -> int:
     3: a bound broken, a halt, or nothing run. A trial's tier never improves as more payloads are run."""
     if "worst_error_ratio" not in attrs or attrs.get("halted") or attrs["worst_error_ratio"] >= 1.0:
         return 3
-    if not attrs.get("within_target", True):
+    if not attrs.get("within_target", True) or not attrs.get("within_saturation_cap", True):
         return 2
     return 1 if attrs["domain_fraction"] > 0 else 0
 
@@ -268,15 +285,20 @@ class Objective:
         self.t_u = checked.t_u if checked.t_u is not None else float(self.base.values.get("t_u", DEFAULT_T_U))
         self.penalty, self.target = checked.violation_penalty, checked.target_error_ratio
         self.objective, self.saturation_weight = checked.objective, checked.saturation_weight
+        self.saturation_cap = checked.max_saturation_fraction
         self.constrained, self.prune = constrained, prune
 
-    def _cannot_win(self, best, worst: float, domain: float, halted: bool, value: float) -> bool:
+    def _within_cap(self, saturated: float) -> bool:
+        return self.saturation_cap is None or saturated <= self.saturation_cap
+
+    def _cannot_win(self, best, worst: float, domain: float, halted: bool, value: float, saturated: float) -> bool:
         """Exact pruning: (tier, score) so far only grows with more payloads; past the best's, it lost."""
         if best is None:
             return False
         so_far = {
             "worst_error_ratio": worst,
             "within_target": worst < self.target,
+            "within_saturation_cap": self._within_cap(saturated),
             "domain_fraction": domain,
             "halted": halted,
         }
@@ -299,17 +321,19 @@ class Objective:
         # makes pruning later, never wrong)
         best = best_trial(trial.study)[0] if self.prune else None
         gains = gains_from_params(self.base, params, self.task.n, self.t_u, "trial")
-        value, sim_s, worst, domain, halted = -np.inf, 0.0, 0.0, 0.0, False
+        value, sim_s, worst, domain, halted, saturated = -np.inf, 0.0, 0.0, 0.0, False, 0.0
         try:
             for step, payload in enumerate(self.payloads):
                 results, seconds, fraction = run_payload(self.task, gains, payload, self.plant_options)
                 sim_s += seconds
                 worst, domain = max(worst, max(results["max_error_ratio"])), max(domain, fraction)
                 halted |= bool(results["halted"])
+                saturated = max(saturated, max(results["saturation_fraction"]))
                 excess = 0.0 if self.constrained else fraction
-                value = max(value, score(results, self.penalty, excess, self.objective, self.saturation_weight))
+                cap = None if self.constrained else self.saturation_cap  # a constraint where TPE takes one
+                value = max(value, score(results, self.penalty, excess, self.objective, self.saturation_weight, cap))
                 trial.report(value, step)
-                if self.prune and self._cannot_win(best, worst, domain, halted, value):
+                if self.prune and self._cannot_win(best, worst, domain, halted, value, saturated):
                     raise optuna.TrialPruned(f"worse than the best completed trial after {payload:g} kg")
             return value
         finally:  # a pruned trial records what it ran too
@@ -317,6 +341,8 @@ class Objective:
                 if self.constrained:  # Optuna's convention, <= 0 is feasible (CMA-ES would ignore them)
                     trial.set_constraint("bound", worst - self.target)  # worst max|e|/w1 after t_u, less the target
                     trial.set_constraint("domain", domain)  # fraction of steps outside the law's domain
+                    if self.saturation_cap is not None:  # the largest saturated fraction, less the cap
+                        trial.set_constraint("saturation", saturated - self.saturation_cap)
                 for key, attr in (
                     ("sim_s", sim_s),
                     ("worst_error_ratio", worst),
@@ -324,6 +350,8 @@ class Objective:
                     ("unsafe", bool(worst >= 1.0 or domain > 0.0)),
                     ("halted", halted),
                     ("within_target", bool(worst < self.target)),
+                    ("within_saturation_cap", self._within_cap(saturated)),
+                    ("saturation_fraction", saturated),
                     ("score", float(value)),
                 ):
                     trial.set_user_attr(key, attr)
@@ -376,7 +404,9 @@ def worker_seed(seed: int, worker: str, trials_before: int) -> int:
     )
 
 
-def make_sampler(kind: str, seed: int):
+def make_sampler(kind: str, seed: int, x0: dict | None = None):
+    """The sampler of a study; CMA-ES starts its search distribution at `x0` (the base gain set's
+    parameters; None: the middle of the space)."""
     import optuna
 
     if kind == "tpe":
@@ -388,7 +418,7 @@ def make_sampler(kind: str, seed: int):
         # no constraints_func in Optuna's CMA-ES: safety enters as a penalty in the score
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            return optuna.samplers.CmaEsSampler(seed=seed, consider_pruned_trials=True)
+            return optuna.samplers.CmaEsSampler(x0=x0, seed=seed, consider_pruned_trials=True)
     raise ValueError(f"sampler must be one of {list(SAMPLERS)}, got {kind!r}")
 
 
@@ -461,13 +491,14 @@ def open_study(
         direction="minimize",
         sampler=sampler_now,
     )
-    study.sampler = make_sampler(sampler, worker_seed(seed, worker, len(study.trials)))
     study.set_user_attr(
         SETTINGS_ATTR, _settings(task, space, payloads, plant_options, sampler, seed, budget, prune, constrained)
     )
     objective = Objective(
         task, space, payloads, plant_options, budget, worker, constrained=constrained and sampler == "tpe", prune=prune
     )
+    x0 = paper_params(objective.base, space, task.n)  # where CMA-ES starts: the base set (TPE ignores it)
+    study.sampler = make_sampler(sampler, worker_seed(seed, worker, len(study.trials)), x0)
     _enqueue_paper_once(study, objective.base, space, task.n)
     return study, objective, budget
 

@@ -21,7 +21,7 @@ import inspect
 import json
 import signal
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -41,7 +41,7 @@ from ppc_gym.experiment import clearance_along, results_from_trace
 from ppc_gym.results import write_run
 from ppc_gym.settings import Count, NonNegative, NonNegativeInt, Positive, Settings, SettingsError
 from ppc_gym.control.gain_sets import load_gain_set
-from ppc_gym.tuning.tuners import Tuned, TuningProblem, found_by_hand, register
+from ppc_gym.tuning.tuners import Tuned, TuningProblem, found_by_hand, register, with_cost_of
 
 ALGORITHMS = ("ppo", "sac")
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "env_kwargs", "env_wrapper", "vec_env_wrapper", "callback")
@@ -1071,22 +1071,7 @@ def base_cost(config: dict, problem: TuningProblem) -> Tuned | None:
 def _with_base_cost(tuned: Tuned, config: dict, problem: TuningProblem) -> Tuned:
     """Training's cost plus its base gain set's: the policy's budget is the two together."""
     base = base_cost(config, problem)
-    if base is None:
-        return tuned
-    bound = (
-        None
-        if None in (tuned.bound_evaluations, base.bound_evaluations)
-        else tuned.bound_evaluations + base.bound_evaluations
-    )
-    return replace(
-        tuned,
-        sim_s=tuned.sim_s + base.sim_s,
-        evaluations=tuned.evaluations + base.evaluations,
-        unsafe_evaluations=tuned.unsafe_evaluations + base.unsafe_evaluations,
-        bound_evaluations=bound,
-        progress=[(s + base.sim_s, v) for s, v in tuned.progress],
-        notes=f"{tuned.notes}; with the {base.evaluations} runs that found its base gain set {base.gains.name}",
-    )
+    return tuned if base is None else with_cost_of(base, tuned)
 
 
 @register("rl-train")

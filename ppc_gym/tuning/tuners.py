@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import importlib
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -152,6 +152,24 @@ class Hand:
         return found_by_hand(load_gain_set(name), problem.task)
 
 
+def with_cost_of(base: Tuned, tuned: Tuned) -> Tuned:
+    """`tuned` with the cost of the `base` result it started from added (its budget is the two together)."""
+    bound = (
+        None
+        if None in (tuned.bound_evaluations, base.bound_evaluations)
+        else tuned.bound_evaluations + base.bound_evaluations
+    )
+    return replace(
+        tuned,
+        sim_s=tuned.sim_s + base.sim_s,
+        evaluations=tuned.evaluations + base.evaluations,
+        unsafe_evaluations=tuned.unsafe_evaluations + base.unsafe_evaluations,
+        bound_evaluations=bound,
+        progress=[(s + base.sim_s, v) for s, v in tuned.progress],
+        notes=f"{tuned.notes}; with the {base.evaluations} runs that found its base gain set {base.gains.name}",
+    )
+
+
 def found_by_hand(gains: GainSet, task: Task) -> Tuned:
     """A gain set with the cost its file records (the runs of the task it took to find it)."""
     runs = gains.provenance.get("runs", 0)
@@ -202,15 +220,22 @@ class HandGuarded:
         )
 
 
+# The figure the comparison judges, as a score: the worst max |e|/w1 after t_u over the training
+# payloads, feasible only while no joint's torque is saturated on more than 10 % of a run.
+JUDGED = {"objective": "worst", "saturation_weight": 0.0, "max_saturation_fraction": 0.1}
+
+
 @register("optuna")
 class OptunaTPE:
-    """Optuna's TPE, constrained (a broken bound or a left domain is infeasible), per-payload pruning."""
+    """Optuna's TPE, constrained (a broken bound, a left domain or torque saturated past 10 % of a run is
+    infeasible), per-payload pruning, scored on the judged figure (the worst max |e|/w1 after t_u)."""
 
     stochastic = True
     parallel = True  # the result is a plain gain set: the comparison may tune seeds in parallel processes
     sampler = "tpe"
     constrained = True
-    objective = None  # None: the search space's ("rmste")
+    space_overrides: dict = JUDGED  # {}: the search space's own score (mean RMSTE/w1)
+    from_hand = False  # start from the task's hand-tuned set (its cost counted) instead of the paper's
 
     def tune(self, problem: TuningProblem) -> Tuned:
         from ppc_gym.tuning.optuna_tuner import load_search_space, search
@@ -219,47 +244,62 @@ class OptunaTPE:
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # a line per trial drowns the comparison's output
         space = load_search_space(SEARCH_SPACES.get(problem.task.name, "ppc_default"))
-        if self.objective is not None:
-            space = {**space, "objective": self.objective}
+        space = {**space, **self.space_overrides}
+        hand = Hand().tune(problem) if self.from_hand else None
+        if hand is not None:  # its first trial and CMA-ES's start; the runs that found it are spent budget
+            space["base"] = hand.gains.name
         start = time.perf_counter()
         study, best = search(
             problem.task,
             space,
-            budget_sim_s=problem.budget_sim_s,
+            budget_sim_s=problem.budget_sim_s - (hand.sim_s if hand else 0.0),
             payloads=list(problem.train_payloads),
             plant_options=problem.plant_options,
             sampler=self.sampler,
             seed=problem.seed,
             constrained=self.constrained,
         )
-        return Tuned(
+        tuned = Tuned(
             gains=best,
             wall_s=time.perf_counter() - start,
             **study_cost(study),
-            notes=f"Optuna {self.sampler}{'' if self.constrained else ' (unconstrained)'}, {len(study.trials)} trials",
+            notes=f"Optuna {self.sampler}{'' if self.constrained else ' (unconstrained)'}, {len(study.trials)} trials"
+            + (f", started from {hand.gains.name}" if hand else ""),
         )
+        return with_cost_of(hand, tuned) if hand else tuned
 
 
 @register("optuna-plain")
 class OptunaPlainTPE(OptunaTPE):
-    """Plain TPE: safety only as a penalty in the score (the baseline the constrained search is judged against)."""
+    """Plain TPE on the judged figure: safety only as a penalty in the score (the baseline the constrained
+    search is judged against)."""
 
     constrained = False
 
 
 @register("optuna-margin")
 class OptunaMarginTPE(OptunaTPE):
-    """Constrained TPE whose score adds the worst max |e|/w1 to the mean RMSTE/w1: it buys distance from
-    the bounds on the training payloads, room for payloads it never ran, with some accuracy."""
+    """Constrained TPE whose score adds the worst max |e|/w1 to the mean RMSTE/w1 (plus 0.1 x the largest
+    saturated fraction, the search space's): it buys distance from the bounds with some accuracy."""
 
-    objective = "margin"
+    space_overrides = {"objective": "margin"}
+
+
+@register("optuna-rmste")
+class OptunaRmsteTPE(OptunaTPE):
+    """Constrained TPE on the search space's own score, mean RMSTE/w1 + 0.1 x the largest saturated
+    fraction: accuracy rather than the judged figure (the comparison's `optuna` before it was judged-scored)."""
+
+    space_overrides: dict = {}
 
 
 @register("optuna-cmaes")
 class OptunaCMAES(OptunaTPE):
-    """Optuna's CMA-ES (no constraint support in Optuna: a broken bound is a penalty)."""
+    """Optuna's CMA-ES on the judged figure, started at the hand-tuned set (no constraint support in
+    Optuna's CMA-ES: a broken bound, a left domain and saturation past the cap are penalties)."""
 
     sampler = "cmaes"
+    from_hand = True
 
 
 SEARCH_SPACES = {"case1": "ppc_default", "case2": "ppc_shelf", "case3": "ppc_shelf", "shelf_fast": "ppc_shelf"}
