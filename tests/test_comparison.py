@@ -249,7 +249,7 @@ def test_readme_leaderboard_reruns_as_shipped(tmp_path):
         for field, value in row.items():
             if field in ("tuning_wall_s", "tuner", "variant"):
                 continue
-            if field == "contact":
+            if field in ("contact", "tied_with"):
                 assert rerun[key][field] == value, (key, field)
                 continue
             assert float(rerun[key][field]) == pytest.approx(float(value), rel=1e-9, nan_ok=True), (key, field)
