@@ -108,12 +108,18 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
             )
     pooled = [k for k, (name, _) in problems.items() if getattr(make_tuner(name), "parallel", False)]
     results = {}
-    if settings.jobs > 1 and len(pooled) > 1:
-        with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
-            results.update(zip(pooled, pool.map(_tune_one, [problems[k] for k in pooled])))
-    for key, job in problems.items():
-        if key not in results:
-            results[key] = _tune_one(job)
+    with _progress(len(problems), "tuning", "tuner seed") as bar:
+        if settings.jobs > 1 and len(pooled) > 1:
+            with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
+                for key, tuned in zip(pooled, pool.map(_tune_one, [problems[k] for k in pooled])):
+                    results[key] = tuned
+                    bar.set_postfix_str(key, refresh=False)
+                    bar.update()
+        for key, job in problems.items():
+            if key not in results:
+                results[key] = _tune_one(job)
+                bar.set_postfix_str(key, refresh=False)
+                bar.update()
     one_trial = task.duration() * len(settings.train_payloads) * 1.001  # a run is duration + dt long
     for key, (name, problem) in problems.items():
         tuned = results[key]
@@ -236,11 +242,24 @@ def evaluate_all(settings: Settings, task: Task, tuned: dict[str, Tuned], out: P
     ]
     gain_jobs = [j for j in jobs if j[2].gains is not None]
     policy_jobs = [j for j in jobs if j[2].gains is None]
-    if settings.jobs == 1 or len(gain_jobs) <= 1:
-        return [_evaluate_job(j) for j in policy_jobs + gain_jobs]
-    with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
-        pending = pool.map(_evaluate_job, gain_jobs, chunksize=4)  # submitted now: they run beside the policies
-        return [_evaluate_job(j) for j in policy_jobs] + list(pending)
+    with _progress(len(jobs), "evaluating", "run") as bar:
+        if settings.jobs == 1 or len(gain_jobs) <= 1:
+            return [_counted(bar, _evaluate_job(j)) for j in policy_jobs + gain_jobs]
+        with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
+            pending = pool.map(_evaluate_job, gain_jobs, chunksize=4)  # submitted now: they run beside the policies
+            return [_counted(bar, _evaluate_job(j)) for j in policy_jobs] + [_counted(bar, r) for r in pending]
+
+
+def _progress(total: int, stage: str, unit: str):
+    """A progress bar on stderr with its ETA, shown only on a terminal (quiet in pipes and logs)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=f"compare-tuners: {stage}", unit=unit, disable=None, leave=False)
+
+
+def _counted(bar, result: dict) -> dict:
+    bar.update()
+    return result
 
 
 # ----- the leaderboard, from run folders alone ---------------------------------------------------
