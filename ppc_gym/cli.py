@@ -672,6 +672,7 @@ def cmd_compare_tuners(args) -> int:
         tune_variant=args.tune_variant,
         jobs=args.jobs,
         limit=args.limit,
+        hindsight=args.hindsight,
     )
     out = output_dir(args, Path("runs") / f"tuners_{task.name}")
     with atomic_dir(out) as tmp, _env_workers():  # the folder appears whole, or not at all (rl-train's workers)
@@ -886,6 +887,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="add the physical limit (ppc-gym oracle) as a 'limit' row and "
         "in the figure; minutes per payload until cached",
+    )
+    p.add_argument(
+        "--hindsight",
+        action="store_true",
+        help="add the best constant gains for each payload, known (ideal and delay plants), as a 'hindsight' "
+        "row and in the figure; about two minutes per payload and plant until cached",
     )
     p.add_argument("--out", type=_nonempty, help="output folder (default: runs/tuners_TASK)")
     p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")

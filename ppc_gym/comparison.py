@@ -65,6 +65,7 @@ class Settings:
     tune_variant: str = "ideal"  # the plant the tuners simulate while tuning
     jobs: int = 2  # processes for the evaluation runs
     limit: bool = False  # add the physical limit (ppc_gym.oracle; minutes per payload, then cached)
+    hindsight: bool = False  # add the best constant gains per known payload (ppc_gym.hindsight; minutes, cached)
 
     def __post_init__(self):
         task = load_task(self.task)
@@ -495,6 +496,8 @@ def markdown(board: list[dict], settings: Settings) -> str:
         rank = f"{r['rank']:g}" + (f" ({r['tied_with']})" if r["tied_with"] else "")
         if r["tuner"] == "limit":  # the physical limit's bracket: lower bound <= limit <= replayed upper bound
             spread, rank = f" [lower bound {r['worst_held_out_min']:.3f}]", "bound"
+        if r["tuner"] == "hindsight":  # the best constant set per payload, known: no tuner's rank
+            spread, rank = "", "payload known"
         lines.append(
             f"| {r['variant']} | {r['tuner']} | {rank} | {r['worst_held_out']:.3f}{spread} | {r['worst_train']:.3f} | "
             f"{r['held_payloads']:g}/{r['payloads']} | {_count(r['rmste_over_w1'], '.4f')} "
@@ -514,7 +517,7 @@ def aims(board: list[dict], variants=("ideal", "delay")) -> str:
     limit where the board has it (a bound on every controller, not a tuner that could meet the aim)."""
     lines = []
     for variant in variants:
-        rows = [r for r in board if r["variant"] == variant and r["tuner"] != "limit"]
+        rows = [r for r in board if r["variant"] == variant and r["tuner"] not in ("limit", "hindsight")]
         limit = next((r for r in board if r["variant"] == variant and r["tuner"] == "limit"), None)
         paper = next((r for r in rows if r["tuner"] == "paper"), None)
         if not rows:
@@ -579,6 +582,7 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
         for p in settings.train_payloads:
             ax.axvline(p, color="0.8", lw=4, zorder=0)
         ax.axhline(1.0, color="k", ls="--", lw=1, label="bound (|e| = w1)")
+        _draw_hindsight(ax, folder, variant)
         # a limit reaches 0 (light payloads): a linear axis shows it and the tuners' distance from it
         ax.set_yscale("linear" if _draw_limit(ax, folder, variant) else "log")
         ax.set_title(f"{variant} plant")
@@ -687,6 +691,16 @@ def per_seed_figure(plt, folder: Path, colors: dict) -> Path:
     return path
 
 
+def _draw_hindsight(ax, folder: Path, variant: str) -> None:
+    """The best constant gain set per payload, known (OUT/hindsight.json, when run with hindsight on)."""
+    path = folder / "hindsight.json"
+    rows = json.loads(path.read_text()) if path.exists() else []
+    rows = sorted((r for r in rows if r["variant"] == variant), key=lambda r: r["payload_kg"])
+    if rows:
+        p, worst = [r["payload_kg"] for r in rows], [r["worst"] for r in rows]
+        ax.plot(p, worst, "k:", lw=2, marker="d", ms=4, label="best constant gains, payload known")
+
+
 def _draw_limit(ax, folder: Path, variant: str) -> bool:
     """The physical limit (OUT/limit.json, when compare-tuners ran with limit on): the replayed
     optimum as a black line, its lower bound dashed, the band between them shaded; whether it drew."""
@@ -721,6 +735,8 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
     evaluate_all(settings, task, tuned, out)
     rows = per_seed_rows(out)
     board = leaderboard(rows)
+    if settings.hindsight:
+        board += hindsight_board(settings, out)
     if settings.limit:
         board += limit_board(settings, out)
     write_csv(
@@ -746,26 +762,49 @@ def limit_board(settings: Settings, out: Path) -> list[dict]:
     payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
     rows = limit_rows(settings.task, payloads, settings.variants)
     write_text(out / "limit.json", json.dumps(rows, indent=2))
+    return _per_payload_board("limit", rows, settings, "upper", "lower")
+
+
+HINDSIGHT_VARIANTS = ("ideal", "delay")  # minutes per payload and variant: the plants the README's verdict reads
+
+
+def hindsight_board(settings: Settings, out: Path) -> list[dict]:
+    """The best constant gain set for each payload, known (ppc_gym.hindsight; OUT/hindsight.json, drawn by
+    `figures`), and one leaderboard row per variant, tuner "hindsight": the worst over payloads of
+    those per-payload bests (no single gain set achieves the row: each payload has its own)."""
+    from ppc_gym.hindsight import hindsight_rows
+
+    payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
+    conditions = {v: VARIANTS[v] for v in HINDSIGHT_VARIANTS if v in settings.variants}
+    rows = hindsight_rows(settings.task, payloads, conditions)
+    write_text(out / "hindsight.json", json.dumps(rows, indent=2, default=float))
+    return _per_payload_board("hindsight", rows, settings, "worst", "worst")
+
+
+def _per_payload_board(name: str, rows: list[dict], settings: Settings, value: str, lower: str) -> list[dict]:
+    """A leaderboard row per variant from one figure per payload (`value`, with `lower` <= it): the worst
+    over the held-out payloads, and over the training ones; other figures NaN."""
     board = []
-    for variant in settings.variants:
+    for variant in dict.fromkeys(r["variant"] for r in rows):
         mine = [r for r in rows if r["variant"] == variant]
-        held = [r["upper"] for r in mine if r["payload_kg"] in settings.held_out_payloads]
-        held_lower = [r["lower"] for r in mine if r["payload_kg"] in settings.held_out_payloads]
-        train = [r["upper"] for r in mine if r["payload_kg"] in settings.train_payloads]
+        held = [r[value] for r in mine if r["payload_kg"] in settings.held_out_payloads]
+        held_lower = [r[lower] for r in mine if r["payload_kg"] in settings.held_out_payloads]
+        train = [r[value] for r in mine if r["payload_kg"] in settings.train_payloads]
         row = {f: float("nan") for f in LEADERBOARD_FIELDS}
-        # the bracket of the worst held-out limit: max lower <= max true limit <= max upper
+        # the bracket of the worst held-out figure: max lower <= max true value <= max upper
         row.update(
             {
-                "tuner": "limit",
+                "tuner": name,
                 "variant": variant,
                 "seeds": 1,
                 "worst_held_out": max(held),
                 "worst_held_out_min": max(held_lower),
                 "worst_held_out_max": max(held),
                 "worst_train": max(train),
-                "held_payloads": float(sum(r["upper"] < 1.0 for r in mine)),
+                "held_payloads": float(sum(r[value] < 1.0 for r in mine)),
                 "payloads": len(mine),
                 "contact": False,
+                "tied_with": "",
             }
         )
         board.append(row)
