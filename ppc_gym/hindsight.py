@@ -72,8 +72,14 @@ def best_constant(
         params = {f"{k}_{j}": float(np.exp(x[i * n + j])) for i, k in enumerate(PPC_KEYS) for j in range(n)}
         return gains_from_params(hand, params, n, t_u, "hindsight")
 
-    best = {"score": np.inf}
-    spent, evaluations, restarts, popsize = 0.0, 0, [], None
+    def evaluate(xs) -> list[dict]:
+        return [
+            row[0] for row in evaluate_many(task, [gains_of(x) for x in xs], [payload_kg], options, workers=workers)
+        ]
+
+    first = evaluate([start])[0]  # the hand set itself: the search never reports worse than its start
+    best = {"score": judged_score(first), "x": start, "results": first}
+    spent, evaluations, restarts, popsize = first["duration_s"], 1, [], None
     rng = np.random.default_rng(seed)
     for restart in range(MAX_RESTARTS + 1):
         mean = start if restart == 0 else rng.uniform(bounds[:, 0], bounds[:, 1])
@@ -81,9 +87,7 @@ def best_constant(
         before = best["score"]
         while not es.should_stop() and spent < budget_sim_s:
             xs = [es.ask() for _ in range(es.population_size)]
-            runs = [
-                row[0] for row in evaluate_many(task, [gains_of(x) for x in xs], [payload_kg], options, workers=workers)
-            ]
+            runs = evaluate(xs)
             spent += sum(r["duration_s"] for r in runs)
             evaluations += len(runs)
             scores = [judged_score(r) for r in runs]

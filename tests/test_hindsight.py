@@ -1,0 +1,35 @@
+"""The hindsight row: the best constant gain set for a known payload, found by CMA-ES and cached."""
+
+import json
+
+import pytest
+
+from ppc_gym.experiment import run
+from ppc_gym.hindsight import cached_best_constant, judged_score
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.tasks import load_task
+from ppc_gym.control.gain_sets import load_gain_set
+from dataclasses import replace
+
+
+def test_the_best_constant_set_beats_its_start_reruns_as_reported_and_is_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("PPC_GYM_CACHE", str(tmp_path))
+    task = load_task("case1")
+    row = cached_best_constant(task, 2.2, PlantOptions(), budget_sim_s=300.0)
+    hand = load_gain_set("ppc_hand_case1")
+    start = judged_score(run(task, hand, payload_kg=2.2)[0])
+    assert row["score"] <= start and row["sim_s"] <= 300.0 + 13 * 10.0 + 1e-6  # one population may finish
+    gains = replace(hand, values={**hand.values, **row["gains"]})
+    rerun = run(task, gains, payload_kg=2.2)[0]
+    assert max(rerun["max_error_ratio"]) == pytest.approx(row["worst"], rel=1e-12)
+    (entry,) = (tmp_path / "hindsight").glob("*.json")
+    assert json.loads(entry.read_text())["worst"] == row["worst"]
+    entry.write_text(json.dumps({**row, "worst": -1.0}))  # read back, not recomputed
+    assert cached_best_constant(task, 2.2, PlantOptions(), budget_sim_s=300.0)["worst"] == -1.0
+
+
+def test_the_judged_score_penalises_saturation_past_the_cap_and_broken_bounds():
+    ok = {"max_error_ratio": [0.5, 0.7], "saturation_fraction": [0.05, 0.1], "halted": False}
+    assert judged_score(ok) == pytest.approx(0.7)
+    assert judged_score({**ok, "saturation_fraction": [0.3]}) == pytest.approx(0.7 + 10 * 0.2)
+    assert judged_score({**ok, "max_error_ratio": [1.2]}) == pytest.approx(1.2 + 10 * 0.2)
