@@ -13,7 +13,16 @@ import pytest
 
 import ppc_gym  # noqa: F401  (registers the envs)
 from ppc_gym.envs.gains import DEFAULT_RANGES
-from ppc_gym.envs.generic import DAMPING_RATIO, STEP_FRACTION, TORQUE_FRACTION, arm_gains, joint_inertia
+from ppc_gym.envs.generic import (
+    DAMPING_RATIO,
+    DAMPING_SHARE,
+    STEP_FRACTION,
+    STEP_FRACTION_MAX,
+    TORQUE_FRACTION,
+    arm_gains,
+    joint_inertia,
+    joint_losses,
+)
 from ppc_gym.plant import Plant
 from ppc_gym.plant.model import robot_bodies
 
@@ -98,14 +107,22 @@ def _check_clearance(env):
 def test_the_fitted_gains_follow_the_rule():
     plant, gains = _fitted("six_dof")
     held, free = joint_inertia(plant, ARMS["six_dof"][1])
+    damping, _ = joint_losses(plant, ARMS["six_dof"][1])  # 0.5 N m s/rad on every joint, no friction
     k_d = np.pi * gains["c"] / (2 * gains["w2"] ** 2)  # the law linearised: tau = -K_d (dq + a' e)
     k_p = k_d * np.pi * gains["a"] / (2 * W1)
     omega = np.sqrt(k_p / held)
-    capped = omega * plant.dt >= STEP_FRACTION * free / held - 1e-12
-    assert capped.any() and not capped.all()  # the wrist joints hit the sampled-loop cap, the shoulder does not
-    np.testing.assert_allclose(k_p[~capped], TORQUE_FRACTION * plant.effort_limit[~capped] / W1, rtol=1e-9)
-    np.testing.assert_allclose(k_d, 2 * DAMPING_RATIO * np.sqrt(k_p * held), rtol=1e-9)
-    np.testing.assert_array_less(k_d * plant.dt / free, 2 * DAMPING_RATIO * STEP_FRACTION + 1e-12)
+    raised = k_d > 2 * DAMPING_RATIO * np.sqrt(k_p * held) * (1 + 1e-9)  # the joint's damping asked for more K_d
+    np.testing.assert_array_equal(raised, [False] * 5 + [True])  # the 8 N m wrist: b / K_d would be 0.3
+    capped = ~raised & (omega * plant.dt >= STEP_FRACTION * free / held - 1e-12)
+    assert capped.any() and not capped[:5].all()  # the wrist joints hit the sampled-loop cap, the shoulder does not
+    rest = ~capped & ~raised
+    np.testing.assert_allclose(k_p[rest], TORQUE_FRACTION * plant.effort_limit[rest] / W1, rtol=1e-9)
+    np.testing.assert_allclose(k_d[~raised], 2 * DAMPING_RATIO * np.sqrt(k_p * held)[~raised], rtol=1e-9)
+    np.testing.assert_array_less(k_d[~raised] * plant.dt / free[~raised], 2 * DAMPING_RATIO * STEP_FRACTION + 1e-12)
+    # a damped joint: K_d = b / DAMPING_SHARE, or the looser cap K_d h <= 2 zeta kappa_max (M~ + b h)
+    cap = 2 * DAMPING_RATIO * STEP_FRACTION_MAX * (free + damping * plant.dt) / plant.dt
+    np.testing.assert_allclose(k_d[raised], np.minimum(damping / DAMPING_SHARE, cap)[raised], rtol=1e-9)
+    np.testing.assert_array_less(k_p, TORQUE_FRACTION * plant.effort_limit / W1 * (1 + 1e-9))
     # the law's torque is the effort limit at |lambda2| = w2 / 2
     np.testing.assert_allclose(2 * gains["c"] / gains["w2"], plant.effort_limit, rtol=1e-9)
 
@@ -196,3 +213,28 @@ def test_an_arm_without_obstacles_plans_on_its_joint_limits_with_a_note():
     np.testing.assert_array_equal(u.w1, [0.5, 0.5])  # bounds.w_max: both joints have 2 rad of room or more
     _, info = env.reset(seed=0)
     assert info["min_clearance_m"] is None
+
+
+# ----- the arm set: damped, frictional, uncompensated and 7-DoF arms (tests/arm_set.py) -------------------
+from arm_set import ARM_SET, write  # noqa: E402
+
+GENTLE_LIMIT = 0.5  # issue 24: worst |e| / w1 on the gentle reference with the default gains
+
+
+@pytest.mark.parametrize("name", list(ARM_SET))
+def test_the_default_gains_hold_the_gentle_reference_on_the_arm_set(name, tmp_path):
+    start, kwargs = ARM_SET[name]
+    path = write(name, tmp_path)
+    still = {"t": [0.0, 6.0], "q_d": [start, start]}  # the gains are fitted at the start pose
+    a = gym.make("PPCTracking-v0", model_xml=path, reference=still, w1=W1, **kwargs).unwrapped.initial_gains["a"]
+    t = np.linspace(0.0, 6.0, 301)
+    phase = 0.7 * np.arange(len(start))
+    amplitude = 0.5 * a * 4.0 / (2 * np.pi)  # peak speed a / 2, period 4 s
+    q_d = np.asarray(start) + amplitude * (np.sin(2 * np.pi * t[:, None] / 4.0 + phase) - np.sin(phase))
+    env = gym.make(
+        "PPCTracking-v0", model_xml=path, reference={"t": t, "q_d": q_d}, w1=W1, decision_interval=500, **kwargs
+    )
+    terminated, info = _run_zero_action(env)
+    assert not terminated, info["terminated_by"]
+    assert info["t"] == pytest.approx(6.0, abs=0.01)
+    assert max(info["max_error_ratio"]) <= GENTLE_LIMIT, info["max_error_ratio"]

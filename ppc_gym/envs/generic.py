@@ -138,6 +138,9 @@ def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCT
 TORQUE_FRACTION = 1.0  # rho: the linearised law spends rho * effort limit at |e| = w1
 DAMPING_RATIO = 1.0  # zeta of the linearised joint: no overshoot toward the bound
 STEP_FRACTION = 0.1  # kappa: omega * control period, well inside the sampled loop's stability limit
+STEP_FRACTION_MAX = 0.25  # kappa's ceiling where joint damping asks for more velocity feedback
+DAMPING_SHARE = 0.2  # b / K_d: the joint's damping adds this share to the lag of a moving reference
+FRICTION_SHARE = 0.2  # d / (K_d a): a held torque d (dry friction, uncompensated gravity) adds this to chi
 RANGE_FACTORS = {g: (high / low) ** 0.5 for g, (low, high) in DEFAULT_RANGES.items()}  # as wide as Baxter's
 
 
@@ -155,17 +158,44 @@ def joint_inertia(plant: Plant, q0) -> tuple[np.ndarray, np.ndarray]:
     return held, free
 
 
+def joint_losses(plant: Plant, q0) -> tuple[np.ndarray, np.ndarray]:
+    """(b, d) of the controlled joints: the viscous damping b (N m s/rad, MuJoCo's dof_damping) and the
+    torque d (N m) the law must hold at rest: the dry friction (dof_frictionloss) plus the gravity on the
+    joint at q0 that the robot does not compensate (all of it with gravity_compensation=False)."""
+    model = plant.model
+    data = mujoco.MjData(model)
+    data.qpos[plant.qpos_adr] = q0
+    mujoco.mj_forward(model, data)
+    gravity = data.qfrc_bias[plant.dof_adr] - data.qfrc_gravcomp[plant.dof_adr]  # at rest: gravity alone
+    damping = model.dof_damping[plant.dof_adr].astype(float)
+    return damping, model.dof_frictionloss[plant.dof_adr] + np.abs(gravity)
+
+
 def arm_gains(plant: Plant, w1, q0) -> dict[str, np.ndarray]:
     """The law's gains (a, c, w2 per joint) that fit this arm, from its effort limits, its inertia at
-    q0, the bounds w1 and the control period, by linearising the law about e = 0:
-    tau ~ -K_d (dq + a' e), K_d = pi c / (2 w2^2), a' = pi a / (2 w1), so K_p = K_d a'."""
+    q0 (armature included), its joint damping, dry friction and uncompensated gravity, the bounds w1
+    and the control period, by linearising the law about e = 0:
+    tau ~ -K_d (dq + a' e), K_d = pi c / (2 w2^2), a' = pi a / (2 w1), so K_p = K_d a'.
+
+    Moving at v against damping b and a held torque d, the law settles at chi = ((1 + b / K_d) v + d / K_d) / a:
+    K_d is raised to b / DAMPING_SHARE and K_p to (pi / 2) d / (w1 FRICTION_SHARE) where the effort limit
+    and the sampled loop (STEP_FRACTION_MAX) allow, so that a reference at a / 2 lags as on an arm without them."""
     w1 = np.asarray(w1, dtype=float)
     held, free = joint_inertia(plant, q0)
+    b, d = joint_losses(plant, q0)
     stiffness = TORQUE_FRACTION * plant.effort_limit / w1  # K_p: rho * tau_max at |e| = w1
     # the sampled loop: K_d h / (free inertia) <= 2 zeta kappa, the others moving with the joint
     omega = np.minimum(np.sqrt(stiffness / held), STEP_FRACTION * free / (held * plant.dt))
     damping = 2.0 * DAMPING_RATIO * held * omega  # K_d
-    a = omega / (2.0 * DAMPING_RATIO) * 2.0 * w1 / np.pi  # a' = K_p / K_d = omega / (2 zeta)
+    spring = damping * omega / (2.0 * DAMPING_RATIO)  # K_p = K_d a', a' = omega / (2 zeta)
+    # damping b: K_d >= b / DAMPING_SHARE, within a looser sampled-loop cap (MuJoCo integrates b implicitly)
+    cap = 2.0 * DAMPING_RATIO * STEP_FRACTION_MAX * (free + b * plant.dt) / plant.dt
+    raised = np.clip(b / DAMPING_SHARE, damping, np.maximum(cap, damping))
+    spring = np.minimum(spring * raised / damping, np.maximum(stiffness, spring))  # a' kept where the effort allows
+    damping = raised
+    # held torque d: K_p >= (pi / 2) d / (w1 FRICTION_SHARE), within the effort limit
+    spring = np.clip(0.5 * np.pi * d / (w1 * FRICTION_SHARE), spring, np.maximum(stiffness, spring))
+    a = spring / damping * 2.0 * w1 / np.pi  # a' = K_p / K_d
     w2 = np.pi * plant.effort_limit / (4.0 * damping)  # the law's torque is tau_max at |lambda2| = w2 / 2
     c = 2.0 * damping * w2**2 / np.pi
     return {"a": a, "c": c, "w2": w2}
