@@ -733,12 +733,18 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
     task.w1(make_plant(task).dt)  # plan once here (a planned task learns its duration), not in every worker
     tuned = tune_all(settings, task, out)
     evaluate_all(settings, task, tuned, out)
-    rows = per_seed_rows(out)
-    board = leaderboard(rows)
     if settings.hindsight:
-        board += hindsight_board(settings, out)
+        write_hindsight(settings, out)
     if settings.limit:
-        board += limit_board(settings, out)
+        write_limit(settings, out)
+    return write_reports(out, settings, make_figures)
+
+
+def write_reports(out: Path, settings: Settings, make_figures: bool = True) -> list[dict]:
+    """per_seed.csv, leaderboard.csv and .md, verdict.md and the figures, from the run folders alone
+    (and OUT/hindsight.json, OUT/limit.json where present); returns the leaderboard rows."""
+    rows = per_seed_rows(out)
+    board = leaderboard(rows) + bound_board(out, settings)
     write_csv(
         rows,
         out / "per_seed.csv",
@@ -752,33 +758,43 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
     return board
 
 
-def limit_board(settings: Settings, out: Path) -> list[dict]:
-    """The physical limit per variant x payload (OUT/limit.json, drawn by `figures`) and one
-    leaderboard row per variant, tuner "limit": the start-up optimum replayed, an achievable worst
-    |e|/w1 over the oracle's window, with the lower bound of that worst as worst_held_out_min (the
-    Markdown shows the bracket; figures a limit has no value for are NaN)."""
+# The plants the limit and hindsight rows are computed for (minutes per payload each, then cached):
+# those the README's verdict reads; the noise variant's limit is the noise-free one.
+BOUND_VARIANTS = ("ideal", "delay", "noise")
+
+
+def write_limit(settings: Settings, out: Path) -> None:
+    """OUT/limit.json: the physical limit per variant x payload (ppc_gym.oracle), which `write_reports`
+    makes one leaderboard row per variant of, tuner "limit": the start-up optimum replayed, an
+    achievable worst |e|/w1 over the oracle's window, with the lower bound of that worst as
+    worst_held_out_min (the Markdown shows the bracket; figures a limit has no value for are NaN)."""
     from ppc_gym.oracle import limit_rows
 
     payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
-    rows = limit_rows(settings.task, payloads, settings.variants)
+    rows = limit_rows(settings.task, payloads, [v for v in BOUND_VARIANTS if v in settings.variants])
     write_text(out / "limit.json", json.dumps(rows, indent=2))
-    return _per_payload_board("limit", rows, settings, "upper", "lower")
 
 
-HINDSIGHT_VARIANTS = ("ideal", "delay")  # minutes per payload and variant: the plants the README's verdict reads
-
-
-def hindsight_board(settings: Settings, out: Path) -> list[dict]:
-    """The best constant gain set for each payload, known (ppc_gym.hindsight; OUT/hindsight.json, drawn by
-    `figures`), and one leaderboard row per variant, tuner "hindsight": the worst over payloads of
-    those per-payload bests (no single gain set achieves the row: each payload has its own)."""
+def write_hindsight(settings: Settings, out: Path) -> None:
+    """OUT/hindsight.json: the best constant gain set for each payload, known (ppc_gym.hindsight), which
+    `write_reports` makes one row per variant of, tuner "hindsight": the worst over payloads of those
+    per-payload bests (no single gain set achieves the row: each payload has its own)."""
     from ppc_gym.hindsight import hindsight_rows
 
     payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
-    conditions = {v: VARIANTS[v] for v in HINDSIGHT_VARIANTS if v in settings.variants}
+    conditions = {v: VARIANTS[v] for v in BOUND_VARIANTS[:2] if v in settings.variants}
     rows = hindsight_rows(settings.task, payloads, conditions)
     write_text(out / "hindsight.json", json.dumps(rows, indent=2, default=float))
-    return _per_payload_board("hindsight", rows, settings, "worst", "worst")
+
+
+def bound_board(out: Path, settings: Settings) -> list[dict]:
+    """The hindsight and limit rows of OUT/hindsight.json and OUT/limit.json, where present."""
+    board = []
+    for name, value, lower in (("hindsight", "worst", "worst"), ("limit", "upper", "lower")):
+        path = out / f"{name}.json"
+        if path.exists():
+            board += _per_payload_board(name, json.loads(path.read_text()), settings, value, lower)
+    return board
 
 
 def _per_payload_board(name: str, rows: list[dict], settings: Settings, value: str, lower: str) -> list[dict]:

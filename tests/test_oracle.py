@@ -273,13 +273,14 @@ def test_comparison_carries_the_limit_row_and_draws_it(tmp_path, monkeypatch):
     settings = comparison.Settings(
         task="case1", train_payloads=(0.0, 1.8), held_out_payloads=(0.3, 2.2), variants=("ideal", "delay"), limit=True
     )
-    board = comparison.limit_board(settings, tmp_path)
+    comparison.write_limit(settings, tmp_path)
+    board = comparison.bound_board(tmp_path, settings)
     assert [r["variant"] for r in board] == ["ideal", "delay"]
     assert all(r["tuner"] == "limit" for r in board)
     assert board[0]["worst_held_out"] == 0.5 and board[0]["worst_train"] == 0.4
     assert board[0]["worst_held_out_min"] == 0.25 and board[0]["worst_held_out_max"] == 0.5  # both bounds
     assert set(comparison.LEADERBOARD_FIELDS) <= set(board[0])
-    assert "| limit | 0.500 [lower bound 0.250] |" in comparison.markdown(board, settings)
+    assert "| limit | bound | 0.500 [lower bound 0.250] |" in comparison.markdown(board, settings)
     assert len(json.loads((tmp_path / "limit.json").read_text())) == 8
     # the aims are a tuner's to meet: the limit row is named as the bound, never as the best tuner
     tuner = {f: 1.0 for f in comparison.LEADERBOARD_FIELDS} | {"variant": "ideal", "payloads": 4}
