@@ -206,6 +206,40 @@ def never_collide(model, excluded: set[tuple[int, int]], b1: int, b2: int) -> bo
     return (b1, b2) in excluded or _parent_filtered(model, b1, b2)
 
 
+def contacts_disabled(model) -> bool:
+    """`<flag contact="disable"/>` or `<flag constraint="disable"/>`: MuJoCo collides no pair at all."""
+    off = mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    return bool(model.opt.disableflags & off)
+
+
+class MujocoPairs:
+    """Which geom pairs MuJoCo itself collides, the one filter of both collision worlds and the env's
+    clearance: none with contacts disabled (`<flag contact="disable"/>`); every explicit `<pair>`;
+    otherwise a pair whose contype/conaffinity masks match, that is not in a `<contact><exclude>` body
+    pair, and whose bodies are neither welded together nor (filterparent) parent and child. A pair
+    MuJoCo never collides is no clearance either."""
+
+    def __init__(self, model):
+        self.model = model
+        self.disabled = contacts_disabled(model)
+        self.excluded = _excluded_body_pairs(model)
+        self.explicit = {
+            (int(a), int(b)) for g1, g2 in zip(model.pair_geom1, model.pair_geom2) for a, b in ((g1, g2), (g2, g1))
+        }
+
+    def collide(self, g1: int, g2: int) -> bool:
+        if self.disabled:
+            return False
+        if (int(g1), int(g2)) in self.explicit:
+            return True
+        m = self.model
+        return _collides_with(m, g1, g2) and not never_collide(m, self.excluded, m.geom_bodyid[g1], m.geom_bodyid[g2])
+
+    def in_some_pair(self, g: int) -> bool:
+        """Whether geom g is in an explicit pair (it collides there whatever its masks)."""
+        return not self.disabled and any(a == g for a, _ in self.explicit)
+
+
 def joint_limits(model, joint_ids) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) of each joint's range; -inf, inf for a joint without limits (MuJoCo stores
     range 0 0 for it, which would pin it at 0)."""
@@ -236,8 +270,11 @@ class SceneWorld:
         return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
 
     def _collidable(self, geoms) -> np.ndarray:
-        m = self.model
-        return np.array([g for g in geoms if m.geom_contype[g] or m.geom_conaffinity[g]], dtype=int)
+        """The geoms that may collide with something: a contype or conaffinity bit, or an explicit pair."""
+        m, pairs = self.model, MujocoPairs(self.model)
+        return np.array(
+            [g for g in geoms if m.geom_contype[g] or m.geom_conaffinity[g] or pairs.in_some_pair(g)], dtype=int
+        )
 
     def check_limits(self, q) -> np.ndarray:
         q = np.asarray(q, dtype=float)
@@ -322,8 +359,9 @@ class CollisionWorld(SceneWorld):
     def _mjcf_obstacles(self, geoms) -> list[tuple[str, object, fcl.Transform]]:
         mujoco.mj_kinematics(self.model, self.data)  # obstacles are static: pose them once
         obstacles = []
+        pairs = MujocoPairs(self.model)
         for g in self._collidable(geoms):
-            if not any(_collides_with(self.model, g, link) for link in self.link_geoms):
+            if not any(pairs.collide(link, g) for link in self.link_geoms):
                 continue  # MuJoCo never checks this geom against the arm: neither do we
             self._obstacle_geom[self._geom_name(g)] = int(g)
             if self.model.geom_type[g] == _GEOM.mjGEOM_PLANE:
@@ -335,13 +373,13 @@ class CollisionWorld(SceneWorld):
         return obstacles
 
     def _skipped_pairs(self) -> set[tuple[str, str]]:
-        """(link, obstacle) pairs MuJoCo never collides; only MJCF obstacles can be excluded by name."""
-        m, skip = self.model, set()
-        excluded = _excluded_body_pairs(m)
+        """(link, obstacle) pairs MuJoCo never collides (MujocoPairs); only MJCF obstacles can be
+        excluded by name (a point cloud's are obstacles to every link)."""
+        pairs, skip = MujocoPairs(self.model), set()
         for link_g, link in zip(self.link_geoms, self.links):
             for name in self.obstacle_names:
                 g = self._obstacle_geom.get(name, -1)
-                if g >= 0 and never_collide(m, excluded, m.geom_bodyid[link_g], m.geom_bodyid[g]):
+                if g >= 0 and not pairs.collide(link_g, g):
                     skip.add((link, name))
         return skip
 

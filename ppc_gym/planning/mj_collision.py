@@ -17,14 +17,7 @@ import mujoco
 import numpy as np
 
 from ppc_gym import compiled
-from ppc_gym.planning.collision import (
-    Contact,
-    SceneWorld,
-    _collides_with,
-    _excluded_body_pairs,
-    joint_limits,
-    never_collide,
-)
+from ppc_gym.planning.collision import Contact, MujocoPairs, SceneWorld, joint_limits
 from ppc_gym.plant.model import load_model, robot_bodies
 
 FAR = 100.0  # m: distmax of the first pair; every scene here is far smaller
@@ -143,8 +136,8 @@ if compiled.kernels() is not None:  # numba imported and libmujoco's symbols loa
 
 class MujocoCollisionWorld(SceneWorld):
     """Arm geoms against obstacle geoms of a scene, in the joint coordinates `joints`, distances by
-    MuJoCo. Pairs are those of CollisionWorld: every collidable arm geom against every obstacle
-    geom that some arm geom may touch (contype/conaffinity), less <contact><exclude> body pairs."""
+    MuJoCo. Pairs are those of CollisionWorld: the arm-obstacle geom pairs MuJoCo itself collides
+    (collision.MujocoPairs: masks, <exclude>, parent-child and weld filters, <pair>, contacts disabled)."""
 
     def __init__(self, model, joints: list[str], margin: float = 0.0, allow_empty: bool = False):
         if not compiled.available():
@@ -160,22 +153,17 @@ class MujocoCollisionWorld(SceneWorld):
         moving = robot_bodies(m, self.joint_ids)
         self.link_geoms = self._collidable(np.flatnonzero(moving[m.geom_bodyid]))
         self.links = [self._geom_name(g) for g in self.link_geoms]
+        collide = MujocoPairs(m).collide  # the pairs MuJoCo itself collides, as CollisionWorld's
         obstacles = [
             g
             for g in self._collidable(np.flatnonzero(~moving[m.geom_bodyid]))
-            if any(_collides_with(m, g, link) for link in self.link_geoms)
+            if any(collide(link, g) for link in self.link_geoms)
         ]
         if not obstacles and not allow_empty:  # allow_empty: no pair, every distance is inf
             raise ValueError("collision world has no obstacles")
         self._obstacle_geoms = np.array(obstacles, dtype=int)
         self.obstacle_names = [self._geom_name(g) for g in obstacles]
-        excluded = _excluded_body_pairs(m)
-        pairs = [
-            (link, g)
-            for link in self.link_geoms
-            for g in obstacles
-            if not never_collide(m, excluded, m.geom_bodyid[link], m.geom_bodyid[g])
-        ]
+        pairs = [(link, g) for link in self.link_geoms for g in obstacles if collide(link, g)]
         self._geom1 = np.array([p[0] for p in pairs], dtype=np.intc)
         self._geom2 = np.array([p[1] for p in pairs], dtype=np.intc)
         self._closest = np.zeros(1, dtype=np.int64)
