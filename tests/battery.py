@@ -391,7 +391,7 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
         ),
         ("cli train-rl --timesteps 0", cli_case("train-rl", "--timesteps", "0"), ("--timesteps", "0")),
     ]
-    return c + round_three_cases()
+    return c + round_three_cases() + any_arm_cases()
 
 
 def _binary(name: str) -> str:
@@ -491,6 +491,99 @@ def round_three_cases() -> list[tuple[str, object, tuple[str, ...]]]:
             "env reference start == goal",
             env_case(reference={**PLAN, "goal": PLAN["start"]}, w1=None, duration_s=None, speed_limit=2.0),
             ("start and goal are the same",),
+        ),
+    ]
+
+
+# Issue 24 ("Any arm, round two"): two-link arms with what other packages' MJCF files carry
+TWO_LINK = """<mujoco model="{name}">
+  <compiler angle="radian"/>
+  <option timestep="0.001"/>
+  <default><joint type="hinge" axis="0 1 0" {limits}/><geom type="capsule" size="0.03" contype="0" conaffinity="0"/></default>
+  <worldbody>
+    {base_open}
+    <body name="upper" pos="0 0 0.5"><joint name="shoulder"/><geom fromto="0 0 0 0.3 0 0" mass="1"/><site name="s1" pos="0.1 0 0"/>
+      <body name="lower" pos="0.3 0 0"><joint name="elbow"/><geom fromto="0 0 0 0.3 0 0" mass="0.5"/><site name="s2" pos="0.1 0 0"/>
+      </body>
+    </body>
+    {base_close}
+  </worldbody>
+  {extra}
+  <actuator><motor name="m1" joint="shoulder" ctrlrange="-20 20"/><motor name="m2" joint="elbow" ctrlrange="-10 10"/></actuator>
+</mujoco>
+"""
+
+
+def two_link(
+    name: str, extra: str = "", base_open: str = "", base_close: str = "", limits: str = 'range="-2 2"'
+) -> str:
+    text = TWO_LINK.format(name=name, extra=extra, base_open=base_open, base_close=base_close, limits=limits)
+    return _file(f"{name}.xml", text)
+
+
+def arm_case(model: str, reference=None, **kwargs):
+    t = np.linspace(0.0, 1.0, 11)
+    reference = reference or {"t": t, "q_d": np.stack([0.2 * t, -0.1 * t], axis=1)}
+
+    def run():
+        env = make_env(model_xml=model, reference=reference, w1=0.1, duration_s=None, **kwargs)
+        env.reset(seed=0)
+        env.step(np.zeros(env.action_space.shape))
+
+    return run
+
+
+def any_arm_cases() -> list[tuple[str, object, tuple[str, ...]]]:
+    """Issue 24's "accepted without a word" and "unclear errors" (docs/arms.md): each was silent or unclear."""
+    weld = two_link("weld", '<equality><weld name="hold_lower" body1="lower"/></equality>')
+    coupled = two_link("joint_eq", '<equality><joint name="gearing" joint1="elbow" joint2="shoulder"/></equality>')
+    tendon = two_link(
+        "tendon",
+        '<tendon><fixed name="limit_sum" limited="true" range="-0.1 0.1"><joint joint="shoulder" coef="1"/>'
+        '<joint joint="elbow" coef="1"/></fixed></tendon>',
+    )
+    planar_base = two_link(
+        "planar_base",
+        base_open='<body name="cart"><joint name="base_x" type="slide" axis="1 0 0"/>'
+        '<joint name="base_z" type="slide" axis="0 0 1"/><joint name="base_yaw" axis="0 1 0"/>'
+        '<geom type="box" size="0.1 0.1 0.05" mass="5"/>',
+        base_close="</body>",
+    )
+    passive = two_link(
+        "passive_shoulder",
+        base_open='<body name="mount" pos="0 0 0.2"><joint name="free_swing" axis="1 0 0"/>'
+        '<geom fromto="0 0 0 0 0 0.3" mass="0.5"/>',
+        base_close="</body>",
+    )
+    unlimited = two_link("unlimited", limits="")
+    t = np.linspace(0.0, 1.0, 11)
+    two = np.stack([0.2 * t, -0.1 * t], axis=1)
+    return [
+        ("env weld on a controlled link", arm_case(weld), ("model_xml", "hold_lower", "weld")),
+        ("env joint equality coupling controlled joints", arm_case(coupled), ("model_xml", "gearing", "joint")),
+        ("env limited tendon over controlled joints", arm_case(tendon), ("model_xml", "limit_sum", "tendon")),
+        ("env planar floating base of slide joints", arm_case(planar_base), ("base_x", "base_z", "passive_joints")),
+        ("env passive joint above the arm", arm_case(passive), ("free_swing", "passive_joints")),
+        ("env joints by index", env_case(joints=[0, 1, 2]), ("joints", "0", "shoulder")),
+        (
+            "env reference t in milliseconds",
+            env_case(reference={**ARM_REFERENCE, "t": 1000 * T}, duration_s=None),
+            ("reference 't'", "2000", "seconds"),
+        ),
+        (
+            "env reference with both t/q_d and start/goal",
+            env_case(reference={**ARM_REFERENCE, "start": PLAN["start"], "goal": PLAN["goal"]}),
+            ("reference", "both", "'start'"),
+        ),
+        (
+            "env reference in degrees on unlimited joints",
+            arm_case(unlimited, {"t": t, "q_d": np.degrees(two) * 5}),
+            ("reference q_d", "radians", "shoulder", "degrees"),
+        ),
+        (
+            "env start/goal in degrees on unlimited joints",
+            arm_case(unlimited, {"start": [10.0, 20.0], "goal": [45.0, 90.0]}, speed_limit=1.0),
+            ("reference start", "radians", "shoulder"),
         ),
     ]
 

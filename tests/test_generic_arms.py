@@ -243,7 +243,10 @@ def test_a_link_left_out_of_the_joints_is_no_obstacle_of_its_child_link(tmp_path
 def test_the_env_runs_an_arm_whose_parent_link_is_left_out(tmp_path):
     path = _write(tmp_path, "left_out.xml", LEFT_OUT_LINK)
     q_d = np.stack([0.3 * np.sin(np.pi * T), np.zeros_like(T)], axis=1)
-    env = gym.make("PPCTracking-v0", model_xml=path, joints=["j2", "j3"], reference={"t": T, "q_d": q_d}, w1=0.1)
+    kwargs = {"model_xml": path, "joints": ["j2", "j3"], "reference": {"t": T, "q_d": q_d}, "w1": 0.1}
+    with pytest.raises(ValueError, match="'slide'.*passive_joints=True"):  # A's slide has no actuator
+        gym.make("PPCTracking-v0", **kwargs)
+    env = gym.make("PPCTracking-v0", passive_joints=True, **kwargs)
     _, info = env.reset(seed=0)
     assert info["min_clearance_m"] > 0.0  # the box, not the touching parent link
     terminated, info = _run_zero_action(env)
@@ -427,3 +430,64 @@ def test_capsule_obstacles_at_one_pose_are_each_measured_as_mujoco_does(tmp_path
         touched += nearest < 0
         assert world.in_collision(q) == (nearest < 0) or abs(nearest) < 1e-9
     assert 0 < touched < 200  # both sides of contact were seen
+
+
+# ----- issue 24: inputs as a user gives them, passive joints, one warning -------------------------------
+def test_start_and_goal_may_be_numpy_arrays_or_tuples_and_one_joint_a_string():
+    import battery
+
+    base = {"bounds": {"samples": 50, "configurations": 1, "certify_points": 3, "certify_samples": 3}}
+    for start, goal in ((np.array([0.3, 0.3, 0.2]), np.array([0.1, 0.0, 0.1])), ((0.3, 0.3, 0.2), (0.1, 0.0, 0.1))):
+        reference = {**base, "start": start, "goal": goal}
+        u = gym.make("PPCTracking-v0", model_xml=THREE_LINK, reference=reference, speed_limit=1.0).unwrapped
+        np.testing.assert_allclose(u.reference.q[0], start, atol=1e-9)
+    t = np.linspace(0.0, 1.0, 11)
+    one = gym.make(
+        "PPCTracking-v0",
+        model_xml=str(battery.ARM),
+        joints="elbow",
+        reference={"t": t, "q_d": 0.1 * t[:, None]},
+        w1=0.1,
+    ).unwrapped
+    assert one.plant.joint_names == ["elbow"]
+
+
+def test_passive_joints_kept_on_request_are_simulated_and_clearance_is_mujocos():
+    import battery
+
+    passive = battery.two_link(
+        "passive_floor",
+        base_open='<geom name="floor" type="plane" size="2 2 0.1" contype="1" conaffinity="1"/>'
+        '<body name="mount" pos="0 0 0.2"><joint name="free_swing" axis="1 0 0"/>'
+        '<geom fromto="0 0 0 0 0 0.3" mass="0.5" contype="1" conaffinity="1"/>',
+        base_close="</body>",
+    )
+    t = np.linspace(0.0, 1.0, 11)
+    reference = {"t": t, "q_d": np.stack([0.2 * t, -0.1 * t], axis=1)}
+    with pytest.raises(ValueError, match="free_swing"):
+        gym.make("PPCTracking-v0", model_xml=passive, reference=reference, w1=0.1)
+    env = gym.make("PPCTracking-v0", model_xml=passive, reference=reference, w1=0.1, passive_joints=True)
+    u = env.unwrapped
+    env.reset(seed=0)
+    u.data.qpos[0] = 0.8  # the passive joint swings: the clearance follows the simulated state
+    data = mujoco.MjData(u.model)
+    data.qpos[:] = u.data.qpos
+    mujoco.mj_kinematics(u.model, data)
+    floor = mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    moving = [g for g in range(u.model.ngeom) if g != floor]
+    expected = min(mujoco.mj_geomDistance(u.model, data, floor, g, 10.0, None) for g in moving)
+    assert u.clearance.min_distance() == pytest.approx(expected, abs=1e-9)
+
+
+def test_the_coarse_timestep_warning_comes_once_per_make_and_not_with_timestep_s(tmp_path):
+    import warnings
+
+    xml = Path(GEARED).read_text().replace('timestep="0.001"', 'timestep="0.01"')
+    assert 'timestep="0.01"' in xml
+    coarse = tmp_path / "coarse.xml"
+    coarse.write_text(xml)
+    for options, count in ((None, 1), (PlantOptions(timestep_s=0.001), 0)):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            _make(model_xml=str(coarse), plant_options=options)
+        assert sum("physics timestep" in str(w.message) for w in caught) == count

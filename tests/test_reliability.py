@@ -493,6 +493,23 @@ def test_round_three_inputs_get_one_clear_error_naming_argument_and_value(name):
     assert result["outcome"] == "clear", result
 
 
+# ----- issue 24, any arm round two (docs/arms.md, "What PPCTracking-v0 accepts") ---------------------------
+def _any_arm():
+    import battery
+
+    return {name: (thunk, names) for name, thunk, names in battery.any_arm_cases()}
+
+
+@pytest.mark.parametrize("name", list(_any_arm()))
+def test_any_arm_inputs_get_one_clear_error_naming_argument_and_value(name):
+    """Each of these was accepted silently (8) or failed deep inside (a TypeError, an IndexError)."""
+    import battery
+
+    thunk, names = _any_arm()[name]
+    result = battery.run_case(thunk, names)
+    assert result["outcome"] == "clear", result
+
+
 def test_payload_choices_may_be_a_numpy_array():
     import gymnasium as gym
 

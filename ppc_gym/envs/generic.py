@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import mujoco
@@ -11,13 +12,21 @@ from ppc_gym.checks import vector
 from ppc_gym.envs.gains import DEFAULT_RANGES
 from ppc_gym.planning.trajectory import Reference
 from ppc_gym.plant import Plant
-from ppc_gym.plant.model import has_payload_body
+from ppc_gym.plant.model import has_payload_body, robot_bodies
 from ppc_gym.tasks import W1_MIN, Task, task_from_dict
+
+
+def _quiet_plant(path: str, joints=None) -> Plant:
+    """A Plant for reading the arm (names, ranges, inertia): the env's own Plant, with its options, is
+    the one that warns about a coarse physics step (once per make, and not where timestep_s fixes it)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="the model's physics timestep", category=UserWarning)
+        return Plant(path, joints=joints)
 
 
 def actuated_hinges(model_xml: str | Path) -> list[str]:
     """Names of every hinge joint driven by an actuator, in actuator order (Plant's default)."""
-    plant = Plant(_model_path(model_xml))
+    plant = _quiet_plant(_model_path(model_xml))
     return list(plant.joint_names)
 
 
@@ -45,6 +54,12 @@ def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
             "reference must be a dict with arrays 't' and 'q_d', or with 'start' and 'goal' "
             f"to plan, got {type(reference).__name__}"
         )
+    arrays, planned = ("t" in reference or "q_d" in reference), ("start" in reference or "goal" in reference)
+    if arrays and planned:  # one of them would be ignored
+        raise ValueError(
+            "reference gives both ('t', 'q_d') and ('start', 'goal'): give the arrays to track or start/goal "
+            f"to plan, not both; got keys {sorted(reference)}"
+        )
     if "t" in reference and "q_d" in reference:
         t = vector(reference["t"], "reference 't' (s)")
         q_d = np.asarray(reference["q_d"], dtype=object)
@@ -58,15 +73,31 @@ def _reference_spec(reference, n: int) -> tuple[dict, float | str, dict]:
             raise ValueError(
                 f"reference 't' must start at 0 s (the run starts at t = 0 at q_d[0]), got t[0] = {float(t[0])!r}"
             )
+        if t[-1] > MAX_REFERENCE_S:  # t in milliseconds: a 3 s reference would run 3000 s
+            raise ValueError(
+                f"reference 't' must be in seconds and at most {MAX_REFERENCE_S:g} s long, got t[-1] = "
+                f"{float(t[-1]):g} (milliseconds? divide t by 1000)"
+            )
         spec = {"kind": "arrays", "t": t.tolist(), "q_d": q_d.tolist()}  # numbers checked by task_from_dict
         return spec, float(t[-1] - t[0]), {}
     if "start" in reference and "goal" in reference:
         extra = {k: v for k, v in reference.items() if k not in ("duration_s",)}
-        for key in ("start", "goal"):
+        for key in ("start", "goal"):  # a list, tuple or numpy array of n numbers
             if np.shape(extra[key]) != (n,):
                 raise ValueError(f"reference {key} needs {n} joint values, got {np.shape(extra[key])}")
-        return {"kind": "planned"}, reference.get("duration_s", "auto"), extra
+            extra[key] = vector(extra[key], f"reference {key} (rad)", n).tolist()
+        duration = reference.get("duration_s", "auto")
+        if not isinstance(duration, str) and isinstance(duration, (int, float)) and duration > MAX_REFERENCE_S:
+            raise ValueError(
+                f"reference duration_s must be in seconds, at most {MAX_REFERENCE_S:g}, got {duration!r} "
+                "(milliseconds? divide by 1000)"
+            )
+        return {"kind": "planned"}, duration, extra
     raise ValueError(f"reference needs keys ('t', 'q_d') or ('start', 'goal'), got {sorted(reference)}")
+
+
+MAX_REFERENCE_S = 600.0  # s: a longer reference is most likely t in milliseconds (600 000 control periods at 1 ms)
+FULL_TURN = 2.0 * np.pi  # rad: an angle beyond it on an unlimited hinge is most likely in degrees
 
 
 def _check_joint_range(plant: Plant, spec: dict, extra: dict) -> None:
@@ -84,6 +115,11 @@ def _check_joint_range(plant: Plant, spec: dict, extra: dict) -> None:
             continue  # not numbers: task_from_dict names the entries
         if not np.isfinite(q).all():
             continue  # task_from_dict names the non-finite entries
+        for j in np.flatnonzero(~limited & (np.abs(q) > FULL_TURN).any(axis=0)):
+            raise ValueError(
+                f"{what} must be in radians, got {q[:, j][np.argmax(np.abs(q[:, j]))]:g} for the unlimited joint "
+                f"{plant.joint_names[j]!r}, beyond a full turn (2 pi): degrees? (np.radians converts them)"
+            )
         outside = limited & ((q < plant.q_lower).any(axis=0) | (q > plant.q_upper).any(axis=0))
         for j in np.flatnonzero(outside):
             raise ValueError(
@@ -104,13 +140,126 @@ def _w1(w1, n: int, planned: bool):
     return vector(w1, "w1 (rad)", n, low=W1_MIN, broadcast=True).tolist()
 
 
-def generic_task(model_xml, reference, joints=None, w1=None, env_id: str = "PPCTracking-v0", speed_limit=None) -> Task:
+def _joint_list(joints, path: str) -> list[str]:
+    """joints as a list of names: None is every actuated hinge, one string is one joint."""
+    if joints is None:
+        return actuated_hinges(path)
+    if isinstance(joints, str):
+        return [joints]  # one joint, not its characters
+    if isinstance(joints, np.ndarray):
+        joints = joints.tolist()
+    if not isinstance(joints, (list, tuple)):
+        raise ValueError(f"joints must be a joint name or a list of joint names, got {joints!r}")
+    bad = [j for j in joints if not isinstance(j, str)]
+    if bad:
+        raise ValueError(
+            f"joints must be joint names (strings), not indices or other values, got {bad[0]!r} in joints "
+            f"{list(joints)!r}; the actuated hinges of {Path(path).name} are {actuated_hinges(path)}"
+        )
+    return list(joints)
+
+
+def _name(m: mujoco.MjModel, kind, i: int) -> str:
+    return mujoco.mj_id2name(m, kind, i) or f"#{i}"
+
+
+def _check_couplings(plant: Plant) -> None:
+    """No active equality constraint and no limited tendon acting on the controlled joints or the links
+    they move: the law controls each joint alone and would meet a constraint force it does not know
+    (an episode that ends by 'domain' with nothing saying why)."""
+    m, J = plant.model, mujoco.mjtObj
+    controlled = set(int(j) for j in plant.joint_ids)
+    moving = robot_bodies(m, plant.joint_ids)
+
+    def body_of(objtype, objid) -> int:
+        return int(m.site_bodyid[objid]) if objtype == J.mjOBJ_SITE else int(objid)
+
+    def tendon_acts(t: int) -> bool:
+        for k in range(m.tendon_adr[t], m.tendon_adr[t] + m.tendon_num[t]):
+            kind, obj = m.wrap_type[k], m.wrap_objid[k]
+            if kind == mujoco.mjtWrap.mjWRAP_JOINT and int(obj) in controlled:
+                return True
+            if kind == mujoco.mjtWrap.mjWRAP_SITE and moving[m.site_bodyid[obj]]:
+                return True
+        return False
+
+    found = []
+    for e in range(m.neq):
+        if not m.eq_active0[e]:
+            continue
+        kind, a, b = mujoco.mjtEq(m.eq_type[e]), int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
+        if kind == mujoco.mjtEq.mjEQ_JOINT:
+            acts = a in controlled or b in controlled
+        elif kind in (mujoco.mjtEq.mjEQ_CONNECT, mujoco.mjtEq.mjEQ_WELD):
+            objtype = m.eq_objtype[e]
+            acts = bool(moving[body_of(objtype, a)] or (b >= 0 and moving[body_of(objtype, b)]))
+        elif kind == mujoco.mjtEq.mjEQ_TENDON:
+            acts = tendon_acts(a) or (b >= 0 and tendon_acts(b))
+        else:
+            acts = False
+        if acts:
+            found.append(f"equality constraint {_name(m, J.mjOBJ_EQUALITY, e)!r} ({kind.name[5:].lower()})")
+    found += [
+        f"limited tendon {_name(m, J.mjOBJ_TENDON, t)!r}"
+        for t in range(m.ntendon)
+        if m.tendon_limited[t] and tendon_acts(t)
+    ]
+    if found:
+        raise ValueError(
+            f"model_xml: {', '.join(found)} couples the controlled joints {plant.joint_names}, which the "
+            "law (one joint at a time) does not support: remove it from the MJCF, or leave its joints out "
+            "with joints=[...]"
+        )
+
+
+def passive_joint_names(plant: Plant) -> list[str]:
+    """Joints without an actuator that move the controlled links: above a controlled joint (a passive
+    shoulder, a slide of a planar base) or among the links it moves (a limp ball joint)."""
+    m = plant.model
+    actuated = {int(m.actuator_trnid[a, 0]) for a in range(m.nu) if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}
+    moving = robot_bodies(m, plant.joint_ids)
+    above = np.zeros(m.nbody, dtype=bool)
+    for j in plant.joint_ids:
+        body = int(m.body_parentid[m.jnt_bodyid[j]])
+        while body:
+            above[body] = True
+            body = int(m.body_parentid[body])
+    controlled = set(int(j) for j in plant.joint_ids)
+    return [
+        _name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+        for j in range(m.njnt)
+        if j not in controlled and j not in actuated and (moving[m.jnt_bodyid[j]] or above[m.jnt_bodyid[j]])
+    ]
+
+
+def _check_passive(plant: Plant, keep: bool) -> None:
+    found = passive_joint_names(plant)
+    if found and not keep:
+        raise ValueError(
+            f"model_xml has joints without an actuator that move the controlled links: {found} (a passive "
+            "joint or a floating base of slide/hinge joints); the law does not control them. Give them an "
+            "actuator, lock them in the MJCF, or pass passive_joints=True to simulate them (clearance "
+            "then from MuJoCo's distances of the simulated state)"
+        )
+
+
+def generic_task(
+    model_xml,
+    reference,
+    joints=None,
+    w1=None,
+    env_id: str = "PPCTracking-v0",
+    speed_limit=None,
+    passive_joints: bool = False,
+) -> Task:
     """The Task of PPCTracking-v0: model, controlled joints, reference and bounds."""
     path = _model_path(model_xml)
-    joints = list(joints) if joints is not None else actuated_hinges(path)
+    joints = _joint_list(joints, path)
     if not joints:
         raise ValueError(f"joints must name at least one actuated hinge joint of {path} (or be None: all), got []")
-    plant = Plant(path, joints=joints)  # names every joint that is not an actuated hinge or not a motor
+    plant = _quiet_plant(path, joints)  # names every joint that is not an actuated hinge or not a motor
+    _check_couplings(plant)
+    _check_passive(plant, passive_joints)
     spec, duration, extra = _reference_spec(reference, len(joints))
     _check_joint_range(plant, spec, extra)
     planned = spec["kind"] == "planned"

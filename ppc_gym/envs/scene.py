@@ -26,10 +26,18 @@ class Clearance:
     where the scene has geoms FCL's world does not model (meshes, height fields). None for a scene
     without obstacles."""
 
-    def __init__(self, plant: Plant, model_file):
+    def __init__(self, plant: Plant, model_file, live: bool = False):
         from ppc_gym.planning.collision import CollisionWorld, UnsupportedGeom
 
         self.plant = plant
+        self._last_min = (None, None)  # (configuration, min_distance there): an env resets to the same one
+        if live:  # passive joints kept: MuJoCo's distances of the whole simulated state
+            self.world = _LiveDistances(plant)
+            self.world = self.world if self.world.pairs else None
+            self._reach = self._pairs = None
+            self._ref_q = self._ref_d = self._ref_x = self._ref_r = None
+            self._skip_args = None
+            return
         try:
             self.world = CollisionWorld(model_file, plant.joint_names)
         except UnsupportedGeom as exc:  # meshes, height fields: MuJoCo's own distances model them
@@ -50,6 +58,8 @@ class Clearance:
         if self.world is None:
             return None
         p = self.plant
+        if isinstance(self.world, _LiveDistances):
+            return self.world.min_distance()
         q = p.data.qpos[p.qpos_adr]
         key = q.tobytes()
         if key != self._last_min[0]:
@@ -231,6 +241,33 @@ def _reach_bounds(world) -> np.ndarray | None:
             if jnt in column:
                 reach[i, column[jnt]] = length
     return reach
+
+
+class _LiveDistances:
+    """The smallest mj_geomDistance between a collidable geom that the controlled or the passive joints
+    move and a geom they do not move that MuJoCo would collide it with (contype/conaffinity), at the
+    plant's whole simulated state (every joint, passive ones included)."""
+
+    def __init__(self, plant: Plant):
+        from ppc_gym.envs.generic import passive_joint_names
+
+        m = self.model = plant.model
+        self.plant, self.data = plant, mujoco.MjData(m)
+        passive = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in passive_joint_names(plant)]
+        moving = robot_bodies(m, list(plant.joint_ids) + passive)[m.geom_bodyid]
+        collidable = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        self.pairs = [
+            (int(a), int(b))
+            for a in np.flatnonzero(moving & collidable)
+            for b in np.flatnonzero(~moving & collidable)
+            if (m.geom_contype[a] & m.geom_conaffinity[b]) or (m.geom_contype[b] & m.geom_conaffinity[a])
+        ]
+
+    def min_distance(self, q=None) -> float:
+        d = self.data
+        d.qpos[:] = self.plant.data.qpos
+        mujoco.mj_kinematics(self.model, d)
+        return float(min(mujoco.mj_geomDistance(self.model, d, a, b, 10.0, None) for a, b in self.pairs))
 
 
 def _mujoco_world(model_file, joints, reason: Exception):

@@ -125,7 +125,8 @@ class PPCTrackingEnv(gym.Env):
     ## Arguments
 
     `task` (env id, case name or Task) or, for any arm, `model_xml`, `joints`, `reference`, `w1`
-    (see `ppc_gym.envs.generic`); `gravity_compensation`, `plant_options` (also the physics `timestep_s`
+    (see `ppc_gym.envs.generic`), `passive_joints` (True keeps unactuated joints that move the arm, simulated,
+    with the clearance from MuJoCo's distances of the whole simulated state); `gravity_compensation`, `plant_options` (also the physics `timestep_s`
     and the law's `control_period_s`); `decision_interval` (control steps, default 50), `decision` ("step" or "episode"); `a_range`, `c_range`,
     `w2_range`; `t_u`; `initial_gains`; `payload_kg`, `payload_range` (drawn uniformly per episode
     from the env's RNG) or `payload_choices` (one of these kg per episode, each as likely: a tuner's
@@ -155,6 +156,7 @@ class PPCTrackingEnv(gym.Env):
         joints=None,
         reference=None,
         w1=None,
+        passive_joints: bool = False,
         gravity_compensation: bool = True,
         plant_options: PlantOptions | None = None,
         decision_interval: int = 50,
@@ -186,8 +188,9 @@ class PPCTrackingEnv(gym.Env):
             record_trace=record_trace,
             terminate_on_domain_violation=terminate_on_domain_violation,
             terminate_on_bound=terminate_on_bound,
+            passive_joints=passive_joints,
         )
-        self.task = _resolve_task(task, model_xml, joints, reference, w1, speed_limit)
+        self.task = _resolve_task(task, model_xml, joints, reference, w1, speed_limit, passive_joints)
         options = plant_options or PlantOptions()
         if gravity_compensation != options.gravity_compensation:
             options = PlantOptions(**{**options.__dict__, "gravity_compensation": bool(gravity_compensation)})
@@ -232,7 +235,7 @@ class PPCTrackingEnv(gym.Env):
             else vector(halt_limit, "halt_limit (rad)", n, low=0.0, low_open=True, broadcast=True)
         )
         self.record_trace = bool(record_trace)
-        self.clearance = Clearance(self.plant, self.task.scene or self.task.model)
+        self.clearance = Clearance(self.plant, self.task.scene or self.task.model, live=bool(passive_joints))
         self.action_space = spaces.Box(-1.0, 1.0, (3 * n,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (7 * n + 2,), np.float32)
         self.render_mode, self._width, self._height, self._renderer = render_mode, int(width), int(height), None
@@ -838,13 +841,15 @@ def _accounting_kernels():
     return _accounting
 
 
-def _resolve_task(task, model_xml, joints, reference, w1, speed_limit) -> Task:
+def _resolve_task(task, model_xml, joints, reference, w1, speed_limit, passive_joints=False) -> Task:
     if model_xml is not None:
         if task is not None:
             raise ValueError("give either task (an env id or Task) or model_xml for a generic arm, not both")
         from ppc_gym.envs.generic import generic_task
 
-        return generic_task(model_xml, reference, joints=joints, w1=w1, speed_limit=speed_limit)
+        return generic_task(
+            model_xml, reference, joints=joints, w1=w1, speed_limit=speed_limit, passive_joints=passive_joints
+        )
     if task is None:
         raise ValueError("PPCTracking-v0 needs model_xml=PATH and reference=..., or task=ENV_ID")
     if any(v is not None for v in (joints, reference, w1)):
