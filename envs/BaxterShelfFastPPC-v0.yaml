@@ -18,9 +18,10 @@ planner:
   # RRT (the paper's, and the library default) needed 25 s with range 1.0 / goal bias 0.2 and failed
   # in 40 s with OMPL's default range on this scene; RRTConnect solves it in a few seconds.
   algorithm: rrtconnect
-  time_limit_s: 30.0
+  max_checks: 200000   # states the search may check: it stops on this count, never on the clock
+  time_limit_s: 600.0  # a safety net only: a plan past it is an error, never a different path
   margin: 0.02
-  simplify_s: 2.0
+  simplify_steps: 100
   seed: 0
 trajectory:
   accel_limit: 12.0   # rad/s^2: six times the paper-like shelf task, so fixed gains are tested

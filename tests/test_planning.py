@@ -125,9 +125,14 @@ def test_endpoint_errors_name_the_cause():
         planner.plan(START, np.zeros(7))
     with pytest.raises(ValueError, match="algorithm"):
         PlannerSettings.from_dict({"algorithm": "prm"})
-    hurried = Planner(world, PlannerSettings(algorithm="rrt", time_limit_s=0.01, simplify_s=0.0))
-    with pytest.raises(PlanningError, match="no path"):  # the shelf task needs seconds, not 10 ms
-        hurried.plan(START, GOAL)
+    hurried = Planner(world, PlannerSettings(algorithm="rrt", max_checks=50, simplify_steps=0))
+    with pytest.raises(PlanningError, match=r"no path .* in \d+ states checked \(planner.max_checks = 50"):
+        hurried.plan(START, GOAL)  # the shelf task needs thousands of states, not 50
+    slow = Planner(world, PlannerSettings(algorithm="rrt", time_limit_s=0.01))
+    with pytest.raises(PlanningError, match="stopped by the wall-clock safety net planner.time_limit_s = 0.01 s"):
+        slow.plan(START, GOAL)  # the clock only ever aborts: an error, never a path cut short
+    with pytest.raises(ValueError, match="simplify_s is no longer a setting.*simplify_steps"):
+        PlannerSettings.from_dict({"simplify_s": 2.0})
 
 
 def test_planned_path_is_free_and_cached():

@@ -3,7 +3,11 @@
 `plan_task(task, dt)` returns {"reference": Reference, "w1": array, "report": dict} and caches
 it on disk (npz + json) under ~/.cache/ppc_gym or $PPC_GYM_CACHE, keyed by a hash of everything
 that decides the result: scene files, joints, start/goal, planner/bounds/trajectory settings,
-speed limits, dt. The same inputs give the same result (OMPL and numpy are seeded).
+speed limits, dt. The same inputs give the same result, bit for bit, on an idle or a busy machine:
+OMPL and numpy are seeded, the planner and the bound search stop on counts, never on the clock, and
+no wall-clock figure enters an entry. The first build of a key records a digest of its result
+(`<entry>.digest`); a later rebuild of that key that gives anything else is refused
+(`CacheMismatch`), since an entry must be a function of its key.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from ppc_gym.data import data_file
 from ppc_gym.planning.settings import TrajectorySettings
 from ppc_gym.planning.trajectory import Reference, time_parameterise
 
-CACHE_VERSION = 2  # bump when the pipeline's algorithm changes what it returns
+CACHE_VERSION = 3  # bump when the pipeline's algorithm changes what it returns
 
 
 def cache_dir() -> Path:
@@ -81,22 +85,110 @@ class CacheWarning(UserWarning):
     """A planning cache entry was corrupt, stale or tampered with, and is being rebuilt."""
 
 
+class CacheMismatch(RuntimeError):
+    """A rebuilt planning result differs from the one its cache key recorded: refused, not stored."""
+
+
 def plan_task(task, dt: float, use_cache: bool = True) -> dict:
     """Plan, parameterise and bound a task (cached on disk). Parallel workers plan a task once:
     the first holds the entry's lock while it plans, the others wait and then read its entry."""
     from filelock import FileLock
 
     key = cache_key(task, dt)
+    if task.bounds.samples is None:  # a wall-time Monte Carlo budget: the result depends on the machine
+        if use_cache:
+            import warnings
+
+            warnings.warn(
+                f"task {task.id}: bounds.samples is None (a wall-time budget of bounds.time_s), so the "
+                "bounds depend on the machine's speed and load: planned afresh, not cached",
+                CacheWarning,
+                stacklevel=2,
+            )
+        return compute(task, dt)
     if not use_cache:
         return compute(task, dt)
     path = cache_dir() / f"{task.id}_{key}"
     path.parent.mkdir(parents=True, exist_ok=True)
     with FileLock(f"{path}.lock"):
         cached = _load(path, key)
+        if cached is not None and not _matches_digest(path, key, cached):
+            import warnings
+
+            warnings.warn(
+                f"planning cache entry {path.with_suffix('.json')} / {path.name}.npz does not match the digest "
+                f"its key recorded in {_digest_file(path).name}; rebuilding it",
+                CacheWarning,
+                stacklevel=2,
+            )
+            cached = None
         if cached is None:
             cached = compute(task, dt)
+            _check_digest(path, key, cached)  # before anything is written: a refused result leaves no entry
             _save(path, key, cached)
+            _record_digest(path, key, cached)
     return cached
+
+
+def result_digest(result: dict) -> str:
+    """sha256 of what a planning result is: the reference's t, q, dq, w1 (dtype, shape and bytes)
+    and its report (canonical JSON)."""
+    h = hashlib.sha256()
+    ref = result["reference"]
+    for name, a in (("t", ref.t), ("q", ref.q), ("dq", ref.dq), ("w1", result["w1"])):
+        a = np.ascontiguousarray(a)
+        h.update(f"{name}:{a.dtype.str}:{a.shape};".encode())
+        h.update(a.tobytes())
+    h.update(json.dumps(result["report"], sort_keys=True, allow_nan=False).encode())
+    return h.hexdigest()
+
+
+def _digest_file(path: Path) -> Path:
+    return path.with_name(path.name + ".digest")
+
+
+def _promised(path: Path, key: str) -> dict | None:
+    """The digest record of this key made by this package, or None (none yet, or unreadable)."""
+    from ppc_gym import __version__
+
+    try:
+        promised = json.loads(_digest_file(path).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(promised, dict) or promised.get("key") != key or promised.get("package_version") != __version__:
+        return None
+    return promised
+
+
+def _matches_digest(path: Path, key: str, result: dict) -> bool:
+    promised = _promised(path, key)
+    return promised is None or promised.get("result_sha256") == result_digest(result)
+
+
+def _check_digest(path: Path, key: str, result: dict) -> None:
+    """Refuse a rebuilt result that differs from the one first built under this key (same package)."""
+    promised, ledger = _promised(path, key), _digest_file(path)
+    if promised is None:
+        return
+    got = result_digest(result)
+    if promised.get("result_sha256") != got:
+        raise CacheMismatch(
+            f"planning cache: the rebuilt result for {path.name} (digest {got[:16]}) differs from the one "
+            f"first built for these inputs (digest {str(promised.get('result_sha256'))[:16]}, recorded in "
+            f"{ledger}); an entry must be a function of its key, so it is not stored. Something outside the "
+            "key changed the result (the machine's libraries, a numerical difference); delete the .digest "
+            "file to accept the new result"
+        )
+
+
+def _record_digest(path: Path, key: str, result: dict) -> None:
+    from ppc_gym import __version__
+    from ppc_gym.atomic import write_text
+
+    if _promised(path, key) is not None:
+        return  # checked by _check_digest: the promise stands
+    record = {"key": key, "package_version": __version__, "result_sha256": result_digest(result)}
+    write_text(_digest_file(path), json.dumps(record, indent=1))
 
 
 def compute(task, dt: float) -> dict:
@@ -131,7 +223,6 @@ def compute(task, dt: float) -> dict:
     report = {
         "planner": {
             **planner_s.model_dump(),
-            "planning_time_s": plan.planning_time_s,
             "states_checked": len(plan.cache),
             "raw_waypoints": plan.raw_waypoints,
             "waypoints": plan.path.tolist(),
@@ -159,7 +250,9 @@ def compute(task, dt: float) -> dict:
     }
     if not world.obstacle_names:  # every clearance is inf, which JSON has no number for: None, and why
         report = {**_finite_or_none(report), "note": NO_OBSTACLES_NOTE}
-    return {"reference": reference, "w1": w1, "report": report}
+    # wall-clock figures: returned, never cached (they depend on the machine's load)
+    timing = {"planning_s": plan.planning_time_s, "bounds_s": [b.elapsed_s for b in searches]}
+    return {"reference": reference, "w1": w1, "report": report, "timing": timing}
 
 
 def _finite_or_none(value):
@@ -181,8 +274,7 @@ def _search_report(b) -> dict:
         "w": b.w.tolist(),
         "samples": b.samples,
         "rejections": b.rejections,
-        "elapsed_s": b.elapsed_s,
-        "history": [[t, n, w] for t, n, w in b.history],
+        "history": [[n, w] for _, n, w in b.history],  # (samples so far, w); the times are not kept
     }
 
 

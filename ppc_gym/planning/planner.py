@@ -158,31 +158,77 @@ class Planner:
         setup.setPlanner(planner)
         setup.setStartAndGoalStates(self._state(space, start), self._state(space, goal))
         t0 = time.perf_counter()
-        status = setup.solve(st.time_limit_s)
+        clock = _SafetyNet(st.time_limit_s, t0)
+        budget = st.max_checks
+        # the search stops on a count of states checked (evaluated by OMPL once per iteration), so
+        # where it stops does not depend on the machine; the clock only aborts, and an abort is an error
+        status = setup.solve(ob.PlannerTerminationCondition(lambda: len(cache) >= budget or clock.out()))
         if not (status and setup.haveExactSolutionPath()):
+            if clock.tripped:
+                raise PlanningError(
+                    f"{st.algorithm} was stopped by the wall-clock safety net planner.time_limit_s = "
+                    f"{st.time_limit_s} s after {len(cache)} of its {budget} states (planner.max_checks), "
+                    "before it found a path from start to goal: the machine is too slow or too busy for this "
+                    "budget; raise planner.time_limit_s (the path does not depend on it)"
+                )
             raise PlanningError(
-                f"{st.algorithm} found no path from start to goal within {st.time_limit_s} s "
-                f"({len(cache)} states checked; status: {status}); raise planner.time_limit_s "
+                f"{st.algorithm} found no path from start to goal in {len(cache)} states checked "
+                f"(planner.max_checks = {budget}; status: {status}); raise planner.max_checks "
                 f"or lower planner.margin"
             )
         raw = setup.getSolutionPath().getStateCount()
-        if st.simplify_s > 0:
-            setup.simplifySolution(st.simplify_s)
+        solution = setup.getSolutionPath()
+        if st.simplify_steps > 0:
+            simplify(og.PathSimplifier(si), solution, st.simplify_steps, clock, st)
         elapsed = time.perf_counter() - t0
-        path = self._waypoints(setup.getSolutionPath())
+        path = self._waypoints(solution)
         path[0], path[-1] = start, goal  # exact endpoints (OMPL copies them through doubles anyway)
         path = path[np.r_[True, np.abs(np.diff(path, axis=0)).max(axis=1) > 0]]  # a waypoint repeated is one
         return PlanResult(
             path=path,
             cache=cache,
             planning_time_s=elapsed,
-            simplified=st.simplify_s > 0,
+            simplified=st.simplify_steps > 0,
             raw_waypoints=raw,
             settings=st,
         )
 
     def _waypoints(self, path) -> np.ndarray:
         return np.array([[path.getState(i)[j] for j in range(self.n)] for i in range(path.getStateCount())])
+
+
+class _SafetyNet:
+    """The wall-clock limit of a plan: `out()` is True (and stays so) once it has run out."""
+
+    def __init__(self, limit_s: float, t0: float):
+        self.deadline, self.tripped = t0 + limit_s, False
+
+    def out(self) -> bool:
+        self.tripped = self.tripped or time.perf_counter() > self.deadline
+        return self.tripped
+
+
+SIMPLIFY_ROUNDS = 3  # reduce-vertices and shortcut rounds of a simplification
+
+
+def simplify(simplifier, path, steps: int, clock: _SafetyNet, st: PlannerSettings) -> None:
+    """Shorten a solution path in place by a fixed amount of work, never by time: SIMPLIFY_ROUNDS
+    rounds of `steps` vertex-reduction and `steps` partial-shortcut attempts (OMPL's own
+    simplification, less its clock and its B-spline smoothing), then close vertices collapsed. Each
+    attempt draws from OMPL's seeded generator and checks its motion with the validity checker, so
+    the result depends on the path and the seed only. Past the safety net: a PlanningError."""
+    for _ in range(SIMPLIFY_ROUNDS):
+        changed = simplifier.reduceVertices(path, steps, steps)
+        changed = simplifier.partialShortcutPath(path, steps, steps) or changed
+        if clock.out():
+            raise PlanningError(
+                f"path simplification was stopped by the wall-clock safety net planner.time_limit_s = "
+                f"{st.time_limit_s} s: the machine is too slow or too busy; raise planner.time_limit_s "
+                "(the path does not depend on it) or lower planner.simplify_steps"
+            )
+        if not changed:
+            break
+    simplifier.collapseCloseVertices(path, steps, steps)
 
 
 _RNG_STARTED = False  # OMPL ignores a new seed once its generator has been used in a process

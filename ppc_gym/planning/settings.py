@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from ppc_gym.settings import Count, Fraction, NonNegative, NonNegativeInt, Positive, Settings
 
@@ -13,17 +13,33 @@ ALGORITHMS = ("rrt", "rrtconnect", "rrtstar")  # OMPL's RRT, RRTConnect, RRTstar
 
 
 class PlannerSettings(Settings):
+    """The planner stops on counts, never on the clock, so that its path is a function of its inputs
+    and seed alone (the same idle or loaded): `max_checks` states checked for the search, then
+    `simplify_steps` shortcut attempts. `time_limit_s` is only a safety net: a plan that runs past
+    it is refused with an error, never returned cut short."""
+
     algorithm: str = "rrt"  # one of ALGORITHMS, any case
-    time_limit_s: Positive = 10.0
+    max_checks: Count = 200_000  # states the search may check before it gives up (no path: an error)
+    time_limit_s: Positive = 600.0  # wall-clock safety net of the whole plan; past it: an error
     margin: NonNegative = 0.02  # m: clearance every planned state must keep
     resolution: Positive = 0.005  # fraction of the space's extent between motion checks (OMPL's unit)
     range: NonNegative = 0.0  # RRT step length, rad; 0 lets OMPL choose
     goal_bias: Annotated[float, Field(ge=0, le=1)] = 0.05
-    simplify_s: NonNegative = 2.0  # time for path simplification; 0 skips it
+    simplify_steps: NonNegativeInt = 100  # shortcut attempts per simplification pass; 0 skips it
     seed: NonNegativeInt = 0
     # the collision world of planning, bounds and certificate: "fcl" (the exact reference, the
     # shipped tasks' choice) or "mujoco" (mj_geomDistance, ~20x faster; boxes agree to ~3e-6 rad)
     collision: Literal["fcl", "mujoco"] = "fcl"
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_simplify_s(cls, raw):
+        if isinstance(raw, dict) and "simplify_s" in raw:
+            raise ValueError(
+                "simplify_s is no longer a setting: simplification is a fixed number of steps "
+                "(simplify_steps; 0 skips it), so that the path does not depend on the machine's speed"
+            )
+        return raw
 
     @field_validator("algorithm")
     @classmethod

@@ -121,8 +121,10 @@ def path_parameter(path: np.ndarray) -> np.ndarray:
 
 
 def _gridpoints(path: np.ndarray) -> int:
-    # toppra's grid must resolve the spline between waypoints: a few hundred points is ample
-    return int(np.clip(50 * path.shape[0], 200, 2000))
+    # toppra's grid must resolve the spline between waypoints: toppra holds the limits at its grid
+    # points only, and 50 a waypoint let the shelf's path (short segments beside long ones) reach
+    # 2.20 rad/s^2 under a 2.0 limit; 100 a waypoint keeps it within 4 %
+    return int(np.clip(100 * path.shape[0], 200, 2000))
 
 
 def _limit(value, n: int, name: str) -> np.ndarray:
