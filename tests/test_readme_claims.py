@@ -31,7 +31,7 @@ def test_case1_payload_threshold():
 
 
 @pytest.mark.parametrize(
-    "case, payload, ppc_s0, ppc_e0", [("case2", 0.0, 0.0012, 0.0024), ("case3", 1.8, 0.0013, 0.0039)]
+    "case, payload, ppc_s0, ppc_e0", [("case2", 0.0, 0.0009, 0.0005), ("case3", 1.8, 0.0010, 0.0008)]
 )
 def test_shelf_tables(tmp_path, case, payload, ppc_s0, ppc_e0):
     rows = rows_by(compare(case, ["ppc", "pid", "funnel"], [payload], tmp_path, figures=False))
@@ -48,14 +48,15 @@ def test_shelf_with_command_delay_tells_the_papers_pid_story(tmp_path):
         compare("case2", ["ppc", "pid"], [0.0], tmp_path, figures=False, options=PlantOptions(command_delay=True))
     )
     ppc, pid = rows["ppc", 0.0], rows["pid", 0.0]
-    assert round(max(ppc["max_error_ratio"]), 3) == 0.498 and not ppc["collision"]
-    assert round(max(pid["max_error_ratio"]), 3) == 1.098
-    assert (round(pid["rmste"][0], 4), round(pid["rmste"][2], 4)) == (0.0188, 0.0244)
+    # since the deterministic planner's path (issue 23), the proposed law leaves S1's bound too
+    assert round(max(ppc["max_error_ratio"]), 3) == 2.229 and not ppc["collision"]
+    assert round(max(pid["max_error_ratio"]), 3) == 5.783
+    assert (round(pid["rmste"][0], 4), round(pid["rmste"][2], 4)) == (0.0196, 0.0259)
 
 
 def test_shelf_bounds():
     w1 = load_task("case2").w1()
-    np.testing.assert_allclose(np.round(w1, 4)[[0, 1, 2]], [0.077, 0.0105, 0.0729])
+    np.testing.assert_allclose(np.round(w1, 4)[[0, 1, 2]], [0.051, 0.009, 0.0137])
 
 
 @pytest.mark.slow
