@@ -550,7 +550,9 @@ def aims(board: list[dict], variants=("ideal", "delay")) -> str:
 
 
 # ----- figures -------------------------------------------------------------------------------------
-def figures(folder: Path, settings: Settings) -> list[Path]:
+def figures(folder: Path, settings: Settings, rows: list[dict] | None = None) -> list[Path]:
+    """The comparison's PNGs; `rows` are the folder's per-seed rows where the caller has them (reading
+    thousands of traces again takes a minute)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -583,8 +585,9 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
             ax.axvline(p, color="0.8", lw=4, zorder=0)
         ax.axhline(1.0, color="k", ls="--", lw=1, label="bound (|e| = w1)")
         _draw_hindsight(ax, folder, variant)
-        # a limit reaches 0 (light payloads): a linear axis shows it and the tuners' distance from it
-        ax.set_yscale("linear" if _draw_limit(ax, folder, variant) else "log")
+        _draw_limit(ax, folder, variant)
+        # one scale for the shared axis: a limit reaches 0 (light payloads), which a linear axis shows
+        ax.set_yscale("linear" if (folder / "limit.json").exists() else "log")
         ax.set_title(f"{variant} plant")
         ax.set_xlabel("payload (kg); grey: training payloads")
     for ax in axes[:, 0]:
@@ -618,9 +621,10 @@ def figures(folder: Path, settings: Settings) -> list[Path]:
     paths.append(save_figure(fig, folder / "tuning_progress.png", dpi=110))
     plt.close(fig)
 
-    paths.append(per_seed_figure(plt, folder, colors))
+    rows = per_seed_rows(folder) if rows is None else rows
+    paths.append(per_seed_figure(plt, folder, rows, colors))
 
-    board = leaderboard_from_folder(folder)
+    board = leaderboard(rows)
     fig, ax = plt.subplots(figsize=(8.5, 4))
     for r in board:
         marker = {"ideal": "o", "delay": "s", "noise": "^"}.get(r["variant"], "x")
@@ -651,13 +655,12 @@ def _grid(plt, count: int, sharey: bool = False, columns: int = 4):
     return fig, axes
 
 
-def per_seed_figure(plt, folder: Path, colors: dict) -> Path:
+def per_seed_figure(plt, folder: Path, rows: list[dict], colors: dict) -> Path:
     """Every seed's held-out worst |e|/w1 per tuner and condition, with the median and its bootstrap
     95 % interval: the spread the verdict's tests weigh (ranks in the tick labels)."""
     from ppc_gym.atomic import save_figure
     from ppc_gym.verdict import per_tuner_values, ranking
 
-    rows = per_seed_rows(folder)
     conditions = [v for v in (*VARIANTS, WORST_CASE) if any(r["variant"] == v for r in rows)]
     fig, axes = _grid(plt, len(conditions))
     for ax, variant in zip(axes.flat, conditions):
@@ -754,7 +757,7 @@ def write_reports(out: Path, settings: Settings, make_figures: bool = True) -> l
     write_text(out / "leaderboard.md", markdown(board, settings))
     write_text(out / "verdict.md", verdict_text(rows, settings))
     if make_figures:
-        figures(out, settings)
+        figures(out, settings, rows)
     return board
 
 

@@ -7,7 +7,8 @@ generator: the interval is a function of the per-seed values alone). Two tuners 
 two-sided test at ALPHA, Holm-corrected over the pairs of a condition:
 - both stochastic: Mann-Whitney U (independent seeds);
 - one deterministic: the Wilcoxon signed-rank test of the other's seeds against its value;
-- both deterministic: decided when their values differ (nothing random is left to test).
+- both deterministic: decided when their values differ (nothing random is left to test);
+and medians closer than RESOLUTION are tied whatever the test says.
 A tuner's rank is 1 + the number of tuners significantly better than it; tuners not separated by the
 test are tied. `conclusions` turns that into the sentences the README may state, and `supported`
 checks a stated claim against per-seed data (tests/test_verdict.py holds the README to it).
@@ -21,6 +22,9 @@ import numpy as np
 from scipy import stats
 
 ALPHA = 0.05
+# Medians closer than this (of the bound) are a tie whatever the test says: no user would choose between
+# them, and floating point on another machine moves a deterministic tuner by less than this, not more.
+RESOLUTION = 0.005
 BOOTSTRAP_RESAMPLES = 4000
 FIGURE = "worst_held_out"  # the judged figure: held-out worst |e|/w1 after t_u, lower is better
 
@@ -68,8 +72,14 @@ def holm(p_values: dict) -> dict:
 
 
 def pairwise(per_tuner: dict[str, list[float]]) -> dict[tuple[str, str], float]:
-    """Holm-adjusted p-values for every pair of tuners (both orders as keys)."""
-    raw = {(a, b): p_value(per_tuner[a], per_tuner[b]) for a, b in combinations(sorted(per_tuner), 2)}
+    """Holm-adjusted p-values for every pair of tuners (both orders as keys); a pair whose medians lie
+    within RESOLUTION is given p = 1 (a tie)."""
+    raw = {
+        (a, b): 1.0
+        if abs(np.median(per_tuner[a]) - np.median(per_tuner[b])) < RESOLUTION
+        else p_value(per_tuner[a], per_tuner[b])
+        for a, b in combinations(sorted(per_tuner), 2)
+    }
     adjusted = holm(raw) if raw else {}
     return {**adjusted, **{(b, a): p for (a, b), p in adjusted.items()}}
 
@@ -122,7 +132,7 @@ def _figure(m: tuple[float, float, float]) -> str:
 
 def conclusions(rows: list[dict], variants, figure: str = FIGURE) -> list[str]:
     """The comparison's verdict per condition in sentences: the leaders (rank 1, ties included), then
-    each significant lead of a tuner over the next ones, with medians, intervals and p-values."""
+    every significant lead of one tuner over another, with medians, intervals and p-values."""
     lines = []
     for variant in variants:
         values = per_tuner_values(rows, variant, figure)
@@ -139,10 +149,8 @@ def conclusions(rows: list[dict], variants, figure: str = FIGURE) -> list[str]:
             + ("tied: no test separates them" if len(leaders) > 1 else "ahead of every other tuner")
             + ")"
         )
-        for a, b in zip(order, order[1:]):
-            evidence = _evidence(values, a, b, p[a, b])
-            if p[a, b] < ALPHA:
-                lines.append(f"{variant}: {a} beats {b} ({evidence})")
-            else:
-                lines.append(f"{variant}: {a} and {b} are tied ({evidence})")
+        for i, a in enumerate(order):
+            for b in order[i + 1 :]:
+                if p[a, b] < ALPHA:
+                    lines.append(f"{variant}: {a} beats {b} ({_evidence(values, a, b, p[a, b])})")
     return lines

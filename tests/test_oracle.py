@@ -340,24 +340,22 @@ def test_ctrl_c_inside_the_torque_callback_stops_the_oracle(monkeypatch):
     assert len(calls) == 5  # nothing evaluated the torques after the interrupt
 
 
-def test_shipped_limit_leaderboard_is_the_shipped_comparison_plus_the_limit_of_its_limit_json():
-    """docs/results/tuners_case1_limit (compare-tuners case1 --limit): its tuner rows are the shipped
-    comparison's, field for field (wall times aside), and each limit row is the worst of its variant's
-    limits in limit.json, held-out and training payloads apart, every one converged."""
+def test_shipped_limit_rows_are_the_worst_of_the_shipped_limit_json():
+    """docs/results/tuners_case1 carries the physical limit (its limit.json, `ppc-gym oracle` rows): each
+    limit row of its leaderboard is the worst of its variant's limits, held-out and training payloads
+    apart, every one converged."""
     import csv
 
     from ppc_gym.data import data_dir
 
-    results = data_dir("tuning").parent / "docs" / "results"
-    rows = list(csv.DictReader((results / "tuners_case1_limit" / "leaderboard.csv").open()))
-    shipped = list(csv.DictReader((results / "tuners_case1" / "leaderboard.csv").open()))
-    tuners = [r for r in rows if r["tuner"] != "limit"]
-    strip = lambda r: {k: v for k, v in r.items() if k != "tuning_wall_s"}  # noqa: E731
-    assert [strip(r) for r in tuners] == [strip(r) for r in shipped]
-    settings = json.loads((results / "tuners_case1_limit" / "settings.json").read_text())
-    limits = json.loads((results / "tuners_case1_limit" / "limit.json").read_text())
+    results = data_dir("tuning").parent / "docs" / "results" / "tuners_case1"
+    rows = list(csv.DictReader((results / "leaderboard.csv").open()))
+    settings = json.loads((results / "settings.json").read_text())
+    limits = json.loads((results / "limit.json").read_text())
     assert all(r["converged"] for r in limits)
-    for row in (r for r in rows if r["tuner"] == "limit"):
+    limit_rows = [r for r in rows if r["tuner"] == "limit"]
+    assert {r["variant"] for r in limit_rows} == {r["variant"] for r in limits}
+    for row in limit_rows:
         mine = [r for r in limits if r["variant"] == row["variant"]]
         held = [r for r in mine if r["payload_kg"] in settings["held_out_payloads"]]
         train = [r["upper"] for r in mine if r["payload_kg"] in settings["train_payloads"]]

@@ -51,9 +51,10 @@ def test_the_shipped_leaderboard_ranks_are_those_of_its_per_seed_data():
         board = list(csv.DictReader(fh))
     from ppc_gym.verdict import per_tuner_values
 
+    assert {r["variant"] for r in rows} == {r["variant"] for r in board}
     for variant in {r["variant"] for r in board}:
         ranks = ranking(per_tuner_values(rows, variant))
-        for r in (r for r in board if r["variant"] == variant):
+        for r in (r for r in board if r["variant"] == variant and r["tuner"] not in ("limit", "hindsight")):
             assert int(float(r["rank"])) == ranks[r["tuner"]]["rank"], (variant, r["tuner"])
             assert float(r["worst_held_out_ci_low"]) == pytest.approx(ranks[r["tuner"]]["ci_low"], rel=1e-12)
 
