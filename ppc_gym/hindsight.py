@@ -57,7 +57,7 @@ def best_constant(
     import cmaes
 
     from ppc_gym.batch import evaluate_many
-    from ppc_gym.tuning.optuna_tuner import PPC_KEYS, gains_from_params, load_search_space
+    from ppc_gym.tuning.optuna_tuner import PPC_KEYS, SKIP_CLEARANCE, gains_from_params, load_search_space
     from ppc_gym.tuning.tuners import HAND_GAINS, SEARCH_SPACES
     from ppc_gym.control.gain_sets import load_gain_set
 
@@ -73,9 +73,9 @@ def best_constant(
         return gains_from_params(hand, params, n, t_u, "hindsight")
 
     def evaluate(xs) -> list[dict]:
-        return [
-            row[0] for row in evaluate_many(task, [gains_of(x) for x in xs], [payload_kg], options, workers=workers)
-        ]
+        gain_sets = [gains_of(x) for x in xs]
+        batch = evaluate_many(task, gain_sets, [payload_kg], options, workers=workers, clearance_every=SKIP_CLEARANCE)
+        return [row[0] for row in batch]
 
     first = evaluate([start])[0]  # the hand set itself: the search never reports worse than its start
     best = {"score": judged_score(first), "x": start, "results": first}

@@ -45,6 +45,7 @@ from ppc_gym.control.gain_sets import GainSet, load_gain_set
 from ppc_gym.control.law import DEFAULT_T_U
 
 PPC_KEYS = ("a", "c", "w2")
+SKIP_CLEARANCE = 10**9  # clearance_every of a run whose clearance nobody reads: sampled at its first step only
 SAMPLERS = ("tpe", "cmaes")
 PAPER_ATTR = "paper"  # user attribute that marks the trial of the paper's gains
 SETTINGS_ATTR = "ppc_gym_search"  # study user attribute: what a joining worker needs to run trials
@@ -152,8 +153,10 @@ def paper_params(base: GainSet, space: dict, n: int) -> dict:
 
 
 def run_payload(task: Task, gains: GainSet, payload: float, plant_options: PlantOptions | None):
-    """One run: (results, simulated seconds it ran, fraction of its steps outside the law's domain)."""
-    results, trace = run(task, gains, payload_kg=payload, plant_options=plant_options)
+    """One run: (results, simulated seconds it ran, fraction of its steps outside the law's domain). The
+    score never reads the clearance (a contact is MuJoCo's, in `collision`), so the run samples it once
+    only: on the shelf the sampling was 80 % of a run's time."""
+    results, trace = run(task, gains, payload_kg=payload, plant_options=plant_options, clearance_every=SKIP_CLEARANCE)
     steps = len(trace.t)
     domain = float(trace.domain_violation.any(axis=1).mean()) if steps else 0.0
     return results, steps * results["dt"], domain
