@@ -8,10 +8,14 @@ a hidden sibling named `.NAME.tmp-*`, which readers skip (`is_leftover`).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
+
+from ppc_gym import interrupts
 
 TMP_MARK = ".tmp-"  # hidden temporary siblings: .NAME.tmp-XXXX
 
@@ -54,6 +58,7 @@ def atomic_write(path: str | Path, mode: str = "w", **open_kwargs):
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
+        interrupts.check()  # a Ctrl-C or SIGTERM that a library swallowed: no complete-looking file
         os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     except BaseException as exc:
@@ -99,6 +104,7 @@ def atomic_dir(path: str | Path):
     try:
         os.chmod(tmp, _DIR_MODE)
         yield tmp
+        interrupts.check()  # a Ctrl-C or SIGTERM that a library swallowed: no complete-looking folder
         _replace_dir(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -134,3 +140,71 @@ def check_writable(path: str | Path, what: str = "--out") -> Path:
     except OSError as exc:
         raise ValueError(f"{what} {str(path)!r} is not writable ({str(probe)!r}: {exc.strerror})") from None
     return path
+
+
+class InUse(ValueError):
+    """A folder of results that another live process is writing (see `claim`)."""
+
+
+def lock_path(path: str | Path) -> Path:
+    """The lock file of a folder of results: a hidden sibling, `.NAME.lock`."""
+    path = Path(path)
+    return path.parent / f".{path.name}.lock"
+
+
+def _holder(owner: Path) -> str:
+    import time
+
+    for _ in range(20):  # the holder writes its record just after it takes the lock
+        try:
+            record = json.loads(owner.read_text())
+            return f"pid {record['pid']}: {record['command']}"
+        except (OSError, ValueError, KeyError, TypeError):
+            time.sleep(0.05)
+    return "pid unknown"
+
+
+@contextlib.contextmanager
+def claim(path: str | Path, what: str = "--out"):
+    """Hold `path` for the block: an exclusive lock (filelock) on `.NAME.lock` beside it, taken without
+    waiting. A second process claiming the same folder meanwhile gets `InUse` at once, naming the pid
+    (and command line) of the holder, which `.NAME.lock.pid` records; nothing it would write is lost to
+    the other. When the block ends, however it ends, both files are removed and the lock released (a
+    killed holder's lock is released by the kernel; its stale files are taken over by the next)."""
+    from filelock import FileLock, Timeout
+
+    path = Path(path)
+    lock = lock_path(path)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    owner = lock.with_name(lock.name + ".pid")
+    held = FileLock(str(lock))
+    try:
+        held.acquire(timeout=0)
+        if not _holds_the_file(held, lock):  # a lock on a file its holder had just removed: not ours
+            held.release()
+            raise Timeout(str(lock))
+    except Timeout:
+        raise InUse(
+            f"{what} {str(path)!r} is being written by another process ({_holder(owner)}); "
+            "wait for it to finish, or give another folder"
+        ) from None
+    try:
+        command = " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv and sys.argv[0] else "python"
+        write_text(owner, json.dumps({"pid": os.getpid(), "command": command}))
+        yield path
+    finally:
+        with contextlib.suppress(OSError):  # removed while still locked: whoever opened it before fails above
+            owner.unlink()
+            lock.unlink()
+        held.release()
+
+
+def _holds_the_file(held, lock: Path) -> bool:
+    """Whether the descriptor `held` locked is still the file at `lock` (not one a holder removed)."""
+    fd = getattr(getattr(held, "_context", None), "lock_file_fd", None)
+    if fd is None:
+        return True  # this filelock does not say; the window is a few microseconds wide
+    try:
+        return os.path.samestat(os.fstat(fd), os.stat(lock))
+    except OSError:
+        return False

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import logging
 import math
 import os
@@ -15,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ppc_gym.atomic import atomic_dir, check_writable, is_leftover
+from ppc_gym import interrupts
+from ppc_gym.atomic import InUse, atomic_dir, check_writable, claim, is_leftover
 from ppc_gym.checks import DQ_NOISE_MAX, Q_NOISE_MAX
 from ppc_gym.results import outcome
 from ppc_gym.runs import compare, run_one
@@ -227,16 +229,42 @@ def holds_results(folder: Path) -> bool:
     return any((child / "results.json").is_file() for child in folder.iterdir() if child.is_dir())
 
 
-def output_dir(args, default: Path) -> Path:
-    """Where a command writes. Earlier results are never overwritten silently: a default folder that
-    already holds results gets a numbered sibling (runs/x_2, ...), an explicit --out needs --overwrite.
-    A folder no ppc-gym command wrote is never replaced, --overwrite or not (it would be deleted whole)."""
+@contextlib.contextmanager
+def output_dir(args, default: Path):
+    """Where a command writes, held for the block (`atomic.claim`: a second command on the same folder
+    refuses at once, naming this process). Earlier results are never overwritten silently: a default
+    folder that already holds results gets a numbered sibling (runs/x_2, ...; one that another command
+    holds is skipped), an explicit --out needs --overwrite. A folder no ppc-gym command wrote is never
+    replaced, --overwrite or not (it would be deleted whole). The checks run under the lock, so that
+    a command finishing meanwhile cannot have its results replaced unasked."""
     out = check_writable(Path(args.out) if args.out else default)
+    with claim(out):
+        if _may_write(args, out):
+            yield out
+            return
+    for k in itertools.count(2):
+        sibling = out.parent / f"{out.name}_{k}"
+        if sibling.exists():
+            continue
+        with contextlib.ExitStack() as stack:
+            try:
+                stack.enter_context(claim(sibling))
+            except InUse:
+                continue
+            if sibling.exists():  # finished by another command meanwhile
+                continue
+            yield sibling
+            return
+
+
+def _may_write(args, out: Path) -> bool:
+    """Whether `out` itself may take the results (False: a default folder holding results, so a
+    numbered sibling); an explicit --out that may not is an error."""
     if not out.exists() or all(is_leftover(p) for p in out.iterdir()):
-        return out  # leftovers of an interrupted write are no results
+        return True  # leftovers of an interrupted write are no results
     ours = holds_results(out)
     if args.overwrite and ours:
-        return out
+        return True
     if args.out and not ours:
         raise ValueError(
             f"--out {str(out)!r} holds files no ppc-gym command wrote (no {', '.join(OUTPUT_MARKS)} or run "
@@ -244,10 +272,7 @@ def output_dir(args, default: Path) -> Path:
         )
     if args.out:
         raise ValueError(f"{out} already holds results; pass --overwrite to replace them, or another --out")
-    k = 2
-    while (out.parent / f"{out.name}_{k}").exists():
-        k += 1
-    return out.parent / f"{out.name}_{k}"
+    return False
 
 
 def check_out_file(path: str | Path) -> Path:
@@ -302,8 +327,8 @@ def cmd_run(args) -> int:
     payload = task.payload_kg if args.payload is None else task.payload(args.payload, "--payload")
     controller = args.controller or ("ppc" if args.gains is None else None)
     name = controller or Path(args.gains).stem
-    out = output_dir(args, Path("runs") / task.name / f"{name}_{payload:g}kg_seed{args.seed}")
-    results = run_one(task, controller, args.gains, payload, args.seed, out, options=plant_options(args))
+    with output_dir(args, Path("runs") / task.name / f"{name}_{payload:g}kg_seed{args.seed}") as out:
+        results = run_one(task, controller, args.gains, payload, args.seed, out, options=plant_options(args))
     print(table(results))
     print(f"wrote {out}: results.json, trace.npz, " + ", ".join(sorted(p.name for p in out.glob("*.png"))))
     return 0
@@ -329,8 +354,8 @@ def cmd_compare(args) -> int:
     task = load_task(args.task)
     for payload in args.payload or ():  # named by its flag, before any run
         task.payload(payload, "--payload")
-    out = output_dir(args, Path("runs") / f"compare_{task.name}")
-    rows = compare(args.task, args.controllers, args.payload, out, seed=args.seed, options=plant_options(args))
+    with output_dir(args, Path("runs") / f"compare_{task.name}") as out:
+        rows = compare(args.task, args.controllers, args.payload, out, seed=args.seed, options=plant_options(args))
     print(compare_table(rows))
     print(f"wrote {len(rows)} run folders, summary.csv and figures under {out}")
     return 0
@@ -350,8 +375,8 @@ def cmd_sweep(args) -> int:
     if not args.min < heaviest:
         raise ValueError(f"a sweep needs --min < --max (kg), got --min {args.min:g}, --max {heaviest:g}")
     payloads = np.round(np.linspace(args.min, heaviest, args.points), 4).tolist()  # floats, for messages
-    out = output_dir(args, Path("runs") / f"sweep_{args.task}")
-    rows = compare(args.task, args.controllers, payloads, out, seed=args.seed, options=plant_options(args))
+    with output_dir(args, Path("runs") / f"sweep_{args.task}") as out:
+        rows = compare(args.task, args.controllers, payloads, out, seed=args.seed, options=plant_options(args))
     print(compare_table(rows))
     print(f"wrote {out}/payload_sweep.png and summary.csv")
     return 0
@@ -397,7 +422,7 @@ def cmd_oracle(args) -> int:
 
 def cmd_tune(args) -> int:
     from ppc_gym.tasks import load_task
-    from ppc_gym.tuning.optuna_tuner import load_search_space, open_study, run_workers, search
+    from ppc_gym.tuning.optuna_tuner import load_search_space
 
     _no_traceback_for_interrupted_trials()
     task = load_task(args.task)
@@ -409,6 +434,13 @@ def cmd_tune(args) -> int:
             f"--workers {args.workers} needs a database server (--storage postgresql://...) or a "
             f"journal file (--storage journal:PATH); SQLite is single-process, got {storage}"
         )
+    with claim(out):  # one `tune` at a time on a folder (and its SQLite study); workers join by --storage
+        return _tune(args, task, space, out, storage)
+
+
+def _tune(args, task, space, out: Path, storage: str) -> int:
+    from ppc_gym.tuning.optuna_tuner import open_study, run_workers, search
+
     out.mkdir(parents=True, exist_ok=True)
     trials = args.trials if args.trials is not None or args.budget_sim_s is not None else 30
     settings = dict(
@@ -515,7 +547,7 @@ def cmd_tune_worker(args) -> int:
 
 
 def cmd_train_rl(args) -> int:
-    from ppc_gym.tuning.rl import evaluate, load_rl_config, ship_policy, train_seeds, training_payload_range
+    from ppc_gym.tuning.rl import load_rl_config
 
     config = load_rl_config(args.config)
     for key, value in (
@@ -526,7 +558,13 @@ def cmd_train_rl(args) -> int:
     ):
         if value is not None:
             config[key] = value
-    out = output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}")
+    with output_dir(args, Path("runs") / f"rl_{Path(args.config).stem}") as out:
+        return _train_rl(args, config, out)
+
+
+def _train_rl(args, config: dict, out: Path) -> int:
+    from ppc_gym.tuning.rl import evaluate, ship_policy, train_seeds, training_payload_range
+
     with atomic_dir(out) as tmp, _env_workers():  # every seed trained, or no folder: an interrupted one leaves none
         summary = train_seeds(config, tmp)
     low, high = training_payload_range(config)
@@ -674,9 +712,9 @@ def cmd_compare_tuners(args) -> int:
         limit=args.limit,
         hindsight=args.hindsight,
     )
-    out = output_dir(args, Path("runs") / f"tuners_{task.name}")
-    with atomic_dir(out) as tmp, _env_workers():  # the folder appears whole, or not at all (rl-train's workers)
-        board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
+    with output_dir(args, Path("runs") / f"tuners_{task.name}") as out:
+        with atomic_dir(out) as tmp, _env_workers():  # the folder appears whole, or not at all (rl-train's workers)
+            board = compare_tuners(settings, tmp, make_figures=not args.no_figures)
     print(markdown(board, settings))
     print(aims(board, [v for v in ("ideal", "delay") if v in settings.variants]))
     print(f"wrote {out}: leaderboard.csv, leaderboard.md, per_seed.csv, figures, tuners/ and runs/")
@@ -900,27 +938,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _terminate(signum, frame):
-    # SIGTERM unwinds like Ctrl-C, so that temporary folders are removed on the way out
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def main(argv: list[str] | None = None) -> int:
-    import yaml
-
-    from ppc_gym.planning.planner import PlanningError
-
+    """The CLI: 0 done, 1 a result that failed its own check, 2 a clear error (one line), 130 / 143
+    stopped by Ctrl-C / SIGTERM (one line, no traceback; folders being written are removed). SIGTERM
+    raises as Ctrl-C does, and both are recorded (`ppc_gym.interrupts`), so that one a library swallowed
+    still stops the command before it writes anything that reads as complete."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
         return exc.code
-    in_main_thread = threading.current_thread() is threading.main_thread()  # signals can only be set there
-    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
+    with interrupts.installed():
+        try:
+            return _run_command(args)
+        except KeyboardInterrupt:
+            code = interrupts.exit_code()
+            how = {130: "interrupted", 143: "terminated (SIGTERM)"}.get(code, "interrupted")
+            print(f"ppc-gym: {how}; folders being written were removed, complete ones kept", file=sys.stderr)
+            return code
+
+
+def _run_command(args) -> int:
+    import yaml
+
+    from ppc_gym.planning.planner import PlanningError
+
     try:
         if getattr(args, "out", None):  # before any simulation: a run must be able to keep its results
             check_out_file(args.out) if getattr(args, "out_is_file", False) else check_writable(args.out)
-        return args.func(args)
+        code = args.func(args)
+        interrupts.check()  # a signal that a library swallowed on the way: not a success
+        return code
     # ImportError: an extra not installed (rl, oracle, postgres); its message says which
     except (ValueError, FileNotFoundError, KeyError, PlanningError, yaml.YAMLError, ImportError) as exc:
         print(f"ppc-gym: error: {exc}", file=sys.stderr)
@@ -929,12 +977,6 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"ppc-gym: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("ppc-gym: interrupted; folders being written were removed, complete ones kept", file=sys.stderr)
-        return 130
-    finally:
-        if in_main_thread:
-            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

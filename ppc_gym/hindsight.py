@@ -130,18 +130,25 @@ def cache_key(task: Task, payload_kg: float, options: PlantOptions, budget_sim_s
 
 
 def cached_best_constant(task: Task, payload_kg: float, options: PlantOptions, **kwargs) -> dict:
+    """best_constant, cached on disk under its key. The entry is computed and written (atomically) under
+    a file lock of its own, so that processes asking for the same entry at once compute it once and the
+    others read it, never a half-written or replaced one."""
+    from filelock import FileLock
+
     from ppc_gym.planning.pipeline import cache_dir
 
     key = cache_key(task, payload_kg, options, kwargs.get("budget_sim_s", BUDGET_SIM_S), kwargs.get("seed", 0))
     path = Path(cache_dir()) / "hindsight" / f"{key}.json"
-    if path.exists():
-        try:
-            return json.loads(path.read_text())
-        except (OSError, ValueError):
-            pass  # a damaged entry is recomputed
-    row = best_constant(task, payload_kg, options, **kwargs)
-    write_text(path, json.dumps(row, indent=2, default=float))
-    return row
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(f"{path}.lock"):
+        if path.exists():
+            try:
+                return json.loads(path.read_text())
+            except (OSError, ValueError):
+                pass  # a damaged entry is recomputed
+        row = best_constant(task, payload_kg, options, **kwargs)
+        write_text(path, json.dumps(row, indent=2, default=float))
+        return row
 
 
 def hindsight_rows(task_name: str, payloads, conditions: dict[str, PlantOptions]) -> list[dict]:
