@@ -43,7 +43,7 @@ def test_every_envs_file_is_registered_and_the_headline_ids_exist():
 
 def test_module_prefixed_id_works_without_importing_the_package():
     code = (
-        "import gymnasium as gym; env = gym.make('ppc_gym:BaxterFreeSinePPC-v0', duration_s=0.1); "
+        "import gymnasium as gym; env = gym.make('ppc_gym:BaxterFreeSinePPC-v0', duration_s=0.2); "
         "obs, _ = env.reset(seed=0); print(obs.shape)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/", timeout=120)
