@@ -46,6 +46,7 @@ from typing import Callable
 import mujoco
 import numpy as np
 
+from ppc_gym import interrupts
 from ppc_gym.plant.sim import Plant, PlantOptions
 
 log = logging.getLogger(__name__)
@@ -207,7 +208,8 @@ def _torque_function(problem: StartupProblem):
     interrupted = []
 
     def evaluate(compute):
-        if interrupted:
+        if interrupted or interrupts.pending():  # a signal recorded anywhere (ppc_gym.interrupts) stops IPOPT too
+            interrupted.append(True)
             raise KeyboardInterrupt("stopped by the user")
         try:
             return compute()
@@ -320,6 +322,7 @@ def solve_upper(
     stats = solver.stats()
     if stats["return_status"] == "User_Requested_Stop" or torque.interrupted:  # IPOPT's Ctrl-C, or a callback's
         raise KeyboardInterrupt("IPOPT stopped by the user")
+    interrupts.check()  # one that casadi swallowed elsewhere
     zs = np.asarray(sol["x"]).ravel()
     return {
         "x": zs[: problem.nx],
@@ -392,6 +395,7 @@ def solve_slp(
     g, chi, violation, merit = evaluate(x)
     start, history, converged, status, predicted = time.perf_counter(), [], False, "max_iter", math.inf
     for it in range(1, max_iter + 1):
+        interrupts.check()  # a Ctrl-C or SIGTERM that HiGHS or a finalizer swallowed
         J = sp.csr_matrix((problem.jacobian_values(x), (problem._jac_rows, problem._jac_cols)), shape=(nx, nx))
         d, model = step(J, x, g, radius)
         if d is None:
