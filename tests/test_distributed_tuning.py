@@ -306,3 +306,59 @@ def test_ctrl_c_on_tune_reaches_its_workers(postgres_url, tmp_path):
     study = load(postgres_url, "ctrl_c")
     assert "RUNNING" not in trial_counts(study)  # the workers were interrupted too: their trials ended FAIL
     assert len(finished(study)) < 400
+
+
+def _open_fresh(url, barrier, queue):
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    barrier.wait(timeout=60)
+    try:
+        study = optuna.create_study(study_name="s", storage=open_storage(url), load_if_exists=True)
+        queue.put(("ok", study.study_name))
+    except Exception as exc:  # reported, not lost in the child
+        queue.put(("failed", f"{type(exc).__name__}: {exc}"))
+
+
+def test_many_processes_opening_one_fresh_postgres_database_at_once_all_succeed(postgres_url):
+    """Two `tune` on one new database failed 2 of 3 times (duplicate key value violates unique constraint
+    "pg_type_typname_nsp_index"): the schema's creation is retried a few times with a short backoff."""
+    import multiprocessing
+
+    import psycopg
+
+    with psycopg.connect(postgres_url, autocommit=True) as conn:
+        conn.execute("CREATE DATABASE fresh_at_once")
+    url = postgres_url.rsplit("/", 1)[0] + "/fresh_at_once"
+    ctx, n = multiprocessing.get_context("spawn"), 4
+    barrier, queue = ctx.Barrier(n), ctx.Queue()
+    workers = [ctx.Process(target=_open_fresh, args=(url, barrier, queue)) for _ in range(n)]
+    for w in workers:
+        w.start()
+    results = [queue.get(timeout=180) for _ in workers]
+    for w in workers:
+        w.join(timeout=60)
+    assert results == [("ok", "s")] * n, results
+
+
+def test_tune_survives_a_database_restart(postgres_url, tmp_path):
+    """A PostgreSQL restart during `tune` ended it with rc 1 and tracebacks: connections are checked before
+    use (pool_pre_ping) and the trial loop retries a lost connection; the study's budget is then spent."""
+    from ppc_gym.tuning.local_postgres import restart
+
+    args = ["tune", "case1", "--space", str(small_space(tmp_path)), "--trials", "4", "--storage", postgres_url]
+    args += ["--study", "restarted", "--heartbeat", "1", "--out", str(tmp_path / "t")]
+    proc = subprocess.Popen([sys.executable, "-m", "ppc_gym.cli", *args], stderr=subprocess.PIPE)
+    storage = open_storage(postgres_url, None)
+
+    def first_finished():
+        try:
+            study = optuna.load_study(study_name="restarted", storage=storage)
+        except KeyError:
+            return False
+        return len(finished(study)) >= 1
+
+    wait_for(first_finished, what="the first trial")
+    restart(postgres_url, down_s=1.0)
+    err = proc.communicate(timeout=300)[1].decode()
+    assert proc.returncode == 0, err[-3000:]
+    assert len(finished(load(postgres_url, "restarted"))) == 4
+    assert (tmp_path / "t" / "best_gains.yaml").exists()

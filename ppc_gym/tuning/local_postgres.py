@@ -59,6 +59,21 @@ def _run(command: list[str], log: Path) -> None:
         raise RuntimeError(f"{' '.join(command)} failed ({done.returncode}): {done.stderr.strip()} {server_log}")
 
 
+_SERVERS: dict[str, list[str]] = {}  # URL of a running throwaway server: its pg_ctl command, less the action
+
+
+def restart(url: str, down_s: float = 0.0) -> None:
+    """Stop a throwaway server (fast: its connections are cut), wait `down_s`, and start it again on the
+    same port and data, as a database restart would (to test that clients survive one)."""
+    import time
+
+    command = _SERVERS[url]
+    log = Path(command[command.index("-l") + 1])
+    _run([*command, "-m", "fast", "stop"], log)
+    time.sleep(down_s)
+    _run([*command, "start"], log)
+
+
 @contextmanager
 def throwaway_server():
     """Start a server (trust authentication, loopback only, a fresh data folder) and yield its URL;
@@ -90,9 +105,22 @@ def throwaway_server():
             ],
             log,
         )
+        url = f"postgresql://postgres@127.0.0.1:{port}/postgres"
+        _SERVERS[url] = [
+            *as_user,
+            str(bin_dir / "pg_ctl"),
+            "-D",
+            str(data),
+            "-l",
+            str(log),
+            "-w",
+            "-o",
+            f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=200 {NO_FLUSH}",
+        ]
         try:
-            yield f"postgresql://postgres@127.0.0.1:{port}/postgres"
+            yield url
         finally:
+            _SERVERS.pop(url, None)
             subprocess.run(
                 [*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-m", "immediate", "-w", "stop"],
                 capture_output=True,

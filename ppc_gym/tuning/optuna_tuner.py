@@ -21,6 +21,9 @@ The budget (trials and/or simulated seconds) is the study's, shared by every wor
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import random
 import signal
 import threading
 import time
@@ -363,9 +366,18 @@ class Objective:
 # ---- storage, sampler, the search ----------------------------------------------------------------
 
 
+SCHEMA_RETRIES = 5  # a fresh database's tables made by several processes at once: tries, with a short backoff
+RECONNECT_RETRIES = 10  # a database restart during a search: retries of the trial loop, with a backoff up to 10 s
+
+
 def open_storage(url: str | None, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S):
     """None: in memory; 'journal:PATH': Optuna's journal file; else an SQLAlchemy URL (sqlite://,
-    postgresql://, ...) with heartbeats, so a dead worker's trial is failed and retried."""
+    postgresql://, ...) with heartbeats, so a dead worker's trial is failed and retried.
+
+    Safe to call from many processes at once on a fresh storage: a journal's or an SQLite file's
+    creation is serialised by a file lock beside it, and a server's tables made by another process
+    meanwhile (a unique violation on alembic_version or pg_type) are retried a few times. Connections
+    are checked before use (pool_pre_ping), so one broken by a database restart is replaced."""
     import optuna
 
     if url is None:
@@ -373,7 +385,9 @@ def open_storage(url: str | None, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S)
     if url.startswith("journal:"):
         from optuna.storages.journal import JournalFileBackend
 
-        return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:") :]))
+        path = url[len("journal:") :]
+        with _schema_lock(path):
+            return optuna.storages.JournalStorage(JournalFileBackend(path))
     if url.startswith(("postgresql://", "postgres://")):
         url = "postgresql+psycopg://" + url.split("://", 1)[1]  # psycopg 3 (the `postgres` extra)
     kwargs = {}
@@ -383,12 +397,53 @@ def open_storage(url: str | None, heartbeat_s: int | None = DEFAULT_HEARTBEAT_S)
             "grace_period": 3 * int(heartbeat_s),
             "heartbeat_stale_trial_callback": _retry_callback(),
         }
-    try:
-        with warnings.catch_warnings():  # heartbeats are flagged experimental
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            return optuna.storages.RDBStorage(url, **kwargs)
-    except ModuleNotFoundError as exc:
-        raise ValueError(f"storage {url!r} needs a database driver: {exc} (pip install 'ppc_gym[postgres]')") from None
+    lock = _schema_lock(_sqlite_file(url)) if url.startswith("sqlite") else contextlib.nullcontext()
+    for attempt in range(SCHEMA_RETRIES):
+        try:
+            with lock, warnings.catch_warnings():  # heartbeats are flagged experimental
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return optuna.storages.RDBStorage(url, engine_kwargs={"pool_pre_ping": True}, **kwargs)
+        except ModuleNotFoundError as exc:
+            raise ValueError(
+                f"storage {url!r} needs a database driver: {exc} (pip install 'ppc_gym[postgres]')"
+            ) from None
+        except Exception as exc:
+            if attempt == SCHEMA_RETRIES - 1 or not _made_meanwhile(exc):
+                raise
+            time.sleep(0.05 * 2**attempt * (1 + random.random()))
+
+
+# what a server says when another process created the same table, type or version row first
+_SCHEMA_RACES = (
+    "UNIQUE constraint failed: alembic_version",
+    'duplicate key value violates unique constraint "pg_type_typname_nsp_index"',
+    "duplicate key value violates unique constraint",
+    "already exists",
+    "database is locked",
+)
+
+
+def _made_meanwhile(exc: BaseException) -> bool:
+    """Whether opening a fresh storage failed only because another process made its schema at the same time."""
+    text = str(exc)
+    return any(race in text for race in _SCHEMA_RACES)
+
+
+def _sqlite_file(url: str) -> str | None:
+    from sqlalchemy.engine import make_url
+
+    database = make_url(url).database
+    return None if not database or database == ":memory:" else database
+
+
+def _schema_lock(path: str | None):
+    """A file lock beside a storage file (its folder made first), held while the storage is opened."""
+    if path is None:
+        return contextlib.nullcontext()
+    from filelock import FileLock
+
+    Path(path).resolve().parent.mkdir(parents=True, exist_ok=True)
+    return FileLock(f"{Path(path).resolve()}.open.lock")
 
 
 def _retry_callback():
@@ -571,20 +626,25 @@ def best_gains(study, base: GainSet, n: int, t_u: float) -> GainSet:
 
 @contextmanager
 def _ctrl_c_inside_trials():
-    """Ctrl-C is held back until the objective runs, where Optuna ends the trial FAIL. Raised inside
-    `study.ask()` (the sampler runs there, after the trial was created and before its first heartbeat),
-    it would leave a RUNNING trial that no stale-trial check ever fails. Yields (wrap, check): `wrap`
-    makes an objective that raises a held Ctrl-C, `check` raises it between trials."""
+    """Ctrl-C (and SIGTERM, where it raises as Ctrl-C does: under `ppc-gym`) is held back until the
+    objective runs, where Optuna ends the trial FAIL. Raised inside `study.ask()` (the sampler runs there,
+    after the trial was created and before its first heartbeat), it would leave a RUNNING trial that no
+    stale-trial check ever fails. Yields (wrap, check): `wrap` makes an objective that raises a held
+    signal, `check` raises it between trials (and one a library swallowed, see ppc_gym.interrupts)."""
+    from ppc_gym import interrupts
+
     state = {"inside": False, "held": False}
 
     def handler(signum, frame):
+        interrupts.record(signum)
         if state["inside"]:
-            raise KeyboardInterrupt
+            raise KeyboardInterrupt(signal.Signals(signum).name)
         state["held"] = True
 
     def check():
         if state["held"]:
             raise KeyboardInterrupt
+        interrupts.check()
 
     def wrap(objective):
         def guarded(trial):
@@ -598,20 +658,55 @@ def _ctrl_c_inside_trials():
         return guarded
 
     in_main_thread = threading.current_thread() is threading.main_thread()  # handlers can only be set there
-    if not in_main_thread or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+    raising = [sig for sig in interrupts.SIGNALS if in_main_thread and interrupts.is_raising(signal.getsignal(sig))]
+    if not raising:
         yield (lambda objective: objective), (lambda: None)  # Ctrl-C ignored or handled by the caller
         return
-    previous = signal.signal(signal.SIGINT, handler)
+    previous = {sig: signal.signal(sig, handler) for sig in raising}
     try:
         yield wrap, check
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
     check()
 
 
 def _work(study, objective: Objective, budget: Budget, heartbeat_s: int | None) -> None:
     with _ctrl_c_inside_trials() as (wrap, check):
-        _work_until_done(study, wrap(objective), budget, heartbeat_s, check)
+        for attempt in range(RECONNECT_RETRIES + 1):
+            try:
+                return _work_until_done(study, wrap(objective), budget, heartbeat_s, check)
+            except Exception as exc:
+                if attempt == RECONNECT_RETRIES or not _connection_lost(exc):
+                    raise
+                wait_s = min(10.0, 0.5 * 2**attempt)
+                logging.getLogger(__name__).warning(
+                    "study %r: the database connection was lost (%s); retrying in %.1f s (%d of %d)",
+                    study.study_name,
+                    str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__,
+                    wait_s,
+                    attempt + 1,
+                    RECONNECT_RETRIES,
+                )
+                time.sleep(wait_s)  # a trial cut by the loss stays RUNNING until its heartbeat goes stale: retried
+
+
+def _connection_lost(exc: BaseException) -> bool:
+    """A storage error from a lost or refused database connection (a server restart), not a bad query."""
+    import optuna
+
+    try:
+        from sqlalchemy.exc import DBAPIError, OperationalError
+    except ImportError:  # pragma: no cover - optuna's RDB storage needs SQLAlchemy
+        return False
+    seen = exc
+    while seen is not None:
+        if isinstance(seen, OperationalError) or (isinstance(seen, DBAPIError) and seen.connection_invalidated):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return isinstance(exc, optuna.exceptions.StorageInternalError) and any(
+        word in str(exc).lower() for word in ("connection", "server closed", "terminating")
+    )
 
 
 def _work_until_done(study, objective, budget: Budget, heartbeat_s: int | None, check) -> None:
