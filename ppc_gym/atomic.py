@@ -147,9 +147,10 @@ class InUse(ValueError):
 
 
 def lock_path(path: str | Path) -> Path:
-    """The lock file of a folder of results: a hidden sibling, `.NAME.lock`."""
+    """The lock file of a folder of results: a hidden sibling, `.NAME.tmp-lock` (named as a leftover, so that
+    readers skip one a SIGKILLed holder left)."""
     path = Path(path)
-    return path.parent / f".{path.name}.lock"
+    return path.parent / f".{path.name}{TMP_MARK}lock"
 
 
 def _holder(owner: Path) -> str:
@@ -166,9 +167,9 @@ def _holder(owner: Path) -> str:
 
 @contextlib.contextmanager
 def claim(path: str | Path, what: str = "--out"):
-    """Hold `path` for the block: an exclusive lock (filelock) on `.NAME.lock` beside it, taken without
+    """Hold `path` for the block: an exclusive lock (filelock) on `.NAME.tmp-lock` beside it, taken without
     waiting. A second process claiming the same folder meanwhile gets `InUse` at once, naming the pid
-    (and command line) of the holder, which `.NAME.lock.pid` records; nothing it would write is lost to
+    (and command line) of the holder, which `.NAME.tmp-lock.pid` records; nothing it would write is lost to
     the other. When the block ends, however it ends, both files are removed and the lock released (a
     killed holder's lock is released by the kernel; its stale files are taken over by the next)."""
     from filelock import FileLock, Timeout
