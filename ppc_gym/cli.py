@@ -634,6 +634,8 @@ def _env_workers_ignore_ctrl_c() -> None:
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         multiprocessing.forkserver.ensure_running()
+    except ChildProcessError:
+        pass  # a forkserver this process did not start (inherited over a fork): its workers ignore Ctrl-C themselves
     finally:
         signal.signal(signal.SIGINT, previous)
 

@@ -310,7 +310,7 @@ def cases() -> list[tuple[str, object, tuple[str, ...]]]:
         ),
         (
             "task time_limit_s inf",
-            cli_case("run", task_yaml("tl", "time_limit_s: 30.0", "time_limit_s: .inf", SHELF)),
+            cli_case("run", task_yaml("tl", "time_limit_s: 600.0", "time_limit_s: .inf", SHELF)),
             ("time_limit_s", "inf"),
         ),
         (

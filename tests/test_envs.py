@@ -318,7 +318,7 @@ def test_rgb_array_rendering_headless():
 
 
 def test_make_vec():
-    envs = gym.make_vec("BaxterFreeSinePPC-v0", num_envs=2, vectorization_mode="sync", duration_s=0.1)
+    envs = gym.make_vec("BaxterFreeSinePPC-v0", num_envs=2, vectorization_mode="sync", duration_s=0.2)
     obs, _ = envs.reset(seed=[1, 2])
     assert obs.shape == (2, 51)
     obs, reward, terminated, truncated, info = envs.step(np.zeros((2, 21), dtype=np.float32))

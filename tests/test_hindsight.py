@@ -33,3 +33,26 @@ def test_the_judged_score_penalises_saturation_past_the_cap_and_broken_bounds():
     assert judged_score(ok) == pytest.approx(0.7)
     assert judged_score({**ok, "saturation_fraction": [0.3]}) == pytest.approx(0.7 + 10 * 0.2)
     assert judged_score({**ok, "max_error_ratio": [1.2]}) == pytest.approx(1.2 + 10 * 0.2)
+
+
+def test_shipped_hindsight_rows_are_the_worst_of_the_shipped_hindsight_json_and_rerun_as_reported():
+    """docs/results/tuners_case1's hindsight rows are the worst of its hindsight.json per plant, and the
+    gains recorded for the heaviest held-out payload give the recorded worst when run again."""
+    import csv
+
+    from ppc_gym.comparison import VARIANTS
+    from ppc_gym.data import data_dir
+
+    results = data_dir("tuning").parent / "docs" / "results" / "tuners_case1"
+    rows = [r for r in csv.DictReader((results / "leaderboard.csv").open()) if r["tuner"] == "hindsight"]
+    best = json.loads((results / "hindsight.json").read_text())
+    held_out = json.loads((results / "settings.json").read_text())["held_out_payloads"]
+    assert {r["variant"] for r in rows} == {b["variant"] for b in best} == {"ideal", "delay"}
+    for row in rows:
+        mine = [b for b in best if b["variant"] == row["variant"] and b["payload_kg"] in held_out]
+        assert float(row["worst_held_out"]) == max(b["worst"] for b in mine)
+    task, hand = load_task("case1"), load_gain_set("ppc_hand_case1")
+    heaviest = max((b for b in best if b["variant"] == "ideal"), key=lambda b: b["payload_kg"])
+    gains = replace(hand, values={**hand.values, **heaviest["gains"]})
+    rerun = run(task, gains, payload_kg=heaviest["payload_kg"], plant_options=VARIANTS["ideal"])[0]
+    assert max(rerun["max_error_ratio"]) == pytest.approx(heaviest["worst"], rel=1e-9)

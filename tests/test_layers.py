@@ -7,12 +7,23 @@ from pathlib import Path
 PACKAGE = Path(__file__).parents[1] / "ppc_gym"
 # The layers of docs/architecture.md, lowest first, by top-level module or subpackage.
 LAYERS = [
-    {"checks", "atomic", "data", "settings", "config"},  # utilities and the typed settings
+    {"checks", "atomic", "data", "settings", "config", "interrupts", "verdict"},  # utilities, settings, statistics
     {"control", "plant"},  # the laws (pure numpy) and the MuJoCo plant
     {"planning"},
     {"tasks"},
     {"experiment", "runs", "batch", "rollout", "compiled", "_kernels", "results", "plots"},  # the run layer
-    {"envs", "tuning", "comparison", "oracle", "labs", "t_u_sweep", "bench", "bench_planning", "bench_tuning"},
+    {
+        "envs",
+        "tuning",
+        "comparison",
+        "oracle",
+        "hindsight",
+        "labs",
+        "t_u_sweep",
+        "bench",
+        "bench_planning",
+        "bench_tuning",
+    },
     {"cli"},
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
