@@ -303,15 +303,7 @@ def _add_common_flags(
     if overwrite:
         p.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     if plant:
-        p.add_argument(
-            "--command-delay",
-            nargs="?",
-            const=1,
-            default=0,
-            type=_delay_steps,
-            metavar="STEPS",
-            help="apply each torque STEPS control periods late (1 ms each; the flag alone: 1)",
-        )
+        _add_delay_flag(p)
         p.add_argument(
             "--q-noise", type=_at_least(0, high=Q_NOISE_MAX), default=0.0, help="encoder position noise, rad (std)"
         )
@@ -723,6 +715,18 @@ def cmd_compare_tuners(args) -> int:
     return 0
 
 
+def _add_delay_flag(p) -> None:
+    p.add_argument(
+        "--command-delay",
+        nargs="?",
+        const=1,
+        default=0,
+        type=_delay_steps,
+        metavar="STEPS",
+        help="apply each torque STEPS control periods late (1 ms each at Baxter's rate; the flag alone: 1)",
+    )
+
+
 def _delay_steps(text: str) -> int:
     from ppc_gym.plant.sim import MAX_COMMAND_DELAY
 
@@ -773,15 +777,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--payload", type=_floats, default=[0.0], help="comma-separated payloads, kg (default: 0)")
     p.add_argument("--t-u", type=_at_least(0), default=0.1, help="errors are judged from this time, s (default: 0.1)")
     p.add_argument("--t-end", type=_at_least(0, strict=True), default=0.4, help="... to this time, s (default: 0.4)")
-    p.add_argument(
-        "--command-delay",
-        nargs="?",
-        const=1,
-        default=0,
-        type=_delay_steps,
-        metavar="STEPS",
-        help="the plant applies each torque STEPS control periods late (the flag alone: 1)",
-    )
+    _add_delay_flag(p)
     p.add_argument("--no-cache", action="store_true", help="recompute instead of reading the disk cache")
     p.add_argument(
         "--multistart",

@@ -284,17 +284,20 @@ def run_figures(results: dict, arrays: dict) -> dict:
     }
 
 
-LEADERBOARD_FIELDS = (
-    "tuner",
-    "variant",
-    "seeds",
-    "worst_held_out",
+BOARD_ONLY_FIELDS = (  # figures over seeds, not of one seed: in leaderboard.csv, not per_seed.csv
     "worst_held_out_min",
     "worst_held_out_max",
     "worst_held_out_ci_low",
     "worst_held_out_ci_high",
     "rank",
     "tied_with",
+)
+LEADERBOARD_FIELDS = (
+    "tuner",
+    "variant",
+    "seeds",
+    "worst_held_out",
+    *BOARD_ONLY_FIELDS,
     "worst_train",
     "held_payloads",
     "payloads",
@@ -423,16 +426,6 @@ def leaderboard(rows: list[dict]) -> list[dict]:
         )
     order = {v: i for i, v in enumerate(VARIANTS)} | {WORST_CASE: len(VARIANTS)}
     return sorted(board, key=lambda r: (order.get(r["variant"], len(order)), r["variant"], r["worst_held_out"]))
-
-
-BOARD_ONLY_FIELDS = (  # figures over seeds, not of one seed: in leaderboard.csv, not per_seed.csv
-    "worst_held_out_min",
-    "worst_held_out_max",
-    "worst_held_out_ci_low",
-    "worst_held_out_ci_high",
-    "rank",
-    "tied_with",
-)
 
 
 def verdict_text(rows: list[dict], settings: Settings) -> str:
