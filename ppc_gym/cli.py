@@ -946,14 +946,44 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
         return exc.code
-    with interrupts.installed():
-        try:
-            return _run_command(args)
-        except KeyboardInterrupt:
-            code = interrupts.exit_code()
-            how = {130: "interrupted", 143: "terminated (SIGTERM)"}.get(code, "interrupted")
-            print(f"ppc-gym: {how}; folders being written were removed, complete ones kept", file=sys.stderr)
-            return code
+    code = None
+    try:
+        with interrupts.installed():
+            try:
+                code = _run_command(args)
+            except KeyboardInterrupt:
+                code = interrupts.exit_code()
+                print(f"ppc-gym: {_how(code)}; folders being written were removed, complete ones kept", file=sys.stderr)
+    finally:
+        if argv is None:  # the program itself (not a caller in Python): its exit, too, stops at a signal
+            _late_signals_end_at_once(code)
+    return code
+
+
+def _how(code: int) -> str:
+    return {130: "interrupted", 143: "terminated (SIGTERM)"}.get(code, "interrupted")
+
+
+def _late_signals_end_at_once(code: int | None) -> None:
+    """A Ctrl-C or SIGTERM after the command, while the interpreter exits (atexit handlers, library
+    finalizers: up to a second), would end the process by Python's defaults: killed by the signal,
+    with no line, or a KeyboardInterrupt traceback. It ends it at once instead, with the status and one
+    line that a signal during the command gives (or silently, with the status, after an interrupted
+    command); what the command wrote is whole already."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def late(signum, frame):
+        status = 128 + signum
+        if code not in (130, 143):
+            print(f"ppc-gym: {_how(status)} as it exited; the command had finished", file=sys.stderr)
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code if code in (130, 143) else status)
+
+    for sig in interrupts.SIGNALS:
+        signal.signal(sig, late)
 
 
 def _run_command(args) -> int:

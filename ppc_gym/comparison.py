@@ -13,6 +13,7 @@ folder in the one result format; `leaderboard.csv` is computed from those folder
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -111,7 +112,7 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
     results = {}
     with _progress(len(problems), "tuning", "tuner seed") as bar:
         if settings.jobs > 1 and len(pooled) > 1:
-            with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
+            with _pool(settings.jobs) as pool:
                 for key, tuned in zip(pooled, pool.map(_tune_one, [problems[k] for k in pooled])):
                     results[key] = tuned
                     bar.set_postfix_str(key, refresh=False)
@@ -246,9 +247,31 @@ def evaluate_all(settings: Settings, task: Task, tuned: dict[str, Tuned], out: P
     with _progress(len(jobs), "evaluating", "run") as bar:
         if settings.jobs == 1 or len(gain_jobs) <= 1:
             return [_counted(bar, _evaluate_job(j)) for j in policy_jobs + gain_jobs]
-        with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
+        with _pool(settings.jobs) as pool:
             pending = pool.map(_evaluate_job, gain_jobs, chunksize=4)  # submitted now: they run beside the policies
             return [_counted(bar, _evaluate_job(j)) for j in policy_jobs] + [_counted(bar, r) for r in pending]
+
+
+@contextlib.contextmanager
+def _pool(jobs: int):
+    """A ProcessPoolExecutor that an interrupt stops at once: on KeyboardInterrupt (Ctrl-C, SIGTERM) the
+    runs not yet started are cancelled and the workers are ended (a run under way would otherwise go on
+    writing into the folder being removed); otherwise it ends as `with ProcessPoolExecutor(...)` does."""
+    pool = ProcessPoolExecutor(max_workers=jobs)
+    try:
+        yield pool
+    except KeyboardInterrupt:
+        workers = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for worker in workers:
+            worker.terminate()
+        for worker in workers:
+            worker.join(10)
+        raise
+    except BaseException:
+        pool.shutdown(wait=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _progress(total: int, stage: str, unit: str):
