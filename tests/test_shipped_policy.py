@@ -137,15 +137,34 @@ def test_the_export_in_rl_zoo3s_layout_builds_the_policys_env(policy, tmp_path):
     assert env.spec.kwargs == {k: v for k, v in made.spec.kwargs.items() if k != "record_trace"}
 
 
-@pytest.mark.skipif(
-    __import__("importlib").util.find_spec("rl_zoo3") is None, reason="rl_zoo3 is not installed (pip install rl_zoo3)"
+def _installed(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is not None
+
+
+needs_rl_zoo3 = pytest.mark.skipif(
+    not _installed("rl_zoo3"), reason="rl_zoo3 is not installed (pip install -e '.[zoo]')"
 )
-def test_rl_zoo3_enjoy_runs_the_exported_policy_as_make_env_does(policy, tmp_path):
-    """`python -m rl_zoo3.enjoy --gym-packages ppc_gym ... --no-render` on the export: one whole episode of 41
-    decisions whose return (printed to 2 decimals) is the one of the episode make_env gives."""
+
+
+def _zoo(command: list[str], cwd: Path, timeout: int = 300, **env):
+    """Run `python ARGS` (an rl-zoo3 command) in cwd; fail with its stderr's end if it fails."""
+    import os
     import subprocess
     import sys
 
+    out = subprocess.run(
+        [sys.executable, *command], capture_output=True, text=True, timeout=timeout, cwd=cwd, env={**os.environ, **env}
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out
+
+
+@needs_rl_zoo3
+def test_rl_zoo3_enjoy_runs_the_exported_policy_as_make_env_does(policy, tmp_path):
+    """`python -m rl_zoo3.enjoy --gym-packages ppc_gym ... --no-render` on the export: one whole episode of 41
+    decisions whose return (printed to 2 decimals) is the one of the episode make_env gives."""
     policy.export_rl_zoo3(tmp_path / "agents")
     env = policy.make_env(payload_kg=PAYLOAD)
     obs, _ = env.reset(seed=0)
@@ -153,10 +172,59 @@ def test_rl_zoo3_enjoy_runs_the_exported_policy_as_make_env_does(policy, tmp_pat
     while not done:
         obs, reward, terminated, truncated, _ = env.step(policy.predict(obs))
         ret, steps, done = ret + reward, steps + 1, terminated or truncated
-    command = [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", "BaxterFreeSinePPC-v0"]
+    assert steps == env.get_wrapper_attr("max_episode_steps")  # 41: the 10 s run's phase reaches 0.8 s a decision later
+    command = ["-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", "BaxterFreeSinePPC-v0"]
     command += ["--gym-packages", "ppc_gym", "-f", str(tmp_path / "agents"), "--exp-id", "1", "--no-render"]
     command += ["-n", str(steps), "--device", "cpu", "--env-kwargs", f"payload_kg:{PAYLOAD}"]
-    out = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-3000:]
+    out = _zoo(command, tmp_path)
     assert f"Episode Length {steps}" in out.stdout and steps == 41
     assert f"Episode Reward: {ret:.2f}" in out.stdout and "1 Episodes" in out.stdout
+
+
+@needs_rl_zoo3
+@pytest.mark.skipif(not _installed("moviepy"), reason="moviepy is not installed (pip install -e '.[zoo]')")
+def test_rl_zoo3_record_video_films_the_exported_policy_headless(policy, tmp_path):
+    """docs/rl.md's record_video line (rl_zoo3.record_video run after `import ppc_gym`, since it has no
+    --gym-packages) writes an mp4 of the env's rgb_array frames without a display (MUJOCO_GL=egl)."""
+    import os
+
+    import imageio.v2 as imageio
+
+    policy.export_rl_zoo3(tmp_path / "agents")
+    command = ["-c", "import ppc_gym, runpy; runpy.run_module('rl_zoo3.record_video', run_name='__main__')"]
+    command += ["--algo", "ppo", "--env", "BaxterFreeSinePPC-v0", "-f", str(tmp_path / "agents"), "--exp-id", "1"]
+    command += ["-n", "8", "--deterministic", "--env-kwargs", f"payload_kg:{PAYLOAD}", "-o", str(tmp_path / "video")]
+    _zoo(command, tmp_path, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    (video,) = (tmp_path / "video").glob("*.mp4")
+    frames = [frame for frame in imageio.get_reader(str(video), format="ffmpeg")]  # not list(): it asks the len, inf
+    assert len(frames) == 9 and frames[0].shape == (480, 640, 3)  # the reset's frame and one per decision
+    assert frames[0].std() > 5  # the scene, not a blank frame
+
+
+@needs_rl_zoo3
+def test_rl_zoo3_train_with_the_exported_settings_trains_episodes_of_the_shipped_length(policy, tmp_path):
+    """`python -m rl_zoo3.train ... --conf-file EXPORT/train.yml` (the shipped training settings: 3 s
+    episodes, the start-up schedule, the Lagrangian penalty) trains on episodes as long as the policy's:
+    rl-zoo3's Monitor, under the env_wrapper, counts the plain env's steps, i.e. the schedule's decisions
+    (StartupSchedule.max_episode_steps, 40) and the one step that holds the gains to the end, 41 in all,
+    and each env's 256-step rollout holds 256 // 40 whole episodes."""
+    import yaml
+
+    run = policy.export_rl_zoo3(tmp_path / "agents")
+    conf = run / "BaxterFreeSinePPC-v0" / "train.yml"
+    block = yaml.safe_load(conf.read_text())["BaxterFreeSinePPC-v0"]
+    assert block["env_kwargs"] == policy.record["env_kwargs"] and block["n_steps"] == 256 and block["n_envs"] == 2
+    env = gym.make("BaxterFreeSinePPC-v0", **block["env_kwargs"])
+    ((name, settings),) = block["env_wrapper"][0].items()
+    assert name.endswith(".StartupSchedule") and settings == policy.record["schedule"]
+    decisions = StartupSchedule(env, **settings).max_episode_steps
+    assert decisions == 40  # 0.8 s of 20 ms decisions, the last one also holding the gains to 3 s
+    command = ["-m", "rl_zoo3.train", "--algo", "ppo", "--env", "BaxterFreeSinePPC-v0", "--gym-packages", "ppc_gym"]
+    command += ["--conf-file", str(conf), "-n", "200", "-f", str(tmp_path / "logs"), "--seed", "0"]
+    command += ["--device", "cpu", "--eval-freq", "-1"]
+    _zoo(command, tmp_path)
+    monitors = sorted((tmp_path / "logs" / "ppo" / "BaxterFreeSinePPC-v0_1").glob("*.monitor.csv"))
+    assert len(monitors) == 2
+    for monitor in monitors:
+        lengths = [int(line.split(",")[1]) for line in monitor.read_text().splitlines()[2:]]
+        assert lengths == [decisions + 1] * (256 // decisions)

@@ -833,8 +833,12 @@ class ShippedPolicy:
         --no-render --env-kwargs payload_kg:1.5` runs it as make_env does: FOLDER/ALGO/ENV_ID_ID/ENV_ID.zip
         (the model), and in FOLDER/ALGO/ENV_ID_ID/ENV_ID/ config.yml (the hyperparameters, with the wrappers
         as env_wrapper: DomainGuard, then StartupSchedule), env_kwargs.yml and args.yml (make_env's gym.make
-        kwargs but the payload). No Lagrangian VecCostPenalty: enjoy's rewards are the env's. Returns the
-        run folder."""
+        kwargs but the payload). No Lagrangian VecCostPenalty: enjoy's rewards are the env's. Beside them,
+        train.yml: the training settings in rl-zoo3's hyperparameter format (a block named by the env id:
+        the record's env settings and StartupSchedule, the shipped YAML's hyperparameters, VecCostPenalty
+        and SafetyLogger), for `python -m rl_zoo3.train ... --conf-file .../train.yml`, whose episodes then
+        last the training's (max_episode_steps of the StartupSchedule); not written where the env settings
+        hold a plant_options, which rl-zoo3 cannot pass. Returns the run folder."""
         import shutil
 
         import yaml
@@ -869,7 +873,37 @@ class ShippedPolicy:
         }
         for file, content in (("config.yml", hyperparams), ("env_kwargs.yml", env_kwargs), ("args.yml", args)):
             write_text(params / file, yaml.dump(content, sort_keys=False))  # rl-zoo3 reads them unsafe
+        train = self._rl_zoo3_training()
+        if train is not None:  # read with yaml.safe_load by rl_zoo3.train
+            head = (
+                f"# {self.name} seed {self.seed}'s training settings in rl-zoo3's format:\n"
+                f"#   python -m rl_zoo3.train --algo {record['algo']} --env {env_id} --gym-packages ppc_gym "
+                f"--conf-file {params / 'train.yml'}\n"
+            )
+            write_text(params / "train.yml", head + yaml.safe_dump({env_id: train}, sort_keys=False))
         return run
+
+    def _rl_zoo3_training(self) -> dict | None:
+        """The block of rl-zoo3 hyperparameters the policy was trained with (None: its env settings hold a
+        plant_options, an object rl-zoo3 cannot pass through YAML)."""
+        config, record = self._config, self.record
+        if "plant_options" in record["env_kwargs"]:
+            return None
+        wrappers = (
+            [{"ppc_gym.tuning.rl_schedule.DomainGuard": record["guard"]}] if record.get("guard_in_training") else []
+        )
+        if record["schedule"] is not None:
+            wrappers.append({"ppc_gym.tuning.rl_schedule.StartupSchedule": record["schedule"]})
+        return {
+            "n_envs": config["n_envs"],
+            "n_timesteps": float(config["total_timesteps"]),
+            "policy": config["policy"],
+            **config["hyperparams"],
+            "env_kwargs": dict(record["env_kwargs"]),
+            "env_wrapper": wrappers,
+            "vec_env_wrapper": config["vec_env_wrapper"],
+            "callback": config["callback"],
+        }
 
 
 UNTERMINATED = {"terminate_on_bound": False, "terminate_on_domain_violation": False}  # the comparison's runs

@@ -113,6 +113,24 @@ class StartupSchedule(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.settings = schedule_settings(env, schedule_s, scale, worst_ratio_weight, base_gains)
         self._obs, self._worst = None, 0.0
 
+    @property
+    def max_episode_steps(self) -> int:
+        """Decisions (this wrapper's steps, what a Monitor counts) in an episode that runs to the end of the
+        reference: those of the schedule, up to the one after which the phase the env reports reaches
+        schedule_s (as the observation holds it, in float32: the 40th on the 3 s training episodes of
+        ppo_lag_case1, the 41st on its 10 s runs), whose step also holds the gains to the end; the plain
+        env's count with schedule_s null."""
+        core = self.env.unwrapped
+        steps, interval = core.max_episode_steps, core.decision_interval
+        if self.settings.schedule_s is None or core.decision == "episode":
+            return steps
+        duration = max(core.reference.duration, 1e-12)
+        for k in range(1, steps):
+            t = float(core.reference.t[min(k * interval, core._last_step)])
+            if float(np.float32(t / duration)) * self.settings.duration_s >= self.settings.schedule_s - 1e-9:
+                return k
+        return steps
+
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._obs, self._worst = obs, 0.0
