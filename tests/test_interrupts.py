@@ -94,11 +94,17 @@ def _try(argv, sig, delay: float, logs: Path, begun, env=None) -> int:
         proc.kill()
         pytest.fail(f"{signal.Signals(sig).name} {delay:.2f} s in: still running 120 s later")
     err = (logs / "stderr").read_text()
-    what = f"{' '.join(argv[:2])}: {signal.Signals(sig).name} {delay:.2f} s in, exit {rc}"
+    what = (
+        f"{' '.join(argv[:2])}: {signal.Signals(sig).name} {delay:.2f} s in{'' if sent else ' (had ended)'}, exit {rc}"
+    )
     print(what)
     assert "Traceback" not in err, f"{what}\n{err[-3000:]}"
     if rc == 0:
         return 0  # finished first (or the signal came after its last write): the caller checks it is complete
+    if rc == -sig and "ppc-gym: interrupted" not in err and "ppc-gym: terminated" not in err:
+        # the last milliseconds of Python's finalization, where it has reset the handlers to the defaults:
+        # only a command that had finished gets there, so its output must be complete (as for 0)
+        return 0
     assert sent and rc == 128 + sig, f"{what}\n{err[-3000:]}"
     lines = err.strip().splitlines()
     assert lines and lines[-1].startswith(LAST_LINE[sig]), f"{what}\n{err[-1000:]}"
