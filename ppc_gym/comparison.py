@@ -264,7 +264,7 @@ def _pool(jobs: int):
         workers = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
         for worker in workers:
-            worker.terminate()
+            worker.kill()  # not SIGTERM: a forked worker has the CLI's handler, and would print a traceback
         for worker in workers:
             worker.join(10)
         raise
