@@ -608,7 +608,13 @@ def figures(folder: Path, settings: Settings, rows: list[dict] | None = None) ->
         ax.set_xlabel("payload (kg); grey: training payloads")
     for ax in axes[:, 0]:
         ax.set_ylabel("worst |e|/w1 after t_u")
-    axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the curves, not on them
+    labelled = {}  # every line any condition drew (the limit and hindsight only where computed), once
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            labelled.setdefault(label, handle)
+    axes[0][-1].legend(  # beside the curves, not on them
+        labelled.values(), labelled.keys(), fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0)
+    )
     fig.suptitle(f"{settings.task}: worst error against payload (median over seeds, band: spread)")
     fig.tight_layout()
     paths.append(save_figure(fig, folder / "worst_error_vs_payload.png", dpi=110))

@@ -343,8 +343,8 @@ def test_unsafe_training_episodes_are_counted_by_each_rule():
 SHIPPED_SEEDS = sorted(int(p.stem.rsplit("seed", 1)[1]) for p in policies_dir().glob("ppo_lag_case1_seed*.json"))
 
 
-def test_three_seeds_are_shipped_small_with_their_training_record():
-    assert SHIPPED_SEEDS == [0, 1, 2]
+def test_ten_seeds_are_shipped_small_with_their_training_record():
+    assert SHIPPED_SEEDS == list(range(10))  # the comparison's ten seeds
     for seed in SHIPPED_SEEDS:
         record = ShippedPolicy("ppo_lag_case1", seed).record
         assert (policies_dir() / f"ppo_lag_case1_seed{seed}.zip").stat().st_size < 400_000
