@@ -157,7 +157,10 @@ ODD_INPUT = [
     (["compare-tuners", "case1", "--held-out", "-1"], ["--held-out", "-1"]),
     (["compare-tuners", "case1", "--held-out", "0,2"], ["--held-out", "--train-payloads", "[0.0]"]),
     (["compare-tuners", "case1", "--train-payloads", "3"], ["--train-payloads", "3"]),
-    (["compare-tuners", "case1", "--variants", "ideal,wet"], ["--variants", "ideal,delay,delay2,noise,heavy-links", "wet"]),
+    (
+        ["compare-tuners", "case1", "--variants", "ideal,wet"],
+        ["--variants", "ideal,delay,delay2,noise,heavy-links", "wet"],
+    ),
     (["compare-tuners", "case1", "--tune-variant", "wet"], ["--tune-variant", "wet"]),
 ]
 

@@ -228,7 +228,9 @@ def test_margin_objective_adds_the_worst_ratio_and_unknown_objectives_are_named(
     bad.write_text(
         data_file("tuning", "search/ppc_default.yaml").read_text().replace("objective: rmste", "objective: speed")
     )
-    with pytest.raises(ValueError, match=r"bad.yaml: key 'objective': expected 'rmste', 'margin' or 'worst', given 'speed'"):
+    with pytest.raises(
+        ValueError, match=r"bad.yaml: key 'objective': expected 'rmste', 'margin' or 'worst', given 'speed'"
+    ):
         load_search_space(bad)
 
 
