@@ -111,17 +111,24 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
     pooled = [k for k, (name, _) in problems.items() if getattr(make_tuner(name), "parallel", False)]
     results = {}
     with _progress(len(problems), "tuning", "tuner seed") as bar:
+
+        def done(key: str, tuned: Tuned) -> None:
+            results[key] = tuned
+            spent = sum(t.sim_s for t in results.values())
+            bar.set_postfix_str(
+                f"{key} on the {settings.tune_variant} plant; {spent:.0f} of {len(problems) * settings.budget_sim_s:.0f}"
+                " simulated s",
+                refresh=False,
+            )
+            bar.update()
+
         if settings.jobs > 1 and len(pooled) > 1:
             with _pool(settings.jobs) as pool:
                 for key, tuned in zip(pooled, pool.map(_tune_one, [problems[k] for k in pooled])):
-                    results[key] = tuned
-                    bar.set_postfix_str(key, refresh=False)
-                    bar.update()
+                    done(key, tuned)
         for key, job in problems.items():
             if key not in results:
-                results[key] = _tune_one(job)
-                bar.set_postfix_str(key, refresh=False)
-                bar.update()
+                done(key, _tune_one(job))
     one_trial = task.duration() * len(settings.train_payloads) * 1.001  # a run is duration + dt long
     for key, (name, problem) in problems.items():
         tuned = results[key]
