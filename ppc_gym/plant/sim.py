@@ -196,8 +196,6 @@ class PlantOptions:
     def __post_init__(self):
         from ppc_gym.checks import number
 
-        number(self.q_noise_std, "q_noise_std (rad)", low=0.0)
-        number(self.dq_noise_std, "dq_noise_std (rad/s)", low=0.0)
         delay = self.command_delay  # true/false (earlier records' one-step delay) or a count of periods
         if not (isinstance(delay, (bool, int, np.integer)) and 0 <= delay <= MAX_COMMAND_DELAY):
             raise ValueError(
@@ -342,12 +340,10 @@ class Plant:
     def _apply_options(self):
         m, o = self.model, self.options
         payload = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
-        gravcomp = self._robot_bodies().astype(float) if o.gravity_compensation else np.zeros(m.nbody)
-        if payload >= 0:
-            gravcomp[payload] = 0.0  # the robot does not know its payload
         links = self._robot_bodies()
         if payload >= 0:
-            links[payload] = False
+            links[payload] = False  # the robot does not know its payload
+        gravcomp = links.astype(float) if o.gravity_compensation else np.zeros(m.nbody)
         if o.link_mass_scale != 1.0:  # the true arm differs; its gravity compensation is the nominal model's
             m.body_mass[links] *= o.link_mass_scale
             m.body_inertia[links] *= o.link_mass_scale
