@@ -26,21 +26,22 @@ import numpy as np
 from ppc_gym.atomic import write_text
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.tasks import Task, load_task
+from ppc_gym.tuning.optuna_tuner import score
+from ppc_gym.tuning.tuners import JUDGED
 
 HINDSIGHT_FORMAT = 1
 BUDGET_SIM_S = 16000.0  # per payload and variant: five times a tuner's budget over both its payloads
 HINDSIGHT_TOL = 1e-3  # a restart must improve the best by this much, else the search stops
 SIGMA0 = 0.3  # initial step in log-gain units (a factor of about 1.35)
 MAX_RESTARTS = 4
-SATURATION_CAP = 0.1  # as the judged-scored tuners (ppc_gym.tuning.tuners.JUDGED)
+SATURATION_CAP = JUDGED["max_saturation_fraction"]  # the judged-scored tuners' cap
 VIOLATION_PENALTY = 10.0  # as the search space's
 
 
 def judged_score(results: dict) -> float:
-    """The judged figure with the tuners' rules as penalties (lower is better)."""
-    worst = max(results["max_error_ratio"])
-    excess = max(0.0, max(results["saturation_fraction"]) - SATURATION_CAP) + max(0.0, worst - 1.0)
-    return float(worst + VIOLATION_PENALTY * (excess + (1.0 if results["halted"] else 0.0)))
+    """The judged figure with the tuners' rules as penalties (lower is better): the search's own
+    `score`, objective "worst", with the saturation cap as a penalty (as CMA-ES takes it)."""
+    return score(results, VIOLATION_PENALTY, objective="worst", saturation_cap=SATURATION_CAP)
 
 
 def best_constant(

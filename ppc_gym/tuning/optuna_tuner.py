@@ -124,12 +124,12 @@ def score(
     plus `penalty` per unit of broken bound, per halt, per unit of `domain_excess` (the fraction of
     steps outside the law's domain; added only where the domain is not a constraint) and per unit of
     saturated fraction past `saturation_cap`."""
-    ratio = np.asarray(results["rmste"]) / np.asarray(results["w1"])
     worst = max(results["max_error_ratio"])
     saturated = max(results["saturation_fraction"]) if saturation_weight or saturation_cap is not None else 0.0
     if objective == "worst":
         accuracy = worst
     else:
+        ratio = np.asarray(results["rmste"]) / np.asarray(results["w1"])
         accuracy = ratio.mean() + (worst if objective == "margin" else 0.0)
     if saturation_weight:
         accuracy += saturation_weight * saturated
