@@ -573,9 +573,11 @@ def aims(board: list[dict], variants=("ideal", "delay")) -> str:
 
 
 # ----- figures -------------------------------------------------------------------------------------
-def figures(folder: Path, settings: Settings, rows: list[dict] | None = None) -> list[Path]:
-    """The comparison's PNGs; `rows` are the folder's per-seed rows where the caller has them (reading
-    thousands of traces again takes a minute)."""
+def figures(
+    folder: Path, settings: Settings, rows: list[dict] | None = None, board: list[dict] | None = None
+) -> list[Path]:
+    """The comparison's PNGs; `rows` (the folder's per-seed rows) and `board` (their leaderboard) where the
+    caller has them: reading thousands of traces again takes a minute, the bootstrap seconds."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -653,7 +655,7 @@ def figures(folder: Path, settings: Settings, rows: list[dict] | None = None) ->
     rows = per_seed_rows(folder) if rows is None else rows
     paths.append(per_seed_figure(plt, folder, rows, colors))
 
-    board = leaderboard(rows)
+    board = leaderboard(rows) if board is None else board
     fig, ax = plt.subplots(figsize=(8.5, 4))
     for r in board:
         marker = {"ideal": "o", "delay": "s", "noise": "^"}.get(r["variant"], "x")
@@ -776,7 +778,8 @@ def write_reports(out: Path, settings: Settings, make_figures: bool = True) -> l
     """per_seed.csv, leaderboard.csv and .md, verdict.md and the figures, from the run folders alone
     (and OUT/hindsight.json, OUT/limit.json where present); returns the leaderboard rows."""
     rows = per_seed_rows(out)
-    board = leaderboard(rows) + bound_board(out, settings)
+    tuners = leaderboard(rows)
+    board = tuners + bound_board(out, settings)
     write_csv(
         rows,
         out / "per_seed.csv",
@@ -786,13 +789,15 @@ def write_reports(out: Path, settings: Settings, make_figures: bool = True) -> l
     write_text(out / "leaderboard.md", markdown(board, settings))
     write_text(out / "verdict.md", verdict_text(rows, settings))
     if make_figures:
-        figures(out, settings, rows)
+        figures(out, settings, rows, tuners)
     return board
 
 
-# The plants the limit and hindsight rows are computed for (minutes per payload each, then cached):
-# those the README's verdict reads; the noise variant's limit is the noise-free one.
-BOUND_VARIANTS = ("ideal", "delay", "noise")
+# The plants the limit and hindsight rows are computed for (minutes per payload each, then cached): those
+# the README's verdict reads. The noise variant's limit is the noise-free one; its hindsight would be a
+# search of its own, so it has none.
+LIMIT_VARIANTS = ("ideal", "delay", "noise")
+HINDSIGHT_VARIANTS = ("ideal", "delay")
 
 
 def write_limit(settings: Settings, out: Path) -> None:
@@ -803,7 +808,7 @@ def write_limit(settings: Settings, out: Path) -> None:
     from ppc_gym.oracle import limit_rows
 
     payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
-    rows = limit_rows(settings.task, payloads, [v for v in BOUND_VARIANTS if v in settings.variants])
+    rows = limit_rows(settings.task, payloads, [v for v in LIMIT_VARIANTS if v in settings.variants])
     write_text(out / "limit.json", json.dumps(rows, indent=2))
 
 
@@ -814,7 +819,7 @@ def write_hindsight(settings: Settings, out: Path) -> None:
     from ppc_gym.hindsight import hindsight_rows
 
     payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
-    conditions = {v: VARIANTS[v] for v in BOUND_VARIANTS[:2] if v in settings.variants}
+    conditions = {v: VARIANTS[v] for v in HINDSIGHT_VARIANTS if v in settings.variants}
     rows = hindsight_rows(settings.task, payloads, conditions)
     write_text(out / "hindsight.json", json.dumps(rows, indent=2, default=float))
 
