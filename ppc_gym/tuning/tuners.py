@@ -247,6 +247,11 @@ class OptunaTPE:
         space = {**space, **self.space_overrides}
         hand = Hand().tune(problem) if self.from_hand else None
         if hand is not None:  # its first trial and CMA-ES's start; the runs that found it are spent budget
+            if not problem.budget_sim_s > hand.sim_s:
+                raise ValueError(
+                    f"budget_sim_s must exceed the {hand.sim_s:g} simulated s the hand set {hand.gains.name} it "
+                    f"starts from cost, got {problem.budget_sim_s:g}"
+                )
             space["base"] = hand.gains.name
         start = time.perf_counter()
         study, best = search(
