@@ -41,11 +41,18 @@ def test_heavier_links_keep_the_nominal_gravity_compensation():
 
 
 def test_friction_options_set_the_controlled_joints_only():
-    plant = make_plant(load_task("case2"), PlantOptions(damping=1.4, frictionloss=1.0))
+    """Three of the seven joints controlled: those get the options, the other four keep the model's."""
+    from ppc_gym.plant.sim import Plant
+
+    task = load_task("case2")
+    nominal = Plant(task.model, joints=task.joints[:3])
+    plant = Plant(task.model, joints=task.joints[:3], options=PlantOptions(damping=1.4, frictionloss=1.0))
     np.testing.assert_array_equal(plant.model.dof_damping[plant.dof_adr], 1.4)
     np.testing.assert_array_equal(plant.model.dof_frictionloss[plant.dof_adr], 1.0)
     others = np.setdiff1d(np.arange(plant.model.nv), plant.dof_adr)
-    assert not np.any(plant.model.dof_frictionloss[others] == 1.0) or others.size == 0
+    assert others.size == 4
+    np.testing.assert_array_equal(plant.model.dof_damping[others], nominal.model.dof_damping[others])
+    np.testing.assert_array_equal(plant.model.dof_frictionloss[others], nominal.model.dof_frictionloss[others])
 
 
 @pytest.mark.parametrize(
