@@ -476,6 +476,9 @@ def make_sampler(kind: str, seed: int, x0: dict | None = None):
         # no constraints_func in Optuna's CMA-ES: safety enters as a penalty in the score
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            # x0 is deprecated since Optuna 4.9 and goes in 6.0 (pyproject caps optuna below 6): said once here,
+            # not once per seed of every comparison
+            warnings.filterwarnings("ignore", message=".*`x0`.*", category=FutureWarning)
             return optuna.samplers.CmaEsSampler(x0=x0, seed=seed, consider_pruned_trials=True)
     raise ValueError(f"sampler must be one of {list(SAMPLERS)}, got {kind!r}")
 
