@@ -90,23 +90,7 @@ def throwaway_server():
     data, log = folder / "data", folder / "server.log"
     try:
         _run([*as_user, str(bin_dir / "initdb"), "-D", str(data), "-A", "trust", "-U", "postgres"], log)
-        _run(
-            [
-                *as_user,
-                str(bin_dir / "pg_ctl"),
-                "-D",
-                str(data),
-                "-l",
-                str(log),
-                "-w",
-                "-o",
-                f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=200 {NO_FLUSH}",
-                "start",
-            ],
-            log,
-        )
-        url = f"postgresql://postgres@127.0.0.1:{port}/postgres"
-        _SERVERS[url] = [
+        pg_ctl = [  # `restart` reuses it
             *as_user,
             str(bin_dir / "pg_ctl"),
             "-D",
@@ -117,6 +101,9 @@ def throwaway_server():
             "-o",
             f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c max_connections=200 {NO_FLUSH}",
         ]
+        _run([*pg_ctl, "start"], log)
+        url = f"postgresql://postgres@127.0.0.1:{port}/postgres"
+        _SERVERS[url] = pg_ctl
         try:
             yield url
         finally:
