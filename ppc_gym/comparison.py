@@ -272,13 +272,22 @@ def _pool(jobs: int):
         pool.shutdown(wait=False, cancel_futures=True)
         for worker in workers:
             worker.kill()  # not SIGTERM: a forked worker has the CLI's handler, and would print a traceback
-        for worker in workers:
-            worker.join(10)
+        _wait_ended(workers, timeout_s=10)
         raise
     except BaseException:
         pool.shutdown(wait=True)
         raise
     pool.shutdown(wait=True)
+
+
+def _wait_ended(workers, timeout_s: float) -> None:
+    """Join killed workers. The pool's manager thread joins them too, and when both reap one child at once
+    the loser's `join` returns with the exit code not yet set (waitpid: no child), so wait for the code."""
+    deadline = time.monotonic() + timeout_s
+    for worker in workers:
+        worker.join(max(0.0, deadline - time.monotonic()))
+        while worker.exitcode is None and time.monotonic() < deadline:
+            time.sleep(0.01)
 
 
 def _progress(total: int, stage: str, unit: str):
