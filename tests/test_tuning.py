@@ -258,3 +258,34 @@ def test_ctrl_c_inside_the_sampler_leaves_no_trial_running():
         _work(study, objective, Budget(n_trials=5, sim_s=None), None)
     states = [t.state.name for t in study.get_trials(deepcopy=False)]
     assert states == ["COMPLETE", "FAIL"] and ran == [0]  # trial 1 never ran its objective, and ended FAIL
+
+
+def test_the_cmaes_sampler_that_keeps_pruned_copies_samples_what_optunas_does():
+    """optuna_tuner's CMA-ES copies each pruned trial once; the search is Optuna's, trial for trial."""
+    import optuna
+
+    from ppc_gym.tuning.optuna_tuner import make_sampler
+
+    def objective(trial):
+        x = [trial.suggest_float(f"x{i}", 1e-2, 1e2, log=True) for i in range(4)]
+        value = 0.0
+        for step, xi in enumerate(x):
+            value += (np.log(xi) - step) ** 2
+            trial.report(value, step)
+            if value > 4.0 and trial.number > 3:
+                raise optuna.TrialPruned()  # most trials end here, as in the tuners' exact pruning
+        return value
+
+    x0 = {f"x{i}": 1.0 for i in range(4)}
+    searches = []
+    for sampler in (
+        make_sampler("cmaes", 7, x0),
+        optuna.samplers.CmaEsSampler(x0=x0, seed=7, consider_pruned_trials=True),
+    ):
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        study = optuna.create_study(sampler=sampler)
+        study.optimize(objective, n_trials=60)
+        searches.append([(t.state, t.params) for t in study.trials])
+    assert type(make_sampler("cmaes", 7, x0)) is not optuna.samplers.CmaEsSampler
+    assert sum(state == optuna.trial.TrialState.PRUNED for state, _ in searches[0]) > 20
+    assert searches[0] == searches[1]
