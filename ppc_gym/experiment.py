@@ -74,7 +74,10 @@ def run_on_plant(
     w1 = task.checked_w1(plant)
     controller = build_controller(gains, plant.n, w1, plant.dt, effort_limit=plant.effort_limit)
     _check_t_u(controller, gains, float(reference.t[-1]))
-    trace = rollout(plant, controller, reference, payload_kg=payload, seed=seed, progress=progress)
+    start_kg, changes = task.payload_schedule(payload, plant.dt)  # a pick task grasps and releases it
+    trace = rollout(
+        plant, controller, reference, payload_kg=start_kg, seed=seed, progress=progress, payload_steps=changes
+    )
     trace.clearance = clearance_along(task, trace, clearance_every)
     results = results_from_trace(task, trace, plant, controller, w1, label or gains.name, payload, seed)
     results["gain_set"] = gains.name
@@ -135,6 +138,9 @@ def results_from_trace(
             },
         },
     }
+    pick = task.pick_of(payload_kg, plant.dt)
+    if pick is not None:  # the moments the payload was grasped and released (s)
+        results["pick"] = pick.summary()
     results["outcome"] = outcome(results)
     return results
 

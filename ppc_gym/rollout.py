@@ -114,6 +114,7 @@ class ClosedLoop:
         self._t_ref = np.ascontiguousarray(reference.t, dtype=float)
         self._dqd, self._t = reference.dq, reference.t.tolist()
         self.k = 0
+        self.payload_steps, self._next_change = (), 0
         self._alloc()
 
     @property
@@ -142,12 +143,33 @@ class ClosedLoop:
         }
         self._rec_args = tuple(self._rec[key] for key in self.KEYS)  # KEYS is run_ppc's order of its records
 
-    def reset(self, q0=None, payload_kg: float = 0.0, seed: int | None = None) -> None:
-        """Arm at rest at q0 (default q_d(0)), controller reset, records emptied."""
+    def reset(self, q0=None, payload_kg: float = 0.0, seed: int | None = None, payload_steps=()) -> None:
+        """Arm at rest at q0 (default q_d(0)) carrying payload_kg, controller reset, records emptied.
+        `payload_steps`: (control step, mass) changes of the payload during the run (a pick's grasp and
+        release, ppc_gym.planning.pick), each applied before its step is measured (Plant.change_payload)."""
+        self.payload_steps = _checked_payload_steps(payload_steps)
+        self._next_change = 0
         self.plant.reset(self.reference.q[0] if q0 is None else q0, payload_kg=payload_kg, seed=seed)
         self.controller.reset()
         self.k = 0
         self._alloc()
+
+    def _change_payload_due(self) -> None:
+        """The payload changes due at step k (and any skipped before it), applied before the step."""
+        steps = self.payload_steps
+        while self._next_change < len(steps) and steps[self._next_change][0] <= self.k:
+            self.plant.change_payload(steps[self._next_change][1])
+            self._next_change += 1
+
+    def next_payload_change(self) -> int:
+        """The step of the next payload change still to come (the run's length if none)."""
+        if self._next_change < len(self.payload_steps):
+            return min(self.payload_steps[self._next_change][0], self.steps)
+        return self.steps
+
+    def changes_payload_before(self, stop: int) -> bool:
+        """Whether a payload change is due at some step before `stop` (a caller's compiled chunk must end there)."""
+        return self.next_payload_change() < min(stop, self.steps)
 
     def _measure(self) -> tuple[np.ndarray, np.ndarray]:
         """Plant.measure(), using up noise the compiled loop drew ahead first (same stream order)."""
@@ -184,6 +206,8 @@ class ClosedLoop:
 
     def step(self) -> None:
         """One physics step at index k; on a safety halt the command is recorded but not applied."""
+        if self._next_change < len(self.payload_steps):
+            self._change_payload_due()
         k, plant, ctrl, rec = self.k, self.plant, self.controller, self._rec
         q, dq = self._measure()
         tau_cmd = ctrl(self._t[k], q, dq, self._qd[k], self._dqd[k])
@@ -206,7 +230,9 @@ class ClosedLoop:
         """Up to `steps` physics steps (default: to the end), stopping early when done."""
         stop = self.steps if steps is None else min(self.steps, self.k + steps)
         if self.compiled and not self.controller.halted:
-            self._run_compiled(stop, None)
+            while self.k < stop:  # in segments that end where the payload changes
+                self._change_payload_due()
+                self._run_compiled(min(stop, self.next_payload_change()), None)
             return
         while self.k < stop and not self.controller.halted:
             self.step()
@@ -217,7 +243,7 @@ class ClosedLoop:
         kind in EVENTS. The compiled loop does it when `compiled`, else the same rule in Python."""
         stop = min(self.steps, self.k + int(steps))
         if self.compiled:
-            return self._run_compiled(stop, events)
+            return self._run_compiled_chunks(stop, events)
         counts = dict.fromkeys(EVENTS, 0)
         ctrl, qd, w1 = self.controller, self._qd, getattr(self.controller, "w1", None)
         while self.k < stop:
@@ -240,6 +266,21 @@ class ClosedLoop:
             if cause is not None:
                 return cause, counts
         return None, counts
+
+    def _run_compiled_chunks(self, stop: int, events: EventRule):
+        """_run_compiled in segments that end where the payload changes (the change between them):
+        the cause that ended the chunk and the steps of each kind over its segments."""
+        if not self.payload_steps:
+            return self._run_compiled(stop, events)
+        total = dict.fromkeys(EVENTS, 0)
+        while self.k < stop:
+            self._change_payload_due()
+            cause, counts = self._run_compiled(min(stop, self.next_payload_change()), events)
+            for key, count in counts.items():
+                total[key] += count
+            if cause is not None:
+                return cause, total
+        return None, total
 
     def _run_compiled(self, stop: int, events: EventRule | None):
         """Steps k..stop-1 in ppc_gym.compiled's loop (judged by events, if given)."""
@@ -377,7 +418,20 @@ class ClosedLoop:
             lambda1=rec.get("lambda1"),
             lambda2=rec.get("lambda2"),
             halted=self.controller.halted,
+            extra={"payload_steps": [list(change) for change in self.payload_steps]} if self.payload_steps else {},
         )
+
+
+def _checked_payload_steps(payload_steps) -> tuple[tuple[int, float], ...]:
+    """(control step, mass kg) pairs in increasing order of step; a ValueError names what was given."""
+    try:
+        changes = tuple((int(k), float(m)) for k, m in payload_steps)
+    except (TypeError, ValueError):
+        raise ValueError(f"payload_steps must be (control step, mass kg) pairs, got {payload_steps!r}"[:300]) from None
+    steps = [k for k, _ in changes]
+    if any(k < 0 for k in steps) or steps != sorted(steps) or any(int(k) != k for k, _ in payload_steps):
+        raise ValueError(f"payload_steps must be whole steps >= 0 in increasing order, got steps {steps}")
+    return changes
 
 
 def rollout(
@@ -388,10 +442,12 @@ def rollout(
     payload_kg: float = 0.0,
     seed: int | None = None,
     progress: bool = False,
+    payload_steps=(),
 ) -> Trace:
-    """Run the reference to its end (or to a safety halt) from rest at q0 (default q_d(0))."""
+    """Run the reference to its end (or to a safety halt) from rest at q0 (default q_d(0)); the payload
+    changes at `payload_steps` ((control step, mass) pairs, ClosedLoop.reset)."""
     loop = ClosedLoop(plant, controller, reference)
-    loop.reset(q0, payload_kg=payload_kg, seed=seed)
+    loop.reset(q0, payload_kg=payload_kg, seed=seed, payload_steps=payload_steps)
     if not progress:
         loop.run()
         return loop.trace()

@@ -19,6 +19,7 @@ from pydantic import Field
 from ppc_gym.checks import number
 from ppc_gym.config import read_yaml
 from ppc_gym.data import data_dir
+from ppc_gym.planning.pick import Pick, PickSettings, RoundTrip, moments, round_trip
 from ppc_gym.planning.pipeline import plan_task
 from ppc_gym.planning.settings import BoundsSettings, PlannerSettings, TrajectorySettings
 from ppc_gym.planning.trajectory import Reference, from_arrays, sinusoid
@@ -29,6 +30,8 @@ CASES = {
     "case1": ("BaxterFreeSinePPC-v0", 0.0),
     "case2": ("BaxterShelfPPC-v0", 0.0),
     "case3": ("BaxterShelfPPC-v0", 1.8),
+    "pick": ("BaxterShelfPickPPC-v0", 1.8),  # pick and place in the shelf (docs/pick.md)
+    "pick_fast": ("BaxterShelfPickFastPPC-v0", 1.8),
 }
 
 
@@ -54,6 +57,7 @@ class Task:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     bounds: BoundsSettings = field(default_factory=BoundsSettings)
     trajectory: TrajectorySettings = field(default_factory=TrajectorySettings)
+    pick: PickSettings | None = None  # a pick task: a round trip, the payload grasped and released (docs/pick.md)
     # dt -> ResolvedTask: planning takes seconds, so a task resolves once per control period
     _resolved: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -90,6 +94,21 @@ class Task:
     def planning_report(self, dt: float = 1e-3) -> dict | None:
         return self.resolve(dt).report
 
+    def pick_of(self, mass_kg, dt: float = 1e-3) -> Pick | None:
+        """A pick task's run at a payload mass: the moments it is grasped and released (None for a task
+        whose payload stays on the hand for the whole run)."""
+        if self.pick is None:
+            return None
+        return moments(self.pick, self.resolve(dt).trip, self.payload(mass_kg))
+
+    def payload_schedule(self, mass_kg, dt: float = 1e-3) -> tuple[float, tuple]:
+        """(the payload at the start of a run, the (control step, mass) changes during it) at a payload
+        mass: the mass for the whole run, or for a pick task nothing at first, then the grasp and release."""
+        pick = self.pick_of(mass_kg, dt)
+        if pick is None:
+            return self.payload(mass_kg), ()
+        return 0.0, pick.payload_steps(dt)
+
     def checked_w1(self, plant) -> np.ndarray:
         """w1 at the plant's control period, each bound no wider than its joint's range (a wider one
         can never be broken: the run would judge nothing); the ValueError names the joint."""
@@ -113,6 +132,7 @@ class ResolvedTask:
     reference: Reference
     w1: np.ndarray
     report: dict | None = None  # the planning report of a planned task
+    trip: RoundTrip | None = None  # a pick task's round trip (its reference is trip.reference)
 
     @property
     def duration_s(self) -> float:
@@ -124,7 +144,12 @@ def _resolve(task: Task, dt: float) -> ResolvedTask:
     if spec["kind"] == "planned":
         plan = plan_task(task, dt)
         w1 = plan["w1"] if task.w1_spec == "search" else np.asarray(task.w1_spec, dtype=float)
+        if task.pick is not None:  # out and back: the return's configurations are the path's own
+            trip = round_trip(plan["reference"], task.pick.hold_s)
+            return ResolvedTask(task, dt, trip.reference, w1, plan["report"], trip)
         return ResolvedTask(task, dt, plan["reference"], w1, plan["report"])
+    if task.pick is not None:
+        raise ValueError(f"task {task.id}: pick needs a planned reference (a path to go out and back along)")
     if task.w1_spec == "search":
         raise ValueError(f"task {task.id}: w1 'search' needs a planned reference (a scene to search in)")
     if spec["kind"] == "sinusoid":
@@ -179,6 +204,7 @@ class TaskFile(Settings):
     planner: PlannerSettings = PlannerSettings()
     bounds: BoundsSettings = BoundsSettings()
     trajectory: TrajectorySettings = TrajectorySettings()
+    pick: PickSettings | None = None  # pick and place: a round trip, the payload grasped and released
 
 
 class GenericEnvFile(Settings):
@@ -200,7 +226,7 @@ def env_file(path: Path) -> TaskFile | GenericEnvFile:
 
 def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
     f = TaskFile.from_dict(raw, source)
-    case_gains = {case: getattr(f, f"gains_{case}") for case in CASES if getattr(f, f"gains_{case}")}
+    case_gains = {case: getattr(f, f"gains_{case}") for case in CASES if getattr(f, f"gains_{case}", None)}
     _check_shapes(f, source)
     payload_limit = math.inf if f.max_payload_kg is None else f.max_payload_kg
     if f.payload_kg > payload_limit:
@@ -226,6 +252,7 @@ def task_from_dict(raw: dict, source: str = "<dict>") -> Task:
         planner=f.planner,
         bounds=f.bounds,
         trajectory=f.trajectory,
+        pick=f.pick,
     )
 
 
@@ -247,6 +274,8 @@ def _check_shapes(f: TaskFile, source: str) -> None:
         if isinstance(value, list) and len(value) != n:
             raise SettingsError(source, key, f"{n} entries (one per joint: {list(f.joints)})", value)
     planned = ref.kind == "planned"
+    if f.pick is not None and not planned:
+        raise SettingsError(source, "pick", "no pick block (a pick needs reference kind 'planned')", "a pick block")
     if f.duration_s == "auto" and not planned:
         raise SettingsError(source, "duration_s", "a duration in s ('auto' needs reference kind 'planned')", "auto")
     if f.w1 == "search" and not planned:

@@ -342,7 +342,8 @@ class PPCTrackingEnv(gym.Env):
         if options:
             raise ValueError(f"unknown reset option(s) {sorted(options)}; known: ['payload']")
         payload = self._episode_payload(payload)
-        self.loop.reset(payload_kg=payload, seed=int(self.np_random.integers(2**31)))
+        start_kg, changes = self.task.payload_schedule(payload, self.plant.dt)  # a pick task: grasp, release
+        self.loop.reset(payload_kg=start_kg, seed=int(self.np_random.integers(2**31)), payload_steps=changes)
         self._gain_array = np.concatenate([self.initial_gains[g] for g in GAINS])
         g, n, law = self._gain_array, self.n, self.law  # as law.set_gains, without its checks (done at init)
         law.a, law.c, law.w2 = g[:n], g[n : 2 * n], g[2 * n :]
@@ -580,6 +581,8 @@ class PPCTrackingEnv(gym.Env):
         s, loop = self._stats, self.loop
         if s is None or loop.k >= loop.steps or s.over or not loop.compiled:
             return None
+        if loop.payload_steps and loop.changes_payload_before(loop.k + self._decision_steps):
+            return None  # the payload changes within the decision: the three parts run it in segments
         skip = self.clearance.compiled_skip(s.min_clearance)
         code = None if skip is None else self._decide_code(action)
         if code is None:

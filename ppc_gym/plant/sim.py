@@ -389,6 +389,16 @@ class Plant:
         self.contact = False
         self._tau_prev[:] = 0.0
 
+    def change_payload(self, payload_kg: float) -> None:
+        """The payload's mass changes now, in the middle of a run (a grasp or a release): the payload body
+        gets the mass with its consistent inertia before the next physics step, and the model's derived
+        constants are recomputed on a scratch MjData, so that the run's state (positions, velocities, the
+        commands under way) is untouched. The robot's gravity compensation still does not know it."""
+        if getattr(self, "_scratch", None) is None:
+            self._scratch = mujoco.MjData(self.model)
+        set_payload(self.model, self._scratch, payload_kg)
+        self.payload_kg = float(payload_kg)
+
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """Encoder readings (q, dq), with noise when the options ask for it (fresh arrays)."""
         q = self.data.qpos[self._qpos_idx].copy()

@@ -1116,9 +1116,11 @@ class TrainRL:
 
     stochastic = True
     settings = "ppo_lag_case1"
+    task_settings = {"pick": "ppo_lag_pick"}  # tasks with settings of their own and no shipped policy
 
     def tune(self, problem: TuningProblem) -> Tuned:
-        config = load_rl_config(shipped_name(problem.task.name, problem.plant_options) or self.settings)
+        name = shipped_name(problem.task.name, problem.plant_options)
+        config = load_rl_config(name or self.task_settings.get(problem.task.name, self.settings))
         _check_task(problem, config)
         if problem.plant_options is not None:
             config["env_kwargs"]["plant_options"] = problem.plant_options

@@ -134,6 +134,8 @@ HAND_GAINS = {
     "case2": "ppc_hand_case2",
     "case3": "ppc_hand_case2",
     "shelf_fast": "ppc_hand_case2",
+    "pick": "ppc_hand_case2",  # the shelf's hand set: the pick task runs the shelf's path out and back
+    "pick_fast": "ppc_hand_case2",
 }
 
 
@@ -307,7 +309,14 @@ class OptunaCMAES(OptunaTPE):
     from_hand = True
 
 
-SEARCH_SPACES = {"case1": "ppc_default", "case2": "ppc_shelf", "case3": "ppc_shelf", "shelf_fast": "ppc_shelf"}
+SEARCH_SPACES = {
+    "case1": "ppc_default",
+    "case2": "ppc_shelf",
+    "case3": "ppc_shelf",
+    "shelf_fast": "ppc_shelf",
+    "pick": "ppc_shelf",
+    "pick_fast": "ppc_shelf",
+}
 
 
 def study_cost(study) -> dict:

@@ -1,0 +1,160 @@
+"""Pick and place (ppc_gym.planning.pick): the round trip, the moments, the payload changing mid-run."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from ppc_gym import compiled
+from ppc_gym.control.gain_sets import build_controller, load_gain_set
+from ppc_gym.experiment import make_plant, resolve_gains, run
+from ppc_gym.planning.pick import GRASP_STRIDE, PickSettings, moments
+from ppc_gym.planning.trajectory import from_arrays
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.rollout import ClosedLoop
+from ppc_gym.tasks import load_task, task_from_dict
+
+TRAIN, HELD_OUT = (0.0, 1.8), (0.3, 0.9, 1.2, 2.0, 2.2)
+
+
+@pytest.fixture(scope="module")
+def task():
+    return load_task("pick")
+
+
+def test_round_trip_goes_back_through_the_outbound_configurations(task):
+    trip = task.resolve(1e-3).trip
+    shelf = load_task("case2").reference(1e-3)
+    ref = trip.reference
+    out_end = int(round(trip.out[1] / 1e-3))
+    assert np.array_equal(ref.q[: shelf.steps], shelf.q)  # out: the shelf task's reference as it is
+    back = ref.q[shelf.steps : shelf.steps + out_end]
+    assert np.array_equal(back, shelf.q[:out_end][::-1])  # back: the same rows, reversed
+    assert np.array_equal(ref.q[-1], shelf.q[0]) and not ref.dq[-1].any()  # at rest at the start
+    assert np.array_equal(task.w1(1e-3), load_task("case2").w1(1e-3))  # the shelf path's certified bounds
+    assert ref.duration == pytest.approx(shelf.duration + trip.out[1] + task.pick.hold_s, abs=2e-3)
+
+
+def test_moments_lie_in_their_windows_and_held_out_masses_get_moments_of_their_own(task):
+    trip = task.resolve(1e-3).trip
+    picks = {m: task.pick_of(m) for m in TRAIN + HELD_OUT}
+    (g_low, g_high), (r_low, r_high) = task.pick.grasp_window, task.pick.release_window
+    out_s, back_s = trip.out[1] - trip.out[0], trip.back[1] - trip.back[0]
+    for p in picks.values():
+        assert g_low * out_s - 1e-12 <= p.grasp_s - trip.out[0] <= g_high * out_s + 1e-12
+        assert r_low * back_s - 1e-12 <= p.release_s - trip.back[0] <= r_high * back_s + 1e-12
+        assert p.grasp_s < trip.out[1] <= trip.back[0] <= p.release_s  # out loaded, back empty
+    trained = {round(picks[m].grasp_s, 9) for m in TRAIN}
+    assert not trained & {round(picks[m].grasp_s, 9) for m in HELD_OUT}
+    share = (1800 * GRASP_STRIDE) % 1.0  # the rule, once by hand
+    assert picks[1.8].grasp_s == pytest.approx(trip.out[0] + (g_low + share * (g_high - g_low)) * out_s)
+    assert moments(task.pick, trip, 1.8) == picks[1.8]
+
+
+def _loop(task, compiled_loop, options=None, seconds=2.5):
+    plant = make_plant(task, options, 0)
+    full = task.reference(plant.dt)
+    steps = int(round(seconds / plant.dt)) + 1
+    reference = from_arrays(full.t[:steps], full.q[:steps], plant.dt)
+    law = build_controller(resolve_gains(task, "ppc"), plant.n, task.w1(plant.dt), plant.dt, plant.effort_limit)
+    return ClosedLoop(plant, law, reference, compiled=compiled_loop)
+
+
+@pytest.mark.skipif(not compiled.available(), reason="numba or the mjData layout probe unavailable")
+@pytest.mark.parametrize("options", [None, PlantOptions(command_delay=1)])
+def test_compiled_loop_equals_python_loop_bit_for_bit_across_grasp_and_release(task, options):
+    changes = ((700, 2.2), (1900, 0.0))
+    traces = []
+    for compiled_loop in (False, True):
+        loop = _loop(task, compiled_loop, options)
+        loop.reset(seed=2, payload_steps=changes)
+        loop.run()
+        traces.append(loop.arrays())
+    for key in traces[0]:
+        assert np.array_equal(traces[0][key], traces[1][key]), key
+    # chunks that end anywhere (before, on and after a change) give the same trace too
+    loop = _loop(task, True, options)
+    loop.reset(seed=2, payload_steps=changes)
+    while not loop.done:
+        loop.run(333)
+    for key, value in loop.arrays().items():
+        assert np.array_equal(value, traces[0][key]), key
+
+
+def test_the_payload_arrives_at_its_step_and_not_before(task):
+    loop = _loop(task, None)
+    loop.reset(payload_kg=0.0, payload_steps=((800, 2.2),))
+    loop.run()
+    loaded = loop.arrays()
+    loop.reset(payload_kg=0.0)
+    loop.run()
+    empty = loop.arrays()
+    assert np.array_equal(loaded["q"][:801], empty["q"][:801])  # the step's command moves the arm first at 801
+    assert not np.array_equal(loaded["q"][801:], empty["q"][801:])
+    sag = np.abs(loaded["q"][850:] - empty["q"][850:]).max()
+    assert sag > 1e-5  # the unknown load pulls the arm away from the empty run's path
+    # a grasp at step 0 is the payload carried from the start
+    loop.reset(payload_kg=0.0, payload_steps=((0, 2.2),))
+    loop.run()
+    grasped = loop.arrays()
+    loop.reset(payload_kg=2.2)
+    loop.run()
+    assert np.array_equal(grasped["q"], loop.arrays()["q"])
+    assert loop.plant.payload_kg == 2.2
+
+
+def test_a_pick_run_records_its_moments_and_is_the_same_with_the_same_seed(task):
+    short = task  # whole round trip, 11.4 s simulated: under a second compiled
+    a, trace_a = run(short, load_gain_set("ppc_paper_case2"), payload_kg=2.2, seed=4)
+    b, trace_b = run(short, load_gain_set("ppc_paper_case2"), payload_kg=2.2, seed=4)
+    assert a["pick"] == task.pick_of(2.2).summary() and a["payload_kg"] == 2.2
+    assert np.array_equal(trace_a.q, trace_b.q)
+    assert trace_a.extra["payload_steps"] == [list(c) for c in task.pick_of(2.2).payload_steps(1e-3)]
+
+
+def _env_episode(gains, fast: bool):
+    env = gym.make(
+        "BaxterShelfPickPPC-v0", payload_kg=2.0, duration_s=3.0, terminate_on_bound=False,
+        terminate_on_domain_violation=False, record_trace=True,
+    )  # fmt: skip
+    core = env.unwrapped
+    core.fast = fast and core.fast
+    action = core.gains_to_action(gains.values["a"], gains.values["c"], gains.values["w2"])
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+    env.close()
+    return core, info
+
+
+def test_env_episode_runs_the_pick_of_experiment_run(task):
+    """The env (its fused compiled path where no change falls in a decision, the three parts where one
+    does) gives the trace of its plain path bit for bit, and that of experiment.run with the same gains (to
+    the rounding of the gains' round trip through the action, 1e-14; the grasp moves the arm by 1e-4)."""
+    gains = load_gain_set("ppc_paper_case2")
+    results, trace = run(task, gains, payload_kg=2.0, seed=0)
+    assert results["pick"]["grasp_s"] < 3.0  # the grasp happens within the episode, the release later
+    fused, info = _env_episode(gains, True)
+    plain, _ = _env_episode(gains, False)
+    assert info["payload_kg"] == 2.0 and fused.plant.payload_kg == 2.0  # the mass grasped, still held
+    q = fused.trace().q
+    assert np.array_equal(q, plain.trace().q)
+    assert np.abs(q - trace.q[: len(q)]).max() < 1e-12
+
+
+def test_bad_payload_steps_and_pick_blocks_are_refused_in_one_line(task):
+    loop = _loop(task, None, seconds=0.2)
+    with pytest.raises(ValueError, match=r"payload_steps must be whole steps >= 0 in increasing order, got steps"):
+        loop.reset(payload_steps=((50, 1.0), (10, 0.0)))
+    with pytest.raises(ValueError, match=r"payload_steps must be \(control step, mass kg\) pairs, got"):
+        loop.reset(payload_steps=(5,))
+    with pytest.raises(ValueError, match="grasp_window must be"):
+        PickSettings.from_dict({"grasp_window": [0.6, 0.2]})
+    raw = {
+        "id": "X-v0", "model": "baxter_right_arm.xml", "joints": ["right_s0"], "duration_s": 1.0,
+        "reference": {"kind": "sinusoid", "amplitude": 0.1, "period_s": 1.0, "offset": 0.0}, "w1": [0.1],
+        "pick": {},
+    }  # fmt: skip
+    with pytest.raises(ValueError, match=r"X: key 'pick': expected no pick block \(a pick needs reference kind"):
+        task_from_dict(raw, "X")
