@@ -17,6 +17,7 @@ LAYERS = [
         "tuning",
         "comparison",
         "oracle",
+        "oracle_pick",
         "hindsight",
         "labs",
         "t_u_sweep",

@@ -158,3 +158,20 @@ def test_bad_payload_steps_and_pick_blocks_are_refused_in_one_line(task):
     }  # fmt: skip
     with pytest.raises(ValueError, match=r"X: key 'pick': expected no pick block \(a pick needs reference kind"):
         task_from_dict(raw, "X")
+
+
+def test_load_step_limit_is_replayed_and_the_delay_costs_what_the_old_commands_miss(task):
+    pytest.importorskip("casadi")
+    from ppc_gym.oracle_pick import load_step_limit
+
+    ideal = load_step_limit(task, 2.2, "grasp", PlantOptions(), window_s=0.04)
+    delayed = load_step_limit(task, 2.2, "grasp", PlantOptions(command_delay=1), window_s=0.04)
+    for limit in (ideal, delayed):
+        assert limit["converged"]
+        assert limit["upper"] == pytest.approx(limit["solver_value"], abs=1e-7)  # the replay runs the optimum
+        assert limit["step_s"] == pytest.approx(task.pick_of(2.2).grasp_s, abs=1e-3)
+    assert ideal["upper"] < 1e-6  # the undelayed arm can take the load at once: on the reference throughout
+    # with the delay, the command under way held the arm at 0 kg: 2.2 kg at the hand pulls it off for a step
+    assert 1e-5 < delayed["upper"] < 0.05
+    with pytest.raises(ValueError, match="event must be one of"):
+        load_step_limit(task, 2.2, "drop")
