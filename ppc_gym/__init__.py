@@ -9,12 +9,7 @@ env = policy.make_env(payload_kg=1.5)
 action = policy.predict(obs)
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:  # the one place the version is written is pyproject.toml; the installed metadata carries it
-    __version__ = version("ppc_gym")
-except PackageNotFoundError:  # a source tree on sys.path without an installed distribution
-    __version__ = "0+unknown"
+from ppc_gym._version import __version__  # noqa: F401  (pyproject.toml's, from the installed metadata)
 
 # Rendering without a display needs MUJOCO_GL=egl (or osmesa) set before Python starts: importing
 # ppc_gym does not set it (see ppc_gym.plant.render).

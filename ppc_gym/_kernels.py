@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 from numba import njit, types
 
-from ppc_gym.compiled import BOUND, CONTACT, DOMAIN, HALT, NONE, NONFINITE
+from ppc_gym._events import BOUND, CONTACT, DOMAIN, HALT, NONE, NONFINITE
 from ppc_gym.control import law as _law_source
 
 

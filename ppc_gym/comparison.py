@@ -23,33 +23,20 @@ from pathlib import Path
 import numpy as np
 
 from ppc_gym.atomic import write_text
+from ppc_gym.design import (  # noqa: F401  (the design constants, read here by their old names too)
+    BUDGET_SIM_S,
+    DEFAULT_SEEDS,
+    DEFAULT_TUNERS,
+    HELD_OUT_PAYLOADS,
+    TRAIN_PAYLOADS,
+    VARIANTS,
+)
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.results import FIGURE_KEYS, read_run, write_run
 from ppc_gym.tasks import Task, load_task
 from ppc_gym.tuning.tuners import Tuned, TuningProblem, make_tuner
 
-# The held-out conditions every result is evaluated on (plant variants; no tuner tunes on them unless
-# --tune-variant says so). The encoder noise is of the order of a 14-bit encoder's resolution
-# (2 pi / 2^14 ~ 4e-4 rad) and of its differentiated velocity; the model mismatches are +-20 % on
-# every link's mass and inertia (the robot's gravity compensation still the nominal model's), twice
-# the model's joint damping (0.7 N m s/rad) with 1 N m of dry friction, and three times its rotor
-# inertia (armature 0.01 kg m^2).
-VARIANTS = {
-    "ideal": PlantOptions(),
-    "delay": PlantOptions(command_delay=1),
-    "delay2": PlantOptions(command_delay=2),
-    "noise": PlantOptions(q_noise_std=2e-4, dq_noise_std=5e-3),
-    "heavy-links": PlantOptions(link_mass_scale=1.2),
-    "light-links": PlantOptions(link_mass_scale=0.8),
-    "friction": PlantOptions(damping=1.4, frictionloss=1.0),
-    "armature": PlantOptions(armature=0.03),
-}
 WORST_CASE = "worst-case"  # the leaderboard's condition that takes, per seed, the worst over the others
-TRAIN_PAYLOADS = (0.0, 1.8)  # the paper's two payloads
-HELD_OUT_PAYLOADS = (0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2)  # spread over 0-2.2 kg, none a training one
-# Every search among them is scored on the judged figure (optuna-margin and optuna-rmste, scored otherwise, by name)
-DEFAULT_TUNERS = ("paper", "hand", "hand-guard", "optuna", "optuna-plain", "optuna-cmaes", "rl")
-DEFAULT_SEEDS = tuple(range(10))  # enough that the leading tuners' order is decided (ppc_gym.verdict)
 
 
 @dataclass(frozen=True)
@@ -58,7 +45,7 @@ class Settings:
 
     task: str
     tuners: tuple[str, ...] = DEFAULT_TUNERS
-    budget_sim_s: float = 3000.0  # about what the shipped RL policies trained on (median 2940 s)
+    budget_sim_s: float = BUDGET_SIM_S
     train_payloads: tuple[float, ...] = TRAIN_PAYLOADS
     held_out_payloads: tuple[float, ...] = HELD_OUT_PAYLOADS
     seeds: tuple[int, ...] = DEFAULT_SEEDS

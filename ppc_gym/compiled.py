@@ -30,8 +30,7 @@ import mujoco
 import numpy as np
 
 # Event codes returned by `run_ppc` (the first step that ends a chunk) and their names.
-NONE, BOUND, DOMAIN, CONTACT, HALT, NONFINITE = 0, 1, 2, 3, 4, 5
-CAUSES = {NONE: None, BOUND: "bound", DOMAIN: "domain", CONTACT: "contact", HALT: "halt", NONFINITE: "nonfinite"}
+from ppc_gym._events import BOUND, CAUSES, CONTACT, DOMAIN, HALT, NONE, NONFINITE  # noqa: F401
 
 # A box (4 contacts, one island) then spheres landing one by one: ncon differs from every other
 # count in the header (islands, constraints) at some step.

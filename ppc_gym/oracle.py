@@ -47,11 +47,10 @@ import mujoco
 import numpy as np
 
 from ppc_gym import interrupts
+from ppc_gym.design import T_END, T_U, VARIANTS  # the judged window [t_u, t_end] (s), the plant variants
 from ppc_gym.plant.sim import Plant, PlantOptions
 
 log = logging.getLogger(__name__)
-T_U = 0.1  # s: errors are judged from here (the tuners' t_u) ...
-T_END = 0.4  # s: ... to here
 ORACLE_FORMAT = 3  # bump when the computation changes, so that cached limits are recomputed
 IPOPT_TOL = 1e-9  # IPOPT's scaled NLP error (reached on light payloads; heavy ones stop at MAX_ITER)
 MAX_ITER = 600  # IPOPT gets within ~1e-8 of the optimum by then on Case 1; the SLP polish finishes
@@ -899,8 +898,6 @@ def _nearest_cached(task, group: str, payload_kg: float) -> Limit | None:
 def limit_rows(task_name: str, payloads, variants, t_u: float = T_U, t_end: float = T_END) -> list[dict]:
     """One row per plant variant x payload: the bracketed limit as the comparison shows it
     (tuner "limit"; worst_error_ratio is the replayed upper bound, an achievable value)."""
-    from ppc_gym.comparison import VARIANTS
-
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
         raise ValueError(f"variants must be among {sorted(VARIANTS)}, got {unknown}")

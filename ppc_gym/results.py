@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ppc_gym import __version__
+from ppc_gym._version import __version__
 from ppc_gym.atomic import is_leftover, save_npz, write_text
 
 TRACE_KEYS = ("t", "q", "qd", "dq", "dqd", "e", "tau")

@@ -1,61 +1,147 @@
 """Imports point one way (docs/architecture.md, "Layers"): no module of ppc_gym imports, at module level or
-inside a function, a module of a higher layer."""
+inside a function, a module of a higher layer, nor of a higher step within its layer where the layer is
+ordered; and no two modules of ppc_gym import each other, directly or around a circle."""
 
 import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).parents[1] / "ppc_gym"
-# The layers of docs/architecture.md, lowest first, by top-level module or subpackage.
+# The layers of docs/architecture.md, lowest first, by top-level module or subpackage; a layer of several
+# steps is ordered within (a step imports only its own and lower steps).
 LAYERS = [
-    {"checks", "atomic", "data", "settings", "config", "interrupts", "verdict"},  # utilities, settings, statistics
-    {"control", "plant"},  # the laws (pure numpy) and the MuJoCo plant
-    {"planning"},
-    {"tasks"},
-    {"experiment", "runs", "batch", "rollout", "compiled", "_kernels", "results", "plots"},  # the run layer
-    {
-        "envs",
-        "tuning",
-        "comparison",
-        "oracle",
-        "oracle_pick",
-        "hindsight",
-        "labs",
-        "t_u_sweep",
-        "bench",
-        "bench_planning",
-        "bench_tuning",
-    },
-    {"cli"},
+    ("foundations", [{"_version", "checks", "atomic", "data", "settings", "config", "interrupts", "verdict"}]),
+    ("control and plant", [{"control", "plant"}]),  # the laws (pure numpy) and the MuJoCo plant
+    ("compiled loop", [{"_events"}, {"_kernels"}, {"compiled"}]),  # compiled loads the kernels on first use
+    ("design", [{"design"}]),  # the study's constants: variants, payloads, t_u
+    ("planning", [{"planning"}]),
+    ("tasks", [{"tasks"}]),
+    ("run layer", [{"experiment", "runs", "batch", "rollout", "results", "plots"}]),
+    (
+        "envs, tuners and studies",
+        [
+            {"envs"},
+            {"tuning"},
+            {"oracle", "oracle_pick", "hindsight"},
+            {"comparison"},
+            {"labs", "t_u_sweep", "bench", "bench_planning", "bench_tuning"},
+        ],
+    ),
+    ("CLI", [{"cli"}]),
 ]
-LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
+STEP = {}  # name -> (layer, step)
+for _i, (_, _steps) in enumerate(LAYERS):
+    for _j, _names in enumerate(_steps):
+        STEP.update({name: (_i, _j) for name in _names})
 
 
-def _layer(module: str) -> int | None:
-    """The layer of a ppc_gym module; None for the package itself (its __init__ registers the envs)."""
-    parts = module.split(".")
-    return LAYER.get(parts[1]) if len(parts) > 1 else None
+def _modules() -> dict[str, Path]:
+    """Every module of the package by dotted name (a package by its own name)."""
+    found = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        parts = ("ppc_gym", *path.with_suffix("").relative_to(PACKAGE).parts)
+        found[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return found
 
 
-def _imports(path: Path):
+MODULES = _modules()
+
+
+def _imports(module: str, path: Path):
+    """The ppc_gym modules that `module` imports anywhere in its file (inside functions too): `from A import B`
+    names the module A.B where B is one, else A; relative imports are resolved."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").startswith("ppc_gym"):
-            yield node.module
+        if isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(parts + ([base] if base else []))
+            if base == "ppc_gym" or base.startswith("ppc_gym."):
+                for alias in node.names:
+                    yield f"{base}.{alias.name}" if f"{base}.{alias.name}" in MODULES else base
         elif isinstance(node, ast.Import):
-            yield from (a.name for a in node.names if a.name.startswith("ppc_gym"))
+            yield from (a.name for a in node.names if a.name == "ppc_gym" or a.name.startswith("ppc_gym."))
+
+
+GRAPH = {m: sorted({o for o in _imports(m, p) if o != m and o in MODULES}) for m, p in MODULES.items()}
+
+
+def _step(module: str):
+    """The (layer, step) of a ppc_gym module; None for the package itself (its __init__ registers the envs;
+    importing any module of it runs that first anyway)."""
+    parts = module.split(".")
+    return STEP.get(parts[1]) if len(parts) > 1 else None
 
 
 def test_every_module_has_a_layer():
     modules = {p.relative_to(PACKAGE).parts[0].removesuffix(".py") for p in PACKAGE.rglob("*.py")} - {"__init__"}
-    assert modules <= set(LAYER), f"place {sorted(modules - set(LAYER))} in a layer (here and in docs/architecture.md)"
+    assert modules <= set(STEP), f"place {sorted(modules - set(STEP))} in a layer (here and in docs/architecture.md)"
 
 
 def test_imports_point_down():
     upward = []
-    for path in sorted(PACKAGE.rglob("*.py")):
-        module = "ppc_gym." + ".".join(path.with_suffix("").relative_to(PACKAGE).parts).removesuffix(".__init__")
-        mine = _layer(module)
-        for other in _imports(path):
-            theirs = _layer(other)
+    for module, others in GRAPH.items():
+        mine = _step(module)
+        for other in others:
+            theirs = _step(other)
             if mine is not None and theirs is not None and theirs > mine:
-                upward.append(f"{module} (layer {mine}) imports {other} (layer {theirs})")
+                where = "layer" if theirs[0] > mine[0] else f"step within the layer {LAYERS[mine[0]][0]!r}"
+                upward.append(f"{module} {mine} imports {other} {theirs}: a higher {where}")
     assert not upward, upward
+
+
+def _circles(graph: dict[str, list[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, iterative)."""
+    index, low, on_stack, stack, found, counter = {}, {}, set(), [], [], [0]
+    for root in graph:
+        if root in index:
+            continue
+        work = [(root, iter(graph[root]))]
+        index[root] = low[root] = counter[0]
+        counter[0] += 1
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            for child in children:
+                if child not in index:
+                    index[child] = low[child] = counter[0]
+                    counter[0] += 1
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(graph[child])))
+                    break
+                if child in on_stack:
+                    low[node] = min(low[node], index[child])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[node])
+                if low[node] == index[node]:
+                    component = []
+                    while True:
+                        member = stack.pop()
+                        on_stack.discard(member)
+                        component.append(member)
+                        if member == node:
+                            break
+                    if len(component) > 1:
+                        found.append(sorted(component))
+    return found
+
+
+def test_no_import_circles():
+    """A circle (A imports B imports ... A) is an error, wherever the imports sit: one inside a function
+    only defers it."""
+    circles = _circles(GRAPH)
+    arrows = [[f"{a} -> {b}" for a in c for b in GRAPH[a] if b in c] for c in circles]
+    assert not circles, arrows
+
+
+def test_the_checks_see_circles_and_upward_arrows():
+    """The checks themselves: a made-up circle is found, and `from ppc_gym import compiled` is an arrow to
+    ppc_gym.compiled (not to the package)."""
+    assert _circles({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}) == [["a", "b", "c"]]
+    assert _circles({"a": ["b"], "b": []}) == []
+    assert "ppc_gym.compiled" in GRAPH["ppc_gym.planning.mj_collision"]
+    assert _step("ppc_gym.compiled") > _step("ppc_gym._kernels") > _step("ppc_gym._events")

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ppc_gym._version import __version__
 from ppc_gym.data import data_file
 from ppc_gym.planning.settings import TrajectorySettings
 from ppc_gym.planning.trajectory import Reference, time_parameterise
@@ -149,8 +150,6 @@ def _digest_file(path: Path) -> Path:
 
 def _promised(path: Path, key: str) -> dict | None:
     """The digest record of this key made by this package, or None (none yet, or unreadable)."""
-    from ppc_gym import __version__
-
     try:
         promised = json.loads(_digest_file(path).read_text())
     except (OSError, ValueError):
@@ -182,7 +181,6 @@ def _check_digest(path: Path, key: str, result: dict) -> None:
 
 
 def _record_digest(path: Path, key: str, result: dict) -> None:
-    from ppc_gym import __version__
     from ppc_gym.atomic import write_text
 
     if _promised(path, key) is not None:
@@ -302,8 +300,6 @@ def certified_reference(world, path, speed_limit, s: TrajectorySettings, planner
 
 def _entry_meta(key: str, npz_bytes: bytes, report: dict) -> dict:
     """What made an entry and checksums of both of its files' contents."""
-    from ppc_gym import __version__
-
     return {
         "format": CACHE_VERSION,
         "key": key,
@@ -353,8 +349,6 @@ class _BadEntry(Exception):
 
 def _read_entry(npz: Path, js: Path, key: str) -> dict:
     import io
-
-    from ppc_gym import __version__
 
     for part in (npz, js):
         if part.is_dir():  # an empty one is removed and the entry rebuilt; one with files in it is the user's

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ppc_gym.comparison import HELD_OUT_PAYLOADS
+from ppc_gym.design import HELD_OUT_PAYLOADS
 from ppc_gym.tuning.rl import _algorithm, load_rl_config, score_payloads
 
 COST_RULES = (10, 100, 150, 200, 300)  # physics steps per episode outside the domain or past a bound
