@@ -84,12 +84,22 @@ def save_figure(fig, path: str | Path, **kwargs) -> Path:
     return path
 
 
+NPZ_COMPRESSLEVEL = 1  # zlib's fastest: half numpy's time (level 6) for the same size on traces (~1 MB each)
+
+
 def save_npz(path: str | Path, **arrays) -> Path:
-    """np.savez_compressed, atomically."""
+    """np.savez_compressed, atomically, at zlib level NPZ_COMPRESSLEVEL (np.load reads it as any .npz)."""
+    import zipfile
+
     import numpy as np
 
-    with atomic_write(path, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+    with (
+        atomic_write(path, "wb") as fh,
+        zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=NPZ_COMPRESSLEVEL) as z,
+    ):
+        for name, value in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value))
     return Path(path)
 
 
