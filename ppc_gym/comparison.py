@@ -804,7 +804,13 @@ def write_limit(settings: Settings, out: Path) -> None:
     from ppc_gym.oracle import limit_rows
 
     payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
-    rows = limit_rows(settings.task, payloads, [v for v in LIMIT_VARIANTS if v in settings.variants])
+    variants = [v for v in LIMIT_VARIANTS if v in settings.variants]
+    if load_task(settings.task).pick is not None:  # a pick task: the limit of its load steps (docs/pick.md)
+        from ppc_gym.oracle_pick import limit_rows as load_step_rows
+
+        rows = load_step_rows(settings.task, payloads, {v: VARIANTS[v] for v in variants})
+    else:
+        rows = limit_rows(settings.task, payloads, variants)
     write_text(out / "limit.json", json.dumps(rows, indent=2))
 
 

@@ -25,6 +25,7 @@ import hashlib
 import json
 import time
 from dataclasses import asdict, replace
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -142,11 +143,16 @@ def _replay(task, options, q_ref, k, mass_kg, under_way, commands, w1) -> np.nda
     return (np.asarray(q) - q_ref[k : k + len(q)]) / w1
 
 
+def _oracle_dir() -> Path:
+    """Where the load-step limits are kept: the oracle's folder of the planning cache."""
+    from ppc_gym.planning.pipeline import cache_dir
+
+    return cache_dir() / "oracle"
+
+
 def cached_load_step_limit(task, mass_kg: float, event: str, options: PlantOptions | None = None, window_s=WINDOW_S):
     """load_step_limit, kept on disk under $PPC_GYM_CACHE/oracle/ (the key: the task's reference, w1 and
     pick, the mass, the event, the plant options and the window)."""
-    from ppc_gym.planning.pipeline import cache_dir
-
     options = replace(options or PlantOptions(), q_noise_std=0.0, dq_noise_std=0.0)
     ref, w1 = task.reference(1e-3), task.w1(1e-3)
     h = hashlib.sha256()
@@ -155,7 +161,7 @@ def cached_load_step_limit(task, mass_kg: float, event: str, options: PlantOptio
     h.update(json.dumps([PICK_ORACLE_FORMAT, task.id, task.model, float(mass_kg), event, window_s]).encode())
     h.update(json.dumps(asdict(options), sort_keys=True, default=str).encode())
     h.update(json.dumps(task.pick.model_dump(), sort_keys=True).encode())
-    path = cache_dir() / "oracle" / f"{task.id}_{event}_{h.hexdigest()[:20]}.json"
+    path = _oracle_dir() / f"{task.id}_{event}_{h.hexdigest()[:20]}.json"
     if path.exists():
         return json.loads(path.read_text())
     result = load_step_limit(task, mass_kg, event, options, window_s)

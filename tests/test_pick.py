@@ -1,5 +1,7 @@
 """Pick and place (ppc_gym.planning.pick): the round trip, the moments, the payload changing mid-run."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -175,3 +177,27 @@ def test_load_step_limit_is_replayed_and_the_delay_costs_what_the_old_commands_m
     assert 1e-5 < delayed["upper"] < 0.05
     with pytest.raises(ValueError, match="event must be one of"):
         load_step_limit(task, 2.2, "drop")
+
+
+def test_limit_rows_of_a_pick_become_the_leaderboards_limit_row(tmp_path, monkeypatch):
+    pytest.importorskip("casadi")
+    from ppc_gym import comparison, oracle_pick
+
+    monkeypatch.setattr(oracle_pick, "_oracle_dir", lambda: tmp_path / "oracle")
+    conditions = {"delay": PlantOptions(command_delay=1)}
+    rows = oracle_pick.limit_rows("pick", [0.3, 2.2], conditions, window_s=0.03)
+    assert [r["payload_kg"] for r in rows] == [0.3, 2.2]
+    for r in rows:
+        assert [s["event"] for s in r["steps"]] == ["grasp", "release"]
+        assert r["upper"] == max(s["upper"] for s in r["steps"]) and r["converged"]
+    assert len(list((tmp_path / "oracle").glob("*.json"))) == 4  # cached: one entry per mass and step
+    again = oracle_pick.limit_rows("pick", [0.3, 2.2], conditions, window_s=0.03)
+    assert again == rows
+    (tmp_path / "limit.json").write_text(json.dumps(rows))
+    settings = comparison.Settings(
+        task="pick", tuners=("paper",), seeds=(0,), train_payloads=(0.3,), held_out_payloads=(2.2,), variants=("delay",)
+    )
+    (limit,) = comparison.bound_board(tmp_path, settings)
+    assert limit["tuner"] == "limit" and limit["worst_held_out"] == rows[1]["upper"]
+    with pytest.raises(ValueError, match="has no pick block"):
+        oracle_pick.limit_rows("case2", [0.3], conditions)
