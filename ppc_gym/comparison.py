@@ -29,6 +29,7 @@ from ppc_gym.design import (  # noqa: F401  (the design constants, read here by 
     DEFAULT_TUNERS,
     HELD_OUT_PAYLOADS,
     TRAIN_PAYLOADS,
+    TUNE_VARIANTS,
     VARIANTS,
 )
 from ppc_gym.plant.sim import PlantOptions
@@ -65,9 +66,11 @@ class Settings:
         seen = sorted(set(self.train_payloads) & set(self.held_out_payloads))
         if seen:
             raise ValueError(f"held_out_payloads must differ from every training payload; both hold {seen} kg")
-        for name in (*self.variants, self.tune_variant):
+        for name in self.variants:
             if name not in VARIANTS:
                 raise ValueError(f"plant variant must be one of {sorted(VARIANTS)}, got {name!r}")
+        if self.tune_variant not in TUNE_VARIANTS:
+            raise ValueError(f"tune_variant must be one of {sorted(TUNE_VARIANTS)}, got {self.tune_variant!r}")
         if not (np.isfinite(self.budget_sim_s) and self.budget_sim_s > 0):
             raise ValueError(f"budget_sim_s must be a positive number of simulated seconds, got {self.budget_sim_s}")
         if not self.seeds or not self.tuners:
@@ -90,7 +93,7 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
                     task=task,
                     train_payloads=tuple(settings.train_payloads),
                     budget_sim_s=float(settings.budget_sim_s),
-                    plant_options=VARIANTS[settings.tune_variant],
+                    plant_options=TUNE_VARIANTS[settings.tune_variant],
                     seed=int(seed),
                     out_dir=out / "tuners" / f"{name}_seed{seed}",
                 ),

@@ -7,6 +7,7 @@ and the CLI's defaults all read them here."""
 from __future__ import annotations
 
 from ppc_gym.control.law import DEFAULT_T_U
+from ppc_gym.plant.conditions import RandomisedPlant
 from ppc_gym.plant.sim import PlantOptions
 
 # The held-out conditions every result is evaluated on (plant variants; no tuner tunes on them unless
@@ -25,6 +26,9 @@ VARIANTS = {
     "friction": PlantOptions(damping=1.4, frictionloss=1.0),
     "armature": PlantOptions(armature=0.03),
 }
+# What the tuners may simulate while tuning (--tune-variant): one of the plants above, or "randomised", a plant
+# drawn per trial (per episode) from intervals reaching half-way towards the held-out conditions
+TUNE_VARIANTS = {**VARIANTS, "randomised": RandomisedPlant()}
 TRAIN_PAYLOADS = (0.0, 1.8)  # the paper's two payloads
 HELD_OUT_PAYLOADS = (0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 2.2)  # spread over 0-2.2 kg, none a training one
 # Every search among them is scored on the judged figure (optuna-margin and optuna-rmste, scored otherwise, by name)

@@ -73,3 +73,45 @@ def test_bad_conditions_are_refused_naming_the_option(kwargs, message):
 def test_true_is_the_one_step_delay_of_earlier_records():
     assert PlantOptions(command_delay=True) == PlantOptions(command_delay=1)
     assert PlantOptions(command_delay=True).command_delay == 1
+
+
+def test_a_randomised_plant_draws_by_its_seed_alone_inside_its_intervals():
+    from ppc_gym.plant.conditions import RandomisedPlant
+
+    plants = RandomisedPlant()
+    draws = [plants.draw(3, k) for k in range(40)]
+    assert draws == [plants.draw(3, k) for k in range(40)]  # the seed words decide, nothing else
+    assert len(set(draws)) == 40 and {d.command_delay for d in draws} == {0, 1}
+    assert all(0.9 <= d.link_mass_scale <= 1.1 and 0.0 <= d.frictionloss <= 0.5 for d in draws)
+    assert RandomisedPlant.from_record(plants.record()) == plants
+    with pytest.raises(ValueError, match=r"link_mass_scale must be an interval .* given|link_mass_scale.*got"):
+        RandomisedPlant(link_mass_scale=(1.2, 0.8))
+    with pytest.raises(ValueError, match="command_delay must list whole numbers"):
+        RandomisedPlant(command_delay=(0, 99))
+
+
+def test_a_search_on_the_randomised_plant_scores_each_trial_on_its_own_draw():
+    """--tune-variant randomised: the trial's plant is RandomisedPlant.draw(seed, trial number), the same for
+    each of its payloads, so the paper's trial (trial 0) scores what a run on that draw gives."""
+    from ppc_gym.plant.conditions import RandomisedPlant
+    from ppc_gym.tuning.optuna_tuner import load_search_space, run_payload, search
+
+    task, plants = load_task("case1"), RandomisedPlant()
+    study, _ = search(
+        task,
+        load_search_space("ppc_default", task),
+        n_trials=3,
+        payloads=[1.8],
+        plant_options=plants,
+        seed=5,
+        prune=False,
+    )
+    paper = study.trials[0]
+    assert paper.user_attrs["paper"]
+    from ppc_gym.control.gain_sets import load_gain_set
+
+    drawn = plants.draw(5, paper.number)
+    results, _, _ = run_payload(task, load_gain_set("ppc_paper_case1"), 1.8, drawn)
+    ideal, _, _ = run_payload(task, load_gain_set("ppc_paper_case1"), 1.8, PlantOptions())
+    assert paper.user_attrs["worst_error_ratio"] == max(results["max_error_ratio"])
+    assert paper.user_attrs["worst_error_ratio"] != max(ideal["max_error_ratio"])

@@ -30,7 +30,7 @@ import time
 import warnings
 import zlib
 from contextlib import contextmanager
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -41,6 +41,7 @@ from pydantic import AfterValidator, Field
 from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
 from ppc_gym.experiment import run
+from ppc_gym.plant.conditions import RandomisedPlant, options_record, plant_for_run
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.settings import NonNegative, Positive, Settings, SettingsError
 from ppc_gym.tasks import Task, load_task
@@ -283,8 +284,10 @@ class Objective:
         worker: str,
         constrained: bool,
         prune: bool,
+        seed: int = 0,
     ):
         self.task, self.space, self.plant_options, self.budget, self.worker = task, space, plant_options, budget, worker
+        self.seed = int(seed)  # with the trial's number, it draws the trial's plant from a RandomisedPlant
         self.payloads = sorted((float(p) for p in payloads), reverse=True)
         checked = SearchSpace.from_dict(space, "search space")
         self.base = load_gain_set(checked.base)
@@ -327,10 +330,11 @@ class Objective:
         # makes pruning later, never wrong)
         best = best_trial(trial.study)[0] if self.prune else None
         gains = gains_from_params(self.base, params, self.task.n, self.t_u, "trial")
+        plant = plant_for_run(self.plant_options, self.seed, trial.number)  # one plant for the trial's payloads
         value, sim_s, worst, domain, halted, saturated = -np.inf, 0.0, 0.0, 0.0, False, 0.0
         try:
             for step, payload in enumerate(self.payloads):
-                results, seconds, fraction = run_payload(self.task, gains, payload, self.plant_options)
+                results, seconds, fraction = run_payload(self.task, gains, payload, plant)
                 sim_s += seconds
                 worst, domain = max(worst, max(results["max_error_ratio"])), max(domain, fraction)
                 halted |= bool(results["halted"])
@@ -534,7 +538,7 @@ def _settings(
         "constrained": bool(constrained),
         "space": space,
         "payloads": [float(p) for p in payloads],
-        "plant_options": None if plant_options is None else asdict(plant_options),
+        "plant_options": options_record(plant_options),
         "sampler": sampler,
         "seed": int(seed),
         "n_trials": budget.n_trials,
@@ -558,7 +562,7 @@ def open_study(
     budget_sim_s: float | None = None,
     n_trials: int | None = None,
     payloads=None,
-    plant_options: PlantOptions | None = None,
+    plant_options: PlantOptions | RandomisedPlant | None = None,
     sampler: str = "tpe",
     seed: int = 0,
     storage: str | None = None,
@@ -590,7 +594,15 @@ def open_study(
         SETTINGS_ATTR, _settings(task, space, payloads, plant_options, sampler, seed, budget, prune, constrained)
     )
     objective = Objective(
-        task, space, payloads, plant_options, budget, worker, constrained=constrained and sampler == "tpe", prune=prune
+        task,
+        space,
+        payloads,
+        plant_options,
+        budget,
+        worker,
+        constrained=constrained and sampler == "tpe",
+        prune=prune,
+        seed=seed,
     )
     x0 = paper_params(objective.base, space, task.n)  # where CMA-ES starts: the base set (TPE ignores it)
     study.sampler = make_sampler(sampler, worker_seed(seed, worker, len(study.trials)), x0)
@@ -605,7 +617,7 @@ def search(
     budget_sim_s: float | None = None,
     n_trials: int | None = None,
     payloads=None,
-    plant_options: PlantOptions | None = None,
+    plant_options: PlantOptions | RandomisedPlant | None = None,
     sampler: str = "tpe",
     seed: int = 0,
     storage: str | None = None,
@@ -792,7 +804,7 @@ def join(storage: str, study_name: str, worker: str, heartbeat_s: int | None = D
             f"URL --study {study_name}`); studies there: {names}"
         )
     s = study_settings(optuna.load_study(study_name=study_name, storage=store))
-    options = None if s["plant_options"] is None else PlantOptions(**s["plant_options"])
+    options = RandomisedPlant.from_record(s["plant_options"])
     return search(
         load_task(s["task"]),
         s["space"],

@@ -656,8 +656,12 @@ def plant_variant(options) -> str:
     """'ideal', 'delay' (the one-step command delay) or 'custom', for PlantOptions or their record."""
     from ppc_gym.plant.sim import PlantOptions
 
+    from ppc_gym.plant.conditions import RandomisedPlant
+
     if isinstance(options, dict):
-        options = PlantOptions(**options)
+        options = RandomisedPlant.from_record(options)
+    if isinstance(options, RandomisedPlant):
+        return "randomised"
     if options is None or options == PlantOptions():
         return "ideal"
     return "delay" if options == PlantOptions(command_delay=True) else "custom"
@@ -1119,6 +1123,11 @@ class TrainRL:
     task_settings = {"pick": "ppo_lag_pick"}  # tasks with settings of their own and no shipped policy
 
     def tune(self, problem: TuningProblem) -> Tuned:
+        if plant_variant(problem.plant_options) == "randomised":  # the env holds one plant for all its episodes
+            raise ValueError(
+                "rl-train tunes on one plant variant; the randomised plant (--tune-variant randomised) is drawn "
+                "per trial by the gain searches (optuna, optuna-plain, optuna-cmaes, ...): leave rl-train out"
+            )
         name = shipped_name(problem.task.name, problem.plant_options)
         config = load_rl_config(name or self.task_settings.get(problem.task.name, self.settings))
         _check_task(problem, config)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Protocol
 
+from ppc_gym.plant.conditions import RandomisedPlant
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.tasks import Task
 from ppc_gym.control.gain_sets import GainSet, load_gain_set
@@ -36,7 +37,7 @@ class TuningProblem:
     task: Task
     train_payloads: tuple[float, ...]  # the only payloads a tuner may simulate
     budget_sim_s: float  # simulated seconds of the task a tuner may spend
-    plant_options: PlantOptions | None = None  # the plant variant tuned on (None: ideal)
+    plant_options: PlantOptions | RandomisedPlant | None = None  # tuned on (None: ideal; randomised: per trial)
     seed: int = 0
     out_dir: Path | None = None  # where a tuner may keep its artefacts (study, model)
 
