@@ -18,29 +18,37 @@ from ppc_gym.verdict import ALPHA, median_interval, p_value, pairwise, ranking, 
 
 ROOT = Path(__file__).parents[1]
 SHIPPED = ROOT / "docs" / "results" / "tuners_case1"
-# A conclusion the docs state, as a marker beside its sentence: <!-- claim: VARIANT BETTER < WORSE -->
+# A conclusion the docs state, as a marker beside its sentence: <!-- claim: VARIANT BETTER < WORSE -->, about
+# docs/results/tuners_case1, or <!-- claim: FOLDER/VARIANT BETTER < WORSE --> about docs/results/FOLDER
 CLAIM = re.compile(r"<!-- claim: (\S+) (\S+) < (\S+) -->")
+PAGES = ("README.md", "docs/tuners.md", "docs/rl.md", "docs/shelf.md")
 
 
-def shipped_rows() -> list[dict]:
-    with open(SHIPPED / "per_seed.csv") as fh:
+def shipped_rows(folder: Path = SHIPPED) -> list[dict]:
+    with open(folder / "per_seed.csv") as fh:
         return list(csv.DictReader(fh))
 
 
-def stated_claims() -> list[tuple[str, str, str, str]]:
+def stated_claims() -> list[tuple[str, Path, str, str, str]]:
+    """(page, results folder, variant, better, worse) for every marked conclusion."""
     claims = []
-    for page in (ROOT / "README.md", ROOT / "docs" / "tuners.md"):
-        claims += [(page.name, *m.groups()) for m in CLAIM.finditer(page.read_text())]
+    for page in PAGES:
+        for where, better, worse in (m.groups() for m in CLAIM.finditer((ROOT / page).read_text())):
+            folder, _, variant = where.rpartition("/")
+            claims.append((page, SHIPPED.parent / folder if folder else SHIPPED, variant, better, worse))
     return claims
 
 
 def test_the_docs_state_conclusions_and_each_is_supported_by_the_shipped_seeds():
     claims = stated_claims()
     assert len(claims) >= 3, "README.md and docs/tuners.md mark their conclusions with <!-- claim: ... -->"
-    rows = shipped_rows()
-    for page, variant, better, worse in claims:
+    assert any(folder != SHIPPED for _, folder, *_ in claims), "the shelf's conclusions are marked too (docs/rl.md)"
+    for page, folder, variant, better, worse in claims:
+        rows = shipped_rows(folder)
         holds, evidence = supported(rows, variant, better, worse)
-        assert holds, f"{page} claims {better} beats {worse} on the {variant} plant; the shipped seeds say: {evidence}"
+        assert holds, (
+            f"{page} claims {better} beats {worse} on the {variant} plant; the seeds in {folder.name} say: {evidence}"
+        )
         # the same data must refute the claim turned round: the check can fail
         assert not supported(rows, variant, worse, better)[0]
 
