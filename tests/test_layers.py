@@ -23,7 +23,7 @@ LAYERS = [
             {"tuning"},
             {"oracle", "oracle_pick", "hindsight"},
             {"comparison"},
-            {"labs", "t_u_sweep", "bench", "bench_planning", "bench_tuning"},
+            {"labs", "t_u_sweep", "bench", "bench_planning", "bench_tuning", "pick_report"},
         ],
     ),
     ("CLI", [{"cli"}]),

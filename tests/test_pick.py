@@ -201,3 +201,20 @@ def test_limit_rows_of_a_pick_become_the_leaderboards_limit_row(tmp_path, monkey
     assert limit["tuner"] == "limit" and limit["worst_held_out"] == rows[1]["upper"]
     with pytest.raises(ValueError, match="has no pick block"):
         oracle_pick.limit_rows("case2", [0.3], conditions)
+
+
+def test_pick_error_figure_from_a_small_comparison(tmp_path):
+    from ppc_gym import comparison
+    from ppc_gym.pick_report import _median_seed, error_figure
+
+    settings = comparison.Settings(
+        task="pick", tuners=("paper", "hand"), seeds=(0,), train_payloads=(0.0,), held_out_payloads=(2.2,),
+        variants=("delay",), jobs=1,
+    )  # fmt: skip
+    comparison.compare_tuners(settings, tmp_path, make_figures=False)
+    path = error_figure(tmp_path, 2.2, ("delay",))
+    assert path.stat().st_size > 10_000
+    runs = [({"max_error_ratio": [v]}, v) for v in (0.5, 0.1, 0.9, 0.3)]
+    assert _median_seed(runs)[1] == 0.3  # the lower middle of an even count
+    with pytest.raises(ValueError, match="no runs at 1.1 kg on the delay plant"):
+        error_figure(tmp_path, 1.1, ("delay",))
