@@ -87,8 +87,8 @@ def test_sweep_leaves_its_arguments_as_parsed(tmp_path, monkeypatch, capsys):
         seen["payloads"] = payloads
         return []
 
-    monkeypatch.setattr(cli, "compare", fake_compare)
-    monkeypatch.setattr(cli, "compare_table", lambda rows: "")
+    monkeypatch.setattr(cli.runs, "compare", fake_compare)  # the command's module (ppc_gym/cli/runs.py)
+    monkeypatch.setattr(cli.runs, "compare_table", lambda rows: "")
     args = build_parser().parse_args(["sweep", "case1", "--points", "3", "--out", str(tmp_path / "s")])
     before = copy.deepcopy(vars(args))
     assert cli.cmd_sweep(args) == 0
@@ -357,7 +357,7 @@ def test_a_full_disk_is_one_line_naming_the_file(tmp_path, monkeypatch, capsys):
         atomic.write_text(Path(args.out) / "results.json", "{}")
         return 0
 
-    monkeypatch.setattr(cli, "cmd_run", fake_run)
+    monkeypatch.setattr(cli.runs, "cmd_run", fake_run)
     monkeypatch.setattr(atomic.os, "fsync", full)
     out = tmp_path / "out"
     assert main(["run", "case1", "--out", str(out)]) == 2

@@ -647,6 +647,38 @@ def evaluate(model, config: dict, payload_kg: float, out: Path, seed: int = 0, l
     return results
 
 
+def evaluate_seeds(config: dict, out: Path, seed: int = 0) -> tuple[list[float], list[tuple[dict, Path]]]:
+    """Each trained seed's best model (out/seedK/best_model.zip) on the training range's ends and the held-out
+    payloads, one run folder each under out/evaluation/ (`evaluate`).
+
+    Parameters
+    ----------
+    config : dict
+        The RL settings the seeds were trained with (`load_rl_config`).
+    out : Path
+        The folder `train_seeds` wrote.
+    seed : int
+        Seed of the evaluation episodes.
+
+    Returns
+    -------
+    payloads : list of float
+        The payloads run, kg, sorted.
+    rows : list of (dict, Path)
+        Each episode's results and its run folder, as `runs.compare` takes them (`extra_rows`).
+    """
+    low, high = training_payload_range(config)
+    payloads = sorted({low, high, *config["eval_payloads"]})
+    algo, rows = _algorithm(config["algo"]), []
+    for trained in config["seeds"]:
+        model = algo.load(out / f"seed{trained}" / "best_model.zip", device="cpu")
+        label = f"rl_{config['algo']}_seed{trained}"
+        for p in payloads:
+            folder = out / "evaluation" / f"{label}_{p:g}kg"
+            rows.append((evaluate(model, config, p, folder, seed=seed, label=label), folder))
+    return payloads, rows
+
+
 # ----- shipped policies and the tuners of the comparison ---------------------------------------------------
 # (task name, plant variant tuned on) -> settings whose policies are shipped in tuning/rl/policies/
 SHIPPED = {("case1", "ideal"): "ppo_lag_case1", ("case2", "delay"): "ppo_lag_shelf_delay"}
