@@ -38,6 +38,7 @@ from ppc_gym.tasks import Task, load_task
 from ppc_gym.tuning.tuners import Tuned, TuningProblem, make_tuner
 
 WORST_CASE = "worst-case"  # the leaderboard's condition that takes, per seed, the worst over the others
+BOUND_ROWS = ("hindsight", "hindsight-schedule", "limit")  # rows that know the payload: no tuner's rank
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ class Settings:
     tune_variant: str = "ideal"  # the plant the tuners simulate while tuning
     jobs: int = 2  # processes for the evaluation runs
     limit: bool = False  # add the physical limit (ppc_gym.oracle; minutes per payload, then cached)
-    hindsight: bool = False  # add the best constant gains per known payload (ppc_gym.hindsight; minutes, cached)
+    hindsight: bool = False  # add the best constant gains and start-up schedule per known payload (minutes, cached)
 
     def __post_init__(self):
         task = load_task(self.task)
@@ -518,7 +519,7 @@ def markdown(board: list[dict], settings: Settings) -> str:
         rank = f"{r['rank']:g}" + (f" ({r['tied_with']})" if r["tied_with"] else "")
         if r["tuner"] == "limit":  # the physical limit's bracket: lower bound <= limit <= replayed upper bound
             spread, rank = f" [lower bound {r['worst_held_out_min']:.3f}]", "bound"
-        if r["tuner"] == "hindsight":  # the best constant set per payload, known: no tuner's rank
+        if r["tuner"] in BOUND_ROWS[:2]:  # the best constant set or schedule per payload, known: no tuner's rank
             spread, rank = "", "payload known"
         lines.append(
             f"| {r['variant']} | {r['tuner']} | {rank} | {r['worst_held_out']:.3f}{spread} | {r['worst_train']:.3f} | "
@@ -539,7 +540,7 @@ def aims(board: list[dict], variants=("ideal", "delay")) -> str:
     limit where the board has it (a bound on every controller, not a tuner that could meet the aim)."""
     lines = []
     for variant in variants:
-        rows = [r for r in board if r["variant"] == variant and r["tuner"] not in ("limit", "hindsight")]
+        rows = [r for r in board if r["variant"] == variant and r["tuner"] not in BOUND_ROWS]
         limit = next((r for r in board if r["variant"] == variant and r["tuner"] == "limit"), None)
         paper = next((r for r in rows if r["tuner"] == "paper"), None)
         if not rows:
@@ -725,13 +726,18 @@ def per_seed_figure(plt, folder: Path, rows: list[dict], colors: dict) -> Path:
 
 
 def _draw_hindsight(ax, folder: Path, variant: str) -> None:
-    """The best constant gain set per payload, known (OUT/hindsight.json, when run with hindsight on)."""
-    path = folder / "hindsight.json"
-    rows = json.loads(path.read_text()) if path.exists() else []
-    rows = sorted((r for r in rows if r["variant"] == variant), key=lambda r: r["payload_kg"])
-    if rows:
-        p, worst = [r["payload_kg"] for r in rows], [r["worst"] for r in rows]
-        ax.plot(p, worst, "k:", lw=2, marker="d", ms=4, label="best constant gains, payload known")
+    """The best constant gain set and start-up schedule per payload, known (OUT/hindsight.json and
+    OUT/hindsight_schedule.json, when run with hindsight on)."""
+    for name, style, label in (
+        ("hindsight", "k:", "best constant gains, payload known"),
+        ("hindsight_schedule", "k-.", "best start-up schedule, payload known"),
+    ):
+        path = folder / f"{name}.json"
+        rows = json.loads(path.read_text()) if path.exists() else []
+        rows = sorted((r for r in rows if r["variant"] == variant), key=lambda r: r["payload_kg"])
+        if rows:
+            p, worst = [r["payload_kg"] for r in rows], [r["worst"] for r in rows]
+            ax.plot(p, worst, style, lw=2, marker="d", ms=4, label=label)
 
 
 def _draw_limit(ax, folder: Path, variant: str) -> bool:
@@ -818,22 +824,25 @@ def write_limit(settings: Settings, out: Path) -> None:
 
 
 def write_hindsight(settings: Settings, out: Path) -> None:
-    """OUT/hindsight.json: the best constant gain set for each payload, known (ppc_gym.hindsight), which
-    `write_reports` makes one row per variant of, tuner "hindsight": the worst over payloads of those
-    per-payload bests (no single gain set achieves the row: each payload has its own)."""
+    """OUT/hindsight.json and OUT/hindsight_schedule.json: the best constant gain set and the best start-up
+    schedule for each payload, known (ppc_gym.hindsight), which `write_reports` makes one row per variant
+    of each, tuners "hindsight" and "hindsight-schedule": the worst over payloads of those per-payload bests
+    (no single gain set achieves the row: each payload has its own)."""
     from ppc_gym.hindsight import hindsight_rows
 
     payloads = sorted({*settings.train_payloads, *settings.held_out_payloads})
     conditions = {v: VARIANTS[v] for v in HINDSIGHT_VARIANTS if v in settings.variants}
-    rows = hindsight_rows(settings.task, payloads, conditions)
-    write_text(out / "hindsight.json", json.dumps(rows, indent=2, default=float))
+    for kind, name in (("constant", "hindsight"), ("schedule", "hindsight_schedule")):
+        rows = hindsight_rows(settings.task, payloads, conditions, kind)
+        write_text(out / f"{name}.json", json.dumps(rows, indent=2, default=float))
 
 
 def bound_board(out: Path, settings: Settings) -> list[dict]:
-    """The hindsight and limit rows of OUT/hindsight.json and OUT/limit.json, where present."""
+    """The hindsight and limit rows of OUT/hindsight.json, OUT/hindsight_schedule.json and OUT/limit.json,
+    where present."""
     board = []
-    for name, value, lower in (("hindsight", "worst", "worst"), ("limit", "upper", "lower")):
-        path = out / f"{name}.json"
+    for name, value, lower in zip(BOUND_ROWS, ("worst", "worst", "upper"), ("worst", "worst", "lower")):
+        path = out / f"{name.replace('-', '_')}.json"
         if path.exists():
             board += _per_payload_board(name, json.loads(path.read_text()), settings, value, lower)
     return board

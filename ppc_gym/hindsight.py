@@ -1,4 +1,5 @@
-"""Hindsight rows of the tuner comparison: the best constant gain set for a payload that is known.
+"""Hindsight rows of the tuner comparison: the best constant gain set, and the best gain schedule over the
+start-up, for a payload that is known.
 
 No tuner may see a held-out payload; this row may. For each payload and plant variant it searches the
 law's 21 gains (a_j, c_j, w2_j; w1 and t_u fixed, as for every tuner) with CMA-ES (the `cmaes`
@@ -11,7 +12,14 @@ broken bound and per halt (the law's domain is not a rule: on Case 1 every gain 
 start-up). Populations run on threads through `batch.evaluate_many`; results are cached on disk under
 a key of everything they depend on, like the oracle's.
 
-The gap a leaderboard then reads per payload: paper -> best tuner -> hindsight constant -> torque limit.
+The schedule (`best_schedule`) frees the gains to change at SCHEDULE_ENDS_S: one gain set per piece of the
+start-up, the last one held to the end of the run (piecewise constant, as a gain-setting policy's decisions
+are). Its search is the same CMA-ES over the log of every piece's gains, started at the best constant set
+(every piece equal: the schedule is never worse than the constant row), its restarts IPOP around the best so
+far (a random start in 105 dimensions would spend the budget finding the start-up again).
+
+The gap a leaderboard then reads per payload: paper -> best tuner -> hindsight constant -> hindsight schedule
+-> torque limit.
 """
 
 from __future__ import annotations
@@ -114,7 +122,143 @@ def best_constant(
     }
 
 
-def cache_key(task: Task, payload_kg: float, options: PlantOptions, budget_sim_s: float, seed: int) -> str:
+SCHEDULE_FORMAT = 1
+SCHEDULE_ENDS_S = (0.05, 0.1, 0.2, 0.4)  # s: where each piece of the start-up ends; the last piece holds to the end
+
+
+def run_schedule(task: Task, plant, pieces: list, payload_kg: float, seed: int = 0) -> dict:
+    """One run on `plant` (reset here) whose gains are pieces[i] (GainSets) in the i-th piece of the start-up
+    (SCHEDULE_ENDS_S) and the last piece's to the end; the results dict of `experiment.run`. With every
+    piece equal it is that run, bit for bit (the compiled loop runs in chunks as in one)."""
+    from ppc_gym.control.gain_sets import build_controller
+    from ppc_gym.experiment import clearance_along, results_from_trace
+    from ppc_gym.rollout import ClosedLoop
+    from ppc_gym.tuning.optuna_tuner import SKIP_CLEARANCE
+
+    if len(pieces) != len(SCHEDULE_ENDS_S) + 1:
+        raise ValueError(f"pieces must hold {len(SCHEDULE_ENDS_S) + 1} gain sets, got {len(pieces)}")
+    payload = task.payload(payload_kg, "payload mass")
+    reference, w1 = task.reference(plant.dt), task.checked_w1(plant)
+    controller = build_controller(pieces[0], plant.n, w1, plant.dt, effort_limit=plant.effort_limit)
+    start_kg, changes = task.payload_schedule(payload, plant.dt)
+    loop = ClosedLoop(plant, controller, reference)
+    loop.reset(None, payload_kg=start_kg, seed=seed, payload_steps=changes)
+    ends = [int(round(t / plant.dt)) for t in SCHEDULE_ENDS_S] + [loop.steps]
+    for gains, end in zip(pieces, ends):
+        controller.set_gains(a=gains.values["a"], c=gains.values["c"], w2=gains.values["w2"])
+        loop.run(max(0, end - loop.k))
+    trace = loop.trace()
+    trace.clearance = clearance_along(task, trace, SKIP_CLEARANCE)
+    return results_from_trace(task, trace, plant, controller, w1, "hindsight-schedule", payload, seed)
+
+
+def best_schedule(
+    task: Task,
+    payload_kg: float,
+    options: PlantOptions | None = None,
+    budget_sim_s: float = BUDGET_SIM_S,
+    seed: int = 0,
+    workers: int = 2,
+    constant_budget_sim_s: float = BUDGET_SIM_S,
+) -> dict:
+    """The best gain schedule over the start-up for this payload, started at the best constant set
+    (`cached_best_constant` at `constant_budget_sim_s`); returns what `best_constant` returns, the gains per
+    piece under "pieces"."""
+    import cmaes
+
+    from ppc_gym.control.gain_sets import load_gain_set
+    from ppc_gym.experiment import make_plant
+    from ppc_gym.tuning.optuna_tuner import PPC_KEYS, gains_from_params, load_search_space
+    from ppc_gym.tuning.tuners import HAND_GAINS, SEARCH_SPACES
+
+    options = options or PlantOptions()
+    constant = cached_best_constant(task, payload_kg, options, budget_sim_s=constant_budget_sim_s, seed=seed)
+    space = load_search_space(SEARCH_SPACES.get(task.name, "ppc_default"))
+    hand = load_gain_set(HAND_GAINS[task.name])
+    n, count = task.n, len(SCHEDULE_ENDS_S) + 1
+    t_u = float(hand.values.get("t_u", space.get("t_u", 0.1)))
+    piece_bounds = np.log([space[k] for k in PPC_KEYS for _ in range(n)])
+    bounds = np.tile(piece_bounds, (count, 1))
+    piece = np.log([constant["gains"][k][j] for k in PPC_KEYS for j in range(n)])
+    start = np.clip(np.tile(piece, count), bounds[:, 0], bounds[:, 1])
+    size = len(piece)
+
+    def pieces_of(x) -> list:
+        return [
+            gains_from_params(
+                hand,
+                {f"{k}_{j}": float(np.exp(x[p * size + i * n + j])) for i, k in enumerate(PPC_KEYS) for j in range(n)},
+                n,
+                t_u,
+                "hindsight-schedule",
+            )
+            for p in range(count)
+        ]
+
+    plants = [make_plant(task, options, seed) for _ in range(workers)]  # one per thread: a run edits its model
+
+    def evaluate(xs) -> list[dict]:
+        def share(w: int) -> list[tuple[int, dict]]:
+            return [
+                (i, run_schedule(task, plants[w], pieces_of(xs[i]), payload_kg, seed))
+                for i in range(w, len(xs), workers)
+            ]
+
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(workers) as pool:  # each run is its own: the order of the threads changes nothing
+            done = dict(pair for part in pool.map(share, range(workers)) for pair in part)
+        return [done[i] for i in range(len(xs))]
+
+    first = evaluate([start])[0]  # the constant set as a schedule: where the search starts, never worse
+    best = {"score": judged_score(first), "x": start, "results": first}
+    spent, evaluations, restarts, popsize, sigma = first["duration_s"], 1, [], None, SIGMA0
+    rng = np.random.default_rng(seed)
+    for restart in range(MAX_RESTARTS + 1):
+        es = cmaes.CMA(
+            mean=best["x"], sigma=sigma, bounds=bounds, seed=int(rng.integers(2**31)), population_size=popsize
+        )
+        before = best["score"]
+        while not es.should_stop() and spent < budget_sim_s:
+            xs = [es.ask() for _ in range(es.population_size)]
+            runs = evaluate(xs)
+            spent += sum(r["duration_s"] for r in runs)
+            evaluations += len(runs)
+            scores = [judged_score(r) for r in runs]
+            es.tell(list(zip(xs, scores)))
+            i = int(np.argmin(scores))
+            if scores[i] < best["score"]:
+                best = {"score": scores[i], "x": xs[i], "results": runs[i]}
+        restarts.append({"restart": restart, "population": es.population_size, "best": best["score"], "sim_s": spent})
+        if spent >= budget_sim_s or (restart > 0 and before - best["score"] < HINDSIGHT_TOL):
+            break
+        popsize = 2 * es.population_size
+    results = best["results"]
+    pieces = pieces_of(best["x"])
+    return {
+        "worst": max(results["max_error_ratio"]),
+        "score": best["score"],
+        "constant_worst": constant["worst"],
+        "saturated_fraction": max(results["saturation_fraction"]),
+        "held": bool(max(results["max_error_ratio"]) < 1.0 and not results["halted"]),
+        "ends_s": list(SCHEDULE_ENDS_S),
+        "pieces": [{k: v for k, v in g.values.items() if k in PPC_KEYS} for g in pieces],
+        "sim_s": spent,
+        "evaluations": evaluations,
+        "restarts": restarts,
+        "converged": spent < budget_sim_s,
+    }
+
+
+def cache_key(
+    task: Task,
+    payload_kg: float,
+    options: PlantOptions,
+    budget_sim_s: float,
+    seed: int,
+    kind: str = "constant",
+    constant_budget_sim_s: float = BUDGET_SIM_S,
+) -> str:
     from ppc_gym.planning.pipeline import scene_files
 
     blob = {
@@ -127,19 +271,33 @@ def cache_key(task: Task, payload_kg: float, options: PlantOptions, budget_sim_s
         "seed": int(seed),
         "rules": [BUDGET_SIM_S, HINDSIGHT_TOL, SIGMA0, MAX_RESTARTS, SATURATION_CAP, VIOLATION_PENALTY],
     }
+    if kind == "schedule":  # the constant entries keep their keys
+        blob["schedule"] = [SCHEDULE_FORMAT, list(SCHEDULE_ENDS_S), float(constant_budget_sim_s)]
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:20]
 
 
 def cached_best_constant(task: Task, payload_kg: float, options: PlantOptions, **kwargs) -> dict:
-    """best_constant, cached on disk under its key. The entry is computed and written (atomically) under
-    a file lock of its own, so that processes asking for the same entry at once compute it once and the
-    others read it, never a half-written or replaced one."""
+    """best_constant, cached on disk under its key (see `_cached`)."""
+    return _cached("constant", best_constant, task, payload_kg, options, **kwargs)
+
+
+def cached_best_schedule(task: Task, payload_kg: float, options: PlantOptions, **kwargs) -> dict:
+    """best_schedule, cached on disk under its key (see `_cached`)."""
+    return _cached("schedule", best_schedule, task, payload_kg, options, **kwargs)
+
+
+def _cached(kind: str, compute, task: Task, payload_kg: float, options: PlantOptions, **kwargs) -> dict:
+    """compute(task, payload_kg, options, **kwargs), cached on disk under its key. The entry is computed and
+    written (atomically) under a file lock of its own, so that processes asking for the same entry at once
+    compute it once and the others read it, never a half-written or replaced one."""
     from filelock import FileLock
 
     from ppc_gym.planning.pipeline import cache_dir
 
-    key = cache_key(task, payload_kg, options, kwargs.get("budget_sim_s", BUDGET_SIM_S), kwargs.get("seed", 0))
-    path = Path(cache_dir()) / "hindsight" / f"{key}.json"
+    budget, seed = kwargs.get("budget_sim_s", BUDGET_SIM_S), kwargs.get("seed", 0)
+    key = cache_key(task, payload_kg, options, budget, seed, kind, kwargs.get("constant_budget_sim_s", BUDGET_SIM_S))
+    folder = "hindsight" if kind == "constant" else f"hindsight_{kind}"
+    path = Path(cache_dir()) / folder / f"{key}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     with FileLock(f"{path}.lock"):
         if path.exists():
@@ -147,18 +305,21 @@ def cached_best_constant(task: Task, payload_kg: float, options: PlantOptions, *
                 return json.loads(path.read_text())
             except (OSError, ValueError):
                 pass  # a damaged entry is recomputed
-        row = best_constant(task, payload_kg, options, **kwargs)
+        row = compute(task, payload_kg, options, **kwargs)
         write_text(path, json.dumps(row, indent=2, default=float))
         return row
 
 
-def hindsight_rows(task_name: str, payloads, conditions: dict[str, PlantOptions]) -> list[dict]:
-    """One row per condition (name: plant options) x payload: the best constant gain set for that
-    payload, known."""
+def hindsight_rows(task_name: str, payloads, conditions: dict[str, PlantOptions], kind: str = "constant") -> list[dict]:
+    """One row per condition (name: plant options) x payload: the best constant gain set (kind "constant")
+    or the best start-up schedule ("schedule") for that payload, known."""
+    kinds = {"constant": cached_best_constant, "schedule": cached_best_schedule}
+    if kind not in kinds:
+        raise ValueError(f"kind must be one of {sorted(kinds)}, got {kind!r}")
     task = load_task(task_name)
     rows = []
     for variant, options in conditions.items():
         for payload in payloads:
-            row = cached_best_constant(task, float(payload), options)
+            row = kinds[kind](task, float(payload), options)
             rows.append({"variant": variant, "payload_kg": float(payload), **row})
     return rows

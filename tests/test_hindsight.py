@@ -56,3 +56,37 @@ def test_shipped_hindsight_rows_are_the_worst_of_the_shipped_hindsight_json_and_
     gains = replace(hand, values={**hand.values, **heaviest["gains"]})
     rerun = run(task, gains, payload_kg=heaviest["payload_kg"], plant_options=VARIANTS["ideal"])[0]
     assert max(rerun["max_error_ratio"]) == pytest.approx(heaviest["worst"], rel=1e-9)
+
+
+def test_a_schedule_of_equal_pieces_is_the_constant_run_bit_for_bit():
+    from ppc_gym.experiment import make_plant
+    from ppc_gym.hindsight import SCHEDULE_ENDS_S, run_schedule
+    from ppc_gym.tuning.optuna_tuner import SKIP_CLEARANCE
+
+    task, hand = load_task("case1"), load_gain_set("ppc_hand_case1")
+    options = PlantOptions(command_delay=1)
+    constant = run(task, hand, payload_kg=2.2, plant_options=options, clearance_every=SKIP_CLEARANCE)[0]
+    plant = make_plant(task, options)
+    scheduled = run_schedule(task, plant, [hand] * (len(SCHEDULE_ENDS_S) + 1), 2.2)
+    for key in ("max_error_ratio", "rmste", "saturation_fraction", "halted"):
+        assert scheduled[key] == constant[key], key
+    paper = load_gain_set("ppc_paper_case1")  # the paper's gains in the first piece only: another run
+    other = run_schedule(task, plant, [paper] + [hand] * len(SCHEDULE_ENDS_S), 2.2)
+    assert other["max_error_ratio"] != constant["max_error_ratio"]
+
+
+def test_the_best_schedule_starts_at_the_best_constant_set_never_loses_to_it_and_reruns_as_reported(
+    tmp_path, monkeypatch
+):
+    from ppc_gym.experiment import make_plant
+    from ppc_gym.hindsight import cached_best_schedule, run_schedule
+
+    monkeypatch.setenv("PPC_GYM_CACHE", str(tmp_path))
+    task, hand = load_task("case1"), load_gain_set("ppc_hand_case1")
+    row = cached_best_schedule(task, 2.2, PlantOptions(), budget_sim_s=200.0, constant_budget_sim_s=150.0)
+    constant = cached_best_constant(task, 2.2, PlantOptions(), budget_sim_s=150.0)  # cached by the schedule's search
+    assert row["constant_worst"] == constant["worst"] and row["score"] <= constant["score"]
+    pieces = [replace(hand, values={**hand.values, **p}) for p in row["pieces"]]
+    rerun = run_schedule(task, make_plant(task, PlantOptions()), pieces, 2.2)
+    assert max(rerun["max_error_ratio"]) == row["worst"]
+    assert len(list((tmp_path / "hindsight_schedule").glob("*.json"))) == 1

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from ppc_gym.results import read_run
+from ppc_gym.comparison import BOUND_ROWS
 from ppc_gym.verdict import ALPHA, median_interval, p_value, pairwise, ranking, supported
 
 ROOT = Path(__file__).parents[1]
@@ -62,7 +63,7 @@ def test_the_shipped_leaderboard_ranks_are_those_of_its_per_seed_data():
     assert {r["variant"] for r in rows} == {r["variant"] for r in board}
     for variant in {r["variant"] for r in board}:
         ranks = ranking(per_tuner_values(rows, variant))
-        for r in (r for r in board if r["variant"] == variant and r["tuner"] not in ("limit", "hindsight")):
+        for r in (r for r in board if r["variant"] == variant and r["tuner"] not in BOUND_ROWS):
             assert int(float(r["rank"])) == ranks[r["tuner"]]["rank"], (variant, r["tuner"])
             assert float(r["worst_held_out_ci_low"]) == pytest.approx(ranks[r["tuner"]]["ci_low"], rel=1e-12)
 
