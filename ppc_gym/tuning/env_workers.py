@@ -32,7 +32,7 @@ def ignore_ctrl_c() -> None:
     multiprocessing's forkserver, would each print a KeyboardInterrupt traceback. A forkserver started with
     SIGINT ignored forks workers that ignore it too (Python keeps an inherited SIG_IGN); this process still
     gets Ctrl-C and unwinds, and the workers end when their pipes close. (A Ctrl-C in the few milliseconds
-    the forkserver takes to start is lost; tuning/rl.py's make_vec_env also makes each worker ignore SIGINT
+    the forkserver takes to start is lost; tuning/rl/envs.py's make_vec_env also makes each worker ignore SIGINT
     once it builds its env, and train() closes them on the way out.)"""
     if threading.current_thread() is not threading.main_thread():
         return  # signals can only be set from the main thread
