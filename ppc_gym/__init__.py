@@ -19,9 +19,22 @@ register_envs()
 
 
 def load_policy(name: str = "ppo_lag_case1", seed: int = 0):
-    """A shipped RL policy (tuning/rl/policies/NAME_seedK.zip): `.make_env(payload_kg=...)` gives the env
-    it acts on as the leaderboard ran it (its wrappers included), `.predict(obs)` its action. Needs the
-    [rl] extra (stable-baselines3)."""
+    """A shipped RL policy, as the leaderboard ran it. Needs the [rl] extra (stable-baselines3).
+
+    Parameters
+    ----------
+    name : str
+        The settings it was trained with (tuning/rl/policies/NAME_seedK.zip): ppo_lag_case1,
+        ppo_lag_shelf_delay.
+    seed : int
+        Its training seed.
+
+    Returns
+    -------
+    ShippedPolicy
+        `.make_env(payload_kg=...)` gives the env it acts on (its wrappers included), `.predict(obs)` its
+        action.
+    """
     from ppc_gym.tuning.rl import load_policy as _load
 
     return _load(name, seed)

@@ -27,8 +27,33 @@ def evaluate_many(
     workers: int = 1,
     clearance_every: int = 10,
 ) -> list[list[dict]]:
-    """results[i][j]: the results dict of `experiment.run(task, gain_sets[i], payloads[j], seed,
-    plant_options)`, same metrics; with `traces=True` each dict also holds its Trace under "trace"."""
+    """Many runs on threads: every gain set on every payload, the figures of `experiment.run` each.
+
+    Parameters
+    ----------
+    task : Task
+        The task (`tasks.load_task`).
+    gain_sets : sequence of GainSet
+        The gain sets run.
+    payloads : sequence of float
+        Payloads, kg.
+    plant_options : PlantOptions, optional
+        The plant's fidelity (default: the ideal plant).
+    seed : int
+        Seed of the plant's noise, the same for every run.
+    traces : bool
+        Also keep each run's Trace, under "trace".
+    workers : int
+        Threads (the compiled loop releases the GIL).
+    clearance_every : int
+        Control steps between two clearance measurements.
+
+    Returns
+    -------
+    list of list of dict
+        results[i][j]: the results dict of `experiment.run(task, gain_sets[i], payloads[j], seed,
+        plant_options)`, the same numbers (tests/test_batch.py).
+    """
     gain_sets, payloads = list(gain_sets), [float(p) for p in payloads]
     bad = [type(g).__name__ for g in gain_sets if not isinstance(g, GainSet)]
     if not gain_sets or bad:

@@ -50,8 +50,34 @@ def run(
     clearance_every: int = 10,
     label: str | None = None,
 ) -> tuple[dict, Trace]:
-    """Simulate one run; returns (results dict of docs/method.md's run format, trace). `label` names the controller in
-    the results (default: the gain set's name)."""
+    """Simulate one run of a gain set on a task.
+
+    Parameters
+    ----------
+    task : Task
+        The task (`tasks.load_task`): arm, reference, bounds w1, payload limit.
+    gains : GainSet
+        The controller and its gains (`control.gain_sets.load_gain_set`, `resolve_gains`).
+    payload_kg : float, optional
+        Payload at the hand, kg (default: the task's); checked against the task's `max_payload_kg`.
+    seed : int
+        Seed of the plant's noise (encoder noise, if `plant_options` has any).
+    plant_options : PlantOptions, optional
+        Command delay, encoder noise, model mismatches (default: the ideal plant).
+    progress : bool
+        Show a progress bar.
+    clearance_every : int
+        Control steps between two clearance measurements (a planned task's obstacles).
+    label : str, optional
+        The controller's name in the results (default: the gain set's name).
+
+    Returns
+    -------
+    results : dict
+        The run in docs/method.md's run format (per-joint RMSTE, max |e|/w1, ..., the outcome).
+    trace : Trace
+        Every control step's time, state, reference, errors and torques.
+    """
     payload = task.payload_kg if payload_kg is None else float(payload_kg)
     return run_on_plant(
         task, make_plant(task, plant_options, seed), gains, payload, seed, progress, clearance_every, label

@@ -67,7 +67,27 @@ LP_OPTIONS = {"presolve": False, "time_limit": 60.0}
 
 @dataclass
 class Limit:
-    """The bracketed limit of one start-up: lower <= true limit <= upper (upper: replayed)."""
+    """The bracketed limit of one start-up: lower <= true limit <= upper (upper: replayed).
+
+    Attributes
+    ----------
+    lower : float
+        The worst |e|/w1 no torque sequence within the effort limits can beat (see `lower_method`).
+    upper : float
+        The worst |e|/w1 of the optimal torques replayed through the Plant.
+    converged : bool
+        The SLP certified a local optimum.
+    t_u, t_end : float
+        The judged window, s.
+    payload_kg : float
+        The payload, kg.
+    upper_per_joint : list of float
+        The replayed worst |e_j|/w1_j.
+    tau_cmd : ndarray
+        (steps, n) the commands to replay from rest at q_d(0).
+    starts : list of dict
+        Each start's value and convergence (multi-start evidence).
+    """
 
     lower: float  # worst |e|/w1 no torque sequence can beat (see lower_method)
     upper: float  # worst |e|/w1 of the optimal torques replayed through the Plant
@@ -638,7 +658,36 @@ def limit_on_plant(
     start only when that does not converge; multistart runs both and keeps the better. When no
     start converged, IPOPT restarts from the best point found and the SLP polishes again. Each of
     `random_starts` more starts (_random_start, seeds 0, 1, ...) is solved cold as well: the values of
-    all starts are kept in `starts`, evidence of how many local optima there are and which is best."""
+    all starts are kept in `starts`, evidence of how many local optima there are and which is best.
+
+    Parameters
+    ----------
+    make_plant : callable
+        () -> Plant, called twice (the inverse dynamics, the replay).
+    t : ndarray
+        (steps,) control times of the reference, s.
+    q_d : ndarray
+        (steps, n) the reference's positions, rad.
+    w1 : array_like
+        (n,) the bounds, rad.
+    payload_kg : float
+        The payload the plants carry (recorded in the limit).
+    t_u, t_end : float
+        The judged window, s: the worst |e|/w1 over [t_u, t_end].
+    tol : float
+        IPOPT's tolerance.
+    x0 : ndarray, optional
+        A warm start (a neighbouring payload's optimum, normalised errors).
+    multistart : bool
+        Also solve from the cold start and keep the better optimum.
+    random_starts : int
+        More cold starts that swing the arm before t_u.
+
+    Returns
+    -------
+    Limit
+        lower <= the true limit <= upper (the optimum replayed through the Plant), with the solver's record.
+    """
     _check_window(t_u, t_end)
     if isinstance(random_starts, bool) or not isinstance(random_starts, (int, np.integer)) or random_starts < 0:
         raise ValueError(f"random_starts must be a whole number >= 0, got {random_starts!r}")
@@ -737,7 +786,33 @@ def physical_limits(
     """The limits at several payloads (in their order), solved from the heaviest down, each warm
     from the previous converged optimum (or from the nearest payload the cache holds): continuation
     in the payload, which converges where cold starts do not and costs a fraction of their time.
-    `report` sees each limit as it is had."""
+    Needs the oracle extra (casadi). Each limit is cached on disk by task, payload, plant and window.
+
+    Parameters
+    ----------
+    task : str or Task
+        case1, case2, an env id or a task YAML file (`tasks.load_task`), or the Task.
+    payloads : sequence of float
+        Payloads, kg.
+    options : PlantOptions, optional
+        The plant (its command delay and model mismatches count; encoder noise is ignored, and said in
+        `Limit.noise_ignored`).
+    t_u, t_end : float
+        The judged window, s (default: `design.T_U`, the law's t_u, to `design.T_END`).
+    use_cache : bool
+        Read limits already on disk (False: recompute, and write them).
+    multistart : bool
+        Also solve every payload from the cold start and keep the better optimum.
+    report : callable, optional
+        Called with each Limit as it is had.
+    random_starts : int
+        More cold starts per payload that swing the arm before t_u (evidence of a global optimum).
+
+    Returns
+    -------
+    list of Limit
+        One per payload, in the order given.
+    """
     from ppc_gym.experiment import make_plant
     from ppc_gym.tasks import Task, load_task
 

@@ -30,8 +30,34 @@ CSV_FIELDS = (
 
 
 def run_one(task, controller, gains, payload, seed, out, figures=True, progress=True, options=None) -> dict:
-    """One run folder (results.json, trace.npz, figures), written whole or not at all; `controller`
-    names the task's default gain set for it, or `gains` a gain-set file or name."""
+    """One run folder (results.json, trace.npz, figures), written whole or not at all (`ppc-gym run`).
+
+    Parameters
+    ----------
+    task : Task
+        The task (`tasks.load_task`).
+    controller : str or None
+        ppc, pid, funnel: the task's default gain set for that controller (None: `gains` names it).
+    gains : str or None
+        A gain-set file or a shipped set's name.
+    payload : float
+        Payload at the hand, kg.
+    seed : int
+        Seed of the plant's noise.
+    out : Path
+        The run folder (replaced whole).
+    figures : bool
+        Also write the figures.
+    progress : bool
+        Show a progress bar.
+    options : PlantOptions, optional
+        The plant's fidelity (default: the ideal plant).
+
+    Returns
+    -------
+    dict
+        The run's results (docs/method.md's run format), as written to out/results.json.
+    """
     from ppc_gym.experiment import resolve_gains
 
     gain_set = resolve_gains(task, controller, gains)
@@ -69,8 +95,32 @@ def compare(
     extra_rows: list[tuple[dict, Path]] = (),
     options=None,
 ) -> list[dict]:
-    """One run folder per controller x payload, summary.csv and overlay figures; returns the results.
-    `extra_rows` (results, run folder) made elsewhere, e.g. by the RL tuner, join the summary."""
+    """One run folder per controller x payload, summary.csv and overlay figures (`ppc-gym compare`, `sweep`).
+
+    Parameters
+    ----------
+    task_name : str
+        case1, case2, case3, an env id or a task YAML file.
+    controllers : list of str
+        ppc, pid, funnel, or gain-set files or names: one run folder per controller and payload.
+    payloads : list of float or None
+        Payloads, kg (None: the task's own).
+    out : Path
+        The folder of the run folders, summary.csv and the figures.
+    seed : int
+        Seed of the plant's noise.
+    figures : bool
+        Also write each run's and the overlay figures.
+    extra_rows : list of (dict, Path)
+        Results and run folders made elsewhere (e.g. an RL policy's episodes) that join the summary.
+    options : PlantOptions, optional
+        The plant's fidelity (default: the ideal plant).
+
+    Returns
+    -------
+    list of dict
+        Every run's results, `extra_rows`' included, in summary.csv's order.
+    """
     from tqdm import tqdm
 
     from ppc_gym.experiment import resolve_gains

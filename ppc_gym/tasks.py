@@ -303,7 +303,19 @@ def task_files() -> dict[str, Path]:
 
 
 def load_task(name: str) -> Task:
-    """A task by case name (case1..case3), env id, or path to a YAML file."""
+    """A task by case name, env id, or path to a YAML file.
+
+    Parameters
+    ----------
+    name : str
+        case1, case2, case3 (and the other shipped names of envs/), an env id such as
+        BaxterFreeSinePPC-v0, or a task YAML file (docs/envs.md).
+
+    Returns
+    -------
+    Task
+        The arm, reference, bounds w1, payload and its limit; a planned task's path is planned (cached).
+    """
     payload = None
     if name in CASES:
         case = name

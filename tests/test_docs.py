@@ -1,6 +1,8 @@
 """The documentation holds together: every relative link of the README and docs/ pages reaches a file (and
 its section, for a #anchor), and no file cites the unshipped specification ("SPEC n") instead of docs/method.md."""
 
+import importlib.util
+import inspect
 import re
 from pathlib import Path
 
@@ -61,3 +63,52 @@ def test_quoted_repository_paths_exist(page):
         if not (any(ROOT.glob(path.rstrip("/"))) if "*" in path else (ROOT / path).exists())
     ]
     assert not missing, f"{page.relative_to(ROOT)} names paths that are not in the repository: {missing}"
+
+
+def _make_api():
+    spec = importlib.util.spec_from_file_location("make_api", ROOT / "docs" / "make_api.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_api_md_is_generated_from_the_docstrings():
+    """docs/api.md is what docs/make_api.py writes from the public API's docstrings: after editing one, run
+    `python docs/make_api.py`."""
+    assert (ROOT / "docs" / "api.md").read_text() == _make_api().render(), "stale: run python docs/make_api.py"
+
+
+# whose files are being rebuilt (issue 25, parts 1-3: the env; the comparison's options): their docstrings
+# are rendered as they are, in their own sections' form
+NOT_YET_NUMPYDOC = {
+    "ppc_gym.envs.tracking:PPCTrackingEnv",
+    "ppc_gym.envs.vector:make_ppc_vec_env",
+    "ppc_gym.comparison:Settings",
+    "ppc_gym.comparison:compare_tuners",
+}
+
+
+def test_the_public_api_documents_its_parameters_and_returns_numpydoc_style():
+    """Each function of docs/api.md has a Parameters section (if it takes any) and a Returns section, each
+    class Parameters or Attributes, every parameter named in it."""
+    make_api, lacking = _make_api(), []
+    for _, _, paths in make_api.API:
+        for path in paths:
+            if path in NOT_YET_NUMPYDOC:
+                continue
+            obj = make_api._object(path)
+            doc = inspect.getdoc(obj) or ""
+            sections = {s for s in make_api.SECTIONS if re.search(rf"^{s}\n-+$", doc, re.M)}
+            params = [p for p in inspect.signature(obj).parameters if p != "self"]
+            if inspect.isclass(obj):
+                if not sections & {"Parameters", "Attributes"}:
+                    lacking.append(f"{path}: no Parameters or Attributes")
+                continue
+            if params and "Parameters" not in sections:
+                lacking.append(f"{path}: no Parameters")
+            if "Returns" not in sections:
+                lacking.append(f"{path}: no Returns")
+            named = set(re.findall(r"^(\w[\w, ]*) : ", doc, re.M))
+            names = {n.strip() for group in named for n in group.split(",")}
+            lacking += [f"{path}: parameter {p!r} not described" for p in params if p not in names]
+    assert not lacking, lacking

@@ -636,6 +636,44 @@ def search(
     description). `worker` names this process in the study (its sampler seed, the trials' `worker`
     attribute); `prune` False runs every payload of every trial; `constrained` False makes TPE's safety
     a penalty only, as CMA-ES's always is (plain TPE, a baseline for the constrained one).
+
+    Parameters
+    ----------
+    task : Task
+        The task tuned (`tasks.load_task`).
+    space : dict
+        The search space (`load_search_space`): the gains' ranges, payloads, score's penalty and target.
+    budget_sim_s : float, optional
+        Stop once the trials have simulated this many seconds.
+    n_trials : int, optional
+        Stop after this many finished trials (give it, `budget_sim_s`, or both).
+    payloads : sequence of float, optional
+        The payloads every trial runs, kg (default: the space's).
+    plant_options : PlantOptions or RandomisedPlant, optional
+        The plant tuned on (default: the ideal one).
+    sampler : str
+        tpe (safety as constraints) or cmaes (safety as a penalty), started at the base gain set.
+    seed : int
+        The sampler's seed (each worker and resume derives its own).
+    storage : str, optional
+        None (in memory), sqlite:///FILE, postgresql://..., or journal:PATH.
+    study_name : str, optional
+        The study's name; an existing study of that name is resumed.
+    worker : str
+        This process's name in the study.
+    heartbeat_s : int, optional
+        Seconds between a trial's heartbeats (a stale trial is failed and retried).
+    prune : bool
+        Stop a trial once it cannot become the best.
+    constrained : bool
+        Give TPE safety as constraints.
+
+    Returns
+    -------
+    study : optuna.Study
+        The study.
+    best : GainSet
+        The best feasible completed trial's gains.
     """
     study, objective, budget = open_study(
         task,

@@ -34,6 +34,24 @@ from ppc_gym.control.gain_sets import GainSet, load_gain_set
 
 @dataclass(frozen=True)
 class TuningProblem:
+    """What a tuner is given: the task, the only payloads it may simulate, and its budget.
+
+    Parameters
+    ----------
+    task : Task
+        The task tuned (`tasks.load_task`).
+    train_payloads : tuple of float
+        The only payloads, kg, a tuner may simulate; the comparison judges it on others too.
+    budget_sim_s : float
+        Simulated seconds of the task the tuner may spend.
+    plant_options : PlantOptions or RandomisedPlant, optional
+        The plant tuned on (None: the ideal one; randomised: drawn per trial).
+    seed : int
+        The tuner's seed (a stochastic tuner runs once per seed of the comparison).
+    out_dir : Path, optional
+        Where a tuner may keep its artefacts (a study, a model).
+    """
+
     task: Task
     train_payloads: tuple[float, ...]  # the only payloads a tuner may simulate
     budget_sim_s: float  # simulated seconds of the task a tuner may spend
@@ -44,7 +62,31 @@ class TuningProblem:
 
 @dataclass
 class Tuned:
-    """A tuner's result: a constant gain set or a gain-setting policy, and the cost of finding it."""
+    """A tuner's result: a constant gain set or a gain-setting policy (exactly one), and the cost of finding it.
+
+    Parameters
+    ----------
+    gains : GainSet, optional
+        A constant gain set.
+    policy : callable, optional
+        obs -> action of the task's env, called at every decision.
+    env_kwargs : dict
+        Env settings the policy expects (decision_interval, ...).
+    wrap_env : callable, optional
+        env -> env the policy acts through (e.g. RL's start-up DomainGuard).
+    sim_s, wall_s : float
+        Simulated and wall-clock seconds spent tuning (on the training payloads).
+    evaluations : int
+        Trials or episodes run while tuning.
+    unsafe_evaluations : int
+        Of those, the ones that broke a bound, left the law's domain or touched an obstacle.
+    bound_evaluations : int, optional
+        Of those, the ones that broke a bound (None: not recorded).
+    progress : list of (float, float)
+        (simulated seconds so far, best score so far): the tuning curve.
+    notes : str
+        Free text for the leaderboard's records.
+    """
 
     gains: GainSet | None = None
     policy: Callable | None = None  # obs -> action of the task's env, called at every decision
@@ -74,7 +116,19 @@ OPTIONAL = {"rl": "ppc_gym.tuning.rl", "rl-train": "ppc_gym.tuning.rl"}  # regis
 
 
 def register(name: str):
-    """Class decorator: make a tuner available to the comparison under `name`."""
+    """Class decorator: make a tuner available to the comparison under `name`.
+
+    Parameters
+    ----------
+    name : str
+        The tuner's name in `--tuners` and on the leaderboard.
+
+    Returns
+    -------
+    callable
+        The decorator; the class it decorates (made without arguments, with `tune(problem) -> Tuned` and a
+        `stochastic` attribute) is returned unchanged.
+    """
 
     def add(cls):
         TUNERS[name] = cls
@@ -84,7 +138,24 @@ def register(name: str):
 
 
 def make_tuner(name: str) -> Tuner:
-    """A registered tuner by name, or `package.module:Class` for one defined elsewhere."""
+    """A registered tuner by name, or `package.module:Class` for one defined elsewhere.
+
+    Parameters
+    ----------
+    name : str
+        paper, hand, hand-guard, optuna, optuna-plain, optuna-cmaes, optuna-margin, optuna-rmste, rl, rl-train
+        (the last two need the [rl] extra), or module:Class.
+
+    Returns
+    -------
+    Tuner
+        A new instance.
+
+    Raises
+    ------
+    ValueError
+        An unknown name, a module:Class that is no tuner class, or a missing extra (one line, naming it).
+    """
     if ":" in name:
         module, _, attr = name.partition(":")
         try:

@@ -60,7 +60,18 @@ class _RLFileBlocks(Settings):
 def load_rl_config(name_or_path: str | Path = "ppo_lag_case1") -> dict:
     """Settings as one flat dict: env_id, algo, n_envs, total_timesteps, policy, hyperparams (the
     algorithm's keyword arguments), env_kwargs, env_wrapper / vec_env_wrapper / callback (rl-zoo3's
-    `[{module.Class: kwargs}]` lists), seeds, seed (the first), eval_payloads, eval_freq, budgets."""
+    `[{module.Class: kwargs}]` lists), seeds, seed (the first), eval_payloads, eval_freq, budgets.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A settings file, or a name in tuning/rl/ (ppo_lag_case1, ppo_case1, sac_lag_case1, ppo_shelf, ...).
+
+    Returns
+    -------
+    dict
+        The flat settings, checked (one-line errors naming the file and key).
+    """
     path, raw = shipped_yaml("rl", name_or_path, "RL settings")
     env_ids = [k for k in raw if k != "ppc_gym"]
     if len(env_ids) != 1 or not isinstance(raw[env_ids[0]], dict):

@@ -225,7 +225,22 @@ def train_seeds(config: dict, out: Path, progress: bool = True) -> dict:
     """Train every seed of the settings (one after another, each on n_envs cores) into out/seedK/;
     writes out/summary.json with the median and spread over seeds of the kept models' worst |e|/w1 on the
     payloads that picked them (`picked_on`) and on the held-out ones, and out/learning_curve.png with every
-    seed's curve."""
+    seed's curve.
+
+    Parameters
+    ----------
+    config : dict
+        The RL settings (`load_rl_config`).
+    out : Path
+        The folder written.
+    progress : bool
+        Show SB3's progress bar.
+
+    Returns
+    -------
+    dict
+        The summary written to out/summary.json.
+    """
     rows = []
     for seed in config["seeds"]:
         train(config, out / f"seed{seed}", progress=progress, seed=seed)
