@@ -154,7 +154,7 @@ def test_random_starts_are_solved_cold_and_each_recorded(monkeypatch):
         ipopt_starts.append((None if x0 is None else np.array(x0), mu_init, kwargs.get("max_iter", oracle.MAX_ITER)))
         return real(problem, x0=x0, mu_init=mu_init, **kwargs)
 
-    monkeypatch.setattr(oracle, "solve_upper", recorded)
+    monkeypatch.setattr(oracle.limits, "solve_upper", recorded)  # where limit_on_plant calls it
     limit = oracle.limit_on_plant(joint_plant, t, q_d, [W1], t_u=0.1, t_end=0.3, random_starts=2)
     assert [s["start"] for s in limit.starts] == ["held still", "random start 0", "random start 1"]
     # each random start is IPOPT's starting point, solved cold (the cold barrier parameter and iterations;
@@ -199,7 +199,7 @@ def test_payloads_are_solved_heaviest_first_each_warm_from_the_last(tmp_path, mo
             tau_cmd=np.zeros((steps, n)),
         )
 
-    monkeypatch.setattr(oracle, "limit_on_plant", fake_limit)
+    monkeypatch.setattr(oracle.limits, "limit_on_plant", fake_limit)  # where physical_limits calls it
     limits = oracle.physical_limits("case1", [0.0, 2.2, 1.2])
     assert [lim.payload_kg for lim in limits] == [0.0, 2.2, 1.2]
     assert calls == [(2.2, False), (1.2, True), (0.0, True)]
