@@ -1,6 +1,6 @@
 """Imports point one way (docs/architecture.md, "Layers"): no module of ppc_gym imports, at module level or
-inside a function, a module of a higher layer, nor of a higher step within its layer where the layer is
-ordered; and no two modules of ppc_gym import each other, directly or around a circle."""
+inside a function, a module of a higher layer, nor of a higher step within its layer (or its package) where
+that is ordered; and no two modules of ppc_gym import each other, directly or around a circle."""
 
 import ast
 from pathlib import Path
@@ -28,6 +28,13 @@ LAYERS = [
     ),
     ("CLI", [{"cli"}]),
 ]
+# Packages ordered within: each module imports only its own and lower steps; the package's __init__ ("")
+# re-exports them, above all of them.
+PACKAGE_STEPS = {
+    "ppc_gym.cli": [{"args", "output"}, {"runs", "oracle", "tune", "rl", "tuners"}, {""}, {"__main__"}],
+    "ppc_gym.tuning.rl": [{"settings"}, {"envs"}, {"training"}, {"evaluation"}, {"shipping"}, {"tuners"}, {""}],
+    "ppc_gym.oracle": [{"problem"}, {"solve"}, {"bounds"}, {"cache"}, {"limits"}, {"rows"}, {""}],
+}
 STEP = {}  # name -> (layer, step)
 for _i, (_, _steps) in enumerate(LAYERS):
     for _j, _names in enumerate(_steps):
@@ -73,9 +80,20 @@ def _step(module: str):
     return STEP.get(parts[1]) if len(parts) > 1 else None
 
 
+def _package_step(module: str):
+    """(package, step) of a module of an ordered package, else None."""
+    for package, steps in PACKAGE_STEPS.items():
+        if module == package or module.startswith(package + "."):
+            name = module[len(package) + 1 :]
+            return package, next((j for j, names in enumerate(steps) if name in names), None)
+    return None
+
+
 def test_every_module_has_a_layer():
     modules = {p.relative_to(PACKAGE).parts[0].removesuffix(".py") for p in PACKAGE.rglob("*.py")} - {"__init__"}
     assert modules <= set(STEP), f"place {sorted(modules - set(STEP))} in a layer (here and in docs/architecture.md)"
+    unplaced = [m for m in MODULES if _package_step(m) is not None and _package_step(m)[1] is None]
+    assert not unplaced, f"place {unplaced} in a step of PACKAGE_STEPS (here and in docs/architecture.md)"
 
 
 def test_imports_point_down():
@@ -83,6 +101,9 @@ def test_imports_point_down():
     for module, others in GRAPH.items():
         mine = _step(module)
         for other in others:
+            inner, theirs_inner = _package_step(module), _package_step(other)
+            if inner and theirs_inner and inner[0] == theirs_inner[0] and theirs_inner[1] > inner[1]:
+                upward.append(f"{module} imports {other}: a higher step within the package {inner[0]}")
             theirs = _step(other)
             if mine is not None and theirs is not None and theirs > mine:
                 where = "layer" if theirs[0] > mine[0] else f"step within the layer {LAYERS[mine[0]][0]!r}"
@@ -145,3 +166,5 @@ def test_the_checks_see_circles_and_upward_arrows():
     assert _circles({"a": ["b"], "b": []}) == []
     assert "ppc_gym.compiled" in GRAPH["ppc_gym.planning.mj_collision"]
     assert _step("ppc_gym.compiled") > _step("ppc_gym._kernels") > _step("ppc_gym._events")
+    assert _package_step("ppc_gym.tuning.rl.tuners") > _package_step("ppc_gym.tuning.rl.settings")
+    assert _package_step("ppc_gym.tuning.rl_report") is None
