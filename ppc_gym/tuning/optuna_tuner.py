@@ -40,7 +40,7 @@ from pydantic import AfterValidator, Field
 
 from ppc_gym.atomic import save_figure, write_text
 from ppc_gym.config import shipped_yaml
-from ppc_gym.experiment import run
+from ppc_gym.experiment import make_plant, run, run_on_plant
 from ppc_gym.plant.conditions import RandomisedPlant, options_record, plant_for_run
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.settings import NonNegative, Positive, Settings, SettingsError
@@ -156,11 +156,16 @@ def paper_params(base: GainSet, space: dict, n: int) -> dict:
     return {f"{k}_{j}": float(np.clip(base.values[k][j], *space[k])) for k in PPC_KEYS for j in range(n)}
 
 
-def run_payload(task: Task, gains: GainSet, payload: float, plant_options: PlantOptions | None):
+def run_payload(task: Task, gains: GainSet, payload: float, plant_options: PlantOptions | None, plant=None):
     """One run: (results, simulated seconds it ran, fraction of its steps outside the law's domain). The
     score never reads the clearance (a contact is MuJoCo's, in `collision`), so the run samples it once
-    only: on the shelf the sampling was 80 % of a run's time."""
-    results, trace = run(task, gains, payload_kg=payload, plant_options=plant_options, clearance_every=SKIP_CLEARANCE)
+    only: on the shelf the sampling was 80 % of a run's time. `plant` (made by make_plant with these
+    options) is reused instead of building one: the same run (tests/test_batch.py), without the model's
+    compilation."""
+    if plant is None:
+        results, trace = run(task, gains, payload, plant_options=plant_options, clearance_every=SKIP_CLEARANCE)
+    else:
+        results, trace = run_on_plant(task, plant, gains, task.payload(payload), clearance_every=SKIP_CLEARANCE)
     steps = len(trace.t)
     domain = float(trace.domain_violation.any(axis=1).mean()) if steps else 0.0
     return results, steps * results["dt"], domain
@@ -288,6 +293,7 @@ class Objective:
     ):
         self.task, self.space, self.plant_options, self.budget, self.worker = task, space, plant_options, budget, worker
         self.seed = int(seed)  # with the trial's number, it draws the trial's plant from a RandomisedPlant
+        self._plants = {}  # PlantOptions -> a plant for its runs, made once
         self.payloads = sorted((float(p) for p in payloads), reverse=True)
         checked = SearchSpace.from_dict(space, "search space")
         self.base = load_gain_set(checked.base)
@@ -296,6 +302,13 @@ class Objective:
         self.objective, self.saturation_weight = checked.objective, checked.saturation_weight
         self.saturation_cap = checked.max_saturation_fraction
         self.constrained, self.prune = constrained, prune
+
+    def _plant(self, options: PlantOptions | None):
+        """The plant of these options, made on first use (a randomised search keeps only the last)."""
+        key = options or PlantOptions()
+        if key not in self._plants:
+            self._plants = {key: make_plant(self.task, options, 0)}  # seed 0: run()'s default, for the noise
+        return self._plants[key]
 
     def _within_cap(self, saturated: float) -> bool:
         return self.saturation_cap is None or saturated <= self.saturation_cap
@@ -334,7 +347,7 @@ class Objective:
         value, sim_s, worst, domain, halted, saturated = -np.inf, 0.0, 0.0, 0.0, False, 0.0
         try:
             for step, payload in enumerate(self.payloads):
-                results, seconds, fraction = run_payload(self.task, gains, payload, plant)
+                results, seconds, fraction = run_payload(self.task, gains, payload, plant, self._plant(plant))
                 sim_s += seconds
                 worst, domain = max(worst, max(results["max_error_ratio"])), max(domain, fraction)
                 halted |= bool(results["halted"])
