@@ -84,22 +84,21 @@ def save_figure(fig, path: str | Path, **kwargs) -> Path:
     return path
 
 
-NPZ_COMPRESSLEVEL = 1  # zlib's fastest: half numpy's time (level 6) for the same size on traces (~1 MB each)
-
-
 def save_npz(path: str | Path, **arrays) -> Path:
-    """np.savez_compressed, atomically, at zlib level NPZ_COMPRESSLEVEL (np.load reads it as any .npz)."""
+    """An .npz of the arrays (np.load reads it as any), atomically. Flags and counts are deflated (a run's
+    bool arrays shrink 50-fold); floats are stored as they are: their low bits are noise, deflate saved 26 %
+    of a Case 1 trace and took 97 % of its write time (0.03-0.06 s of a 0.1 s run)."""
     import zipfile
 
     import numpy as np
 
-    with (
-        atomic_write(path, "wb") as fh,
-        zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=NPZ_COMPRESSLEVEL) as z,
-    ):
+    with atomic_write(path, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:
         for name, value in arrays.items():
-            with z.open(f"{name}.npy", "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.asanyarray(value))
+            value = np.asanyarray(value)
+            member = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            member.compress_type = zipfile.ZIP_STORED if value.dtype.kind in "fc" else zipfile.ZIP_DEFLATED
+            with z.open(member, "w", force_zip64=True) as out:
+                np.lib.format.write_array(out, value)
     return Path(path)
 
 

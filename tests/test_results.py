@@ -118,3 +118,21 @@ def test_a_results_json_without_the_figures_is_an_incomplete_run(tmp_path, pid_r
     (run / "results.json").write_text(json.dumps(saved))
     with pytest.raises(IncompleteRun, match="halted"):
         check_run(run)
+
+
+def test_save_npz_reads_back_equal_stores_floats_deflates_flags_and_writes_the_same_bytes_twice(tmp_path):
+    import zipfile
+
+    import numpy as np
+
+    from ppc_gym.atomic import save_npz
+
+    rng = np.random.default_rng(0)
+    arrays = {"e": rng.normal(size=(500, 7)), "saturated": rng.random((500, 7)) < 0.1, "k": np.arange(9)}
+    first, second = save_npz(tmp_path / "a.npz", **arrays), save_npz(tmp_path / "b.npz", **arrays)
+    with np.load(first) as back:
+        assert set(back.files) == set(arrays) and all(np.array_equal(back[k], v) for k, v in arrays.items())
+        assert back["saturated"].dtype == bool
+    kinds = {i.filename: i.compress_type for i in zipfile.ZipFile(first).infolist()}
+    assert kinds == {"e.npy": zipfile.ZIP_STORED, "saturated.npy": zipfile.ZIP_DEFLATED, "k.npy": zipfile.ZIP_DEFLATED}
+    assert first.read_bytes() == second.read_bytes()  # no time stamp: a trace's checksum is its content's
