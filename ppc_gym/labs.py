@@ -16,15 +16,16 @@ import argparse
 import io
 import math
 import os
+import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from ppc_gym.control.gain_sets import GainSet
 from ppc_gym.envs.gains import DEFAULT_RANGES, GAINS
 from ppc_gym.experiment import resolve_gains, run
 from ppc_gym.tasks import Task, load_task
-from ppc_gym.control.gain_sets import GainSet
 
 QUICK_ENV = "PPC_GYM_LAB_QUICK"
 QUICK_DURATION_S = 3.0  # quick settings cut timed tasks to their start, where the labs' questions live
@@ -358,7 +359,6 @@ def main(argv=None) -> None:
     missing = [str(p) for p in paths if not Path(p).is_file()]
     if missing:
         parser.error(f"no such notebook: {', '.join(missing)}")
-    import time
 
     for path in paths:
         t0 = time.perf_counter()

@@ -5,9 +5,13 @@ final evaluations and the tests (the CLI only parses flags and prints)."""
 from __future__ import annotations
 
 import csv
+import shutil
 from pathlib import Path
 
 from ppc_gym.atomic import atomic_dir, atomic_write
+from ppc_gym.experiment import resolve_gains, run_and_write
+from ppc_gym.results import read_run
+from ppc_gym.tasks import load_task
 
 CSV_FIELDS = (
     "task",
@@ -58,8 +62,6 @@ def run_one(task, controller, gains, payload, seed, out, figures=True, progress=
     dict
         The run's results (docs/method.md's run format), as written to out/results.json.
     """
-    from ppc_gym.experiment import resolve_gains
-
     gain_set = resolve_gains(task, controller, gains)
     label = controller if gains is None and controller in task.gains else gain_set.name
     with atomic_dir(out) as tmp:  # the folder appears complete, figures included, or not at all
@@ -69,7 +71,6 @@ def run_one(task, controller, gains, payload, seed, out, figures=True, progress=
 
 def _run_into(task, gain_set, out, payload, seed, progress, label, options, figures) -> dict:
     from ppc_gym import plots
-    from ppc_gym.experiment import run_and_write
 
     results, trace = run_and_write(
         task, gain_set, out, payload_kg=payload, seed=seed, progress=progress, label=label, plant_options=options
@@ -123,9 +124,6 @@ def compare(
     """
     from tqdm import tqdm
 
-    from ppc_gym.experiment import resolve_gains
-    from ppc_gym.tasks import load_task
-
     task = load_task(task_name)
     payloads = [task.payload_kg] if not payloads else payloads
     for name in controllers:  # fail before any run when a name or a payload is wrong
@@ -149,8 +147,6 @@ def drop_stale_runs(out: Path, written) -> None:
     """Remove the run folders an earlier comparison left in `out` that this one did not write again
     (a comparison only reaches a folder with results through --overwrite, which replaces them whole):
     `out` then holds this comparison's runs alone, as its summary says."""
-    import shutil
-
     keep = {Path(d).resolve() for d in written}
     for child in Path(out).iterdir():
         if child.is_dir() and (child / "results.json").is_file() and child.resolve() not in keep:
@@ -170,7 +166,6 @@ def drop_summary(out: Path) -> None:
 def summarize(rows: list[tuple[dict, Path]], out: Path, task_name: str, figures: bool = True) -> None:
     """summary.csv over the runs, overlay error figures per payload, and the sweep figure."""
     from ppc_gym import plots
-    from ppc_gym.results import read_run
 
     write_summary(rows, out / "summary.csv")
     if not figures:

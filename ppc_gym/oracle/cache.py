@@ -5,15 +5,19 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import warnings
 from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
+
 import numpy as np
-from ppc_gym.plant.sim import PlantOptions
+
+from ppc_gym.atomic import write_text
+from ppc_gym.oracle.bounds import AFFINE_SAMPLES, AFFINE_SPEED, AFFINE_TOL
 from ppc_gym.oracle.problem import Limit
 from ppc_gym.oracle.solve import IPOPT_TOL, MAX_ITER, RANDOM_START_W1, SLP_MAX_ITER, SLP_RADIUS, SLP_TOL, WARM_MAX_ITER
-from ppc_gym.oracle.bounds import AFFINE_SAMPLES, AFFINE_SPEED, AFFINE_TOL
-
+from ppc_gym.planning.pipeline import cache_dir, scene_files
+from ppc_gym.plant.sim import PlantOptions
 
 ORACLE_FORMAT = 3  # bump when the computation changes, so that cached limits are recomputed
 
@@ -33,8 +37,6 @@ def cache_key(
     """A hash of everything the limit depends on: model file, joints, reference rows, w1, payload,
     plant options, window, solver settings and this module's format (payload None: the key of the
     group of entries that differ in payload alone, whose optima warm-start each other)."""
-    from ppc_gym.planning.pipeline import scene_files
-
     blob = {
         "format": ORACLE_FORMAT,
         # the model and the files it includes (an edit of the arm that a shelf scene includes counts)
@@ -68,8 +70,6 @@ def _key_options(options: PlantOptions) -> dict:
 
 
 def cache_path(task, key: str) -> Path:
-    from ppc_gym.planning.pipeline import cache_dir
-
     return cache_dir() / "oracle" / f"{task.id}_{key}.json"
 
 
@@ -77,8 +77,6 @@ def _cached(path: Path, key: str, compute: Callable[[], Limit], group: str | Non
     """The entry at path when it is whole and made for `key`, else computed and written atomically
     (under a lock, so that parallel callers compute it once), with its group key."""
     from filelock import FileLock
-
-    from ppc_gym.atomic import write_text
 
     path.parent.mkdir(parents=True, exist_ok=True)
     with FileLock(f"{path}.lock"):
@@ -92,8 +90,6 @@ def _cached(path: Path, key: str, compute: Callable[[], Limit], group: str | Non
 
 
 def _read_entry(path: Path, key: str) -> Limit | None:
-    import warnings
-
     if not path.exists():
         return None
     try:

@@ -7,9 +7,14 @@ import logging
 import time
 from dataclasses import replace
 from typing import Callable
+
 import numpy as np
+
+from ppc_gym.checks import number
 from ppc_gym.design import T_END, T_U  # the judged window [t_u, t_end], s
-from ppc_gym.plant.sim import Plant, PlantOptions
+from ppc_gym.experiment import make_plant
+from ppc_gym.oracle.bounds import lower_bound, replay_errors
+from ppc_gym.oracle.cache import _cached, _nearest_cached, cache_key, cache_path
 from ppc_gym.oracle.problem import Limit, StartupProblem
 from ppc_gym.oracle.solve import (
     IPOPT_TOL,
@@ -21,9 +26,8 @@ from ppc_gym.oracle.solve import (
     solve_slp,
     solve_upper,
 )
-from ppc_gym.oracle.bounds import lower_bound, replay_errors
-from ppc_gym.oracle.cache import _cached, _nearest_cached, cache_key, cache_path
-
+from ppc_gym.plant.sim import Plant, PlantOptions
+from ppc_gym.tasks import Task, load_task
 
 log = logging.getLogger(__name__)
 
@@ -172,8 +176,6 @@ def limit_on_plant(
 
 
 def _check_window(t_u: float, t_end: float) -> None:
-    from ppc_gym.checks import number
-
     number(t_u, "t_u (s)", low=0.0)
     number(t_end, "t_end (s)", low=0.0, low_open=True)
     if t_end <= t_u:
@@ -194,8 +196,6 @@ def physical_limit(
 ) -> Limit:
     """The bracketed start-up limit of a task (a Task or its name) at a payload on a plant variant
     (command delay included; encoder noise is left out), cached on disk."""
-    from ppc_gym.tasks import Task, load_task
-
     task = task if isinstance(task, Task) else load_task(task)
     payload = task.payload_kg if payload_kg is None else float(payload_kg)
     return physical_limits(task, [payload], options, t_u, t_end, use_cache, multistart, random_starts=random_starts)[0]
@@ -242,9 +242,6 @@ def physical_limits(
     list of Limit
         One per payload, in the order given.
     """
-    from ppc_gym.experiment import make_plant
-    from ppc_gym.tasks import Task, load_task
-
     task = task if isinstance(task, Task) else load_task(task)
     options = replace(options or PlantOptions(), q_noise_std=0.0, dq_noise_std=0.0)
     dt = make_plant(task, options).dt
@@ -285,7 +282,5 @@ def physical_limits(
 
 def _errors_of(task, options: PlantOptions, ref, w1, limit: Limit) -> np.ndarray:
     """The normalised errors x of a limit's optimum (its commands replayed on the task's plant)."""
-    from ppc_gym.experiment import make_plant
-
     e = replay_errors(make_plant(task, options), limit.tau_cmd, ref.q, w1, limit.payload_kg)
     return e[1:].ravel()

@@ -8,6 +8,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ppc_gym.atomic import save_figure
 from ppc_gym.plant.model import load_model
 from ppc_gym.plant.render import offscreen_renderer
 
@@ -130,8 +131,6 @@ def render_hand_path(
 
 def _save(fig, path) -> Path:
     import matplotlib.pyplot as plt
-
-    from ppc_gym.atomic import save_figure
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -13,9 +13,11 @@ no wall-clock figure enters an entry. The first build of a key records a digest 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import re
+import warnings
 from dataclasses import asdict
 from pathlib import Path
 
@@ -98,8 +100,6 @@ def plan_task(task, dt: float, use_cache: bool = True) -> dict:
     key = cache_key(task, dt)
     if task.bounds.samples is None:  # a wall-time Monte Carlo budget: the result depends on the machine
         if use_cache:
-            import warnings
-
             warnings.warn(
                 f"task {task.id}: bounds.samples is None (a wall-time budget of bounds.time_s), so the "
                 "bounds depend on the machine's speed and load: planned afresh, not cached",
@@ -114,8 +114,6 @@ def plan_task(task, dt: float, use_cache: bool = True) -> dict:
     with FileLock(f"{path}.lock"):
         cached = _load(path, key)
         if cached is not None and not _matches_digest(path, key, cached):
-            import warnings
-
             warnings.warn(
                 f"planning cache entry {path.with_suffix('.json')} / {path.name}.npz does not match the digest "
                 f"its key recorded in {_digest_file(path).name}; rebuilding it",
@@ -315,8 +313,6 @@ def _report_sha(report) -> str:
 
 def _save(path: Path, key: str, result: dict) -> None:
     """trace arrays (.npz), then the report with what made it (.json) last, each atomically."""
-    import io
-
     from ppc_gym.atomic import atomic_write, write_text
 
     ref = result["reference"]
@@ -337,8 +333,6 @@ def _load(path: Path, key: str) -> dict | None:
     try:
         return _read_entry(npz, js, key)
     except _BadEntry as exc:
-        import warnings
-
         warnings.warn(f"planning cache entry {js} / {npz.name} is {exc}; rebuilding it", CacheWarning, stacklevel=3)
         return None
 
@@ -348,8 +342,6 @@ class _BadEntry(Exception):
 
 
 def _read_entry(npz: Path, js: Path, key: str) -> dict:
-    import io
-
     for part in (npz, js):
         if part.is_dir():  # an empty one is removed and the entry rebuilt; one with files in it is the user's
             try:

@@ -6,7 +6,9 @@ step 1): the Monte Carlo bounds take their closest configuration q_c from that c
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -239,8 +241,6 @@ def plan_reproducibly(scene, joints, start, goal, settings: PlannerSettings) -> 
     (spawned) process, since OMPL's seed can be set only before its first random number."""
     if not _RNG_STARTED:
         return plan_in_process(scene, joints, start, goal, settings)  # Planner.plan seeds OMPL
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn")) as pool:
         return pool.submit(plan_in_process, scene, joints, start, goal, settings).result()

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ppc_gym.checks import DQ_NOISE_MAX, Q_NOISE_MAX, number  # an encoder noisier than these measures nothing
 from ppc_gym.data import data_file
 from ppc_gym.plant.model import PAYLOAD_BODY, load_model, robot_bodies, set_payload
 
@@ -194,8 +195,6 @@ class PlantOptions:
     control_period_s: float | None = None  # s, law update period (a whole number of physics steps); None: one
 
     def __post_init__(self):
-        from ppc_gym.checks import number
-
         delay = self.command_delay  # true/false (earlier records' one-step delay) or a count of periods
         if not (isinstance(delay, (bool, int, np.integer)) and 0 <= delay <= MAX_COMMAND_DELAY):
             raise ValueError(
@@ -210,7 +209,6 @@ class PlantOptions:
         for name in ("timestep_s", "control_period_s"):
             if getattr(self, name) is not None:
                 number(getattr(self, name), f"{name} (s)", low=0.0, low_open=True)
-        from ppc_gym.checks import DQ_NOISE_MAX, Q_NOISE_MAX  # an encoder noisier than these measures nothing
 
         number(self.q_noise_std, "q_noise_std (rad)", low=0.0, high=Q_NOISE_MAX)
         number(self.dq_noise_std, "dq_noise_std (rad/s)", low=0.0, high=DQ_NOISE_MAX)

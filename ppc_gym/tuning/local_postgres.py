@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import glob
 import os
+import pwd
 import shutil
 import socket
 import subprocess
 import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
-
 
 # A throwaway server need not survive a crash: no waiting for the disk at each commit (every
 # suggested parameter and user attribute of a trial is a commit of its own in Optuna's RDB storage).
@@ -38,8 +39,6 @@ def missing_reason() -> str | None:
         return "running as root: the server refuses root and runuser is missing to start it as 'postgres'"
     if os.geteuid() == 0:
         try:
-            import pwd
-
             pwd.getpwnam("postgres")
         except KeyError:
             return "running as root and no 'postgres' user to run the server as"
@@ -65,8 +64,6 @@ _SERVERS: dict[str, list[str]] = {}  # URL of a running throwaway server: its pg
 def restart(url: str, down_s: float = 0.0) -> None:
     """Stop a throwaway server (fast: its connections are cut), wait `down_s`, and start it again on the
     same port and data, as a database restart would (to test that clients survive one)."""
-    import time
-
     command = _SERVERS[url]
     log = Path(command[command.index("-l") + 1])
     _run([*command, "-m", "fast", "stop"], log)

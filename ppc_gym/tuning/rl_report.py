@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from ppc_gym.design import HELD_OUT_PAYLOADS
-from ppc_gym.tuning.rl import _algorithm, load_rl_config, score_payloads
+from ppc_gym.tuning.lagrangian import VecCostPenalty
+from ppc_gym.tuning.rl import _algorithm, _class_specs, load_rl_config, score_payloads
 
 COST_RULES = (10, 100, 150, 200, 300)  # physics steps per episode outside the domain or past a bound
 
@@ -75,9 +76,6 @@ def checkpoint_curve(seed_dir: Path, config: dict, payloads=HELD_OUT_PAYLOADS) -
 
 
 def _budget(config: dict) -> float:
-    from ppc_gym.tuning.lagrangian import VecCostPenalty
-    from ppc_gym.tuning.rl import _class_specs
-
     for cls, kwargs in _class_specs(config["vec_env_wrapper"]):
         if issubclass(cls, VecCostPenalty):
             return float(kwargs.get("budget", 0.0))

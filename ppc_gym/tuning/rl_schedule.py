@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from ppc_gym.control.gain_sets import load_gain_set
+
 
 @dataclass(frozen=True)
 class ScheduleSettings:
@@ -80,8 +82,6 @@ def schedule_settings(
     if base_gains is None:
         base = core.gain_space.to_action(core.initial_gains)
     else:
-        from ppc_gym.control.gain_sets import load_gain_set
-
         values = load_gain_set(base_gains).values
         base = core.gain_space.to_action({g: values[g] for g in ("a", "c", "w2")})
     return ScheduleSettings(

@@ -20,16 +20,22 @@ defined elsewhere).
 
 from __future__ import annotations
 
+import functools
 import importlib
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Protocol
 
+import gymnasium as gym
+import numpy as np
+
+from ppc_gym.control.gain_sets import GainSet, load_gain_set
 from ppc_gym.plant.conditions import RandomisedPlant
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.tasks import Task
-from ppc_gym.control.gain_sets import GainSet, load_gain_set
+from ppc_gym.tuning.optuna_tuner import load_search_space, search
+from ppc_gym.tuning.rl_schedule import DomainGuard
 
 
 @dataclass(frozen=True)
@@ -270,13 +276,6 @@ class HandGuarded:
     guard_s = {"case1": 0.8}
 
     def tune(self, problem: TuningProblem) -> Tuned:
-        import functools
-
-        import gymnasium as gym
-        import numpy as np
-
-        from ppc_gym.tuning.rl_schedule import DomainGuard
-
         hand = Hand().tune(problem)
         env = gym.make(f"ppc_gym:{problem.task.id}")
         action = env.unwrapped.gain_space.to_action({g: hand.gains.values[g] for g in ("a", "c", "w2")})
@@ -312,8 +311,6 @@ class OptunaTPE:
     from_hand = False  # start from the task's hand-tuned set (its cost counted) instead of the paper's
 
     def tune(self, problem: TuningProblem) -> Tuned:
-        from ppc_gym.tuning.optuna_tuner import load_search_space, search
-
         import optuna
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # a line per trial drowns the comparison's output

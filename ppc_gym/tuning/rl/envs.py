@@ -5,8 +5,15 @@ from __future__ import annotations
 
 import signal
 from pathlib import Path
+
 import gymnasium as gym
+from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from ppc_gym.envs.vector import SubprocVecEnv  # SB3's, but an env worker's error is raised here
+from ppc_gym.tuning.lagrangian import VecCostPenalty, find_cost_penalty
 from ppc_gym.tuning.rl.settings import PAYLOAD_KWARGS, _class_specs, _env_id, guarded, schedule_kwargs
+from ppc_gym.tuning.rl_schedule import ScheduledPolicy, schedule_settings
 
 
 def _wrap(env: gym.Env, config: dict) -> gym.Env:
@@ -18,13 +25,6 @@ def _wrap(env: gym.Env, config: dict) -> gym.Env:
 def make_vec_env(config: dict, seed: int | None = None, monitor_dir: Path | None = None):
     """n_envs monitored copies of the training env in subprocesses (one per core), seeded, wrapped as
     the settings say, and wrapped in VecCostPenalty (the Lagrangian, or lambda = 0 bookkeeping)."""
-    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from ppc_gym.envs.vector import SubprocVecEnv  # SB3's, but an env worker's error is raised here
-
-    from ppc_gym.tuning.lagrangian import VecCostPenalty, find_cost_penalty
-
     vec_cls = SubprocVecEnv if config["n_envs"] > 1 else DummyVecEnv
     specs = _class_specs(config["env_wrapper"])
 
@@ -66,8 +66,6 @@ def evaluation_env(config: dict, payload_kg: float, record_trace: bool = False, 
 
 def policy_for(model, config: dict, env: gym.Env):
     """obs -> action of the plain env `env` for a trained model (through the start-up schedule if any)."""
-    from ppc_gym.tuning.rl_schedule import ScheduledPolicy, schedule_settings
-
     kwargs = schedule_kwargs(config)
     if kwargs is None:
         return lambda obs: model.predict(obs, deterministic=True)[0]

@@ -4,13 +4,17 @@ held-out payloads, budgets), read through the one settings layer; what the env o
 from __future__ import annotations
 
 import importlib
+from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated, Literal
+
 import gymnasium as gym
 from pydantic import ConfigDict, Field, create_model
-from ppc_gym.config import shipped_yaml
-from ppc_gym.settings import Count, NonNegative, NonNegativeInt, Positive, Settings, SettingsError
 
+from ppc_gym.config import shipped_yaml
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.settings import Count, NonNegative, NonNegativeInt, Positive, Settings, SettingsError
+from ppc_gym.tuning.rl_schedule import DomainGuard, StartupSchedule
 
 ALGORITHMS = ("ppo", "sac")
 
@@ -106,8 +110,6 @@ def load_rl_config(name_or_path: str | Path = "ppo_lag_case1") -> dict:
 def env_kwargs_from_file(kwargs: dict | None, source="the RL settings") -> dict:
     """env_kwargs as gym.make takes them: a `plant_options` mapping (e.g. {command_delay: true}, as a YAML
     file or a training record holds it) becomes a PlantOptions."""
-    from ppc_gym.plant.sim import PlantOptions
-
     kwargs = dict(kwargs or {})
     options = kwargs.get("plant_options")
     if isinstance(options, dict):
@@ -123,8 +125,6 @@ def env_kwargs_from_file(kwargs: dict | None, source="the RL settings") -> dict:
 
 def env_kwargs_to_file(kwargs: dict) -> dict:
     """The inverse of env_kwargs_from_file, for JSON records."""
-    from dataclasses import asdict
-
     options = kwargs.get("plant_options")
     return (
         {**kwargs, "plant_options": asdict(options)}
@@ -148,8 +148,6 @@ def _class_specs(entries) -> list[tuple[type, dict]]:
 
 def schedule_kwargs(config: dict) -> dict | None:
     """The StartupSchedule wrapper's settings in the config, or None if the policy sets raw gains."""
-    from ppc_gym.tuning.rl_schedule import StartupSchedule
-
     for cls, kwargs in _class_specs(config["env_wrapper"]):
         if issubclass(cls, StartupSchedule):
             return kwargs
@@ -159,8 +157,6 @@ def schedule_kwargs(config: dict) -> dict | None:
 def guard_kwargs(config: dict) -> dict | None:
     """The settings of the DomainGuard the policy is evaluated through (the projection at every control
     step of the start-up): env_wrapper's (guarded training too), else eval_guard_s's, else None."""
-    from ppc_gym.tuning.rl_schedule import DomainGuard
-
     for cls, kwargs in _class_specs(config["env_wrapper"]):
         if issubclass(cls, DomainGuard):
             return kwargs
@@ -168,15 +164,11 @@ def guard_kwargs(config: dict) -> dict | None:
 
 
 def _domain_guard():
-    from ppc_gym.tuning.rl_schedule import DomainGuard
-
     return DomainGuard
 
 
 def guarded(env: gym.Env, config: dict) -> gym.Env:
     """env inside the DomainGuard the config evaluates through, if any."""
-    from ppc_gym.tuning.rl_schedule import DomainGuard
-
     kwargs = guard_kwargs(config)
     return env if kwargs is None else DomainGuard(env, **kwargs)
 

@@ -6,12 +6,19 @@ from __future__ import annotations
 import functools
 import inspect
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
+import yaml
+
 from ppc_gym.atomic import write_text
 from ppc_gym.data import data_dir
+from ppc_gym.plant.conditions import RandomisedPlant
+from ppc_gym.plant.sim import PlantOptions
+from ppc_gym.tuning.rl.envs import _evaluation_kwargs, evaluation_env, policy_for, run_episode, score_payloads
 from ppc_gym.tuning.rl.settings import (
     PAYLOAD_KWARGS,
     env_kwargs_from_file,
@@ -19,9 +26,8 @@ from ppc_gym.tuning.rl.settings import (
     load_rl_config,
     schedule_kwargs,
 )
-from ppc_gym.tuning.rl.envs import _evaluation_kwargs, evaluation_env, policy_for, run_episode, score_payloads
 from ppc_gym.tuning.rl.training import _algorithm, _json_value
-
+from ppc_gym.tuning.rl_schedule import DomainGuard, StartupSchedule
 
 # (task name, plant variant tuned on) -> settings whose policies are shipped in tuning/rl/policies/
 SHIPPED = {("case1", "ideal"): "ppo_lag_case1", ("case2", "delay"): "ppo_lag_shelf_delay"}
@@ -29,10 +35,6 @@ SHIPPED = {("case1", "ideal"): "ppo_lag_case1", ("case2", "delay"): "ppo_lag_she
 
 def plant_variant(options) -> str:
     """'ideal', 'delay' (the one-step command delay) or 'custom', for PlantOptions or their record."""
-    from ppc_gym.plant.sim import PlantOptions
-
-    from ppc_gym.plant.conditions import RandomisedPlant
-
     if isinstance(options, dict):
         options = RandomisedPlant.from_record(options)
     if isinstance(options, RandomisedPlant):
@@ -109,8 +111,6 @@ class ShippedPolicy:
         plant it was trained on (or `plant_options`, a PlantOptions), through the wrappers it needs
         (DomainGuard, then StartupSchedule outermost), which env.spec.additional_wrappers records.
         `overrides` are gym.make kwargs; an env the policy was not trained for is refused (check_env)."""
-        from ppc_gym.tuning.rl_schedule import StartupSchedule
-
         config = self._config
         kwargs = {**UNTERMINATED, **overrides}
         if plant_options is not None:
@@ -145,8 +145,6 @@ class ShippedPolicy:
 
     def needed_wrappers(self) -> list[tuple[type, dict]]:
         """The wrappers the policy acts through, innermost first, with their settings."""
-        from ppc_gym.tuning.rl_schedule import DomainGuard, StartupSchedule
-
         config, needed = self._config, []
         if guard_kwargs(config) is not None:
             needed.append((DomainGuard, guard_kwargs(config)))
@@ -218,10 +216,6 @@ class ShippedPolicy:
         and SafetyLogger), for `python -m rl_zoo3.train ... --conf-file .../train.yml`, whose episodes then
         last the training's (max_episode_steps of the StartupSchedule); not written where the env settings
         hold a plant_options, which rl-zoo3 cannot pass. Returns the run folder."""
-        import shutil
-
-        import yaml
-
         config, record = self._config, self.record
         env_id = config["env_id"].split(":")[-1]
         exp_id = self.seed + 1 if exp_id is None else int(exp_id)
@@ -348,8 +342,6 @@ def ship_policy(seed_dir: Path, config: dict, command: str, held_out_payloads=()
     beside it: the training command, seed, payload range, simulated seconds, episodes and unsafe
     episodes of its training, its held-out-free progress curve, and its deterministic worst |e|/w1
     and cost at `held_out_payloads` (measured here, on the plain env over the whole run)."""
-    import shutil
-
     record = json.loads((seed_dir / "training.json").read_text())
     name = name or Path(config["path"]).stem
     target = policies_dir() / f"{name}_seed{record['seed']}"
@@ -410,8 +402,6 @@ def _policy_env_kwargs(config: dict) -> dict:
 
 def _guard_of(config: dict):
     """env -> env: the DomainGuard the policy trained with (None without one)."""
-    from ppc_gym.tuning.rl_schedule import DomainGuard
-
     kwargs = guard_kwargs(config)
     return None if kwargs is None else functools.partial(DomainGuard, **kwargs)
 

@@ -6,8 +6,14 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+
 import numpy as np
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+
 from ppc_gym.atomic import save_figure, write_text
+from ppc_gym.tuning.lagrangian import SafetyLogger, find_cost_penalty
+from ppc_gym.tuning.rl.envs import evaluation_env, make_vec_env, score_payloads
 from ppc_gym.tuning.rl.settings import (
     _class_specs,
     _domain_guard,
@@ -18,14 +24,9 @@ from ppc_gym.tuning.rl.settings import (
     training_payload_choices,
     training_payload_range,
 )
-from ppc_gym.tuning.rl.envs import evaluation_env, make_vec_env, score_payloads
 
 
 def _callbacks():
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    from ppc_gym.tuning.lagrangian import find_cost_penalty
-
     class HeldOutEvalCallback(BaseCallback):
         """EvalCallback on held-out payloads: every eval_freq decisions one deterministic full episode per
         payload; the model with the lowest (unsafe, worst |e|/w1) is saved as best_model.zip. Also scores
@@ -107,8 +108,6 @@ def _callbacks():
 
 
 def _algorithm(name: str):
-    from stable_baselines3 import PPO, SAC
-
     return {"ppo": PPO, "sac": SAC}[name]
 
 
@@ -116,10 +115,6 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
     """Train one seed. Writes out/model.zip (final), best_model.zip (best held-out score),
     checkpoints/, tensorboard/, monitor/, training.json (seed, budgets spent, episodes, unsafe
     episodes, the held-out curve) and learning_curve.png; returns the final model."""
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
-
-    from ppc_gym.tuning.lagrangian import SafetyLogger, find_cost_penalty
-
     seed = config["seed"] if seed is None else int(seed)
     check_held_out(config)
     out.mkdir(parents=True, exist_ok=True)
