@@ -52,6 +52,38 @@ def judged_score(results: dict) -> float:
     return score(results, VIOLATION_PENALTY, objective="worst", saturation_cap=SATURATION_CAP)
 
 
+def _ipop(evaluate, start, bounds, budget_sim_s: float, seed: int, restart_at):
+    """CMA-ES (the `cmaes` package) with IPOP restarts on the judged score: `start` evaluated first, then runs
+    from restart_at(restart, best x so far, rng), the population doubled per restart, until a restart improves
+    the best by less than HINDSIGHT_TOL or the simulated seconds reach the budget (a population under way
+    finishes). Returns (best {"score", "x", "results"}, simulated s, evaluations, the best after each restart)."""
+    import cmaes
+
+    first = evaluate([start])[0]
+    best = {"score": judged_score(first), "x": start, "results": first}
+    spent, evaluations, restarts, popsize = first["duration_s"], 1, [], None
+    rng = np.random.default_rng(seed)
+    for restart in range(MAX_RESTARTS + 1):
+        mean = restart_at(restart, best["x"], rng)
+        es = cmaes.CMA(mean=mean, sigma=SIGMA0, bounds=bounds, seed=int(rng.integers(2**31)), population_size=popsize)
+        before = best["score"]
+        while not es.should_stop() and spent < budget_sim_s:
+            xs = [es.ask() for _ in range(es.population_size)]
+            runs = evaluate(xs)
+            spent += sum(r["duration_s"] for r in runs)
+            evaluations += len(runs)
+            scores = [judged_score(r) for r in runs]
+            es.tell(list(zip(xs, scores)))
+            i = int(np.argmin(scores))
+            if scores[i] < best["score"]:
+                best = {"score": scores[i], "x": xs[i], "results": runs[i]}
+        restarts.append({"restart": restart, "population": es.population_size, "best": best["score"], "sim_s": spent})
+        if spent >= budget_sim_s or (restart > 0 and before - best["score"] < HINDSIGHT_TOL):
+            break
+        popsize = 2 * es.population_size
+    return best, spent, evaluations, restarts
+
+
 def best_constant(
     task: Task,
     payload_kg: float,
@@ -63,7 +95,6 @@ def best_constant(
     """The best constant gain set for this payload (CMA-ES with IPOP restarts); returns its worst
     |e|/w1 after t_u, saturated fraction, gains, simulated seconds, evaluations and the best after
     each restart (the evidence that it stopped improving)."""
-    import cmaes
 
     from ppc_gym.batch import evaluate_many
     from ppc_gym.tuning.optuna_tuner import PPC_KEYS, SKIP_CLEARANCE, gains_from_params, load_search_space
@@ -86,28 +117,11 @@ def best_constant(
         batch = evaluate_many(task, gain_sets, [payload_kg], options, workers=workers, clearance_every=SKIP_CLEARANCE)
         return [row[0] for row in batch]
 
-    first = evaluate([start])[0]  # the hand set itself: the search never reports worse than its start
-    best = {"score": judged_score(first), "x": start, "results": first}
-    spent, evaluations, restarts, popsize = first["duration_s"], 1, [], None
-    rng = np.random.default_rng(seed)
-    for restart in range(MAX_RESTARTS + 1):
-        mean = start if restart == 0 else rng.uniform(bounds[:, 0], bounds[:, 1])
-        es = cmaes.CMA(mean=mean, sigma=SIGMA0, bounds=bounds, seed=int(rng.integers(2**31)), population_size=popsize)
-        before = best["score"]
-        while not es.should_stop() and spent < budget_sim_s:
-            xs = [es.ask() for _ in range(es.population_size)]
-            runs = evaluate(xs)
-            spent += sum(r["duration_s"] for r in runs)
-            evaluations += len(runs)
-            scores = [judged_score(r) for r in runs]
-            es.tell(list(zip(xs, scores)))
-            i = int(np.argmin(scores))
-            if scores[i] < best["score"]:
-                best = {"score": scores[i], "x": xs[i], "results": runs[i]}
-        restarts.append({"restart": restart, "population": es.population_size, "best": best["score"], "sim_s": spent})
-        if spent >= budget_sim_s or (restart > 0 and before - best["score"] < HINDSIGHT_TOL):
-            break
-        popsize = 2 * es.population_size
+    def restart_at(restart: int, best_x, rng):  # the hand set first, then anywhere in the space
+        return start if restart == 0 else rng.uniform(bounds[:, 0], bounds[:, 1])
+
+    # the hand set itself is run first: the search never reports worse than its start
+    best, spent, evaluations, restarts = _ipop(evaluate, start, bounds, budget_sim_s, seed, restart_at)
     results = best["results"]
     return {
         "worst": max(results["max_error_ratio"]),
@@ -164,7 +178,6 @@ def best_schedule(
     """The best gain schedule over the start-up for this payload, started at the best constant set
     (`cached_best_constant` at `constant_budget_sim_s`); returns what `best_constant` returns, the gains per
     piece under "pieces"."""
-    import cmaes
 
     from ppc_gym.control.gain_sets import load_gain_set
     from ppc_gym.experiment import make_plant
@@ -210,29 +223,8 @@ def best_schedule(
             done = dict(pair for part in pool.map(share, range(workers)) for pair in part)
         return [done[i] for i in range(len(xs))]
 
-    first = evaluate([start])[0]  # the constant set as a schedule: where the search starts, never worse
-    best = {"score": judged_score(first), "x": start, "results": first}
-    spent, evaluations, restarts, popsize, sigma = first["duration_s"], 1, [], None, SIGMA0
-    rng = np.random.default_rng(seed)
-    for restart in range(MAX_RESTARTS + 1):
-        es = cmaes.CMA(
-            mean=best["x"], sigma=sigma, bounds=bounds, seed=int(rng.integers(2**31)), population_size=popsize
-        )
-        before = best["score"]
-        while not es.should_stop() and spent < budget_sim_s:
-            xs = [es.ask() for _ in range(es.population_size)]
-            runs = evaluate(xs)
-            spent += sum(r["duration_s"] for r in runs)
-            evaluations += len(runs)
-            scores = [judged_score(r) for r in runs]
-            es.tell(list(zip(xs, scores)))
-            i = int(np.argmin(scores))
-            if scores[i] < best["score"]:
-                best = {"score": scores[i], "x": xs[i], "results": runs[i]}
-        restarts.append({"restart": restart, "population": es.population_size, "best": best["score"], "sim_s": spent})
-        if spent >= budget_sim_s or (restart > 0 and before - best["score"] < HINDSIGHT_TOL):
-            break
-        popsize = 2 * es.population_size
+    # the constant set as a schedule is run first: the search never reports worse than it; restarts around the best
+    best, spent, evaluations, restarts = _ipop(evaluate, start, bounds, budget_sim_s, seed, lambda r, x, rng: x)
     results = best["results"]
     pieces = pieces_of(best["x"])
     return {
