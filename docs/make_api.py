@@ -37,7 +37,7 @@ API = [
             "ppc_gym.tuning.tuners:Tuned",
             "ppc_gym.tuning.tuners:register",
             "ppc_gym.tuning.tuners:make_tuner",
-            "ppc_gym.tuning.optuna_tuner:search",
+            "ppc_gym.tuning.optuna:search",
             "ppc_gym.tuning.rl:load_rl_config",
             "ppc_gym.tuning.rl:train_seeds",
             "ppc_gym.comparison:Settings",

@@ -204,7 +204,7 @@ def test_hand_tuner_reports_the_runs_its_file_records():
 def test_optuna_spends_its_budget_on_the_training_payloads_only(tmp_path, monkeypatch):
     """Budget accounting: the search's simulated seconds are the sum of its runs, within the budget, and
     every run it made was at a training payload."""
-    import ppc_gym.tuning.optuna_tuner as optuna_tuner
+    import ppc_gym.tuning.optuna.objective as optuna_tuner  # where the Objective calls run_payload
 
     ran = []
     real = optuna_tuner.run_payload

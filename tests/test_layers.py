@@ -34,6 +34,7 @@ PACKAGE_STEPS = {
     "ppc_gym.cli": [{"args", "output"}, {"runs", "oracle", "tune", "rl", "tuners"}, {""}, {"__main__"}],
     "ppc_gym.tuning.rl": [{"settings"}, {"envs"}, {"training"}, {"evaluation"}, {"shipping"}, {"tuners"}, {""}],
     "ppc_gym.oracle": [{"problem"}, {"solve"}, {"bounds"}, {"cache"}, {"limits"}, {"rows"}, {""}],
+    "ppc_gym.tuning.optuna": [{"space"}, {"objective"}, {"storage"}, {"study"}, {"report"}, {""}],
 }
 STEP = {}  # name -> (layer, step)
 for _i, (_, _steps) in enumerate(LAYERS):

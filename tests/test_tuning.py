@@ -94,7 +94,7 @@ def test_tune_starts_from_the_paper_and_resumes(tmp_path, capsys):
 
 
 def test_resume_after_an_interrupt_in_the_papers_trial(tmp_path, monkeypatch, capsys):
-    import ppc_gym.tuning.optuna_tuner as tuner
+    import ppc_gym.tuning.optuna.objective as tuner  # where the Objective calls run_payload
 
     real, calls = tuner.run_payload, []
 

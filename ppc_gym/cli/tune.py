@@ -12,7 +12,7 @@ from ppc_gym.cli.args import _add_common_flags, _at_least, _nonempty, _storage_u
 from ppc_gym.cli.output import compare_table
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.tasks import load_task
-from ppc_gym.tuning.optuna_tuner import (
+from ppc_gym.tuning.optuna import (
     finished_last,
     join,
     load_search_space,

@@ -14,7 +14,7 @@ from ppc_gym.design import HELD_OUT_PAYLOADS
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.runs import compare
 from ppc_gym.tasks import load_task
-from ppc_gym.tuning.optuna_tuner import (
+from ppc_gym.tuning.optuna import (
     best_trial,
     paper_trial,
     save_gain_set,

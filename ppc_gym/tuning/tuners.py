@@ -34,7 +34,7 @@ from ppc_gym.control.gain_sets import GainSet, load_gain_set
 from ppc_gym.plant.conditions import RandomisedPlant
 from ppc_gym.plant.sim import PlantOptions
 from ppc_gym.tasks import Task
-from ppc_gym.tuning.optuna_tuner import load_search_space, search
+from ppc_gym.tuning.optuna import load_search_space, search
 from ppc_gym.tuning.rl_schedule import DomainGuard
 
 
