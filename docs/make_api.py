@@ -118,7 +118,7 @@ def render() -> str:
             module, _, name = path.partition(":")
             kind = "class " if inspect.isclass(obj) else ""
             parts += ["", f"### `{kind}{module}.{name}`" if module != "ppc_gym" else f"### `ppc_gym.{name}`", ""]
-            parts += ["```python", f"{name}{_signature(obj)}", "```", ""]
+            parts += ["```text", f"{name}{_signature(obj)}", "```", ""]
             parts.append(_markdown(inspect.getdoc(obj) or "(no docstring)"))
     return "\n".join(parts).rstrip() + "\n"
 
