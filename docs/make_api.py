@@ -16,7 +16,14 @@ API = [
         "Environments",
         "`gym.make(ENV_ID, **kwargs)` passes its keyword arguments to the env class; the env ids are the files of "
         "`envs/` ([envs.md](envs.md)).",
-        ["ppc_gym.envs.tracking:PPCTrackingEnv", "ppc_gym.envs.vector:make_ppc_vec_env", "ppc_gym:load_policy"],
+        [
+            "ppc_gym.envs.tracking:PPCTrackingEnv",
+            "ppc_gym.envs.vector:make_ppc_vec_env",
+            "ppc_gym:load_policy",
+            "ppc_gym.tuning.rl:ShippedPolicy",
+            "ppc_gym.tuning.rl:ShippedPolicy.make_env",
+            "ppc_gym.tuning.rl:ShippedPolicy.predict",
+        ],
     ),
     (
         "Runs",
@@ -55,7 +62,10 @@ SECTIONS = ("Parameters", "Returns", "Yields", "Raises", "Attributes", "See Also
 
 def _object(path: str):
     module, _, name = path.partition(":")
-    return getattr(importlib.import_module(module), name)
+    obj = importlib.import_module(module)
+    for part in name.split("."):  # Class.method
+        obj = getattr(obj, part)
+    return obj
 
 
 def _signature(obj) -> str:

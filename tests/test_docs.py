@@ -108,7 +108,8 @@ def test_the_public_api_documents_its_parameters_and_returns_numpydoc_style():
                 lacking.append(f"{path}: no Parameters")
             if "Returns" not in sections:
                 lacking.append(f"{path}: no Returns")
-            named = set(re.findall(r"^(\w[\w, ]*) : ", doc, re.M))
-            names = {n.strip() for group in named for n in group.split(",")}
+            block = re.search(r"^Parameters\n-+\n(.*?)(?:^\w[\w ]*\n-+$|\Z)", doc, re.M | re.S)
+            heads = [line for line in (block.group(1) if block else "").splitlines() if line and not line[0].isspace()]
+            names = {n.strip().lstrip("*") for line in heads for n in line.partition(" : ")[0].split(",")}
             lacking += [f"{path}: parameter {p!r} not described" for p in params if p not in names]
     assert not lacking, lacking

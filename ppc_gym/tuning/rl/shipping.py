@@ -56,7 +56,15 @@ def policies_dir() -> Path:
 @dataclass
 class ShippedPolicy:
     """A trained policy shipped in tuning/rl/policies/NAME_seedK.zip with NAME_seedK.json beside it
-    (training command, seed, payload range, simulated seconds, episodes, unsafe episodes)."""
+    (training command, seed, payload range, simulated seconds, episodes, unsafe episodes).
+
+    Parameters
+    ----------
+    name : str
+        The settings it was trained with: ppo_lag_case1, ppo_lag_shelf_delay.
+    seed : int
+        Its training seed.
+    """
 
     name: str
     seed: int
@@ -110,7 +118,29 @@ class ShippedPolicy:
         task's reference at a fixed payload (kg), nothing but a halt or a contact ending it early, on the
         plant it was trained on (or `plant_options`, a PlantOptions), through the wrappers it needs
         (DomainGuard, then StartupSchedule outermost), which env.spec.additional_wrappers records.
-        `overrides` are gym.make kwargs; an env the policy was not trained for is refused (check_env)."""
+        `overrides` are gym.make kwargs; an env the policy was not trained for is refused (check_env).
+
+        Parameters
+        ----------
+        payload_kg : float
+            The payload of the run, kg.
+        plant_options : PlantOptions, optional
+            The plant (default: the one it was trained on).
+        record_trace : bool
+            Keep the run's trace (`env.unwrapped.trace()`).
+        **overrides
+            More gym.make keyword arguments.
+
+        Returns
+        -------
+        gymnasium.Env
+            The wrapped env.
+
+        Raises
+        ------
+        ValueError
+            An env the policy was not trained for, naming the difference.
+        """
         config = self._config
         kwargs = {**UNTERMINATED, **overrides}
         if plant_options is not None:
@@ -126,7 +156,23 @@ class ShippedPolicy:
         return env
 
     def predict(self, obs) -> np.ndarray:
-        """The deterministic action for an observation of the env from make_env (or one check_env accepts)."""
+        """The deterministic action for an observation of the env from make_env (or one check_env accepts).
+
+        Parameters
+        ----------
+        obs : array_like
+            An observation of that env.
+
+        Returns
+        -------
+        ndarray
+            The action (the gains' correction in [-1, 1]).
+
+        Raises
+        ------
+        ValueError
+            An observation of another shape, or of an env without the policy's StartupSchedule.
+        """
         obs = np.asarray(obs, dtype=np.float32)
         shape = self.model.observation_space.shape
         if obs.shape != shape:
