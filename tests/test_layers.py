@@ -169,3 +169,34 @@ def test_the_checks_see_circles_and_upward_arrows():
     assert _step("ppc_gym.compiled") > _step("ppc_gym._kernels") > _step("ppc_gym._events")
     assert _package_step("ppc_gym.tuning.rl.tuners") > _package_step("ppc_gym.tuning.rl.settings")
     assert _package_step("ppc_gym.tuning.rl_report") is None
+
+
+DESIGN = {
+    "VARIANTS",
+    "TRAIN_PAYLOADS",
+    "HELD_OUT_PAYLOADS",
+    "DEFAULT_TUNERS",
+    "DEFAULT_SEEDS",
+    "BUDGET_SIM_S",
+    "T_U",
+    "T_END",
+}
+
+
+def test_the_design_constants_are_defined_once_in_design():
+    """The study's constants live in ppc_gym/design.py alone (t_u there is the law's DEFAULT_T_U); every other
+    module imports them, none keeps a copy."""
+    copies = []
+    for module, path in MODULES.items():
+        for node in ast.parse(path.read_text()).body:
+            targets = (
+                node.targets
+                if isinstance(node, ast.Assign)
+                else [node.target]
+                if isinstance(node, ast.AnnAssign)
+                else []
+            )
+            names = {t.id for t in targets if isinstance(t, ast.Name)}
+            if names & DESIGN and module != "ppc_gym.design":
+                copies.append(f"{module} defines {sorted(names & DESIGN)}")
+    assert not copies, copies
