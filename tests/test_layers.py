@@ -171,16 +171,8 @@ def test_the_checks_see_circles_and_upward_arrows():
     assert _package_step("ppc_gym.tuning.rl_report") is None
 
 
-DESIGN = {
-    "VARIANTS",
-    "TRAIN_PAYLOADS",
-    "HELD_OUT_PAYLOADS",
-    "DEFAULT_TUNERS",
-    "DEFAULT_SEEDS",
-    "BUDGET_SIM_S",
-    "T_U",
-    "T_END",
-}
+# (BUDGET_SIM_S is left out: hindsight.py has a budget of its own by that name, another quantity)
+DESIGN = {"VARIANTS", "TRAIN_PAYLOADS", "HELD_OUT_PAYLOADS", "DEFAULT_TUNERS", "DEFAULT_SEEDS", "T_U", "T_END"}
 
 
 def test_the_design_constants_are_defined_once_in_design():
