@@ -3,7 +3,8 @@ release per tuner, from the comparison's run folders, and the gains the RL tuner
 
     python -m ppc_gym.pick_report OUT [--mass KG] [--variant delay] [--rl-seed 0]
 
-writes OUT/pick_errors.png and, where OUT/tuners/rl-train_seedK/best_model.zip exists, OUT/pick_rl_gains.png
+writes OUT/pick_errors.png, prints where each tuner's runs have their worst (within 0.3 s after the grasp or
+the release, or elsewhere on the way out or back) and, where OUT/tuners/rl-train_seedK/best_model.zip exists, OUT/pick_rl_gains.png
 (the trained policy rerun on the held-out mass through the env it was evaluated in, its gains recorded at
 every decision).
 """
@@ -11,6 +12,7 @@ every decision).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from pathlib import Path
 
@@ -157,16 +159,104 @@ def rl_gains_figure(folder: str | Path, mass: float, variant: str = "delay", see
     return path
 
 
+PHASES = ("grasp", "release", "out", "back")
+
+
+def worst_phase(results: dict, arrays: dict, window_s: float = 0.3) -> str:
+    """Where a pick run's worst |e|/w1 after t_u lies: within `window_s` after the grasp or the release, else
+    on the way out or back (before or after the moment the return leaves the goal)."""
+    t = np.asarray(arrays["t"])
+    ratio = _ratio(results, arrays)
+    ratio[t < (results["t_u"] or 0.0)] = 0.0
+    at, pick = float(t[int(ratio.argmax())]), results["pick"]
+    for event in ("grasp", "release"):
+        if 0.0 <= at - pick[f"{event}_s"] <= window_s:
+            return event
+    return "out" if at < _return_start(results["task"], results["dt"]) else "back"
+
+
+@functools.lru_cache(maxsize=8)
+def _return_start(task: str, dt: float) -> float:
+    """When the pick task's return leaves the goal (s)."""
+    from ppc_gym.tasks import load_task
+
+    return load_task(task).resolve(dt).trip.back[0]
+
+
+def worst_phases(folder: str | Path) -> dict[tuple[str, str], dict[str, int]]:
+    """(variant, tuner) -> how many of its runs (every seed and mass) have their worst in each of PHASES."""
+    from ppc_gym.results import read_run
+
+    counts: dict[tuple[str, str], dict[str, int]] = {}
+    for path in sorted(Path(folder).glob("runs/*/*/*/results.json")):
+        results, arrays = read_run(path.parent)
+        mine = counts.setdefault((results["variant"], results["tuner"]), dict.fromkeys(PHASES, 0))
+        mine[worst_phase(results, arrays)] += 1
+    return counts
+
+
+def merge(sources, out: str | Path, make_figures: bool = True) -> list[dict]:
+    """One comparison folder from several runs of compare-tuners with the same settings but for their
+    tuners and seeds (no TUNER_seedK twice): their run and tuner folders side by side in `out` (the trained
+    RL models kept, their checkpoints and logs not), settings.json with the union of tuners and seeds, the
+    limit rows (compare-tuners --limit's) and every report from the run folders alone; the leaderboard."""
+    import shutil
+
+    from ppc_gym import comparison
+
+    sources, out = [Path(s) for s in sources], Path(out)
+    first = json.loads((sources[0] / "settings.json").read_text())
+    tuners, seeds = [], set()
+    for source in sources:
+        raw = json.loads((source / "settings.json").read_text())
+        differ = [k for k in first if k not in ("tuners", "seeds", "jobs", "limit", "hindsight") and raw[k] != first[k]]
+        if differ:
+            raise ValueError(f"{source}: settings {differ} differ from those of {sources[0]}; merge like runs only")
+        tuners += [t for t in raw["tuners"] if t not in tuners]
+        seeds |= set(raw["seeds"])
+    if out.exists():
+        raise ValueError(f"{out} exists: merge into a new folder")
+    for source in sources:
+        for item in sorted(p for sub in ("runs", "tuners") for p in (source / sub).iterdir()):
+            target = out / item.parent.name / item.name
+            if target.exists():
+                raise ValueError(f"{item.parent.name}/{item.name} is in more than one of {[str(s) for s in sources]}")
+            shutil.copytree(
+                item, target, ignore=shutil.ignore_patterns("model.zip", "checkpoints", "monitor", "tensorboard")
+            )
+    names = ("train_payloads", "held_out_payloads", "variants")
+    settings = comparison.Settings(
+        task=first["task"],
+        tuners=tuple(tuners),
+        budget_sim_s=first["budget_sim_s"],
+        seeds=tuple(sorted(seeds)),
+        tune_variant=first["tune_variant"],
+        limit=True,
+        **{k: tuple(first[k]) for k in names},
+    )
+    record = {**comparison.asdict(settings), "merged_from": [str(s) for s in sources]}
+    (out / "settings.json").write_text(json.dumps(record, indent=2))
+    comparison.write_limit(settings, out)
+    return comparison.write_reports(out, settings, make_figures)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m ppc_gym.pick_report", description=__doc__.split("\n\n")[0])
     parser.add_argument("folder", help="a pick task's compare-tuners output folder")
     parser.add_argument("--mass", type=float, default=2.2, help="kg, a mass the comparison ran (default 2.2)")
     parser.add_argument("--variant", default="delay", help="the plant of the RL gains figure (default delay)")
     parser.add_argument("--rl-seed", type=int, default=0, help="the rl-train seed whose gains are drawn")
+    parser.add_argument("--merge", nargs="+", metavar="FOLDER", help="first merge these comparison folders into folder")
     args = parser.parse_args(argv)
     folder = Path(args.folder)
+    if args.merge:
+        from ppc_gym.comparison import aims
+
+        print(aims(merge(args.merge, folder), ("ideal", "delay")))
     settings = json.loads((folder / "settings.json").read_text())
     print(error_figure(folder, args.mass, tuple(settings["variants"])))
+    for (variant, tuner), counts in sorted(worst_phases(folder).items()):
+        print(f"{variant:6} {tuner:13} runs whose worst lies " + ", ".join(f"{k}: {v}" for k, v in counts.items()))
     if (folder / "tuners" / f"rl-train_seed{args.rl_seed}" / "best_model.zip").exists():
         print(rl_gains_figure(folder, args.mass, args.variant, args.rl_seed))
 

@@ -1,6 +1,7 @@
 """Pick and place (ppc_gym.planning.pick): the round trip, the moments, the payload changing mid-run."""
 
 import json
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -203,18 +204,36 @@ def test_limit_rows_of_a_pick_become_the_leaderboards_limit_row(tmp_path, monkey
         oracle_pick.limit_rows("case2", [0.3], conditions)
 
 
-def test_pick_error_figure_from_a_small_comparison(tmp_path):
+def test_pick_error_figure_from_a_small_comparison(tmp_path, monkeypatch):
     from ppc_gym import comparison
-    from ppc_gym.pick_report import _median_seed, error_figure
+    from ppc_gym.pick_report import _median_seed, error_figure, merge, worst_phase, worst_phases
+    from ppc_gym.results import read_run
 
     settings = comparison.Settings(
         task="pick", tuners=("paper", "hand"), seeds=(0,), train_payloads=(0.0,), held_out_payloads=(2.2,),
         variants=("delay",), jobs=1,
     )  # fmt: skip
-    comparison.compare_tuners(settings, tmp_path, make_figures=False)
+    for tuner in ("paper", "hand"):  # two runs of compare-tuners, one tuner each, merged into one folder
+        comparison.compare_tuners(replace(settings, tuners=(tuner,)), tmp_path / tuner, make_figures=False)
+    monkeypatch.setattr(comparison, "write_limit", lambda settings, out: None)  # its rows: the test above
+    board = merge([tmp_path / "paper", tmp_path / "hand"], tmp_path / "both", make_figures=False)
+    alone = comparison.leaderboard_from_folder(tmp_path / "paper")
+    assert [r["worst_held_out"] for r in board if r["tuner"] == "paper"] == [r["worst_held_out"] for r in alone]
+    assert {r["tuner"] for r in board} == {"paper", "hand"}
+    with pytest.raises(ValueError, match="is in more than one of"):
+        merge([tmp_path / "paper", tmp_path / "paper"], tmp_path / "twice")
+    tmp_path = tmp_path / "both"
     path = error_figure(tmp_path, 2.2, ("delay",))
     assert path.stat().st_size > 10_000
     runs = [({"max_error_ratio": [v]}, v) for v in (0.5, 0.1, 0.9, 0.3)]
     assert _median_seed(runs)[1] == 0.3  # the lower middle of an even count
+    counts = worst_phases(tmp_path)
+    assert set(counts) == {("delay", "paper"), ("delay", "hand")} and all(sum(c.values()) == 2 for c in counts.values())
+    results, arrays = read_run(tmp_path / "runs" / "paper_seed0" / "delay" / "2.2kg")
+    arrays = {**arrays, "e": np.zeros_like(arrays["e"])}
+    arrays["e"][np.searchsorted(arrays["t"], results["pick"]["release_s"] + 0.1)] = 1.0  # a worst after the release
+    assert worst_phase(results, arrays) == "release"
+    arrays["e"][np.searchsorted(arrays["t"], 9.0)] = 2.0  # on the way back, past the release's window
+    assert worst_phase(results, arrays) == "back"
     with pytest.raises(ValueError, match="no runs at 1.1 kg on the delay plant"):
         error_figure(tmp_path, 1.1, ("delay",))

@@ -22,7 +22,7 @@ SHIPPED = ROOT / "docs" / "results" / "tuners_case1"
 # A conclusion the docs state, as a marker beside its sentence: <!-- claim: VARIANT BETTER < WORSE -->, about
 # docs/results/tuners_case1, or <!-- claim: FOLDER/VARIANT BETTER < WORSE --> about docs/results/FOLDER
 CLAIM = re.compile(r"<!-- claim: (\S+) (\S+) < (\S+) -->")
-PAGES = ("README.md", "docs/tuners.md", "docs/rl.md", "docs/shelf.md")
+PAGES = ("README.md", "docs/tuners.md", "docs/rl.md", "docs/shelf.md", "docs/pick.md")
 
 
 def shipped_rows(folder: Path = SHIPPED) -> list[dict]:
