@@ -237,3 +237,19 @@ def test_pick_error_figure_from_a_small_comparison(tmp_path, monkeypatch):
     assert worst_phase(results, arrays) == "back"
     with pytest.raises(ValueError, match="no runs at 1.1 kg on the delay plant"):
         error_figure(tmp_path, 1.1, ("delay",))
+
+
+def test_ppc_gym_oracle_on_a_pick_task_gives_the_load_steps(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("casadi")
+    from ppc_gym import oracle_pick
+    from ppc_gym.cli import main
+
+    short = lambda task, mass, event, options: oracle_pick.load_step_limit(task, mass, event, options, 0.03)  # noqa: E731
+    monkeypatch.setattr(oracle_pick, "cached_load_step_limit", short)
+    assert main(["oracle", "pick", "--payload", "2.2", "--command-delay", "--out", str(tmp_path / "l.json")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "after each grasp and release" in lines[0] and "(command delay)" in lines[0]
+    steps = [line for line in lines if " kg, " in line]  # IPOPT prints its banner between them
+    assert steps[0].startswith("2.2 kg, grasp at 1.733 s: ") and steps[1].startswith("2.2 kg, release at 6.189 s: ")
+    rows = json.loads((tmp_path / "l.json").read_text())
+    assert [r["event"] for r in rows] == ["grasp", "release"] and all(r["converged"] for r in rows)

@@ -22,6 +22,8 @@ def cmd_oracle(args) -> int:
     for payload in args.payload:  # named by its flag, before any solve
         task.payload(payload, "--payload")
     options = PlantOptions(command_delay=args.command_delay)
+    if task.pick is not None:  # a pick task: the limit of its grasp and release (ppc_gym.oracle_pick)
+        return _load_steps(args, task, options)
     print(
         f"{args.task}: smallest worst |e|/w1 over t in [{args.t_u:g}, {args.t_end:g}] s any torques within the "
         f"effort limits can reach from rest at q_d(0){' (command delay)' if args.command_delay else ''}; "
@@ -42,6 +44,30 @@ def cmd_oracle(args) -> int:
         write_text(args.out, json.dumps([lim.summary() for lim in limits], indent=2))
         print(f"wrote {args.out}")
     return 0 if all(lim.converged for lim in limits) else 1
+
+
+def _load_steps(args, task, options: PlantOptions) -> int:
+    """`ppc-gym oracle` on a pick task: per mass, the limit of the window after its grasp and its release."""
+    from ppc_gym.oracle_pick import EVENTS, WINDOW_S, cached_load_step_limit, load_step_limit
+
+    print(
+        f"{args.task}: smallest worst |e|/w1 over the {WINDOW_S:g} s after each grasp and release that any torques "
+        f"within the effort limits reach from the reference at the step{' (command delay)' if args.command_delay else ''}"
+    )
+    solve = load_step_limit if args.no_cache else cached_load_step_limit
+    rows = []
+    for mass in args.payload:
+        for event in EVENTS:
+            row = solve(task, mass, event, options)
+            rows.append(row)
+            state = "converged" if row["converged"] else "NOT converged"
+            print(
+                f"{mass:g} kg, {event} at {row['step_s']:.3f} s: {row['upper']:.6f} [lower bound {row['lower']:g}], {state}"
+            )
+    if args.out:
+        write_text(args.out, json.dumps(rows, indent=2))
+        print(f"wrote {args.out}")
+    return 0 if all(row["converged"] for row in rows) else 1
 
 
 def add(sub) -> None:
