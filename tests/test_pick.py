@@ -253,3 +253,27 @@ def test_ppc_gym_oracle_on_a_pick_task_gives_the_load_steps(tmp_path, monkeypatc
     assert steps[0].startswith("2.2 kg, grasp at 1.733 s: ") and steps[1].startswith("2.2 kg, release at 6.189 s: ")
     rows = json.loads((tmp_path / "l.json").read_text())
     assert [r["event"] for r in rows] == ["grasp", "release"] and all(r["converged"] for r in rows)
+
+
+def test_vector_env_runs_each_pick_as_its_env_alone():
+    """PPCVecEnv (its decisions' physics on two threads) gives two pick episodes, each with its own mass and
+    moments, the traces the env gives alone."""
+    from ppc_gym.envs.vector import PPCVecEnv
+
+    kwargs = dict(duration_s=2.0, record_trace=True, terminate_on_bound=False, terminate_on_domain_violation=False)
+    masses = (2.2, 0.9)  # grasps at 1.73 and 0.90 s
+    vec = PPCVecEnv([lambda m=m: gym.make("BaxterShelfPickPPC-v0", payload_kg=m, **kwargs) for m in masses], workers=2)
+    vec.seed(0)
+    vec.reset()
+    action = np.zeros((2, vec.action_space.shape[0]), dtype=np.float32)
+    for _ in range(vec.envs[0].unwrapped.max_episode_steps - 1):
+        vec.step(action)
+    for env, mass in zip(vec.envs, masses):
+        alone = gym.make("BaxterShelfPickPPC-v0", payload_kg=mass, **kwargs)
+        alone.reset(seed=int(env.unwrapped._np_random_seed))
+        for _ in range(alone.unwrapped.max_episode_steps - 1):
+            alone.step(action[0])
+        q = env.unwrapped.trace().q
+        assert env.unwrapped.plant.payload_kg == mass  # grasped, not yet released
+        assert np.array_equal(q, alone.unwrapped.trace().q)
+    vec.close()
