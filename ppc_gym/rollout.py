@@ -431,6 +431,9 @@ def _checked_payload_steps(payload_steps) -> tuple[tuple[int, float], ...]:
     steps = [k for k, _ in changes]
     if any(k < 0 for k in steps) or steps != sorted(steps) or any(int(k) != k for k, _ in payload_steps):
         raise ValueError(f"payload_steps must be whole steps >= 0 in increasing order, got steps {steps}")
+    masses = [m for _, m in changes]
+    if not all(0.0 <= m < float("inf") for m in masses):
+        raise ValueError(f"payload_steps masses must be finite kg >= 0, got {masses}")
     return changes
 
 

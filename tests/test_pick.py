@@ -150,6 +150,8 @@ def test_bad_payload_steps_and_pick_blocks_are_refused_in_one_line(task):
     loop = _loop(task, None, seconds=0.2)
     with pytest.raises(ValueError, match=r"payload_steps must be whole steps >= 0 in increasing order, got steps"):
         loop.reset(payload_steps=((50, 1.0), (10, 0.0)))
+    with pytest.raises(ValueError, match=r"payload_steps masses must be finite kg >= 0, got \[1.0, -2.0\]"):
+        loop.reset(payload_steps=((5, 1.0), (9, -2.0)))
     with pytest.raises(ValueError, match=r"payload_steps must be \(control step, mass kg\) pairs, got"):
         loop.reset(payload_steps=(5,))
     with pytest.raises(ValueError, match="grasp_window must be"):
