@@ -78,6 +78,32 @@ def _inverse_on_reference(model, plant: Plant, q: np.ndarray, k: int, dt: float)
     return data.qfrc_inverse[plant.dof_adr].copy()
 
 
+def reference_effort(task, mass_kg: float, options: PlantOptions | None = None) -> np.ndarray:
+    """Per joint, the largest |torque| / effort limit that keeps the arm exactly on a pick's reference for
+    the whole run, the payload grasped and released at its moments (the discrete inverse dynamics at every
+    step): below 1, exact tracking is within the actuators everywhere but at the steps themselves."""
+    from ppc_gym.experiment import make_plant
+    from ppc_gym.plant.model import set_payload
+
+    plant = make_plant(task, replace(options or PlantOptions(), q_noise_std=0.0, dq_noise_std=0.0))
+    dt, q = plant.dt, task.reference(plant.dt).q
+    start_kg, changes = task.payload_schedule(mass_kg, dt)
+    model = copy.deepcopy(plant.model)
+    model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_INVDISCRETE
+    data, scratch = mujoco.MjData(model), mujoco.MjData(model)
+    set_payload(model, scratch, start_kg)
+    pending, worst = list(changes), np.zeros(plant.n)
+    for k in range(1, q.shape[0] - 1):
+        while pending and pending[0][0] <= k:
+            set_payload(model, scratch, pending.pop(0)[1])
+        data.qpos[plant.qpos_adr] = q[k]
+        data.qvel[plant.dof_adr] = (q[k] - q[k - 1]) / dt
+        data.qacc[plant.dof_adr] = (q[k + 1] - 2.0 * q[k] + q[k - 1]) / dt**2
+        mujoco.mj_inverse(model, data)
+        worst = np.maximum(worst, np.abs(data.qfrc_inverse[plant.dof_adr]) / plant.effort_limit)
+    return worst
+
+
 def _step_of(task, mass_kg: float, event: str, dt: float) -> tuple[int, float, float]:
     """(control step of the event, mass before it, mass after it)."""
     pick = task.pick_of(mass_kg, dt)

@@ -279,3 +279,11 @@ def test_vector_env_runs_each_pick_as_its_env_alone():
         assert env.unwrapped.plant.payload_kg == mass  # grasped, not yet released
         assert np.array_equal(q, alone.unwrapped.trace().q)
     vec.close()
+
+
+def test_exact_tracking_of_the_whole_pick_stays_within_the_effort_limits(task):
+    from ppc_gym.oracle_pick import reference_effort
+
+    empty, loaded = reference_effort(task, 0.0), reference_effort(task, 2.2)
+    assert np.all(loaded < 1.0)  # what makes the load steps' limit the whole run's
+    assert loaded[1] > 2 * empty[1]  # S1 carries the 2.2 kg while grasped: the schedule is applied
