@@ -3,6 +3,9 @@ inside a function, a module of a higher layer, nor of a higher step within its l
 that is ordered; and no two modules of ppc_gym import each other, directly or around a circle."""
 
 import ast
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).parents[1] / "ppc_gym"
@@ -192,3 +195,23 @@ def test_the_design_constants_are_defined_once_in_design():
             if names & DESIGN and module != "ppc_gym.design":
                 copies.append(f"{module} defines {sorted(names & DESIGN)}")
     assert not copies, copies
+
+
+def test_import_and_gym_make_stay_light():
+    """What the layers keep lazy stays lazy: `import ppc_gym` loads no simulator, solver, plotting or RL
+    library, and gym.make of Case 1's env none of torch, stable-baselines3, Optuna, its database layer,
+    casadi, OMPL or matplotlib (measure with `python -X importtime -c "import ppc_gym"`)."""
+    code = (
+        "import sys, json\n"
+        "import ppc_gym\n"
+        "first = sorted(sys.modules)\n"
+        "import gymnasium as gym\n"
+        "gym.make('BaxterFreeSinePPC-v0').close()\n"
+        "print(json.dumps([first, sorted(sys.modules)]))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=PACKAGE.parent)
+    after_import, after_make = (set(m.split(".")[0] for m in mods) for mods in json.loads(done.stdout))
+    heavy = {"torch", "stable_baselines3", "optuna", "sqlalchemy", "casadi", "ompl", "matplotlib"}
+    loaded = after_import & (heavy | {"mujoco", "numba", "scipy", "fcl", "toppra"})
+    assert not loaded, f"import ppc_gym loads {sorted(loaded)}"
+    assert not after_make & heavy, f"gym.make loads {sorted(after_make & heavy)}"
