@@ -209,9 +209,9 @@ def test_optuna_spends_its_budget_on_the_training_payloads_only(tmp_path, monkey
     ran = []
     real = optuna_tuner.run_payload
 
-    def spy(task, gains, payload, plant_options):
+    def spy(task, gains, payload, plant_options, plant=None):
         ran.append(payload)
-        return real(task, gains, payload, plant_options)
+        return real(task, gains, payload, plant_options, plant)
 
     monkeypatch.setattr(optuna_tuner, "run_payload", spy)
     settings = Settings(
