@@ -152,3 +152,19 @@ def test_a_comparison_gives_every_field_again_beside_a_cpu_hog(tmp_path, request
     assert quiet.keys() == busy.keys()
     for key in quiet:
         assert quiet[key] == busy[key], key
+
+
+def test_tuning_on_the_randomised_plant_is_no_better_than_on_the_ideal_one_in_the_shipped_seeds():
+    """docs/tuners.md, "Tuning for robustness": the same searches, the same budget and seeds, tuned on the
+    randomised plant (docs/results/tuners_case1_randomised) against the ideal one (tuners_case1)."""
+    ideal, randomised = shipped_rows(), shipped_rows(SHIPPED.parent / "tuners_case1_randomised")
+
+    def worst(rows, tuner, variant):
+        return [float(r["worst_held_out"]) for r in rows if r["tuner"] == tuner and r["variant"] == variant]
+
+    for tuner in ("optuna", "optuna-plain", "optuna-cmaes"):
+        for variant in ("worst-case", "heavy-links", "delay2"):
+            better = np.median(worst(randomised, tuner, variant)) < np.median(worst(ideal, tuner, variant))
+            assert not (better and p_value(worst(randomised, tuner, variant), worst(ideal, tuner, variant)) < ALPHA)
+    ranked = worst(ideal, "optuna-cmaes", "ideal"), worst(randomised, "optuna-cmaes", "ideal")
+    assert np.median(ranked[0]) < np.median(ranked[1]) and p_value(*ranked) < ALPHA  # the noisy objective costs
