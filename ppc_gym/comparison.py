@@ -43,7 +43,30 @@ BOUND_ROWS = ("hindsight", "hindsight-schedule", "limit")  # rows that know the 
 
 @dataclass(frozen=True)
 class Settings:
-    """What a comparison is run with (written to OUT/settings.json)."""
+    """What a comparison is run with (written to OUT/settings.json); checked when made.
+
+    Attributes
+    ----------
+    task : str
+        A task name of envs/ (case1, case2, pick, ...).
+    tuners : tuple of str
+        Registered tuner names (ppc_gym.tuning.tuners: paper, hand, optuna, optuna-cmaes, rl, rl-train, ...).
+    budget_sim_s : float
+        Simulated seconds of the task each tuner may spend, on the training payloads only.
+    train_payloads, held_out_payloads : tuple of float
+        kg; the tuners see the first alone, every result is judged on both, none in both.
+    seeds : tuple of int
+        One tuning per seed for each stochastic tuner (deterministic ones run once).
+    variants : tuple of str
+        The plant conditions every result is evaluated on (design.VARIANTS).
+    tune_variant : str
+        The plant the tuners simulate: a variant or "randomised" (design.TUNE_VARIANTS).
+    jobs : int
+        Processes for the tuning searches and the evaluation runs.
+    limit, hindsight : bool
+        Add the physical limit's rows, and the hindsight rows (best constant set and start-up schedule with
+        the payload known); minutes per payload until cached.
+    """
 
     task: str
     tuners: tuple[str, ...] = DEFAULT_TUNERS
@@ -760,7 +783,24 @@ def _draw_limit(ax, folder: Path, variant: str) -> bool:
 
 # ----- the whole comparison -------------------------------------------------------------------------
 def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = True) -> list[dict]:
-    """Tune, evaluate, and write the leaderboard; returns the leaderboard rows."""
+    """Tune every tuner, evaluate every result on every condition and payload, and write the reports.
+
+    Parameters
+    ----------
+    settings : Settings
+        What to compare, on what, with how many seeds.
+    out : str or Path
+        The folder: tuners/ (each tuning's record), runs/ (a run folder per evaluation), settings.json,
+        per_seed.csv, leaderboard.csv and .md, verdict.md and the figures.
+    make_figures : bool
+        Draw the PNG figures too.
+
+    Returns
+    -------
+    list of dict
+        The leaderboard's rows (one per variant and tuner, the worst-case condition and the bound rows
+        included), as leaderboard.csv holds them.
+    """
     out = Path(out)
     task = load_task(settings.task)
     for name in settings.tuners:  # fail before any work on a wrong name

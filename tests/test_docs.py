@@ -83,8 +83,6 @@ def test_api_md_is_generated_from_the_docstrings():
 NOT_YET_NUMPYDOC = {
     "ppc_gym.envs.tracking:PPCTrackingEnv",
     "ppc_gym.envs.vector:make_ppc_vec_env",
-    "ppc_gym.comparison:Settings",
-    "ppc_gym.comparison:compare_tuners",
 }
 
 
