@@ -90,3 +90,31 @@ def test_the_best_schedule_starts_at_the_best_constant_set_never_loses_to_it_and
     rerun = run_schedule(task, make_plant(task, PlantOptions()), pieces, 2.2)
     assert max(rerun["max_error_ratio"]) == row["worst"]
     assert len(list((tmp_path / "hindsight_schedule").glob("*.json"))) == 1
+
+
+def test_shipped_schedule_rows_are_the_worst_of_their_json_never_above_the_constant_and_rerun_as_reported():
+    """docs/results/tuners_case1's hindsight-schedule rows: the worst over held-out payloads of
+    hindsight_schedule.json, each payload's schedule no worse than its constant set, and the schedule recorded
+    for the heaviest payload on the delayed plant gives its recorded worst when run again."""
+    import csv
+
+    from ppc_gym.comparison import VARIANTS
+    from ppc_gym.data import data_dir
+    from ppc_gym.experiment import make_plant
+    from ppc_gym.hindsight import run_schedule
+
+    results = data_dir("tuning").parent / "docs" / "results" / "tuners_case1"
+    rows = [r for r in csv.DictReader((results / "leaderboard.csv").open()) if r["tuner"] == "hindsight-schedule"]
+    best = json.loads((results / "hindsight_schedule.json").read_text())
+    held_out = json.loads((results / "settings.json").read_text())["held_out_payloads"]
+    assert {r["variant"] for r in rows} == {b["variant"] for b in best} == {"ideal", "delay"}
+    for row in rows:
+        mine = [b for b in best if b["variant"] == row["variant"] and b["payload_kg"] in held_out]
+        assert float(row["worst_held_out"]) == max(b["worst"] for b in mine)
+    assert all(b["worst"] <= b["constant_worst"] for b in best)
+    heaviest = max((b for b in best if b["variant"] == "delay"), key=lambda b: b["payload_kg"])
+    hand = load_gain_set("ppc_hand_case1")
+    pieces = [replace(hand, values={**hand.values, **p}) for p in heaviest["pieces"]]
+    task = load_task("case1")
+    rerun = run_schedule(task, make_plant(task, VARIANTS["delay"]), pieces, heaviest["payload_kg"])
+    assert max(rerun["max_error_ratio"]) == pytest.approx(heaviest["worst"], rel=1e-9)
