@@ -9,6 +9,10 @@ env = policy.make_env(payload_kg=1.5)
 action = policy.predict(obs)
 """
 
+# First, before anything slow is imported: a Ctrl-C or SIGTERM while `ppc-gym` starts ends it in one line
+# (only in the CLI's own process; see ppc_gym/_startup.py).
+from ppc_gym import _startup  # noqa: F401
+
 from ppc_gym._version import __version__  # noqa: F401  (pyproject.toml's, from the installed metadata)
 
 # Rendering without a display needs MUJOCO_GL=egl (or osmesa) set before Python starts: importing

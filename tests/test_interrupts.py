@@ -5,7 +5,8 @@ first line), sleeps a seeded random delay and sends the signal. It must then exi
 (SIGTERM) with one line and no traceback, or 0 if it had already finished, and leave its folder or cache
 entry complete or absent, never one that reads as complete. The default suite runs two tries on a short
 `compare-tuners` and the pool's own check; `pytest -m slow` draws the moments over a whole uninterrupted
-run of `compare-tuners`, `tune`, `oracle` and `train-rl` (two per signal and command)."""
+run of `compare-tuners`, `tune`, `oracle` and `train-rl` (two per signal and command). A signal while the
+command is still importing (before `main` has its handlers) is tried in the default suite too."""
 
 import csv
 import json
@@ -291,6 +292,70 @@ def test_a_signal_while_the_program_exits_ends_it_at_once_in_one_line(tmp_path, 
     err = proc.communicate(timeout=20)[1]
     assert proc.returncode == 128 + sig, err
     assert err.strip().splitlines() == [f"{LAST_LINE[sig]} as it exited; the command had finished"], err
+
+
+STARTING = ["run", "case1", "--help"]  # imports all of ppc_gym.cli (numpy, mujoco, gymnasium, optuna), then prints
+
+
+@pytest.fixture(scope="module")
+def import_window() -> float:
+    """Seconds a fresh interpreter spends importing ppc_gym.cli, timed inside it (its start-up excluded)."""
+    code = "import time; t = time.perf_counter(); import ppc_gym.cli; print(time.perf_counter() - t)"
+    return float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
+
+
+def _launcher(how: str) -> list[str]:
+    if how == "-m":
+        return CLI
+    script = shutil.which("ppc-gym", path=os.path.dirname(sys.executable))  # the console script, as a user runs it
+    if script is None:
+        pytest.skip("the ppc-gym console script is not installed beside this interpreter")
+    return [script]
+
+
+@pytest.mark.parametrize("how", ["ppc-gym", "-m"])
+@pytest.mark.parametrize("sig", SIGNALS)
+def test_a_signal_while_the_command_imports_exits_in_one_line(import_window, sig, how):
+    """SIGINT / SIGTERM at seeded moments (15-85 %) of the import of ppc_gym.cli, before `main` has
+    installed its handlers: 130 / 143, one line, no traceback (Python's defaults: a KeyboardInterrupt
+    traceback, or death by SIGTERM with no line). ppc_gym._startup holds them from ppc_gym's first line."""
+    rng = random.Random(f"issue27-starting-{int(sig)}-{how}")
+    landed = []
+    for delay in (rng.uniform(low, low + 0.35) * import_window for low in (0.15, 0.5)):  # one in each half
+        proc = subprocess.Popen([*_launcher(how), *STARTING], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        time.sleep(delay)
+        proc.send_signal(sig)
+        err = proc.communicate(timeout=60)[1].decode()
+        what = (
+            f"{how} {signal.Signals(sig).name} {delay:.2f} s in (import {import_window:.2f} s), exit {proc.returncode}"
+        )
+        print(what)
+        assert "Traceback" not in err, f"{what}\n{err[-3000:]}"
+        assert proc.returncode == 128 + sig, f"{what}\n{err[-3000:]}"
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(LAST_LINE[sig]), f"{what}\n{err[-1000:]}"
+        landed.append(lines[0].endswith("while starting; nothing was written"))
+    assert any(landed), "no signal landed while the command was starting: the import was faster than measured"
+
+
+def test_only_the_cli_process_gets_the_start_up_handlers():
+    """ppc_gym._startup acts for the console script and `python -m ppc_gym.cli` alone: never on a library
+    import (this process imported ppc_gym), `python -m` of another module, or a multiprocessing spawn child
+    (which holds its parent's sys.argv)."""
+    from ppc_gym import _startup
+
+    py = sys.executable
+    assert _startup.is_cli(["/venv/bin/ppc-gym", "run"], [py, "/venv/bin/ppc-gym", "run"])
+    assert _startup.is_cli(["ppc-gym"], [py, "-X", "importtime", "ppc-gym"])
+    assert _startup.is_cli(["-m", "run", "-m"], [py, "-m", "ppc_gym.cli", "run", "-m"])
+    assert _startup.is_cli(["-m"], [py, "-mppc_gym.cli.__main__"])
+    assert not _startup.is_cli(["-m", "tests"], [py, "-m", "pytest", "tests"])
+    assert not _startup.is_cli(["-c", "run"], [py, "-c", "import ppc_gym", "run"])
+    assert not _startup.is_cli(["/x/script.py"], [py, "/x/script.py"])
+    assert not _startup.is_cli([""], [py])
+    spawn = [py, "-c", "from multiprocessing.spawn import spawn_main; spawn_main()", "--multiprocessing-fork"]
+    assert not _startup.is_cli(["/venv/bin/ppc-gym", "tune", "case1"], spawn)
+    assert all(signal.getsignal(sig) is not _startup._leave for sig in SIGNALS)
 
 
 # ----- pytest -m slow ---------------------------------------------------------------------------------

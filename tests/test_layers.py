@@ -12,7 +12,10 @@ PACKAGE = Path(__file__).parents[1] / "ppc_gym"
 # The layers of docs/architecture.md, lowest first, by top-level module or subpackage; a layer of several
 # steps is ordered within (a step imports only its own and lower steps).
 LAYERS = [
-    ("foundations", [{"_version", "checks", "atomic", "data", "settings", "config", "interrupts", "verdict"}]),
+    (
+        "foundations",
+        [{"_startup", "_version", "checks", "atomic", "data", "settings", "config", "interrupts", "verdict"}],
+    ),
     ("control and plant", [{"control", "plant"}]),  # the laws (pure numpy) and the MuJoCo plant
     ("compiled loop", [{"_events"}, {"_kernels"}, {"compiled"}]),  # compiled loads the kernels on first use
     ("design", [{"design"}]),  # the study's constants: variants, payloads, t_u

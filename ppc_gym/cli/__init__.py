@@ -65,14 +65,15 @@ def main(argv: list[str] | None = None) -> int:
     """The CLI: 0 done, 1 a result that failed its own check, 2 a clear error (one line), 130 / 143
     stopped by Ctrl-C / SIGTERM (one line, no traceback; folders being written are removed). SIGTERM
     raises as Ctrl-C does, and both are recorded (`ppc_gym.interrupts`), so that one a library swallowed
-    still stops the command before it writes anything that reads as complete."""
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
-        return exc.code
+    still stops the command before it writes anything that reads as complete. Until the command starts
+    (importing, parsing the flags), the CLI's process has the handlers of `ppc_gym._startup`."""
     code = None
     try:
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
+            code = exc.code
+            return code
         with interrupts.installed():
             try:
                 code = _run_command(args)
