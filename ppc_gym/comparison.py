@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import contextlib
 import json
+import multiprocessing
+import signal
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ppc_gym import interrupts
 from ppc_gym.atomic import write_text
 from ppc_gym.design import (  # noqa: F401  (the design constants, read here by their old names too)
     BUDGET_SIM_S,
@@ -104,10 +107,8 @@ class Settings:
 
 
 # ----- tuning ------------------------------------------------------------------------------------
-def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
-    """Each tuner on the training payloads (stochastic ones once per seed); key TUNER_seedK. Tuners
-    that say `parallel = True` (their result is a plain gain set) run in `jobs` processes; the rest,
-    e.g. RL whose policy holds a model, run here."""
+def tuning_problems(settings: Settings, task: Task, out: Path) -> dict[str, tuple[str, TuningProblem]]:
+    """Each tuner's problem (stochastic ones once per seed) by key TUNER_seedK, in the settings' order."""
     problems = {}
     for name in settings.tuners:
         for seed in settings.seeds if make_tuner(name).stochastic else settings.seeds[:1]:
@@ -122,6 +123,14 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
                     out_dir=out / "tuners" / f"{name}_seed{seed}",
                 ),
             )
+    return problems
+
+
+def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
+    """Each tuner on the training payloads (stochastic ones once per seed); key TUNER_seedK. Tuners
+    that say `parallel = True` (their result is a plain gain set) run in `jobs` processes; the rest,
+    e.g. RL whose policy holds a model, run here."""
+    problems = tuning_problems(settings, task, out)
     pooled = [k for k, (name, _) in problems.items() if getattr(make_tuner(name), "parallel", False)]
     results = {}
     with _progress(len(problems), "tuning", "tuner seed") as bar:
@@ -252,33 +261,72 @@ def policy_run(task: Task, tuned: Tuned, payload: float, options: PlantOptions, 
 
 
 def _evaluate_job(args) -> dict:
-    return evaluate_one(*args)
+    task, key, tuned, *rest = args
+    if isinstance(tuned, TuningProblem):  # a shipped policy, remade in this worker (see evaluate_all)
+        tuned = _remade(key, tuned)
+    return evaluate_one(task, key, tuned, *rest)
+
+
+_REMADE: dict[str, Tuned] = {}  # per process: the shipped policies it evaluates, each loaded once
+
+
+def _has_gains(job) -> bool:
+    return isinstance(job[2], Tuned) and job[2].gains is not None
+
+
+def _remade(key: str, problem: TuningProblem) -> Tuned:
+    if key not in _REMADE:
+        _REMADE[key] = make_tuner(key.rsplit("_seed", 1)[0]).tune(problem)
+    return _REMADE[key]
 
 
 def evaluate_all(settings: Settings, task: Task, tuned: dict[str, Tuned], out: Path) -> list[dict]:
-    """Every result on every variant x payload. Constant gain sets run in `jobs` processes (each run
-    is independent and seeded, so the order changes nothing); policies run here, as a trained model
-    need not survive pickling."""
+    """Every result on every variant x payload, in `jobs` processes (each run is independent and seeded,
+    so the order changes nothing). A trained model need not survive pickling: a shipped tuner's policy
+    (SHIPPED_TUNERS: loaded, not trained) is remade in the worker from its problem, and a policy trained
+    here (rl-train) runs in this process beside the pool."""
     payloads = [(p, False) for p in settings.train_payloads] + [(p, True) for p in settings.held_out_payloads]
+    problems = tuning_problems(settings, task, out)
+
+    def result(key: str, t: Tuned):  # what a worker is sent for the key's runs
+        if t.gains is None and key in problems and problems[key][0] in SHIPPED_TUNERS:
+            return problems[key][1]
+        return t
+
     jobs = [
-        (task, key, t, v, p, held, out) for key, t in tuned.items() for v in settings.variants for p, held in payloads
+        (task, key, result(key, t), v, p, held, out)
+        for key, t in tuned.items()
+        for v in settings.variants
+        for p, held in payloads
     ]
-    gain_jobs = [j for j in jobs if j[2].gains is not None]
-    policy_jobs = [j for j in jobs if j[2].gains is None]
+    here = [j for j in jobs if isinstance(j[2], Tuned) and j[2].gains is None]
+    # the shipped policies first: the longest runs (0.3 s against 0.08 s) start first, and the gain sets'
+    # short ones even out the end
+    pooled = [j for j in jobs if isinstance(j[2], TuningProblem)] + [j for j in jobs if _has_gains(j)]
     with _progress(len(jobs), "evaluating", "run") as bar:
-        if settings.jobs == 1 or len(gain_jobs) <= 1:
-            return [_counted(bar, _evaluate_job(j)) for j in policy_jobs + gain_jobs]
-        with _pool(settings.jobs) as pool:
-            pending = pool.map(_evaluate_job, gain_jobs, chunksize=4)  # submitted now: they run beside the policies
-            return [_counted(bar, _evaluate_job(j)) for j in policy_jobs] + [_counted(bar, r) for r in pending]
+        if settings.jobs == 1 or len(pooled) <= 1:
+            return [_counted(bar, _evaluate_job(j)) for j in here + pooled]
+        fresh = any(isinstance(j[2], TuningProblem) for j in pooled)  # policies: torch in the workers
+        with _pool(settings.jobs, fresh) as pool:
+            pending = pool.map(_evaluate_job, pooled, chunksize=4)  # submitted now: they run beside ours
+            return [_counted(bar, _evaluate_job(j)) for j in here] + [_counted(bar, r) for r in pending]
 
 
 @contextlib.contextmanager
-def _pool(jobs: int):
+def _pool(jobs: int, fresh: bool = False):
     """A ProcessPoolExecutor that an interrupt stops at once: on KeyboardInterrupt (Ctrl-C, SIGTERM) the
     runs not yet started are cancelled and the workers are ended (a run under way would otherwise go on
-    writing into the folder being removed); otherwise it ends as `with ProcessPoolExecutor(...)` does."""
-    pool = ProcessPoolExecutor(max_workers=jobs)
+    writing into the folder being removed); otherwise it ends as `with ProcessPoolExecutor(...)` does.
+    `fresh`: workers forked from a fresh interpreter (forkserver), not from this process, for work that
+    runs torch: a fork of a process that has run torch hangs in its first parallel op (OpenMP's threads do
+    not survive a fork), and this process may have loaded or trained a policy."""
+    if fresh:
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(["ppc_gym.comparison"])
+        raising = signal.getsignal(signal.SIGINT) is interrupts.handler
+        pool = ProcessPoolExecutor(jobs, context, initializer=_signals_raise, initargs=(raising,))
+    else:
+        pool = ProcessPoolExecutor(max_workers=jobs)
     try:
         yield pool
     except KeyboardInterrupt:
@@ -292,6 +340,13 @@ def _pool(jobs: int):
         pool.shutdown(wait=True)
         raise
     pool.shutdown(wait=True)
+
+
+def _signals_raise(raising: bool) -> None:
+    """In a fresh worker, the signal handlers a forked one inherits from the CLI (see ppc_gym.interrupts)."""
+    if raising:
+        for sig in interrupts.SIGNALS:
+            signal.signal(sig, interrupts.handler)
 
 
 def _wait_ended(workers, timeout_s: float) -> None:
