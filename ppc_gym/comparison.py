@@ -423,13 +423,24 @@ LEADERBOARD_FIELDS = (
 )
 
 
-def per_seed_rows(folder: Path) -> list[dict]:
-    """One row per tuner seed x variant: its figures over the payloads, from the run folders."""
+def _read_figures(run_dir: Path) -> tuple[dict, dict]:
+    results, arrays = read_run(run_dir)
+    return results, run_figures(results, arrays)
+
+
+def per_seed_rows(folder: Path, jobs: int = 1) -> list[dict]:
+    """One row per tuner seed x variant: its figures over the payloads, from the run folders (read in `jobs`
+    processes: thousands of traces; the rows are the same, in the folders' order, for any `jobs`)."""
     groups: dict[tuple[str, int, str], list[tuple[dict, dict]]] = {}
-    for results_file in sorted((folder / "runs").glob("*/*/*/results.json")):
-        results, arrays = read_run(results_file.parent)
-        key = (results["tuner"], results["tuner_seed"], results["variant"])
-        groups.setdefault(key, []).append((results, run_figures(results, arrays)))
+    run_dirs = [f.parent for f in sorted((folder / "runs").glob("*/*/*/results.json"))]
+    with contextlib.ExitStack() as stack:
+        if jobs > 1 and len(run_dirs) > 1:
+            read = stack.enter_context(_pool(jobs)).map(_read_figures, run_dirs, chunksize=16)
+        else:
+            read = map(_read_figures, run_dirs)
+        for results, figures_of_run in read:
+            key = (results["tuner"], results["tuner_seed"], results["variant"])
+            groups.setdefault(key, []).append((results, figures_of_run))
     rows = []
     for (tuner, seed, variant), runs in groups.items():
         record = json.loads((folder / "tuners" / f"{tuner}_seed{seed}" / "tuning.json").read_text())
@@ -877,7 +888,7 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
 def write_reports(out: Path, settings: Settings, make_figures: bool = True) -> list[dict]:
     """per_seed.csv, leaderboard.csv and .md, verdict.md and the figures, from the run folders alone
     (and OUT/hindsight.json, OUT/limit.json where present); returns the leaderboard rows."""
-    rows = per_seed_rows(out)
+    rows = per_seed_rows(out, settings.jobs)
     tuners = leaderboard(rows)
     board = tuners + bound_board(out, settings)
     write_csv(
