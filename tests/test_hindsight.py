@@ -118,3 +118,31 @@ def test_shipped_schedule_rows_are_the_worst_of_their_json_never_above_the_const
     task = load_task("case1")
     rerun = run_schedule(task, make_plant(task, VARIANTS["delay"]), pieces, heaviest["payload_kg"])
     assert max(rerun["max_error_ratio"]) == pytest.approx(heaviest["worst"], rel=1e-9)
+
+
+def test_the_shipped_schedules_for_2_2_kg_serve_every_lighter_payload_and_the_1_8_kg_one_does_not_reach_2_2():
+    """docs/tuners.md: the schedule found for 2.2 kg (ideal plant), run unchanged at every payload of the
+    comparison, is never worse there than at 2.2 kg (one schedule serves every payload: the law can reach its
+    figure without knowing the payload); the one found for 1.8 kg, the heaviest training payload, is worse at
+    2.2 kg than the 2.2 kg one by more than 0.1 (fitted to what a tuner may see, it does not extrapolate)."""
+    from ppc_gym.comparison import VARIANTS
+    from ppc_gym.data import data_dir
+    from ppc_gym.experiment import make_plant
+    from ppc_gym.hindsight import run_schedule
+
+    results = data_dir("tuning").parent / "docs" / "results" / "tuners_case1"
+    best = {
+        b["payload_kg"]: b
+        for b in json.loads((results / "hindsight_schedule.json").read_text())
+        if b["variant"] == "ideal"
+    }
+    hand, task = load_gain_set("ppc_hand_case1"), load_task("case1")
+    plant = make_plant(task, VARIANTS["ideal"])
+
+    def worst(source_kg: float, payload_kg: float) -> float:
+        pieces = [replace(hand, values={**hand.values, **p}) for p in best[source_kg]["pieces"]]
+        return max(run_schedule(task, plant, pieces, payload_kg)["max_error_ratio"])
+
+    at_heaviest = best[2.2]["worst"]
+    assert all(worst(2.2, kg) <= at_heaviest + 1e-9 for kg in best if kg < 2.2)
+    assert worst(1.8, 2.2) > at_heaviest + 0.1
