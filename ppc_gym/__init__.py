@@ -15,8 +15,14 @@ from ppc_gym import _startup  # noqa: F401
 
 from ppc_gym._version import __version__  # noqa: F401  (pyproject.toml's, from the installed metadata)
 
-# Rendering without a display needs MUJOCO_GL=egl (or osmesa) set before Python starts: importing
-# ppc_gym does not set it (see ppc_gym.plant.render).
+# Before anything imports MuJoCo, which reads MUJOCO_GL once: on a Linux machine without a display, and only
+# where MUJOCO_GL is unset and mujoco not yet imported, MUJOCO_GL=egl (else osmesa, whichever loads), so that
+# rgb_array renders headless as Gymnasium's MuJoCo envs do; a MUJOCO_GL the user set always wins, and with a
+# display nothing is set (ppc_gym/_headless_gl.py).
+from ppc_gym import _headless_gl  # noqa: E402
+
+_headless_gl.choose()
+
 from ppc_gym.envs.registration import register_envs  # noqa: E402
 
 register_envs()

@@ -1,6 +1,8 @@
-"""Test session set-up. MuJoCo reads MUJOCO_GL once, when first imported, and `import ppc_gym` does not set
-it: without a display the tests render through EGL, as the README's test command (`MUJOCO_GL=egl pytest`)
-asks. An explicit MUJOCO_GL wins."""
+"""Test session set-up. MuJoCo reads MUJOCO_GL once, when first imported. `import ppc_gym` sets MUJOCO_GL=egl
+(else osmesa) without a display, but only before mujoco is imported, and a test module may import mujoco
+first: so without a display the session renders through EGL, as the README's test command
+(`MUJOCO_GL=egl pytest`) asks. An explicit MUJOCO_GL wins; tests/test_render_headless.py runs fresh
+interpreters without it."""
 
 import os
 import signal

@@ -14,7 +14,20 @@ PACKAGE = Path(__file__).parents[1] / "ppc_gym"
 LAYERS = [
     (
         "foundations",
-        [{"_startup", "_version", "checks", "atomic", "data", "settings", "config", "interrupts", "verdict"}],
+        [
+            {
+                "_startup",
+                "_version",
+                "_headless_gl",
+                "checks",
+                "atomic",
+                "data",
+                "settings",
+                "config",
+                "interrupts",
+                "verdict",
+            }
+        ],
     ),
     ("control and plant", [{"control", "plant"}]),  # the laws (pure numpy) and the MuJoCo plant
     ("compiled loop", [{"_events"}, {"_kernels"}, {"compiled"}]),  # compiled loads the kernels on first use

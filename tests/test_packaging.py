@@ -56,29 +56,6 @@ def test_version_comes_from_the_package_metadata():
     assert ppc_gym.__version__ == version("ppc_gym") == declared
 
 
-def _headless(code: str) -> subprocess.CompletedProcess:
-    """Run code in a fresh interpreter with neither a display nor MUJOCO_GL."""
-    env = {k: v for k, v in __import__("os").environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "PYOPENGL_PLATFORM")}
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT)
-
-
-def test_import_leaves_the_environment_alone():
-    out = _headless("import os, ppc_gym; print(os.environ.get('MUJOCO_GL'), os.environ.get('PYOPENGL_PLATFORM'))")
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["None", "None"]
-
-
-def test_rendering_without_a_backend_says_what_to_set():
-    out = _headless(
-        "import gymnasium as gym, ppc_gym\n"
-        "env = gym.make('BaxterFreeSinePPC-v0', render_mode='rgb_array')\n"
-        "env.reset(seed=0)\n"
-        "try:\n    env.render()\nexcept RuntimeError as exc:\n    print('ERROR', exc)\n"
-    )
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.startswith("ERROR") and "MUJOCO_GL=egl" in out.stdout and "MUJOCO_GL=unset" in out.stdout
-
-
 def test_the_labs_extra_installs_what_the_labs_page_runs():
     """`pip install -e ".[labs]"` brings JupyterLab (`jupyter lab notebooks/`), nbconvert, the kernel, lab 4's
     sliders and what `python -m ppc_gym.labs --execute` needs; notebooks/README.md says so."""

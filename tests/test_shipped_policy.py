@@ -5,6 +5,7 @@ policy was not trained for is refused, naming the difference."""
 from __future__ import annotations
 
 import re
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -149,13 +150,15 @@ needs_rl_zoo3 = pytest.mark.skipif(
 
 
 def _zoo(command: list[str], cwd: Path, timeout: int = 300, **env):
-    """Run `python ARGS` (an rl-zoo3 command) in cwd; fail with its stderr's end if it fails."""
+    """Run `python ARGS` (an rl-zoo3 command) in cwd, env's None values removed from the environment; fail with
+    its stderr's end if it fails."""
     import os
     import subprocess
     import sys
 
+    environ = {k: v for k, v in {**os.environ, **env}.items() if v is not None}
     out = subprocess.run(
-        [sys.executable, *command], capture_output=True, text=True, timeout=timeout, cwd=cwd, env={**os.environ, **env}
+        [sys.executable, *command], capture_output=True, text=True, timeout=timeout, cwd=cwd, env=environ
     )
     assert out.returncode == 0, out.stderr[-3000:]
     return out
@@ -185,16 +188,16 @@ def test_rl_zoo3_enjoy_runs_the_exported_policy_as_make_env_does(policy, tmp_pat
 @pytest.mark.skipif(not _installed("moviepy"), reason="moviepy is not installed (pip install -e '.[zoo]')")
 def test_rl_zoo3_record_video_films_the_exported_policy_headless(policy, tmp_path):
     """docs/rl.md's record_video line (rl_zoo3.record_video run after `import ppc_gym`, since it has no
-    --gym-packages) writes an mp4 of the env's rgb_array frames without a display (MUJOCO_GL=egl)."""
-    import os
-
+    --gym-packages) writes an mp4 of the env's rgb_array frames without a display and without MUJOCO_GL, which
+    `import ppc_gym` sets to a headless backend there (as the page's command has it)."""
     import imageio.v2 as imageio
 
     policy.export_rl_zoo3(tmp_path / "agents")
     command = ["-c", "import ppc_gym, runpy; runpy.run_module('rl_zoo3.record_video', run_name='__main__')"]
     command += ["--algo", "ppo", "--env", "BaxterFreeSinePPC-v0", "-f", str(tmp_path / "agents"), "--exp-id", "1"]
     command += ["-n", "8", "--deterministic", "--env-kwargs", f"payload_kg:{PAYLOAD}", "-o", str(tmp_path / "video")]
-    _zoo(command, tmp_path, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    headless = {"DISPLAY": None, "WAYLAND_DISPLAY": None, "MUJOCO_GL": None, "PYOPENGL_PLATFORM": None}
+    _zoo(command, tmp_path, **(headless if sys.platform.startswith("linux") else {}))
     (video,) = (tmp_path / "video").glob("*.mp4")
     frames = [frame for frame in imageio.get_reader(str(video), format="ffmpeg")]  # not list(): it asks the len, inf
     assert len(frames) == 9 and frames[0].shape == (480, 640, 3)  # the reset's frame and one per decision
