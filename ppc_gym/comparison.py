@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ppc_gym import interrupts
+from ppc_gym import interrupts, progress
 from ppc_gym.atomic import write_text
 from ppc_gym.design import (  # noqa: F401  (the design constants, read here by their old names too)
     BUDGET_SIM_S,
@@ -361,9 +361,7 @@ def _wait_ended(workers, timeout_s: float) -> None:
 
 def _progress(total: int, stage: str, unit: str):
     """A progress bar on stderr with its ETA, shown only on a terminal (quiet in pipes and logs)."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=f"compare-tuners: {stage}", unit=unit, disable=None, leave=False)
+    return progress.bar(total=total, desc=f"compare-tuners: {stage}", unit=unit)
 
 
 def _counted(bar, result: dict) -> dict:

@@ -122,7 +122,7 @@ def compare(
     list of dict
         Every run's results, `extra_rows`' included, in summary.csv's order.
     """
-    from tqdm import tqdm
+    from ppc_gym import progress
 
     task = load_task(task_name)
     payloads = [task.payload_kg] if not payloads else payloads
@@ -133,7 +133,7 @@ def compare(
     drop_summary(out)  # a summary of earlier runs in `out` must not outlive them: see drop_summary
     rows = []
     jobs = [(c, p) for p in payloads for c in controllers]
-    for name, payload in tqdm(jobs, desc=f"compare {task.name}", unit="run"):
+    for name, payload in progress.bar(jobs, desc=f"compare {task.name}", unit="run"):
         run_dir = out / f"{Path(name).stem}_{payload:g}kg"
         results = run_one(task, name, None, payload, seed, run_dir, figures=False, progress=False, options=options)
         rows.append((results, run_dir))

@@ -25,6 +25,7 @@ LAYERS = [
                 "settings",
                 "config",
                 "interrupts",
+                "progress",
                 "verdict",
             }
         ],

@@ -15,7 +15,7 @@ import threading
 
 import yaml
 
-from ppc_gym import interrupts
+from ppc_gym import interrupts, progress
 from ppc_gym._version import __version__
 from ppc_gym.atomic import check_writable
 from ppc_gym.cli import oracle, rl, runs, tune, tuners
@@ -55,6 +55,9 @@ __all__ = [  # what `from ppc_gym.cli import ...` gave before the commands had m
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ppc-gym", description=__doc__)
     parser.add_argument("--version", action="version", version=f"ppc-gym {__version__}")
+    parser.add_argument(
+        "-q", "--quiet", action="store_true", help="no progress bars (shown only where stderr is a terminal anyway)"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for command in (runs, oracle, tune, rl, tuners):  # in the order of --help
         command.add(sub)
@@ -74,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         except SystemExit as exc:  # --help (0) or a usage error (2, its one line already printed)
             code = exc.code
             return code
+        progress.QUIET[0] = args.quiet
         with interrupts.installed():
             try:
                 code = _run_command(args)

@@ -188,8 +188,7 @@ def _record_digest(path: Path, key: str, result: dict) -> None:
 
 
 def compute(task, dt: float) -> dict:
-    from tqdm import tqdm
-
+    from ppc_gym import progress
     from ppc_gym.planning.bounds import certify_tube, search_bounds
     from ppc_gym.planning.mj_collision import NO_OBSTACLES_NOTE, collision_world
     from ppc_gym.planning.planner import plan_reproducibly
@@ -197,7 +196,7 @@ def compute(task, dt: float) -> dict:
     planner_s, bounds_s, traj_s = task.planner, task.bounds, task.trajectory
     world = collision_world(planner_s.collision, task.scene, task.joints)
     # the first use of a task takes tens of seconds; later ones read the cache
-    stages = tqdm(total=4, desc=f"planning {task.id} (cached afterwards)", unit="stage", leave=False)
+    stages = progress.bar(total=4, desc=f"planning {task.id} (cached afterwards)", unit="stage")
     stages.set_postfix_str("OMPL")
     plan = plan_reproducibly(task.scene, task.joints, task.start, task.goal, planner_s)
     stages.update()

@@ -12,6 +12,7 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
 from ppc_gym.atomic import save_figure, write_text
+from ppc_gym.progress import shown as bars_shown
 from ppc_gym.tuning.lagrangian import SafetyLogger, find_cost_penalty
 from ppc_gym.tuning.rl.envs import evaluation_env, make_vec_env, score_payloads
 from ppc_gym.tuning.rl.settings import (
@@ -148,7 +149,7 @@ def train(config: dict, out: Path, progress: bool = True, seed: int | None = Non
     try:
         model.learn(
             total_timesteps=config["total_timesteps"],
-            progress_bar=progress,
+            progress_bar=progress and bars_shown(),
             tb_log_name="run",
             callback=CallbackList([SafetyLogger(), checkpoints, evaluation, budget, *extra]),
         )
