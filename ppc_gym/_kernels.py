@@ -72,6 +72,7 @@ alpha, joint_law = LAW["alpha"], LAW["joint_law"]
 
 # By symbol name, so that numba can cache the compiled loop (a ctypes pointer would be baked in).
 _mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
+_mj_forward = types.ExternalFunction("mj_forward", types.void(types.intp, types.intp))
 
 
 @njit(cache=True)
@@ -150,8 +151,12 @@ def run_ppc(
 ):
     """Control steps k0..k1-1 of the PPC closed loop (each `substeps` physics steps with the command
     held); returns (k, cause) with k the index after the last step run. With check_events, steps are judged as the env judges them (counts per
-    cause: bound, domain, contact, halt) and the loop stops after the first terminating one."""
+    cause: bound, domain, contact, halt) and the loop stops after the first terminating one. The
+    reference's last sample (k = len(t_ref) - 1) is measured, controlled and recorded but not
+    integrated: mj_forward instead of mj_step, for its contacts (as Plant.step(advance=False);
+    ppc_gym.rollout.ClosedLoop's docstring, "The last sample")."""
     n = qpos_adr.size
+    last = t_ref.shape[0] - 1
     tau_cmd = np.empty(n)
     tau = np.empty(n)
     for k in range(k0, k1):
@@ -193,9 +198,13 @@ def run_ppc(
             rec_tau[k, j] = tau[j]
             ctrl[ctrl_adr[j]] = tau[j] / torque_per_ctrl[j]  # Plant.step: joint torque to ctrl
         contact = False
-        for _ in range(substeps):  # Plant.step: the command is held over the physics substeps
-            _mj_step(m_addr, d_addr)
-            contact = contact or _in_contact(ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom)
+        if k == last:  # Plant.step(advance=False): nothing past the reference is simulated
+            _mj_forward(m_addr, d_addr)
+            contact = _in_contact(ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom)
+        else:
+            for _ in range(substeps):  # Plant.step: the command is held over the physics substeps
+                _mj_step(m_addr, d_addr)
+                contact = contact or _in_contact(ncon, contact_ptr, arena_addr, arena, stride, geom_offset, robot_geom)
         rec_contact[k] = contact
         if check_events:
             cause = NONE

@@ -79,6 +79,22 @@ class ClosedLoop:
     `step()` is always the Python path and the two can be mixed; `compiled=False` forces Python.
     PID and the two-funnel law stay in Python: they are baselines run a few times per table (no
     tuner or env runs them), so a second, compiled copy of each law would cost more than it saves.
+
+    The last sample. A reference of N samples t_0..t_{N-1} runs as N steps (rows): step k measures
+    the state at t_k, computes the command and integrates to t_{k+1}, except the last, which
+    integrates nothing (Plant.step(advance=False)), so the plant stops at t_{N-1}, the end of the
+    reference, and no period past it is simulated. That step is still measured, judged and recorded
+    in full, with the values the integrated step used to record: q, dq, the command, lambda and the
+    domain flag come from the measurement at t_{N-1}; tau and saturated are the command clipped (and
+    delayed) as the plant would apply it, which needs no integration; contact is the contact of the
+    state at t_{N-1}, by mj_forward's collision detection, i.e. what mj_step's forward pass found
+    there before integrating (with several physics substeps per period the last row no longer looks
+    at the substeps past t_{N-1}). So a run's trace is the one the integrated last step gave, row for
+    row, and every figure judged from it (worst |e|/w1, RMSTE, domain, bound and contact counts,
+    saturation) is unchanged; only the state after the run (the plant's time, qpos, qvel, mjData)
+    is that of t_{N-1} rather than t_{N-1} + dt. A record one row shorter would instead leave the
+    sample at t_{N-1} unmeasured and unjudged. (The env runs the last sample in the decision whose
+    periods reach t_{N-1}, so that sample's command is that decision's: PPCTrackingEnv._decision_stop.)
     """
 
     KEYS = ("q", "dq", "tau", "tau_cmd", "saturated", "domain_violation", "contact", "lambda1", "lambda2")
@@ -114,6 +130,7 @@ class ClosedLoop:
         self._t_ref = np.ascontiguousarray(reference.t, dtype=float)
         self._dqd, self._t = reference.dq, reference.t.tolist()
         self.k = 0
+        self._last = reference.steps - 1  # the last sample: measured and recorded, not integrated
         self.payload_steps, self._next_change = (), 0
         self._alloc()
 
@@ -205,7 +222,9 @@ class ClosedLoop:
         return tuple(np.ascontiguousarray(left[:rows, i]) if stds[i] > 0 else empty for i in (0, 1))
 
     def step(self) -> None:
-        """One physics step at index k; on a safety halt the command is recorded but not applied."""
+        """One physics step at index k; on a safety halt the command is recorded but not applied.
+        The reference's last sample (k = N - 1) is measured, controlled and recorded like any other but
+        not integrated (Plant.step(advance=False); the class docstring's "The last sample")."""
         if self._next_change < len(self.payload_steps):
             self._change_payload_due()
         k, plant, ctrl, rec = self.k, self.plant, self.controller, self._rec
@@ -222,7 +241,7 @@ class ClosedLoop:
         if ctrl.halted:  # the robot stops: nothing is applied at this step (zero rows)
             rec["tau"][k], rec["saturated"][k], rec["contact"][k] = 0.0, False, False
             return
-        rec["tau"][k] = plant.step(tau_cmd)
+        rec["tau"][k] = plant.step(tau_cmd, k != self._last)
         rec["saturated"][k] = plant.saturated
         rec["contact"][k] = plant.contact
 

@@ -166,6 +166,7 @@ def test_compiled_loop_sees_the_contacts_the_plant_sees():
         traces.append(loop.arrays())
     _assert_same(*traces)
     assert 0 < traces[1]["contact"].sum() < traces[1]["contact"].size
+    assert traces[1]["contact"][-1]  # the last sample's contact: its state's, found without integrating
 
 
 def test_compiled_true_for_a_law_it_does_not_compile_is_an_error():

@@ -86,7 +86,7 @@ def test_compiled_loop_with_substeps_equals_python_loop_bit_for_bit(options):
         loop.reset(q0=[0.4, -0.3], seed=0)
         loop.run()
         assert loop.k == loop.steps == 251
-        assert loop.plant.time == pytest.approx(1.004, abs=1e-9)  # 251 control steps of 4 physics steps
+        assert loop.plant.time == pytest.approx(1.0, abs=1e-9)  # 251 samples: 250 periods of 4 physics steps
         records.append(loop.arrays())
     for key in records[0]:
         assert np.array_equal(records[0][key], records[1][key]), key

@@ -231,7 +231,7 @@ def test_generic_arm_tracks_inside_its_bounds_with_constant_gains():
     assert not terminated and last["terminated_by"] is None
     assert max(last["max_error_ratio"]) < 1.0 and all(i["cost"] == 0.0 for i in infos)
     assert obs.dtype == np.float32 and np.all(np.isfinite(obs))
-    assert len(rewards) == int(np.ceil(env.unwrapped.reference.steps / 50))
+    assert len(rewards) == int(np.ceil((env.unwrapped.reference.steps - 1) / 50))  # N - 1 control periods
     assert last["min_clearance_m"] > 0.2  # the arm never nears the wall
 
 

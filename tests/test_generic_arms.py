@@ -66,7 +66,7 @@ def test_dt_and_frame_skip_count_physics_substeps():
 
 def test_episode_decisions_have_the_whole_reference_as_dt():
     u = _make(decision="episode").unwrapped
-    assert u.frame_skip == u.loop.steps == 2001 and u.dt == pytest.approx(2.001)
+    assert u.frame_skip == u.loop.steps - 1 == 2000 and u.dt == pytest.approx(2.0)  # 2001 samples: 2 s
 
 
 def test_w1_as_a_numpy_array_is_the_same_as_a_list():

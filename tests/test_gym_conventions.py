@@ -4,6 +4,7 @@ registered id is listed in docs/envs.md."""
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import subprocess
@@ -74,10 +75,59 @@ def test_an_episode_ends_truncated_after_max_episode_steps(decision_interval):
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
     assert truncated and not terminated
-    assert steps == env.unwrapped.max_episode_steps == -(-env.unwrapped.loop.steps // decision_interval)
+    assert steps == env.unwrapped.max_episode_steps == -(-(env.unwrapped.loop.steps - 1) // decision_interval)
     limited = gym.make("BaxterFreeSinePPC-v0", max_episode_steps=3, **kwargs)  # Gymnasium's TimeLimit
     limited.reset(seed=0)
     assert [limited.step(action)[3] for _ in range(3)] == [False, False, True]
+
+
+@pytest.mark.parametrize("fast", [True, False])
+@pytest.mark.parametrize("decision_interval", [50, 20, 7, "episode"])
+def test_no_control_period_is_simulated_past_the_last_sample_of_the_reference(decision_interval, fast):
+    """Issue 24: a reference of N samples t_0..t_{N-1} is N - 1 control periods. An episode asks for
+    ceil((N - 1) / d) decisions (one with decision="episode"), every sample is measured and recorded, and
+    the plant stops at t_{N-1}, as with ClosedLoop.run; fast: the compiled loop and accounting, else the
+    Python loop and the numpy accounting. The vector env asks for as many decisions."""
+    from ppc_gym.envs.vector import PPCVecEnv
+    from ppc_gym.rollout import ClosedLoop
+
+    kwargs = {"duration_s": 0.5, "terminate_on_bound": False, "terminate_on_domain_violation": False}
+    kwargs.update(
+        {"decision": "episode"} if decision_interval == "episode" else {"decision_interval": decision_interval}
+    )
+    env = gym.make("BaxterFreeSinePPC-v0", **kwargs).unwrapped
+    env.fast = fast
+    env.loop.compiled = env.loop.compiled and fast
+    reference, N = env.reference, env.reference.steps
+    elapsed = float(reference.t[-1] - reference.t[0])
+    decisions = 1 if decision_interval == "episode" else math.ceil((N - 1) / decision_interval)
+    assert N == 501 and env.max_episode_steps == decisions
+    assert env.frame_skip == (N - 1 if decision_interval == "episode" else decision_interval) * env.plant.substeps
+    obs, info = env.reset(seed=0)
+    action = env.gains_to_action(**info["gains"])
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated):
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+    assert truncated and not terminated and steps == decisions
+    assert env.loop.k == N and info["t"] == reference.t[-1]
+    assert env.plant.time == pytest.approx(elapsed, abs=1e-9)  # not t_{N-1} + dt
+
+    loop = ClosedLoop(env.plant, env.law, reference, compiled=fast and env.loop.compiled)
+    loop.reset(seed=0)
+    loop.run()
+    assert loop.k == N and loop.trace().t[-1] == reference.t[-1]
+    assert env.plant.time == pytest.approx(elapsed, abs=1e-9)
+
+    vec = PPCVecEnv([lambda: gym.make("BaxterFreeSinePPC-v0", **kwargs)])
+    vec.seed(0)
+    vec.reset()
+    steps, dones = 0, [False]
+    while not dones[0] and steps <= decisions:
+        _, _, dones, infos = vec.step(action[None])
+        steps += 1
+    assert steps == decisions and infos[0]["TimeLimit.truncated"] and infos[0]["t"] == reference.t[-1]
+    vec.close()
 
 
 def test_every_registered_id_is_listed_in_docs_envs_md():

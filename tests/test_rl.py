@@ -163,7 +163,7 @@ def test_domain_guard_keeps_the_hand_set_inside_the_domain_through_the_start_up(
     decisions, _, guarded = _hand_run(DomainGuard(_case1(20), guard_s=0.8), 2.2)
     assert plain["domain"] > 50
     assert guarded == {"bound": 0, "domain": 0, "contact": 0, "halt": 0}
-    assert decisions == 41  # still one agent decision per 20 ms (801 control steps: 40 decisions and 1 step)
+    assert decisions == 40  # still one agent decision per 20 ms (801 samples: 800 control periods)
 
 
 def test_guarded_decision_is_its_control_steps_with_the_decision_reward_scale():
@@ -172,7 +172,7 @@ def test_guarded_decision_is_its_control_steps_with_the_decision_reward_scale():
     scale of an unguarded decision)."""
     decisions, ret, parts = _hand_run(DomainGuard(_case1(20), guard_s=0.8), 1.8)
     steps, step_ret, step_parts = _hand_run(_case1(1), 1.8)
-    assert steps == 801 and decisions == 41 and step_parts == parts
+    assert steps == 800 and decisions == 40 and step_parts == parts  # 801 samples: 800 control periods
     assert ret == pytest.approx(step_ret / 20, rel=1e-9)
     with pytest.raises(ValueError, match="guard_s"):
         DomainGuard(_case1(20), guard_s=0.0)

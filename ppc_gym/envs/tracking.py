@@ -138,7 +138,9 @@ class PPCTrackingEnv(gym.Env):
     ## Episode length
 
     An episode ends by itself at the end of the reference (`truncated=True`) after `max_episode_steps`
-    decisions (the reference's control steps / `decision_interval`, rounded up; 1 with `decision="episode"`),
+    decisions (the reference's N - 1 control periods / `decision_interval`, rounded up; 1 with
+    `decision="episode"`): the last decision ends at the reference's last sample t_{N-1}, which it
+    measures and judges (its final observation is of that state), and nothing past it is simulated,
     so no TimeLimit is registered (its length would depend on these kwargs);
     `gym.make(id, max_episode_steps=N)` adds Gymnasium's TimeLimit for a shorter horizon.
 
@@ -325,12 +327,24 @@ class PPCTrackingEnv(gym.Env):
 
     @property
     def max_episode_steps(self) -> int:
-        """Decisions in an episode that runs to the end of the reference (it is truncated there)."""
-        return -(-self.loop.steps // self._decision_steps)
+        """Decisions in an episode that runs to the end of the reference (it is truncated there): its
+        N - 1 control periods (t_0 to t_{N-1}) / decision_interval, rounded up."""
+        return -(-(self.loop.steps - 1) // self._decision_steps)
 
     @property
     def _decision_steps(self) -> int:
-        return self.loop.steps if self.decision == "episode" else self.decision_interval
+        """Control periods (integrated control steps) per decision: the whole reference's N - 1 with
+        decision="episode"."""
+        return self.loop.steps - 1 if self.decision == "episode" else self.decision_interval
+
+    def _decision_stop(self, k0: int) -> int:
+        """The loop's step after the last one of the decision that starts at step k0: decision_interval
+        steps later, or the end of the reference (N) for the decision whose periods reach t_{N-1}. That
+        decision also runs the last sample's step, which measures, judges and records t_{N-1} and
+        integrates nothing (ClosedLoop's docstring, "The last sample"), so no decision is asked whose
+        physics would lie past the end."""
+        stop = k0 + self._decision_steps
+        return self.loop.steps if stop >= self._last_step else stop
 
     # ----- gymnasium API --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -382,8 +396,7 @@ class PPCTrackingEnv(gym.Env):
         g, n, law = self._gain_array, self.n, self.law
         law.a, law.c, law.w2 = g[:n], g[n : 2 * n], g[2 * n :]
         k0 = loop.k
-        steps = loop.steps - k0 if self.decision == "episode" else self.decision_interval
-        return clipped, projected, steps, k0
+        return clipped, projected, self._decision_stop(k0) - k0, k0
 
     def _end_step(self, decision: tuple, cause: str | None, counts: dict[str, int]):
         """The step's (obs, reward, terminated, truncated, info) after its physics steps ran."""
@@ -581,7 +594,7 @@ class PPCTrackingEnv(gym.Env):
         s, loop = self._stats, self.loop
         if s is None or loop.k >= loop.steps or s.over or not loop.compiled:
             return None
-        if loop.payload_steps and loop.changes_payload_before(loop.k + self._decision_steps):
+        if loop.payload_steps and loop.changes_payload_before(self._decision_stop(loop.k)):
             return None  # the payload changes within the decision: the three parts run it in segments
         skip = self.clearance.compiled_skip(s.min_clearance)
         code = None if skip is None else self._decide_code(action)
@@ -597,8 +610,7 @@ class PPCTrackingEnv(gym.Env):
         self._gain_array, self._fast_decision, n, law = gains, True, self.n, self.law
         law.a, law.c, law.w2 = self._fast_views  # as _begin_step
         k0 = loop.k
-        steps = loop.steps - k0 if self.decision == "episode" else self.decision_interval
-        stop = min(loop.steps, k0 + steps)
+        stop = self._decision_stop(k0)
         if self._dstate is None:  # the loop's records and the rule's constants stay over its life
             self._dstate = self._decision_state(skip[0])
         q_noise, dq_noise, noisy = loop.compiled_noise(stop)

@@ -408,9 +408,15 @@ class Plant:
             dq += self.rng.normal(0.0, o.dq_noise_std, self.n)
         return q, dq
 
-    def step(self, tau_cmd) -> np.ndarray:
+    def step(self, tau_cmd, advance: bool = True) -> np.ndarray:
         """Apply a joint-torque command for one control period (`substeps` physics steps); returns
-        the torque actually applied."""
+        the torque actually applied.
+
+        advance=False (a run's last sample, ClosedLoop.step): the command is clipped, delayed and set
+        on the actuators as for a step, but no physics runs, so nothing past the reference is
+        simulated; `contact` is then the contact of the state now, by mj_forward's collision
+        detection (the contacts mj_step's own forward pass finds at that state before it integrates,
+        with MuJoCo's Euler and implicit integrators: what `contact` reports after a one-substep step)."""
         tau_cmd = np.asarray(tau_cmd, dtype=float)
         if not all(map(math.isfinite, tau_cmd.tolist())):  # a Python loop beats isfinite().all() at n ~ 7
             raise ValueError(f"torque command must be finite, got {tau_cmd}")
@@ -423,6 +429,10 @@ class Plant:
             pending[-1] = tau
             tau = arriving
         self.data.ctrl[self._ctrl_idx] = tau / self.torque_per_ctrl if self._geared else tau
+        if not advance:
+            mujoco.mj_forward(self.model, self.data)
+            self.contact = self._in_contact()
+            return tau
         if self.substeps == 1:
             mujoco.mj_step(self.model, self.data)
             self.contact = self._in_contact()
