@@ -433,7 +433,9 @@ def per_seed_rows(folder: Path, jobs: int = 1) -> list[dict]:
     run_dirs = [f.parent for f in sorted((folder / "runs").glob("*/*/*/results.json"))]
     with contextlib.ExitStack() as stack:
         if jobs > 1 and len(run_dirs) > 1:
-            read = stack.enter_context(_pool(jobs)).map(_read_figures, run_dirs, chunksize=16)
+            # fresh workers: this process may hold torch's threads (a policy loaded or trained), and a fork
+            # of a threaded process can inherit a lock that no thread of the child will release
+            read = stack.enter_context(_pool(jobs, fresh=True)).map(_read_figures, run_dirs, chunksize=16)
         else:
             read = map(_read_figures, run_dirs)
         for results, figures_of_run in read:

@@ -473,9 +473,9 @@ def rollout(
     if not progress:
         loop.run()
         return loop.trace()
-    from tqdm import tqdm
+    from ppc_gym import progress as bars
 
-    with tqdm(total=loop.steps, desc=f"{controller.name}", unit="step", unit_scale=True, leave=False) as bar:
+    with bars.bar(total=loop.steps, desc=f"{controller.name}", unit="step", unit_scale=True) as bar:
         while not loop.done:
             loop.run(1000)
             bar.update(loop.k - bar.n)
