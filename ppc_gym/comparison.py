@@ -14,6 +14,7 @@ folder in the one result format; `leaderboard.csv` is computed from those folder
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import multiprocessing
 import signal
@@ -36,7 +37,7 @@ from ppc_gym.design import (  # noqa: F401  (the design constants, read here by 
     VARIANTS,
 )
 from ppc_gym.plant.sim import PlantOptions
-from ppc_gym.results import FIGURE_KEYS, read_run, write_run
+from ppc_gym.results import FIGURE_KEYS, check_run, read_run, write_run
 from ppc_gym.tasks import Task, load_task
 from ppc_gym.tuning.tuners import Tuned, TuningProblem, make_tuner
 
@@ -126,10 +127,11 @@ def tuning_problems(settings: Settings, task: Task, out: Path) -> dict[str, tupl
     return problems
 
 
-def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
+def tune_all(settings: Settings, task: Task, out: Path, meanwhile=None) -> dict[str, Tuned]:
     """Each tuner on the training payloads (stochastic ones once per seed); key TUNER_seedK. Tuners
     that say `parallel = True` (their result is a plain gain set) run in `jobs` processes; the rest,
-    e.g. RL whose policy holds a model, run here."""
+    e.g. RL whose policy holds a model, run here, while the processes search; `meanwhile(results)` is then
+    called here with those results (the comparison evaluates them before the searches end)."""
     problems = tuning_problems(settings, task, out)
     pooled = [k for k, (name, _) in problems.items() if getattr(make_tuner(name), "parallel", False)]
     results = {}
@@ -145,13 +147,22 @@ def tune_all(settings: Settings, task: Task, out: Path) -> dict[str, Tuned]:
             )
             bar.update()
 
+        def here() -> dict[str, Tuned]:
+            for key, job in problems.items():
+                if key not in results and key not in pooled:
+                    done(key, _tune_one(job))
+            return {key: results[key] for key in problems if key not in pooled}
+
         if settings.jobs > 1 and len(pooled) > 1:
             with _pool(settings.jobs) as pool:
-                for key, tuned in zip(pooled, pool.map(_tune_one, [problems[k] for k in pooled])):
+                pending = pool.map(_tune_one, [problems[k] for k in pooled])  # submitted now: they run beside ours
+                if meanwhile is not None:
+                    meanwhile(here())
+                for key, tuned in zip(pooled, pending):
                     done(key, tuned)
-        for key, job in problems.items():
-            if key not in results:
-                done(key, _tune_one(job))
+        else:
+            pooled = []
+        here()
     one_trial = task.duration() * len(settings.train_payloads) * 1.001  # a run is duration + dt long
     for key, (name, problem) in problems.items():
         tuned = results[key]
@@ -221,7 +232,11 @@ def evaluate_one(
         }
     )
     run_dir = out / "runs" / key / variant / f"{payload:g}kg"
-    write_run(run_dir, results, trace.arrays(), keys=FIGURE_KEYS)  # thousands of runs: the figures' arrays only
+    arrays = {k: v for k, v in trace.arrays().items() if k in FIGURE_KEYS}  # thousands of runs: these only
+    # the leaderboard's figures of the run, from the arrays written: the report reads them instead of
+    # 3000 traces; leaderboard_from_folder recomputes them from the traces (tests hold the two equal)
+    results["leaderboard_figures"] = run_figures(results, arrays)
+    write_run(run_dir, results, arrays, keys=FIGURE_KEYS)
     return results
 
 
@@ -280,16 +295,19 @@ def _remade(key: str, problem: TuningProblem) -> Tuned:
     return _REMADE[key]
 
 
-def evaluate_all(settings: Settings, task: Task, tuned: dict[str, Tuned], out: Path) -> list[dict]:
-    """Every result on every variant x payload, in `jobs` processes (each run is independent and seeded,
-    so the order changes nothing). A trained model need not survive pickling: a shipped tuner's policy
-    (SHIPPED_TUNERS: loaded, not trained) is remade in the worker from its problem, and a policy trained
-    here (rl-train) runs in this process beside the pool."""
+def evaluate_all(
+    settings: Settings, task: Task, tuned: dict[str, Tuned], out: Path, processes: int | None = None
+) -> list[dict]:
+    """Every result on every variant x payload, in `processes` (default: the settings' jobs; each run is
+    independent and seeded, so the order changes nothing). A trained model need not survive pickling: a
+    shipped tuner's policy (SHIPPED_TUNERS: loaded, not trained) is remade in the worker from its problem,
+    and a policy trained here (rl-train) runs in this process beside the pool."""
+    processes = settings.jobs if processes is None else processes
     payloads = [(p, False) for p in settings.train_payloads] + [(p, True) for p in settings.held_out_payloads]
     problems = tuning_problems(settings, task, out)
 
     def result(key: str, t: Tuned):  # what a worker is sent for the key's runs
-        if t.gains is None and key in problems and problems[key][0] in SHIPPED_TUNERS:
+        if processes > 1 and t.gains is None and key in problems and problems[key][0] in SHIPPED_TUNERS:
             return problems[key][1]
         return t
 
@@ -304,10 +322,10 @@ def evaluate_all(settings: Settings, task: Task, tuned: dict[str, Tuned], out: P
     # short ones even out the end
     pooled = [j for j in jobs if isinstance(j[2], TuningProblem)] + [j for j in jobs if _has_gains(j)]
     with _progress(len(jobs), "evaluating", "run") as bar:
-        if settings.jobs == 1 or len(pooled) <= 1:
+        if processes == 1 or len(pooled) <= 1:
             return [_counted(bar, _evaluate_job(j)) for j in here + pooled]
         fresh = any(isinstance(j[2], TuningProblem) for j in pooled)  # policies: torch in the workers
-        with _pool(settings.jobs, fresh) as pool:
+        with _pool(processes, fresh) as pool:
             pending = pool.map(_evaluate_job, pooled, chunksize=4)  # submitted now: they run beside ours
             return [_counted(bar, _evaluate_job(j)) for j in here] + [_counted(bar, r) for r in pending]
 
@@ -421,23 +439,33 @@ LEADERBOARD_FIELDS = (
 )
 
 
-def _read_figures(run_dir: Path) -> tuple[dict, dict]:
+def _read_figures(run_dir: Path, recompute: bool = False) -> tuple[dict, dict]:
+    if not recompute:
+        results = check_run(run_dir)  # its trace's checksum checked, the trace not read
+        if "leaderboard_figures" in results:
+            return results, results["leaderboard_figures"]
     results, arrays = read_run(run_dir)
     return results, run_figures(results, arrays)
 
 
-def per_seed_rows(folder: Path, jobs: int = 1) -> list[dict]:
-    """One row per tuner seed x variant: its figures over the payloads, from the run folders (read in `jobs`
-    processes: thousands of traces; the rows are the same, in the folders' order, for any `jobs`)."""
+def _figures_stored(run_dir: Path) -> bool:
+    return "leaderboard_figures" in json.loads((run_dir / "results.json").read_text())
+
+
+def per_seed_rows(folder: Path, jobs: int = 1, recompute: bool = False) -> list[dict]:
+    """One row per tuner seed x variant: its figures over the payloads, from the run folders: those each
+    results.json holds, or recomputed from its trace (`recompute`, and for folders written before the
+    figures were stored), then in `jobs` processes. The rows are the same, in the folders' order, either way."""
     groups: dict[tuple[str, int, str], list[tuple[dict, dict]]] = {}
     run_dirs = [f.parent for f in sorted((folder / "runs").glob("*/*/*/results.json"))]
+    read_one = functools.partial(_read_figures, recompute=recompute)
     with contextlib.ExitStack() as stack:
-        if jobs > 1 and len(run_dirs) > 1:
+        if jobs > 1 and len(run_dirs) > 1 and (recompute or not _figures_stored(run_dirs[0])):
             # fresh workers: this process may hold torch's threads (a policy loaded or trained), and a fork
             # of a threaded process can inherit a lock that no thread of the child will release
-            read = stack.enter_context(_pool(jobs, fresh=True)).map(_read_figures, run_dirs, chunksize=16)
+            read = stack.enter_context(_pool(jobs, fresh=True)).map(read_one, run_dirs, chunksize=16)
         else:
-            read = map(_read_figures, run_dirs)
+            read = map(read_one, run_dirs)
         for results, figures_of_run in read:
             key = (results["tuner"], results["tuner_seed"], results["variant"])
             groups.setdefault(key, []).append((results, figures_of_run))
@@ -570,7 +598,8 @@ def _count(value: float, spec: str = "g") -> str:
 
 
 def leaderboard_from_folder(folder: str | Path) -> list[dict]:
-    return leaderboard(per_seed_rows(Path(folder)))
+    """The leaderboard recomputed from the run folders' traces alone."""
+    return leaderboard(per_seed_rows(Path(folder), recompute=True))
 
 
 def write_csv(rows: list[dict], path: Path, fields) -> Path:
@@ -876,8 +905,14 @@ def compare_tuners(settings: Settings, out: str | Path, make_figures: bool = Tru
     from ppc_gym.experiment import make_plant
 
     task.w1(make_plant(task).dt)  # plan once here (a planned task learns its duration), not in every worker
-    tuned = tune_all(settings, task, out)
-    evaluate_all(settings, task, tuned, out)
+    evaluated = {}
+
+    def evaluate_here(results: dict[str, Tuned]) -> None:  # the tuners not searched in the pool, meanwhile
+        evaluate_all(settings, task, results, out, processes=1)
+        evaluated.update(results)
+
+    tuned = tune_all(settings, task, out, meanwhile=evaluate_here)
+    evaluate_all(settings, task, {k: t for k, t in tuned.items() if k not in evaluated}, out)
     if settings.hindsight:
         write_hindsight(settings, out)
     if settings.limit:

@@ -177,6 +177,13 @@ def test_leaderboard_csv_recomputes_from_the_run_folders(comparison):
             assert float(row[key]) == pytest.approx(value, rel=1e-9, abs=1e-12), (row["tuner"], row["variant"], key)
     spy = next(r for r in rows if r["tuner"] == "test-spy" and r["variant"] == "ideal")
     assert int(spy["seeds"]) == 2 and float(spy["tuning_sim_s"]) == 40.0
+    # the figures each results.json stores (what the report reads) are those of its trace, exactly
+    from ppc_gym.comparison import per_seed_rows
+
+    def nan_as_none(rows):
+        return [{k: None if isinstance(v, float) and v != v else v for k, v in r.items()} for r in rows]
+
+    assert nan_as_none(per_seed_rows(out)) == nan_as_none(per_seed_rows(out, recompute=True))
 
 
 def test_leaderboard_tells_the_tuners_apart(comparison):
