@@ -24,6 +24,7 @@ ends the process; the arm models here stay far from such limits.
 from __future__ import annotations
 
 import ctypes
+import warnings
 from functools import lru_cache
 
 import mujoco
@@ -44,10 +45,26 @@ def _u64(address: int) -> int:
     return ctypes.c_uint64.from_address(address).value
 
 
+PROBE_TRIES = 8
+
+
 @lru_cache(maxsize=1)
 def _layout() -> dict | None:
-    """Offsets in mjData of the qpos, arena and contact pointers and of ncon, found on a probe model
-    where spheres land on a plane one after another (ncon = 0, 1, 2, ...), or None if not found."""
+    """Offsets in mjData of the qpos, arena and contact pointers and of ncon (see `_probe`), or None if
+    not found. A probe can be fooled by what its memory happens to hold (about 1 in 25 found another field
+    holding the contact pointer's value, more often in a forked worker, which then ran every run in Python,
+    4x slower): it is tried afresh until one succeeds (successes agree: tests/test_compiled.py)."""
+    found = None
+    for _ in range(PROBE_TRIES):
+        found = _probe()
+        if found is not None:
+            return found
+    return None
+
+
+def _probe() -> dict | None:
+    """The offsets found on a probe model where spheres land on a plane one after another (ncon = 0, 1,
+    2, ...), or None if not found unambiguously."""
     m = mujoco.MjModel.from_xml_string(_PROBE_XML)
     d = mujoco.MjData(m)
     base = d._address
@@ -123,9 +140,16 @@ def kernels():
     return _kernels
 
 
+@lru_cache(maxsize=1)
 def available() -> bool:
-    """The compiled loop can run here (numba and libmujoco found, mjData layout found and checked)."""
-    return _layout() is not None and kernels() is not None
+    """The compiled loop can run here (numba and libmujoco found, mjData layout found and checked); where it
+    cannot, a warning says why, once: every run then takes the Python loop, 3.5-5x slower."""
+    missing = "mjData's layout (its probe failed)" if _layout() is None else None
+    if missing is None and kernels() is None:
+        missing = "numba or libmujoco"
+    if missing is not None:
+        warnings.warn(f"ppc_gym's compiled loop is unavailable: no {missing}; runs take the Python loop", stacklevel=2)
+    return missing is None
 
 
 def __getattr__(name: str):  # compiled.run_ppc / compiled.replay: the kernels, imported on first use

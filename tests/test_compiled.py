@@ -197,3 +197,25 @@ def test_kernel_cache_entries_older_than_the_law_are_dropped(tmp_path):
     drop_stale_cache(str(module))
     assert not stale.exists() and fresh.exists() and other.exists()
     drop_stale_cache(str(tmp_path / "absent" / "kernels.py"))  # no cache folder: nothing to do, no error
+
+
+def test_the_layout_probe_gives_one_answer_and_its_retries_find_it_whatever_memory_holds():
+    """A single probe is fooled now and then by what its memory holds (about 1 in 25 with other models and
+    arrays allocated around it), which once sent whole comparisons to the Python loop; every probe that
+    succeeds gives the same offsets, and the retried `_layout` always finds them."""
+    import numpy as np
+
+    from ppc_gym import compiled as fast
+    from ppc_gym.experiment import make_plant
+    from ppc_gym.tasks import load_task
+
+    task = load_task("case1")
+    plants = [make_plant(task) for _ in range(3)]  # other models' memory around the probes
+    found, churn = [], []
+    for i in range(200):
+        found.append(fast._probe())
+        churn.append(np.random.default_rng(i).random(1000 * (i % 7)))
+    answers = {tuple(sorted(f.items())) for f in found if f is not None}
+    assert len(answers) == 1 and len(plants) == 3
+    expected = dict(next(iter(answers)))
+    assert all(fast._layout.__wrapped__() == expected for _ in range(20))
