@@ -243,25 +243,11 @@ def evaluate_one(
 def policy_run(task: Task, tuned: Tuned, payload: float, options: PlantOptions, seed: int, label: str):
     """A gain-setting policy for one whole run in the task's env (nothing terminates it early but a
     halt or a contact, as for a constant gain set), as (results, trace) of the one result format."""
-    import gymnasium as gym
-
     from ppc_gym.experiment import clearance_along, results_from_trace
 
-    kwargs = {
-        **tuned.env_kwargs,
-        "payload_kg": payload,
-        "plant_options": options,
-        "record_trace": True,
-        "terminate_on_domain_violation": False,
-        "terminate_on_bound": False,
-    }
-    for key in ("payload_range", "payload_choices"):
-        kwargs.pop(key, None)
-    env = gym.make(f"ppc_gym:{task.id}", **kwargs)
-    if tuned.wrap_env is not None:
-        env = tuned.wrap_env(env)
+    env = _policy_env(task, tuned, options, label)
     core = env.unwrapped
-    obs, _ = env.reset(seed=seed)
+    obs, _ = env.reset(seed=seed, options={"payload": payload})
     done = False
     while not done:
         obs, _, terminated, truncated, _ = env.step(tuned.policy(obs))
@@ -271,8 +257,35 @@ def policy_run(task: Task, tuned: Tuned, payload: float, options: PlantOptions, 
     results = results_from_trace(
         task, trace, core.plant, core.law, core.w1, label, payload, seed, duration_s=core.reference.duration
     )
-    env.close()
     return results, trace
+
+
+_POLICY_ENV: list = []  # (key, env): the last policy's env, reset for each payload (made once per policy
+# and plant: a make costs 40 ms, a tenth of a run, and the runs come policy by policy, plant by plant)
+
+
+def _policy_env(task: Task, tuned: Tuned, options: PlantOptions, label: str):
+    import gymnasium as gym
+
+    key = (task.id, label, id(tuned), repr(options))
+    if _POLICY_ENV and _POLICY_ENV[0][0] == key:
+        return _POLICY_ENV[0][1]
+    kwargs = {
+        **tuned.env_kwargs,
+        "plant_options": options,
+        "record_trace": True,
+        "terminate_on_domain_violation": False,
+        "terminate_on_bound": False,
+    }
+    for name in ("payload_range", "payload_choices", "payload_kg"):  # each run's payload: a reset option
+        kwargs.pop(name, None)
+    env = gym.make(f"ppc_gym:{task.id}", **kwargs)
+    if tuned.wrap_env is not None:
+        env = tuned.wrap_env(env)
+    while _POLICY_ENV:
+        _POLICY_ENV.pop()[1].close()
+    _POLICY_ENV.append((key, env))
+    return env
 
 
 def _evaluate_job(args) -> dict:
