@@ -414,7 +414,7 @@ def test_shelf_delay_policy_is_shipped_small_and_acts_on_the_delayed_plant():
     record = shipped.record
     assert (policies_dir() / "ppo_lag_shelf_delay_seed0.zip").stat().st_size < 400_000
     assert record["command"].startswith("ppc-gym train-rl --config ppo_lag_shelf_delay") and record["seed"] == 0
-    assert record["env_kwargs"]["plant_options"]["command_delay"] is True and record["payload_choices"] == [0.0, 1.8]
+    assert record["env_kwargs"]["plant_options"]["command_delay"] == 1 and record["payload_choices"] == [0.0, 1.8]
     env = evaluation_env(shipped.config(), 2.2, **tuned.env_kwargs)
     assert isinstance(env, DomainGuard) and env.unwrapped.plant.options.command_delay
     obs, _ = env.reset(seed=0)
