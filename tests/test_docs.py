@@ -78,12 +78,8 @@ def test_api_md_is_generated_from_the_docstrings():
     assert (ROOT / "docs" / "api.md").read_text() == _make_api().render(), "stale: run python docs/make_api.py"
 
 
-# whose files are being rebuilt (issue 25, parts 1-3: the env; the comparison's options): their docstrings
-# are rendered as they are, in their own sections' form
-NOT_YET_NUMPYDOC = {
-    "ppc_gym.envs.tracking:PPCTrackingEnv",
-    "ppc_gym.envs.vector:make_ppc_vec_env",
-}
+# objects of docs/api.md whose docstrings are rendered as they are, not yet numpydoc (none since issue 25)
+NOT_YET_NUMPYDOC: set[str] = set()
 
 
 def test_the_public_api_documents_its_parameters_and_returns_numpydoc_style():

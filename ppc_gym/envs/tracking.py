@@ -146,6 +146,95 @@ class PPCTrackingEnv(gym.Env):
 
     As Gymnasium's MuJoCo envs: `env.unwrapped.model` / `.data` (the plant's MjModel / MjData),
     `.dt` (simulated seconds per env step) and `.frame_skip` (physics steps per env step).
+
+    Parameters
+    ----------
+    task : str, Task or None
+        An env id of envs/ (BaxterShelfPPC-v0, ...), a case name (case1, case2, case3, pick, pick_fast), a task
+        YAML file or a `Task` (`tasks.load_task`); `gym.make(ID)` of a task's id passes `task=ID`. None goes
+        with `model_xml` (PPCTracking-v0, the generic env); both, or neither, is a ValueError.
+    model_xml : str or Path, optional
+        The generic env's arm: an MJCF file that exists and loads, hinge joints driven by torque actuators
+        (docs/arms.md); coupled or unactuated joints are a ValueError naming them. Only without `task`.
+    joints : str or list of str, optional
+        With `model_xml`: the joints to control, by name (one string is one joint); None: every actuated
+        hinge, in actuator order. A ValueError with a task (which names its own).
+    reference : dict or Reference, optional
+        With `model_xml`, needed: {"t": s, "q_d": rad (N, n)} (or a `Reference`), t from 0, strictly
+        increasing, at most 600 s, q_d inside the limited joints' ranges; or {"start": rad, "goal": rad} (n each) to
+        plan in the model's scene, with "duration_s" (s, default "auto") and task-file keys such as
+        "planner". Not both forms. A ValueError with a task.
+    w1 : float, list of float, "search" or None
+        With `model_xml`: the error bounds, rad, one for all joints or one per joint, each >= 1e-6 and at
+        most a limited joint's range; needed with arrays; None or "search" with start/goal: searched from the
+        scene. A ValueError with a task (whose file gives them).
+    passive_joints : bool
+        True keeps joints without an actuator that move the controlled links, simulated (False, the
+        default: such a model is a ValueError), and takes the clearance from MuJoCo's distances of the
+        whole simulated state.
+    gravity_compensation : bool
+        The robot compensates its links' gravity (not the payload's); default True. It replaces
+        `plant_options.gravity_compensation`, whatever that says.
+    plant_options : PlantOptions, optional
+        The plant's fidelity (`ppc_gym.plant.sim.PlantOptions`): command delay, encoder noise, model
+        mismatch, the physics `timestep_s`, the law's `control_period_s`. Default None: the ideal plant,
+        the model's timestep, one physics step per control period. Any other type is a ValueError.
+    decision_interval : int
+        Control periods per env step, a whole number >= 1; default 50. Checked but not used with
+        `decision="episode"`.
+    decision : str
+        "step" (default): a gain set every `decision_interval` control periods; "episode": one env step,
+        one gain set for the whole run.
+    a_range, c_range, w2_range : (float, float) or array of shape (n, 2), optional
+        The action's range of a (rad/s), c and w2 (rad/s): one (low, high) pair or one per joint, finite,
+        0 < low < high. Default: 1..100, 1..300, 0.5..20 on a task with a gain set (Baxter's); else as
+        wide (log scale), centred on the gains fitted to the arm.
+    t_u : float, optional
+        s: the time at which alpha(t) reaches 1 and from which the bounds are judged; inside (0, the end
+        of the reference, after `duration_s`). Default: the task's gain set's t_u, else 0.1 s.
+    initial_gains : dict, optional
+        The gains in effect before the first action (each reset): "a", "c" and "w2", each a positive
+        number or one per joint, clipped into the action ranges (other keys are not read). Default: the
+        task's gain set, or on any other arm the fitted gains (those of the zero action).
+    payload_kg : float, optional
+        kg at the hand in every episode, in [0, the task's max_payload_kg] (a generic arm: 0 without a
+        payload body, else no limit); a pick task grasps it mid-run. Default: the task's.
+    payload_range : (float, float), optional
+        (low, high) kg, 0 <= low <= high <= max_payload_kg: each reset draws the payload uniformly from
+        the env's RNG.
+    payload_choices : list of float, optional
+        kg, a non-empty list (or array), each in [0, max_payload_kg]: each reset draws one, each as likely.
+        At most one of `payload_kg`, `payload_range`, `payload_choices` (else a ValueError);
+        `reset(options={"payload": kg})` overrides them for one episode.
+    duration_s : float, optional
+        s: the reference cut to its samples up to duration_s (at least one control period; a longer one
+        keeps it whole). Default: the whole reference.
+    speed_limit : float or list of float, optional
+        rad/s, > 0, one or one per joint: the scale of dq and dq_d in the observation (default: the task's
+        speed limit, else each joint's peak reference speed, at least 0.1 rad/s). With `model_xml` also the
+        task's speed limit, which a start/goal reference needs for planning.
+    effort_weight : float
+        Weight of the effort term of the cost rate (Reward above), in [0, 1e6]; default 0.01.
+    violation_penalty : float
+        Subtracted from the reward of a step that terminates, in [0, 1e9]; default 100.
+    domain_margin : float
+        In (0, 1), default 0.9: gains that would put |lambda2_j| past domain_margin * w2_j at once are
+        projected (`info["projected"]`).
+    terminate_on_domain_violation : bool
+        A physics step outside the law's domain ends the episode (default True); False counts it
+        (`cost_domain`) and runs on.
+    terminate_on_bound : bool
+        A broken bound (t >= t_u, |e_j| >= w1_j) ends the episode (default True); False counts it
+        (`cost_bound`) and runs on.
+    halt_limit : float or list of float, optional
+        rad, > 0, one or one per joint: |e_j| past it is a safety halt, which ends the episode
+        (`cost_halt`). Default None: the law's own halt alone.
+    record_trace : bool
+        Keep the episode's full trace for `trace()` (the ppc_gym.rollout.Trace format); default False.
+    render_mode : str, optional
+        None (default), "rgb_array", or "human" (needs a display; without one a ValueError).
+    width, height : int
+        Size of the "rgb_array" frames, pixels, whole numbers >= 1; default 640 x 480.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}

@@ -95,7 +95,31 @@ def make_ppc_vec_env(
     env_id: str, n_envs: int, *, workers: int | None = 1, seed: int | None = None, env_kwargs: dict | None = None
 ) -> PPCVecEnv:
     """n_envs copies of gym.make(env_id, **env_kwargs) in a PPCVecEnv, seeded seed, seed + 1, ...
-    as SB3's make_vec_env seeds them (workers None: the default, 1)."""
+    as SB3's make_vec_env seeds them (workers None: the default, 1).
+
+    Parameters
+    ----------
+    env_id : str
+        A registered id whose env is a PPCTrackingEnv (BaxterFreeSinePPC-v0, PPCTracking-v0, ...); any other
+        env is a ValueError naming its class.
+    n_envs : int
+        The number of envs, a whole number >= 1 (a bool is a ValueError).
+    workers : int or None
+        Threads that run the envs' physics, a whole number >= 1, at most n_envs of them used; 1 or None
+        (the default): in this thread, one env after another.
+    seed : int, optional
+        Env i is reset with seed + i at the first reset (SB3's `VecEnv.seed`; the action spaces are not
+        seeded). Default None: not seeded.
+    env_kwargs : dict, optional
+        Keyword arguments of every env's gym.make (PPCTrackingEnv's Parameters, or gym.make's own such as
+        max_episode_steps), the same for all; default none.
+
+    Returns
+    -------
+    PPCVecEnv
+        An SB3 VecEnv of n_envs envs, not yet reset, whose steps give what the envs stepped one after
+        another give (auto-reset, `terminal_observation`, `TimeLimit.truncated` as DummyVecEnv's).
+    """
     if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
         raise ValueError(f"n_envs must be a whole number >= 1, got {n_envs!r}")
     kwargs = dict(env_kwargs or {})
