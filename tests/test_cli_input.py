@@ -229,7 +229,11 @@ def _interrupt_once_started(argv, started: str, out) -> tuple[int, str]:
         [sys.executable, "-m", "ppc_gym.cli", *argv, "--out", str(out)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
-        env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")},
+        env={
+            **os.environ,
+            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+            "PPC_GYM_PROGRESS": "1",
+        },  # bars in the pipe
     )
     seen = b""
     deadline = time.monotonic() + 120

@@ -30,6 +30,10 @@ def test_bars_show_on_a_terminal_only_and_never_under_quiet(monkeypatch):
     with progress.bar(total=3, desc="piped", file=pipe) as bar:
         bar.update(3)
     assert pipe.getvalue() == ""
+    monkeypatch.setenv("PPC_GYM_PROGRESS", "1")  # a log that wants them
+    with progress.bar(total=3, desc="logged", file=pipe) as bar:
+        bar.update(3)
+    assert "logged" in pipe.getvalue()
 
 
 def test_quiet_is_a_flag_of_every_command():
