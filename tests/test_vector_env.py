@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import re
+
 import pytest
 
 import ppc_gym  # noqa: F401  (registers the ids)
@@ -80,5 +82,6 @@ def test_bad_arguments_are_named():
         PPCVecEnv(_fns("BaxterFreeSinePPC-v0", 1), workers=0)
     with pytest.raises(ValueError, match="takes PPC envs .* got \\['CartPoleEnv'\\]"):
         PPCVecEnv([lambda: gym.make("CartPole-v1")])
-    with pytest.raises(ValueError, match="n_envs must be a whole number >= 1, got 1.5"):
-        make_ppc_vec_env("BaxterFreeSinePPC-v0", 1.5)
+    for bad in (1.5, None, "2", float("nan"), True):  # None and "2" were a TypeError from int()
+        with pytest.raises(ValueError, match=f"n_envs must be a whole number >= 1, got {re.escape(repr(bad))}"):
+            make_ppc_vec_env("BaxterFreeSinePPC-v0", bad)

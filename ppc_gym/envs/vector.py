@@ -120,7 +120,9 @@ def make_ppc_vec_env(
         An SB3 VecEnv of n_envs envs, not yet reset, whose steps give what the envs stepped one after
         another give (auto-reset, `terminal_observation`, `TimeLimit.truncated` as DummyVecEnv's).
     """
-    if isinstance(n_envs, bool) or int(n_envs) != n_envs or n_envs < 1:
+    if not isinstance(n_envs, (int, float, np.integer, np.floating)) or isinstance(n_envs, bool):
+        raise ValueError(f"n_envs must be a whole number >= 1, got {n_envs!r}")
+    if not np.isfinite(n_envs) or int(n_envs) != n_envs or n_envs < 1:
         raise ValueError(f"n_envs must be a whole number >= 1, got {n_envs!r}")
     kwargs = dict(env_kwargs or {})
     venv = PPCVecEnv([lambda: gym.make(env_id, **kwargs) for _ in range(int(n_envs))], workers=workers)
