@@ -289,58 +289,28 @@ def _policy_env(task: Task, tuned: Tuned, options: PlantOptions, label: str):
 
 
 def _evaluate_job(args) -> dict:
-    task, key, tuned, *rest = args
-    if isinstance(tuned, TuningProblem):  # a shipped policy, remade in this worker (see evaluate_all)
-        tuned = _remade(key, tuned)
-    return evaluate_one(task, key, tuned, *rest)
-
-
-_REMADE: dict[str, Tuned] = {}  # per process: the shipped policies it evaluates, each loaded once
-
-
-def _has_gains(job) -> bool:
-    return isinstance(job[2], Tuned) and job[2].gains is not None
-
-
-def _remade(key: str, problem: TuningProblem) -> Tuned:
-    if key not in _REMADE:
-        _REMADE[key] = make_tuner(key.rsplit("_seed", 1)[0]).tune(problem)
-    return _REMADE[key]
+    return evaluate_one(*args)
 
 
 def evaluate_all(
     settings: Settings, task: Task, tuned: dict[str, Tuned], out: Path, processes: int | None = None
 ) -> list[dict]:
-    """Every result on every variant x payload, in `processes` (default: the settings' jobs; each run is
-    independent and seeded, so the order changes nothing). A trained model need not survive pickling: a
-    shipped tuner's policy (SHIPPED_TUNERS: loaded, not trained) is remade in the worker from its problem,
-    and a policy trained here (rl-train) runs in this process beside the pool."""
+    """Every result on every variant x payload. Constant gain sets run in `processes` (default: the settings'
+    jobs; each run is independent and seeded, so the order changes nothing); policies run here, as a trained
+    model need not survive pickling (and a fork of a process that ran torch hangs in torch)."""
     processes = settings.jobs if processes is None else processes
     payloads = [(p, False) for p in settings.train_payloads] + [(p, True) for p in settings.held_out_payloads]
-    problems = tuning_problems(settings, task, out)
-
-    def result(key: str, t: Tuned):  # what a worker is sent for the key's runs
-        if processes > 1 and t.gains is None and key in problems and problems[key][0] in SHIPPED_TUNERS:
-            return problems[key][1]
-        return t
-
     jobs = [
-        (task, key, result(key, t), v, p, held, out)
-        for key, t in tuned.items()
-        for v in settings.variants
-        for p, held in payloads
+        (task, key, t, v, p, held, out) for key, t in tuned.items() for v in settings.variants for p, held in payloads
     ]
-    here = [j for j in jobs if isinstance(j[2], Tuned) and j[2].gains is None]
-    # the shipped policies first: the longest runs (0.3 s against 0.08 s) start first, and the gain sets'
-    # short ones even out the end
-    pooled = [j for j in jobs if isinstance(j[2], TuningProblem)] + [j for j in jobs if _has_gains(j)]
+    gain_jobs = [j for j in jobs if j[2].gains is not None]
+    policy_jobs = [j for j in jobs if j[2].gains is None]
     with _progress(len(jobs), "evaluating", "run") as bar:
-        if processes == 1 or len(pooled) <= 1:
-            return [_counted(bar, _evaluate_job(j)) for j in here + pooled]
-        fresh = any(isinstance(j[2], TuningProblem) for j in pooled)  # policies: torch in the workers
-        with _pool(processes, fresh) as pool:
-            pending = pool.map(_evaluate_job, pooled, chunksize=4)  # submitted now: they run beside ours
-            return [_counted(bar, _evaluate_job(j)) for j in here] + [_counted(bar, r) for r in pending]
+        if processes == 1 or len(gain_jobs) <= 1:
+            return [_counted(bar, _evaluate_job(j)) for j in policy_jobs + gain_jobs]
+        with _pool(processes) as pool:
+            pending = pool.map(_evaluate_job, gain_jobs, chunksize=4)  # submitted now: they run beside the policies
+            return [_counted(bar, _evaluate_job(j)) for j in policy_jobs] + [_counted(bar, r) for r in pending]
 
 
 @contextlib.contextmanager
@@ -348,9 +318,9 @@ def _pool(jobs: int, fresh: bool = False):
     """A ProcessPoolExecutor that an interrupt stops at once: on KeyboardInterrupt (Ctrl-C, SIGTERM) the
     runs not yet started are cancelled and the workers are ended (a run under way would otherwise go on
     writing into the folder being removed); otherwise it ends as `with ProcessPoolExecutor(...)` does.
-    `fresh`: workers forked from a fresh interpreter (forkserver), not from this process, for work that
-    runs torch: a fork of a process that has run torch hangs in its first parallel op (OpenMP's threads do
-    not survive a fork), and this process may have loaded or trained a policy."""
+    `fresh`: workers forked from a fresh interpreter (forkserver), not from this process, which may hold
+    torch's threads (a policy loaded or trained): a fork of a threaded process can inherit a lock that no
+    thread of the child releases."""
     if fresh:
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(["ppc_gym.comparison"])
